@@ -1,0 +1,256 @@
+"""Python reference of the L1 fuzzy adaptive controller (MODEL.md section 2).
+
+Test oracle for the C FMU (which must match it to 1e-9 V). Each formula is written in the
+evaluation order of MODEL.md, left to right, with plain float64 operations; dot products
+and norms are summed sequentially in rule order j = 0..26, as a C loop does. (The C side
+must not contract a*b + c into FMA: build with -ffp-contract=off.)
+
+Also here: the fast-adaptation-limit yardstick (a sampled PI on s) and the paper's
+closed-loop reference system (eq. 29) in transfer-function form.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .fuzzy import N_RULES, fuzzy_basis
+
+PA_PER_BAR = 1e5
+
+#: input names of L1FuzzyController.update / run, in argument order
+L1_INPUTS = ("y_ref", "y_ref_d", "y_ref_dd", "y_ref_ddd", "y", "v", "a", "p_P", "p_N")
+
+
+def _clamp(x: float, lo: float, hi: float) -> float:
+    return min(max(x, lo), hi)
+
+
+def _seq_dot(a, b) -> float:
+    """sum_j a_j*b_j, accumulated in index order (same rounding as the C loop)."""
+    acc = 0.0
+    for x, y in zip(a.tolist(), b.tolist()):
+        acc += x * y
+    return acc
+
+
+@dataclass
+class L1Params:
+    """Parameters of MODEL.md section 2 (SI units; centres of p_bar in bar)."""
+    lam: float = 2.5          # lambda of s = e'' + 2 lambda e' + lambda^2 e
+    alpha: float = 10.0       # predictor pole; also in d
+    K: float = 65.0           # filter gain, C(s) = Omega K / (s + Omega K)
+    Gamma: float = 1e4        # adaptation gain: placeholder, chosen later by a sweep
+    Omega_min: float = 0.01
+    Omega_max: float = 20.0
+    Omega_0: float = 0.01
+    theta_max: float = 20.0
+    theta_0: float = 0.0      # initial value of all 27 elements
+    u_max: float = 10.0       # V
+    Ts: float = 1e-3          # s
+    c_u: tuple = (-2.0, 0.0, 2.0)
+    w_u: float = 0.5
+    c_p: tuple = (2.0, 4.0, 6.0)
+    w_p: float = 0.5
+    c_d: tuple = (-0.04, 0.0, 0.04)
+    w_d: float = 0.01
+
+    def __post_init__(self):
+        if not (0.0 < self.Omega_min <= self.Omega_0 <= self.Omega_max):
+            raise ValueError("need 0 < Omega_min <= Omega_0 <= Omega_max")
+        if not abs(self.theta_0) <= self.theta_max:
+            raise ValueError("need |theta_0| <= theta_max")
+        if self.Ts <= 0.0 or self.u_max <= 0.0:
+            raise ValueError("need Ts > 0 and u_max > 0")
+
+    def basis(self, p_u, p_bar, d) -> np.ndarray:
+        return fuzzy_basis(p_u, p_bar, d, self.c_u, self.w_u, self.c_p, self.w_p,
+                           self.c_d, self.w_d)
+
+
+class L1FuzzyController:
+    """Discrete L1 fuzzy adaptive law, one `update` per sample Ts.
+
+    State: u (the output u_k; no direct feedthrough), s_hat, Omega_hat, theta_hat.
+    Diagnostic attributes hold the values of the last update (inputs at sample k):
+      s, d, s_tilde (= s_hat_k - s_k), eta, phi (27,), and the updated states
+      s_hat (= s_hat_{k+1}, the prediction for the next sample), Omega_hat, theta_hat (27,),
+      theta_norm (Euclidean norm of theta_hat).
+    Before the first update: s = s_hat = s_tilde = d = eta = 0, Omega_hat = Omega_0,
+    theta_hat = theta_0 everywhere, phi = 0, u = 0.
+    """
+
+    def __init__(self, params: L1Params | None = None):
+        self.params = params if params is not None else L1Params()
+        self.reset()
+
+    def reset(self) -> None:
+        p = self.params
+        self.u = 0.0
+        self.s = self.s_hat = self.s_tilde = self.d = self.eta = 0.0
+        self.Omega_hat = float(p.Omega_0)
+        self.theta_hat = np.full(N_RULES, float(p.theta_0))
+        self.theta_norm = math.sqrt(_seq_dot(self.theta_hat, self.theta_hat))
+        self.phi = np.zeros(N_RULES)
+        self._first = True    # s_hat is initialised with s on the first sample
+
+    def update(self, y_ref, y_ref_d, y_ref_dd, y_ref_ddd, y, v, a, p_P, p_N) -> float:
+        """One sample of the law with the inputs at t_k; returns u_{k+1}."""
+        p = self.params
+        lam, alpha, Ts, G = p.lam, p.alpha, p.Ts, p.Gamma
+        u = self.u                                   # u_k on every right-hand side
+
+        e = float(y_ref) - float(y)
+        e1 = float(y_ref_d) - float(v)
+        e2 = float(y_ref_dd) - float(a)
+        s = e2 + 2.0 * lam * e1 + lam * lam * e
+        d = float(y_ref_ddd) + 2.0 * lam * e2 + lam * lam * e1 + alpha * s
+        p_bar = (float(p_P) + float(p_N)) / 2.0 / PA_PER_BAR
+        phi = p.basis(u, p_bar, d)                   # p built from u_k
+
+        if self._first:
+            self.s_hat = s
+            self._first = False
+
+        # Semi-implicit Euler: estimates first, then predictor and filter use them.
+        s_tilde = self.s_hat - s
+        Omega_hat = _clamp(self.Omega_hat + Ts * G * s_tilde * u, p.Omega_min, p.Omega_max)
+        theta_hat = np.minimum(np.maximum(self.theta_hat - Ts * G * s_tilde * phi,
+                                          -p.theta_max), p.theta_max)
+        eta = _seq_dot(phi, theta_hat)
+        s_hat = self.s_hat + Ts * (-alpha * self.s_hat - Omega_hat * u + eta)
+        # The state clamp of u is both the projection and the anti-windup.
+        u_next = _clamp(u + Ts * p.K * (eta - Omega_hat * u), -p.u_max, p.u_max)
+
+        self.s, self.d, self.s_tilde, self.eta, self.phi = s, d, s_tilde, eta, phi
+        self.Omega_hat, self.theta_hat, self.s_hat = Omega_hat, theta_hat, s_hat
+        self.theta_norm = math.sqrt(_seq_dot(theta_hat, theta_hat))
+        self.u = u_next
+        return u_next
+
+    def run(self, inputs: dict, reset: bool = True) -> dict:
+        """Feed a recorded input sequence (keys L1_INPUTS, equal-length 1-D arrays).
+
+        Returns arrays of length N, index k = sample k:
+          u          output at sample k = state u_k *before* update k (what the FMU
+                     shows at t_k); u_next[k] = u_{k+1} = u[k+1]
+          s, d, s_tilde, eta, s_hat, Omega_hat, theta_norm   after update k
+          theta_hat, phi                                     (N, 27), after update k
+        With reset=True (default) the controller is reset first.
+        """
+        if reset:
+            self.reset()
+        cols = [np.asarray(inputs[name], dtype=float) for name in L1_INPUTS]
+        n = len(cols[0])
+        if any(c.shape != (n,) for c in cols):
+            raise ValueError("inputs must be 1-D arrays of equal length")
+        scalars = ("u", "u_next", "s", "d", "s_tilde", "eta", "s_hat", "Omega_hat",
+                   "theta_norm")
+        out = {k: np.empty(n) for k in scalars}
+        out["theta_hat"] = np.empty((n, N_RULES))
+        out["phi"] = np.empty((n, N_RULES))
+        for k, row in enumerate(zip(*(c.tolist() for c in cols))):
+            out["u"][k] = self.u
+            out["u_next"][k] = self.update(*row)
+            for name in scalars[2:]:
+                out[name][k] = getattr(self, name)
+            out["theta_hat"][k] = self.theta_hat
+            out["phi"][k] = self.phi
+        return out
+
+
+class SPIController:
+    """Fast-adaptation-limit yardstick of MODEL.md: u = K*(s + alpha*integral(s)).
+
+    The predictor and the filter of the L1 law share eta - Omega_hat*u, so (unclamped)
+        u_{k+1} - u_k = K*(s_hat_{k+1} - s_hat_k) + K*alpha*Ts*s_hat_k.
+    With s_hat replaced by the measured s this is the PI on s in velocity form:
+        u_{k+1} = clamp(u_k + K*(s_k - s_{k-1}) + K*alpha*Ts*s_k, -u_max, u_max)
+    i.e. u_{k+1} = K*(s_k - s_0 + alpha*I_{k+1}) with the forward-Euler integral
+    I_{k+1} = I_k + Ts*s_k, as long as u is not clamped. Choices, made to mirror the L1 law:
+      - u is the state (output u_k, no direct feedthrough; update returns u_{k+1});
+      - s_{-1} = s_0 (like s_hat = s on the first sample), so u starts at 0 without a kick;
+      - clamping the state u is the anti-windup (as in the L1 law).
+    s is computed exactly as in L1FuzzyController (lam; alpha is used only in the integral).
+    """
+
+    def __init__(self, K: float = 30.0, alpha: float = 10.0, lam: float = 2.5,
+                 u_max: float = 10.0, Ts: float = 1e-3):
+        self.K, self.alpha, self.lam, self.u_max, self.Ts = K, alpha, lam, u_max, Ts
+        self.reset()
+
+    def reset(self) -> None:
+        self.u = 0.0
+        self.s = 0.0
+        self._s_prev = None
+
+    def update(self, y_ref, y_ref_d, y_ref_dd, y, v, a) -> float:
+        """One sample with the inputs at t_k; returns u_{k+1}."""
+        lam = self.lam
+        e = float(y_ref) - float(y)
+        e1 = float(y_ref_d) - float(v)
+        e2 = float(y_ref_dd) - float(a)
+        s = e2 + 2.0 * lam * e1 + lam * lam * e
+        s_prev = s if self._s_prev is None else self._s_prev
+        du = self.K * (s - s_prev) + self.K * self.alpha * self.Ts * s
+        self.u = _clamp(self.u + du, -self.u_max, self.u_max)
+        self.s, self._s_prev = s, s
+        return self.u
+
+    def run(self, inputs: dict, reset: bool = True) -> dict:
+        """Like L1FuzzyController.run (same input keys; y_ref_ddd, p_P, p_N are unused).
+
+        Returns {"u": u_k before update k, "u_next": u_{k+1}, "s": s_k}.
+        """
+        if reset:
+            self.reset()
+        names = ("y_ref", "y_ref_d", "y_ref_dd", "y", "v", "a")
+        cols = [np.asarray(inputs[name], dtype=float).tolist() for name in names]
+        out = {"u": [], "u_next": [], "s": []}
+        for row in zip(*cols):
+            out["u"].append(self.u)
+            out["u_next"].append(self.update(*row))
+            out["s"].append(self.s)
+        return {k: np.array(v) for k, v in out.items()}
+
+
+def reference_system(Omega: float, K: float = 65.0, alpha: float = 10.0) -> dict:
+    """Transfer functions of the paper's closed-loop reference system (eq. 29), D(s) = 1/s.
+
+    s_ref = H(s)*(-Omega*u_ref + h_ref + eps),  u_ref = C(s)/Omega * h_ref, hence (eq. 31)
+        s_ref = G(s) h_ref + H(s) eps + s_in,  G = H (1 - C):
+      C(s) = Omega K / (s + Omega K)   (eq. 27)
+      H(s) = 1 / (s + alpha)
+      G(s) = s / ((s + alpha)(s + Omega K))
+    h_ref is the lumped uncertainty phi^T theta* (with F Lipschitz in s with constant L,
+    eq. 14); the reference system is bounded if ||G||_L1 * L < 1 (eq. 28).
+    Returns {"C", "H", "G": (num, den) polynomial coefficients, highest power first,
+    "G_L1": ||G||_L1, "L_max": 1/||G||_L1 (the largest L allowed by eq. 28)}.
+    """
+    b = Omega * K
+    g_l1 = g_l1_norm(Omega, K, alpha)
+    return {
+        "C": ([b], [1.0, b]),
+        "H": ([1.0], [1.0, alpha]),
+        "G": ([1.0, 0.0], [1.0, alpha + b, alpha * b]),
+        "G_L1": g_l1,
+        "L_max": 1.0 / g_l1,
+    }
+
+
+def g_l1_norm(Omega: float, K: float = 65.0, alpha: float = 10.0) -> float:
+    """||G||_L1 = integral_0^inf |g(t)| dt for G(s) = s/((s+a)(s+b)), a = alpha, b = Omega K.
+
+    g(t) = (b e^{-bt} - a e^{-at})/(b - a) starts at g(0) = 1, changes sign once at
+    t* = ln(b/a)/(b - a) and integrates to G(0) = 0, so ||G||_L1 = 2*int_0^t* g
+    = 2*(e^{-a t*} - e^{-b t*})/(b - a); for a = b it is 2/(e a).
+    """
+    a, b = float(alpha), float(Omega * K)
+    if a <= 0.0 or b <= 0.0:
+        raise ValueError("need alpha > 0 and Omega*K > 0")
+    if math.isclose(a, b, rel_tol=1e-9):
+        return 2.0 / (math.e * a)
+    t_star = math.log(b / a) / (b - a)
+    return 2.0 * (math.exp(-a * t_star) - math.exp(-b * t_star)) / (b - a)

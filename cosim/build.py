@@ -1,0 +1,196 @@
+"""Builds the FMUs from fmu_src/: generates the interface files, compiles, zips.
+
+Each model folder (one with a model.toml) becomes ``<name>.fmu`` holding
+``modelDescription.xml``, ``binaries/linux64/<name>.so``, ``binaries/win64/<name>.dll``
+(cross-compiled with mingw-w64 when ``x86_64-w64-mingw32-gcc`` is installed; without it the
+FMU is built for linux64 only, with a warning) and ``sources/`` (the C files, the headers they
+need, and the amalgamation ``all.c`` that modelDescription.xml lists).
+
+Both binaries are linked statically against libgcc and export only the fmi2* functions
+(``-fvisibility=hidden`` on Linux; on Windows only the functions fmi2Functions.h marks
+``__declspec(dllexport)``, with automatic exports switched off).
+"""
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import tempfile
+import time
+import warnings
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import fmpy
+
+from .interface import interface_guid, load_interface, render_header, render_model_description, render_table
+
+FMU_SRC = Path(__file__).resolve().parent.parent / "fmu_src"
+FRAMEWORK_DIR = FMU_SRC / "fmi2"
+FMI_HEADERS_DIR = Path(fmpy.__file__).parent / "c-code"
+FMI_HEADERS = ["fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h"]
+DEFAULT_OUT = Path("build") / "fmus"
+
+CFLAGS = ["-std=c99", "-O2", "-ffp-contract=off", "-fPIC", "-fvisibility=hidden", "-Wall", "-Wextra"]
+SANITIZE_CFLAGS = ["-O1", "-g", "-fno-omit-frame-pointer", "-fsanitize=address,undefined",
+                   "-fno-sanitize-recover=undefined"]
+LDFLAGS = ["-shared", "-static-libgcc", "-Wl,--no-undefined", "-lm"]
+
+MINGW_CC = "x86_64-w64-mingw32-gcc"
+WIN64_CFLAGS = ["-std=c99", "-O2", "-ffp-contract=off", "-Wall", "-Wextra"]
+WIN64_LDFLAGS = ["-shared", "-s", "-static-libgcc", "-Wl,--no-undefined", "-Wl,--exclude-all-symbols", "-lm"]
+
+
+def mingw_compiler() -> str | None:
+    """The mingw-w64 cross compiler ($MINGW_CC, else x86_64-w64-mingw32-gcc), or None if absent."""
+    cc = os.environ.get("MINGW_CC", MINGW_CC)
+    return shutil.which(cc)
+
+
+class BuildError(RuntimeError):
+    """The C compiler failed or warned; the message carries its output."""
+
+
+@dataclass
+class BuiltFMU:
+    name: str
+    path: Path
+    guid: str
+    compiler_output: str
+    platforms: tuple[str, ...] = ("linux64",)
+
+
+def model_names() -> list[str]:
+    return sorted(p.parent.name for p in FMU_SRC.glob("*/model.toml"))
+
+
+def source_files(model_dir: Path) -> list[Path]:
+    """Everything an FMU is made from (for staleness checks and for sources/)."""
+    files = [FMU_SRC / "units.toml", *sorted(FRAMEWORK_DIR.glob("*.[ch]")), *sorted(model_dir.glob("*.[ch]")),
+             model_dir / "model.toml", Path(__file__), Path(__file__).with_name("interface.py")]
+    return files
+
+
+def generation_date(model_dir: Path) -> str:
+    """A reproducible generationDateAndTime, taken from the source, never from the build's clock:
+    SOURCE_DATE_EPOCH if set, else the last commit touching the model's sources, else their
+    newest modification time."""
+    files = [f for f in source_files(model_dir) if f.is_relative_to(FMU_SRC)]
+    stamp = os.environ.get("SOURCE_DATE_EPOCH")
+    if not stamp:
+        try:
+            stamp = subprocess.run(["git", "log", "-1", "--format=%ct", "--", *map(str, files)], cwd=FMU_SRC,
+                                   capture_output=True, text=True, timeout=10).stdout.strip()
+        except (OSError, subprocess.SubprocessError):
+            stamp = ""
+    if not stamp:
+        stamp = max(f.stat().st_mtime for f in files)
+    return time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(int(float(stamp))))
+
+
+def _amalgamate(files: list[Path]) -> str:
+    """One translation unit with every C file, #line keeping compiler messages on the originals."""
+    parts = ["/* Amalgamation of this FMU's C sources: compile this file alone. */"]
+    for f in files:
+        parts.append(f'#line 1 "{f.name}"')
+        parts.append(f.read_text())
+    return "\n".join(parts)
+
+
+def write_sources(model_dir: Path, dest: Path) -> tuple[str, str]:
+    """Fills dest/ (the FMU's sources/) and returns (guid, modelDescription.xml text)."""
+    iface = load_interface(model_dir)
+    guid = interface_guid(iface)
+    dest.mkdir(parents=True, exist_ok=True)
+    (dest / "variables.h").write_text(render_header(iface, guid))
+    (dest / "variables.c").write_text(render_table(iface))
+    for f in [*FRAMEWORK_DIR.glob("*.[ch]"), *model_dir.glob("*.[ch]")]:
+        shutil.copy2(f, dest / f.name)
+    for h in FMI_HEADERS:
+        shutil.copy2(FMI_HEADERS_DIR / h, dest / h)
+    c_files = [dest / "fmu_framework.c", dest / "variables.c", *[dest / s for s in iface.sources]]
+    (dest / "all.c").write_text(_amalgamate(c_files))
+    return guid, render_model_description(iface, guid, generation_date(model_dir))
+
+
+def compile_shared_library(sources: Path, output: Path, cc: str | None = None, sanitize: bool = False) -> str:
+    cc = cc or os.environ.get("CC", "gcc")
+    output.parent.mkdir(parents=True, exist_ok=True)
+    flags = CFLAGS + (SANITIZE_CFLAGS if sanitize else [])
+    cmd = [cc, *flags, f"-I{sources}", str(sources / "all.c"), "-o", str(output), *LDFLAGS]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise BuildError(f"{' '.join(cmd)}\n{proc.stderr}")
+    return proc.stderr
+
+
+def compile_win64_library(sources: Path, output: Path, cc: str) -> str:
+    """Cross-compiles sources/all.c into a win64 DLL; returns the compiler's messages."""
+    output.parent.mkdir(parents=True, exist_ok=True)
+    cmd = [cc, *WIN64_CFLAGS, f"-I{sources}", str(sources / "all.c"), "-o", str(output), *WIN64_LDFLAGS]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise BuildError(f"{' '.join(cmd)}\n{proc.stderr}")
+    return proc.stderr
+
+
+def _zip_dir(folder: Path, target: Path, date: str) -> None:
+    stamp = time.strptime(date, "%Y-%m-%dT%H:%M:%SZ")[:6]
+    tmp = target.with_suffix(".fmu.tmp")
+    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
+        for f in sorted(p for p in folder.rglob("*") if p.is_file()):
+            info = zipfile.ZipInfo(f.relative_to(folder).as_posix(), date_time=stamp)
+            info.compress_type = zipfile.ZIP_DEFLATED
+            info.external_attr = 0o644 << 16
+            zf.writestr(info, f.read_bytes())
+    tmp.replace(target)  # never leave a half-written FMU behind
+
+
+def build_fmu(name: str, out_dir: Path = DEFAULT_OUT, cc: str | None = None, sanitize: bool = False,
+              win64: bool | None = None) -> BuiltFMU:
+    """Builds one FMU. win64: cross-compile the DLL too (None: if mingw-w64 is installed and
+    this is not a sanitizer build, whose runtime exists for Linux only)."""
+    model_dir = FMU_SRC / name
+    if not (model_dir / "model.toml").is_file():
+        raise BuildError(f"no model {name!r} in {FMU_SRC} (models: {', '.join(model_names())})")
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        root = Path(tmp)
+        guid, xml = write_sources(model_dir, root / "sources")
+        (root / "modelDescription.xml").write_text(xml)
+        output = compile_shared_library(root / "sources", root / "binaries" / "linux64" / f"{name}.so", cc, sanitize)
+        platforms = ["linux64"]
+        mingw = mingw_compiler()
+        if win64 is None:
+            win64 = mingw is not None and not sanitize
+            if mingw is None and not sanitize:
+                warnings.warn(f"{os.environ.get('MINGW_CC', MINGW_CC)} not found: building the FMUs for linux64 only "
+                              "(install Debian's gcc-mingw-w64-x86-64 for binaries/win64)", RuntimeWarning, stacklevel=2)
+        if win64:
+            if mingw is None:
+                raise BuildError(f"win64 requested but {os.environ.get('MINGW_CC', MINGW_CC)} is not installed")
+            output += compile_win64_library(root / "sources", root / "binaries" / "win64" / f"{name}.dll", mingw)
+            platforms.append("win64")
+        date = xml.split('generationDateAndTime="')[1].split('"')[0]
+        target = out_dir / f"{name}.fmu"
+        _zip_dir(root, target, date)
+    return BuiltFMU(name, target, guid, output, tuple(platforms))
+
+
+def build_all(out_dir: Path = DEFAULT_OUT, cc: str | None = None, sanitize: bool = False,
+              win64: bool | None = None) -> list[BuiltFMU]:
+    if win64 is None and mingw_compiler() is None and not sanitize:
+        warnings.warn(f"{os.environ.get('MINGW_CC', MINGW_CC)} not found: building the FMUs for linux64 only "
+                      "(install Debian's gcc-mingw-w64-x86-64 for binaries/win64)", RuntimeWarning, stacklevel=2)
+        win64 = False
+    return [build_fmu(n, out_dir, cc, sanitize, win64) for n in model_names()]
+
+
+def is_stale(fmu: Path, name: str) -> bool:
+    """True if the FMU is missing or older than any of its sources."""
+    if not fmu.is_file():
+        return True
+    built = fmu.stat().st_mtime
+    return any(f.stat().st_mtime > built for f in source_files(FMU_SRC / name))

@@ -1,0 +1,249 @@
+"""The one source of truth of an FMU's interface.
+
+Each model folder under ``fmu_src/`` holds a ``model.toml`` with its variable table. From it this
+module renders ``modelDescription.xml`` and the C files the shared FMI layer compiles against
+(``variables.h`` with the value references, ``variables.c`` with the table the layer checks calls
+against), so the interface is never written twice.
+"""
+from __future__ import annotations
+
+import hashlib
+import uuid
+from dataclasses import dataclass, field
+from pathlib import Path
+from xml.sax.saxutils import quoteattr
+
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10
+    import tomli as tomllib
+
+GENERATION_TOOL = "l1-pneumatic-cosim codegen 1.0"
+LOG_CATEGORIES = {
+    "logEvents": "initialization, steps and state changes",
+    "logStatusWarning": "calls that returned fmi2Warning",
+    "logStatusError": "calls that returned fmi2Error or fmi2Discard",
+    "logAll": "everything",
+}
+
+# FMI 2.0 defaults of variability and initial for each causality (tables in section 2.2.7).
+_DEFAULT_VARIABILITY = {"parameter": "fixed", "calculatedParameter": "fixed", "input": "continuous",
+                        "output": "continuous", "local": "continuous"}
+_DEFAULT_INITIAL = {"parameter": "exact", "calculatedParameter": "calculated", "input": None,
+                    "output": "calculated", "local": "calculated"}
+_C_TYPES = {"Real": "FMU_REAL", "Integer": "FMU_INTEGER", "Boolean": "FMU_BOOLEAN"}
+
+
+class InterfaceError(ValueError):
+    """A model.toml that does not describe a legal FMI 2.0 interface."""
+
+
+@dataclass
+class Variable:
+    name: str
+    vr: int
+    causality: str
+    variability: str
+    initial: str | None
+    vtype: str = "Real"
+    start: float | int | None = None
+    declared_type: str | None = None
+    unit: str | None = None
+    display_unit: str | None = None
+    min: float | None = None
+    max: float | None = None
+    description: str = ""
+    depends: list[str] | None = None
+
+
+@dataclass
+class ModelInterface:
+    name: str
+    description: str
+    variables: list[Variable]
+    sources: list[str]
+    can_handle_variable_step: bool
+    default_experiment: dict
+    units: list[dict] = field(default_factory=list)
+    types: list[dict] = field(default_factory=list)
+    folder: Path | None = None
+
+    def variable(self, name: str) -> Variable:
+        for v in self.variables:
+            if v.name == name:
+                return v
+        raise KeyError(name)
+
+    def index(self, name: str) -> int:
+        """1-based index in ModelVariables, as ModelStructure refers to it."""
+        return [v.name for v in self.variables].index(name) + 1
+
+
+def _expand(entry: dict) -> list[dict]:
+    """An entry with `count = N` stands for the scalars name_1 .. name_N (consecutive references)."""
+    count = entry.pop("count", None)
+    if count is None:
+        return [entry]
+    return [dict(entry, name=f"{entry['name']}_{i}", description=f"{entry.get('description', '')} (element {i})")
+            for i in range(1, count + 1)]
+
+
+def load_interface(model_dir: Path) -> ModelInterface:
+    model_dir = Path(model_dir)
+    shared = tomllib.loads((model_dir.parent / "units.toml").read_text())
+    raw = tomllib.loads((model_dir / "model.toml").read_text())
+    types = {t["name"]: t for t in shared["types"]}
+    variables: list[Variable] = []
+    for entry in (e for item in raw["variables"] for e in _expand(dict(item))):
+        causality = entry["causality"]
+        if causality not in _DEFAULT_VARIABILITY:
+            raise InterfaceError(f"{entry['name']}: unknown causality {causality!r}")
+        vtype = entry.get("vtype", "Real")
+        variability = entry.get("variability", _DEFAULT_VARIABILITY[causality])
+        if vtype != "Real" and variability == "continuous":
+            variability = "discrete"  # only Reals can be continuous
+        declared = entry.get("type")
+        unit = types[declared]["unit"] if declared else entry.get("unit")
+        var = Variable(name=entry["name"], vr=len(variables), causality=causality, variability=variability,
+                       initial=entry.get("initial", _DEFAULT_INITIAL[causality]), vtype=vtype,
+                       start=entry.get("start"), declared_type=declared, unit=unit,
+                       min=entry.get("min"), max=entry.get("max"),
+                       description=entry.get("description", ""), depends=entry.get("depends"))
+        _check_variable(var)
+        variables.append(var)
+    names = [v.name for v in variables]
+    if len(set(names)) != len(names):
+        raise InterfaceError(f"{model_dir.name}: duplicate variable names")
+    for v in variables:
+        for d in v.depends or []:
+            if d not in names or next(x for x in variables if x.name == d).causality != "input":
+                raise InterfaceError(f"{v.name}: depends on {d!r}, which is not an input")
+    return ModelInterface(name=raw["name"], description=raw["description"], variables=variables,
+                          sources=raw["sources"], can_handle_variable_step=raw["can_handle_variable_step"],
+                          default_experiment=raw["default_experiment"], units=shared["units"],
+                          types=shared["types"], folder=model_dir)
+
+
+def _check_variable(v: Variable) -> None:
+    needs_start = v.causality in ("parameter", "input") or v.initial in ("exact", "approx")
+    if needs_start and v.start is None:
+        raise InterfaceError(f"{v.name}: a {v.causality} with initial={v.initial} needs a start value")
+    if v.initial == "calculated" and v.start is not None:
+        raise InterfaceError(f"{v.name}: initial=calculated must not have a start value")
+    if v.causality == "output" and v.depends is None:
+        raise InterfaceError(f"{v.name}: an output must state its direct feedthrough (depends = [...])")
+    if v.causality != "output" and v.depends is not None:
+        raise InterfaceError(f"{v.name}: only outputs have depends")
+
+
+# --- modelDescription.xml -------------------------------------------------------------------
+
+def _num(x) -> str:
+    return repr(float(x)) if isinstance(x, float) else str(x)
+
+
+def _attrs(**kw) -> str:
+    return "".join(f" {k}={quoteattr(_num(v) if not isinstance(v, str) else v)}"
+                   for k, v in kw.items() if v is not None)
+
+
+def _used_types(iface: ModelInterface) -> tuple[list[dict], list[dict]]:
+    used_types = [t for t in iface.types if any(v.declared_type == t["name"] for v in iface.variables)]
+    used_units = {v.unit for v in iface.variables if v.unit} | {t["unit"] for t in used_types}
+    return [u for u in iface.units if u["name"] in used_units], used_types
+
+
+def render_model_description(iface: ModelInterface, guid: str, date: str) -> str:
+    units, types = _used_types(iface)
+    de = iface.default_experiment
+    out = ['<?xml version="1.0" encoding="UTF-8"?>',
+           f'<fmiModelDescription{_attrs(fmiVersion="2.0", modelName=iface.name, guid=guid, description=iface.description, generationTool=GENERATION_TOOL, generationDateAndTime=date, variableNamingConvention="flat", numberOfEventIndicators="0")}>',
+           f'  <CoSimulation{_attrs(modelIdentifier=iface.name, canHandleVariableCommunicationStepSize=str(iface.can_handle_variable_step).lower(), canGetAndSetFMUstate="true", canSerializeFMUstate="true", providesDirectionalDerivative="false")}>',
+           '    <SourceFiles>']
+    out += [f'      <File{_attrs(name=f)}/>' for f in source_files(iface)]
+    out += ['    </SourceFiles>', '  </CoSimulation>', '  <UnitDefinitions>']
+    for u in units:
+        out.append(f'    <Unit{_attrs(name=u["name"])}>')
+        out.append(f'      <BaseUnit{_attrs(**u["base"])}/>')
+        out += [f'      <DisplayUnit{_attrs(name=d["name"], factor=d["factor"])}/>' for d in u.get("display", [])]
+        out.append('    </Unit>')
+    out += ['  </UnitDefinitions>', '  <TypeDefinitions>']
+    for t in types:
+        out.append(f'    <SimpleType{_attrs(name=t["name"])}>')
+        out.append(f'      <Real{_attrs(quantity=t["quantity"], unit=t["unit"], displayUnit=t.get("displayUnit"))}/>')
+        out.append('    </SimpleType>')
+    out += ['  </TypeDefinitions>', '  <LogCategories>']
+    out += [f'    <Category{_attrs(name=n, description=d)}/>' for n, d in LOG_CATEGORIES.items()]
+    out += ['  </LogCategories>',
+            f'  <DefaultExperiment{_attrs(startTime=de["start"], stopTime=de["stop"], stepSize=de["step"], tolerance=de.get("tolerance"))}/>',
+            '  <ModelVariables>']
+    for i, v in enumerate(iface.variables, 1):
+        out.append(f'    <!-- {i} -->')
+        out.append(f'    <ScalarVariable{_attrs(name=v.name, valueReference=str(v.vr), description=v.description or None, causality=v.causality, variability=v.variability, initial=v.initial)}>')
+        start = None if v.start is None else (("true" if v.start else "false") if v.vtype == "Boolean" else _num(float(v.start) if v.vtype == "Real" else int(v.start)))
+        unit = v.unit if v.unit and not v.declared_type else None
+        out.append(f'      <{v.vtype}{_attrs(declaredType=v.declared_type, unit=unit, start=start, min=_bound(v, v.min), max=_bound(v, v.max))}/>')
+        out.append('    </ScalarVariable>')
+    out += ['  </ModelVariables>', '  <ModelStructure>', '    <Outputs>']
+    for v in iface.variables:
+        if v.causality == "output":
+            deps = " ".join(str(iface.index(d)) for d in v.depends)
+            out.append(f'      <Unknown{_attrs(index=str(iface.index(v.name)), dependencies=deps)}/>')
+    out += ['    </Outputs>', '    <InitialUnknowns>']
+    for v in iface.variables:  # exactly the set FMI 2.0 requires for co-simulation
+        if (v.causality == "output" and v.initial in ("approx", "calculated")) or v.causality == "calculatedParameter":
+            out.append(f'      <Unknown{_attrs(index=str(iface.index(v.name)))}/>')
+    out += ['    </InitialUnknowns>', '  </ModelStructure>', '</fmiModelDescription>', '']
+    return "\n".join(out)
+
+
+def _bound(v: Variable, b):
+    if b is None:
+        return None
+    return _num(float(b)) if v.vtype == "Real" else str(int(b))
+
+
+def source_files(iface: ModelInterface) -> list[str]:
+    """The files of sources/ that a tool compiles (the amalgamation all.c includes the rest)."""
+    return ["all.c"]
+
+
+def interface_guid(iface: ModelInterface) -> str:
+    """A GUID that changes exactly when the interface changes: a hash of the description
+    rendered without its GUID and date."""
+    text = render_model_description(iface, guid="", date="")
+    return "{" + str(uuid.UUID(hashlib.sha256(text.encode()).hexdigest()[:32])) + "}"
+
+
+# --- C files --------------------------------------------------------------------------------
+
+def render_header(iface: ModelInterface, guid: str) -> str:
+    lines = ["/* Generated from model.toml by cosim.interface: do not edit. */",
+             "#ifndef VARIABLES_H", "#define VARIABLES_H", "",
+             f'#define MODEL_IDENTIFIER "{iface.name}"',
+             f'#define MODEL_GUID "{guid}"',
+             f"#define N_VARIABLES {len(iface.variables)}", ""]
+    lines += [f"#define VR_{v.name} {v.vr}" for v in iface.variables]
+    lines += ["", "#endif", ""]
+    return "\n".join(lines)
+
+
+def _c_double(x) -> str:
+    return repr(float(x)) if x is not None else "0.0"
+
+
+def render_table(iface: ModelInterface) -> str:
+    causality = {"parameter": "FMU_PARAMETER", "calculatedParameter": "FMU_CALCULATED_PARAMETER",
+                 "input": "FMU_INPUT", "output": "FMU_OUTPUT", "local": "FMU_LOCAL"}
+    variability = {"constant": "FMU_CONSTANT", "fixed": "FMU_FIXED", "tunable": "FMU_TUNABLE",
+                   "discrete": "FMU_DISCRETE", "continuous": "FMU_CONTINUOUS"}
+    rows = []
+    for v in iface.variables:
+        lo = _c_double(v.min) if v.min is not None else "-DBL_MAX"
+        hi = _c_double(v.max) if v.max is not None else "DBL_MAX"
+        start = _c_double(v.start if v.start is not None else 0.0)
+        rows.append(f'    {{"{v.name}", {_C_TYPES[v.vtype]}, {causality[v.causality]}, '
+                    f'{variability[v.variability]}, {start}, {lo}, {hi}}},')
+    return "\n".join(["/* Generated from model.toml by cosim.interface: do not edit. */",
+                      "#include <float.h>", '#include "fmu_framework.h"', "",
+                      "const FmuVariable FMU_VARIABLES[N_VARIABLES] = {", *rows, "};", ""])

@@ -1,0 +1,44 @@
+/* PID/PI baseline, MODEL.md section 3: u_k = clamp(Kp e + Ki I + Kd (yr' - v)) with direct
+ * feedthrough, and conditional integration as anti-windup. Expressions follow the evaluation
+ * order of controller/pid.py, the reference the tests compare against. */
+#include <math.h>
+
+#include "fmu_framework.h"
+
+/* The unclamped control from the current inputs and integrator. */
+static double raw_control(const FmuInstance *inst, double e) {
+    return V(Kp) * e + V(Ki) * inst->data.model.I + V(Kd) * (V(y_ref_d) - V(v));
+}
+
+static double clamp_control(const FmuInstance *inst, double raw) { return fmin(fmax(raw, -V(u_max)), V(u_max)); }
+
+fmi2Status model_check_parameters(FmuInstance *inst) {
+    if (!(V(u_max) > 0.0 && V(Ts) > 0.0)) {
+        fmu_log(inst, fmi2Error, "logStatusError", "fmi2ExitInitializationMode: u_max = %g and Ts = %g must be positive",
+                V(u_max), V(Ts));
+        return fmi2Error;
+    }
+    return fmi2OK;
+}
+
+fmi2Status model_initialize(FmuInstance *inst) {
+    inst->data.model.I = 0.0;
+    return fmi2OK;
+}
+
+void model_update_outputs(FmuInstance *inst) {
+    V(u) = clamp_control(inst, raw_control(inst, V(y_ref) - V(y)));
+    V(I) = inst->data.model.I;
+}
+
+fmi2Status model_do_step(FmuInstance *inst, double t, double h) {
+    long n;
+    (void)t;
+    if (fmu_samples_in_step(inst, h, V(Ts), &n) != fmi2OK) return fmi2Error;
+    for (long k = 0; k < n; k++) {
+        double e = V(y_ref) - V(y), raw = raw_control(inst, e), u = clamp_control(inst, raw);
+        /* freeze only while pushing further into the limit */
+        if (!(fabs(raw) >= V(u_max) && e * u > 0.0)) inst->data.model.I = inst->data.model.I + V(Ts) * e;
+    }
+    return fmi2OK;
+}

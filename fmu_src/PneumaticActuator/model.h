@@ -1,0 +1,14 @@
+/* Internal state of the electropneumatic actuator (plain data: copied and serialized as bytes). */
+#ifndef MODEL_H
+#define MODEL_H
+
+#include <stdint.h>
+
+typedef struct {
+    double x[4];     /* y, v, p_P, p_N */
+    double h_next;   /* the integrator's step-size proposal, carried across communication steps */
+    double noise;    /* standard-normal sample of the measurement noise at the current point */
+    uint64_t rng;    /* splitmix64 state of the noise generator */
+} ModelState;
+
+#endif

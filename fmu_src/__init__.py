@@ -1,0 +1,1 @@
+"""C sources of the FMUs (a package only so that they install with the Python code)."""

@@ -1,0 +1,219 @@
+"""A thin test-side driver for one FMU instance: plain fmpy FMU2Slave calls, no cosim code,
+with the FMU's log messages captured so tests can check what an error said."""
+from __future__ import annotations
+
+import ctypes
+import functools
+
+from fmpy import extract, read_model_description
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+from fmpy import calloc, free
+
+STATUS = ["OK", "Warning", "Discard", "Error", "Fatal", "Pending"]
+
+
+@functools.lru_cache(maxsize=None)
+def unpacked(path: str):
+    """(model description, unzip folder) of an FMU, extracted once per test session."""
+    return read_model_description(path), extract(path)
+
+
+class Instance:
+    """One instantiated FMU with its value references by name and the log it wrote."""
+
+    def __init__(self, path, name: str = "inst", logging_on: bool = False):
+        self.md, folder = unpacked(str(path))
+        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
+        self.types = {v.name: v.type for v in self.md.modelVariables}
+        self.log: list[tuple[str, str, str]] = []  # (status, category, message)
+        self._callbacks = fmi2CallbackFunctions()
+        self._callbacks.logger = fmi2CallbackLoggerTYPE(self._logger)
+        self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        self.slave = FMU2Slave(guid=self.md.guid, unzipDirectory=folder,
+                               modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
+        self.slave.instantiate(callbacks=self._callbacks, loggingOn=logging_on)
+
+    def _logger(self, env, name, status, category, message):
+        self.log.append((STATUS[status], category.decode(), message.decode()))
+
+    # --- convenience ------------------------------------------------------------------------
+    def set(self, **values):
+        for name, value in values.items():
+            if self.types[name] == "Integer":
+                self.slave.setInteger([self.vr[name]], [int(value)])
+            elif self.types[name] == "Boolean":
+                self.slave.setBoolean([self.vr[name]], [bool(value)])
+            else:
+                self.slave.setReal([self.vr[name]], [float(value)])
+
+    def get(self, *names) -> list[float]:
+        return self.slave.getReal([self.vr[n] for n in names])
+
+    def initialize(self, start: float = 0.0, **parameters):
+        self.slave.setupExperiment(startTime=start)
+        self.set(**parameters)
+        self.slave.enterInitializationMode()
+        self.slave.exitInitializationMode()
+        return self
+
+    def errors(self) -> list[str]:
+        return [m for s, _, m in self.log if s in ("Error", "Discard")]
+
+    def free(self):
+        self.slave.freeInstance()
+
+
+def call_status(function, *args) -> int:
+    """The fmi2Status of an fmpy call (fmpy raises on Error/Discard; this returns it instead)."""
+    try:
+        function(*args)
+        return 0
+    except FMICallException as e:
+        return e.status
+
+
+# --- a raw ctypes driver: every fmi2* function with its C signature, statuses returned ----------
+# (used by the conformance, robustness and fuzz tests, which call functions out of order, with
+# NULL pointers and with many instances; fmpy's wrappers raise and are slower)
+
+import os
+from ctypes import POINTER, byref, c_char, c_char_p, c_double, c_int, c_size_t, c_uint, c_void_p
+
+SANITIZED = os.environ.get("COSIM_SANITIZED") == "1"  # the suite runs against --sanitize FMUs
+"""True when tests/test_sanitizers.py runs this suite under AddressSanitizer: checks of the
+release binaries (dependencies, compiler flags, valgrind) do not apply to those FMUs."""
+
+_C = c_void_p
+SIGNATURES = {
+    "fmi2GetTypesPlatform": (c_char_p, []),
+    "fmi2GetVersion": (c_char_p, []),
+    "fmi2SetDebugLogging": (c_int, [_C, c_int, c_size_t, POINTER(c_char_p)]),
+    "fmi2Instantiate": (c_void_p, [c_char_p, c_int, c_char_p, c_char_p, POINTER(fmi2CallbackFunctions), c_int, c_int]),
+    "fmi2FreeInstance": (None, [_C]),
+    "fmi2SetupExperiment": (c_int, [_C, c_int, c_double, c_double, c_int, c_double]),
+    "fmi2EnterInitializationMode": (c_int, [_C]),
+    "fmi2ExitInitializationMode": (c_int, [_C]),
+    "fmi2Terminate": (c_int, [_C]),
+    "fmi2Reset": (c_int, [_C]),
+    "fmi2GetReal": (c_int, [_C, POINTER(c_uint), c_size_t, POINTER(c_double)]),
+    "fmi2GetInteger": (c_int, [_C, POINTER(c_uint), c_size_t, POINTER(c_int)]),
+    "fmi2GetBoolean": (c_int, [_C, POINTER(c_uint), c_size_t, POINTER(c_int)]),
+    "fmi2GetString": (c_int, [_C, POINTER(c_uint), c_size_t, POINTER(c_char_p)]),
+    "fmi2SetReal": (c_int, [_C, POINTER(c_uint), c_size_t, POINTER(c_double)]),
+    "fmi2SetInteger": (c_int, [_C, POINTER(c_uint), c_size_t, POINTER(c_int)]),
+    "fmi2SetBoolean": (c_int, [_C, POINTER(c_uint), c_size_t, POINTER(c_int)]),
+    "fmi2SetString": (c_int, [_C, POINTER(c_uint), c_size_t, POINTER(c_char_p)]),
+    "fmi2GetFMUstate": (c_int, [_C, POINTER(c_void_p)]),
+    "fmi2SetFMUstate": (c_int, [_C, c_void_p]),
+    "fmi2FreeFMUstate": (c_int, [_C, POINTER(c_void_p)]),
+    "fmi2SerializedFMUstateSize": (c_int, [_C, c_void_p, POINTER(c_size_t)]),
+    "fmi2SerializeFMUstate": (c_int, [_C, c_void_p, POINTER(c_char), c_size_t]),
+    "fmi2DeSerializeFMUstate": (c_int, [_C, POINTER(c_char), c_size_t, POINTER(c_void_p)]),
+    "fmi2GetDirectionalDerivative": (c_int, [_C, POINTER(c_uint), c_size_t, POINTER(c_uint), c_size_t,
+                                             POINTER(c_double), POINTER(c_double)]),
+    "fmi2SetRealInputDerivatives": (c_int, [_C, POINTER(c_uint), c_size_t, POINTER(c_int), POINTER(c_double)]),
+    "fmi2GetRealOutputDerivatives": (c_int, [_C, POINTER(c_uint), c_size_t, POINTER(c_int), POINTER(c_double)]),
+    "fmi2DoStep": (c_int, [_C, c_double, c_double, c_int]),
+    "fmi2CancelStep": (c_int, [_C]),
+    "fmi2GetStatus": (c_int, [_C, c_int, POINTER(c_int)]),
+    "fmi2GetRealStatus": (c_int, [_C, c_int, POINTER(c_double)]),
+    "fmi2GetIntegerStatus": (c_int, [_C, c_int, POINTER(c_int)]),
+    "fmi2GetBooleanStatus": (c_int, [_C, c_int, POINTER(c_int)]),
+    "fmi2GetStringStatus": (c_int, [_C, c_int, POINTER(c_char_p)]),
+}
+
+
+def vr_array(refs):
+    return (c_uint * len(refs))(*refs)
+
+
+class RawFMU:
+    """An FMU's linux64 binary loaded with plain ctypes. ``f.fmi2DoStep(c, t, h, 1)`` returns
+    the status; the logger records (componentEnvironment, instance name, status, category,
+    message) of every instance in ``log``; ``instantiate`` gives each instance its own callbacks
+    struct, so ``componentEnvironment`` tells instances apart."""
+
+    def __init__(self, path, library: str | None = None):
+        self.md, self.folder = unpacked(str(path))
+        self.identifier = self.md.coSimulation.modelIdentifier
+        self.library = library or os.path.join(self.folder, "binaries", "linux64", self.identifier + ".so")
+        self.dll = ctypes.CDLL(self.library)
+        for name, (restype, argtypes) in SIGNATURES.items():
+            f = getattr(self.dll, name)
+            f.restype, f.argtypes = restype, argtypes
+            setattr(self, name, f)
+        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
+        self.variables = {v.name: v for v in self.md.modelVariables}
+        self.log: list[tuple[int, str, int, str, str]] = []
+        self._logger = fmi2CallbackLoggerTYPE(self._log)
+        self._keep: dict[int, fmi2CallbackFunctions] = {}
+
+    def _log(self, env, name, status, category, message):
+        self.log.append((env or 0, name.decode(), status, category.decode(), message.decode()))
+
+    def callbacks(self, env: int | None = None) -> fmi2CallbackFunctions:
+        cb = fmi2CallbackFunctions()
+        cb.logger = self._logger
+        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        cb.componentEnvironment = env
+        return cb
+
+    def instantiate(self, name: str = "raw", env: int | None = None, logging_on: bool = False,
+                    guid: str | None = None, callbacks: fmi2CallbackFunctions | None = None):
+        cb = callbacks or self.callbacks(env)
+        c = self.fmi2Instantiate(name.encode(), 1, (guid or self.md.guid).encode(),
+                                 f"file://{self.folder}/resources".encode(), byref(cb), 0, int(logging_on))
+        if c:
+            self._keep[c] = cb  # the FMU keeps a copy, but the function pointers must stay alive
+        return c
+
+    def free_instance(self, c):
+        self.fmi2FreeInstance(c)
+        self._keep.pop(c, None)
+
+    def initialize(self, c, start: float = 0.0, **parameters) -> int:
+        status = self.fmi2SetupExperiment(c, 0, 0.0, start, 0, 0.0)
+        for name, value in parameters.items():
+            status = max(status, self.set(c, **{name: value}))
+        status = max(status, self.fmi2EnterInitializationMode(c))
+        return max(status, self.fmi2ExitInitializationMode(c))
+
+    def set(self, c, **values) -> int:
+        status = 0
+        for name, value in values.items():
+            vr = vr_array([self.vr[name]])
+            if self.variables[name].type == "Real":
+                status = max(status, self.fmi2SetReal(c, vr, 1, (c_double * 1)(value)))
+            else:
+                f = self.fmi2SetInteger if self.variables[name].type == "Integer" else self.fmi2SetBoolean
+                status = max(status, f(c, vr, 1, (c_int * 1)(int(value))))
+        return status
+
+    def get(self, c, *names) -> tuple[int, list[float]]:
+        out = (c_double * len(names))()
+        status = self.fmi2GetReal(c, vr_array([self.vr[n] for n in names]), len(names), out)
+        return status, list(out)
+
+    def get_state(self, c) -> tuple[int, c_void_p]:
+        state = c_void_p()
+        return self.fmi2GetFMUstate(c, byref(state)), state
+
+    def serialize(self, c, state) -> tuple[int, bytes]:
+        size = c_size_t()
+        status = self.fmi2SerializedFMUstateSize(c, state, byref(size))
+        if status:
+            return status, b""
+        buf = (c_char * size.value)()
+        return self.fmi2SerializeFMUstate(c, state, buf, size.value), bytes(buf)
+
+    def deserialize(self, c, blob: bytes, state: c_void_p | None = None) -> tuple[int, c_void_p]:
+        state = state if state is not None else c_void_p()
+        buf = (c_char * len(blob)).from_buffer_copy(blob) if blob else (c_char * 1)()
+        return self.fmi2DeSerializeFMUstate(c, buf, len(blob), byref(state)), state
+
+    def messages(self, status_at_least: int = 1) -> list[str]:
+        return [m for _, _, s, _, m in self.log if s >= status_at_least]

@@ -1,0 +1,145 @@
+"""The controller FMUs against their Python references (controller/) on recorded closed-loop
+signals, plus projection bounds, the step-size rule and the FMU state."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from controller import L1FuzzyController, L1Params, PIDController, PIDParams, PI_PARAMS
+from controller.l1_fuzzy import L1_INPUTS
+from fmu_util import Instance, call_status
+
+H = 1e-3
+N_SAMPLES = 4000
+PID_INPUTS = ("y_ref", "y_ref_d", "y", "v")
+DIAGNOSTICS = ("s", "s_hat", "s_tilde", "d", "eta", "Omega_hat", "theta_norm")
+
+
+def reference(t, w=0.4 * np.pi, A=0.05):
+    return {"y_ref": A * np.sin(w * t), "y_ref_d": A * w * np.cos(w * t),
+            "y_ref_dd": -A * w ** 2 * np.sin(w * t), "y_ref_ddd": -A * w ** 3 * np.cos(w * t)}
+
+
+@pytest.fixture(scope="module")
+def recorded(plant_fmu, l1_fmu):
+    """Controller inputs recorded from a plant + L1 closed loop with the perturbation on."""
+    plant = Instance(plant_fmu, "plant").initialize()
+    ctrl = Instance(l1_fmu, "ctrl").initialize(Gamma=1e4)
+    rows = []
+    for k in range(N_SAMPLES):
+        t = k * H
+        plant.set(F_ext=200.0 * np.tanh(5.0 * np.sin(2 * np.pi * 0.15 * t)))
+        meas = dict(zip(("y", "v", "a", "p_P", "p_N"), plant.get("y", "v", "a", "p_P", "p_N")))
+        inputs = {**reference(t), **meas}
+        ctrl.set(**inputs)
+        (u,) = ctrl.get("u")
+        plant.set(u=u)
+        plant.slave.doStep(t, H)
+        ctrl.slave.doStep(t, H)
+        rows.append(inputs)
+    return {name: np.array([r[name] for r in rows]) for name in rows[0]}
+
+
+def replay(path, inputs, names, parameters, diagnostics=(), feedthrough=False):
+    """Feeds recorded inputs to a fresh FMU instance; u at each sample, then diagnostics after it."""
+    inst = Instance(path).initialize(**parameters)
+    n = len(inputs[names[0]])
+    u = np.empty(n)
+    diag = np.empty((n, len(diagnostics)))
+    for k in range(n):
+        inst.set(**{name: inputs[name][k] for name in names})
+        (u[k],) = inst.get("u")
+        inst.slave.doStep(k * H, H)
+        if diagnostics:
+            diag[k] = inst.get(*diagnostics)
+    return u, diag
+
+
+@pytest.mark.parametrize("gamma", [1e3, 1e4, 1e6])
+def test_l1_fmu_matches_reference(l1_fmu, recorded, gamma):
+    u_fmu, diag = replay(l1_fmu, recorded, L1_INPUTS, {"Gamma": gamma}, DIAGNOSTICS)
+    ref = L1FuzzyController(L1Params(Gamma=gamma)).run(recorded)
+    assert np.ptp(ref["u"]) > 0.5  # a realistic, moving control signal
+    assert np.max(np.abs(u_fmu - ref["u"])) <= 1e-9
+    for i, name in enumerate(DIAGNOSTICS):
+        assert np.allclose(diag[:, i], ref[name], rtol=1e-9, atol=1e-9), name
+
+
+def test_l1_fmu_matches_reference_with_other_parameters(l1_fmu, recorded):
+    """Every parameter is wired: move each away from its default at once."""
+    fmu_names = {"lambda": 3.0, "alpha": 8.0, "K": 30.0, "Gamma": 5e4, "Omega_min": 0.02, "Omega_max": 10.0,
+                 "Omega_0": 0.5, "theta_max": 5.0, "theta_0": 0.1, "u_max": 4.0,
+                 "c_u_1": -3.0, "c_u_2": 0.5, "c_u_3": 3.0, "w_u": 0.8, "c_p_1": 3.0, "c_p_2": 5.0, "c_p_3": 6.5,
+                 "w_p": 0.7, "c_d_1": -0.05, "c_d_2": 0.01, "c_d_3": 0.05, "w_d": 0.02}
+    params = L1Params(lam=3.0, alpha=8.0, K=30.0, Gamma=5e4, Omega_min=0.02, Omega_max=10.0, Omega_0=0.5,
+                      theta_max=5.0, theta_0=0.1, u_max=4.0, c_u=(-3.0, 0.5, 3.0), w_u=0.8, c_p=(3.0, 5.0, 6.5),
+                      w_p=0.7, c_d=(-0.05, 0.01, 0.05), w_d=0.02)
+    u_fmu, _ = replay(l1_fmu, recorded, L1_INPUTS, fmu_names)
+    ref = L1FuzzyController(params).run(recorded)
+    assert np.max(np.abs(u_fmu - ref["u"])) <= 1e-9
+
+
+@pytest.mark.parametrize("params", [PIDParams(), PI_PARAMS, PIDParams(Kp=900.0, Ki=400.0, Kd=40.0, u_max=3.0)])
+def test_pid_fmu_matches_reference(pid_fmu, recorded, params):
+    """u at t_k uses the inputs set at t_k (direct feedthrough); includes a saturating tuning."""
+    fmu_params = {"Kp": params.Kp, "Ki": params.Ki, "Kd": params.Kd, "u_max": params.u_max}
+    u_fmu, _ = replay(pid_fmu, recorded, PID_INPUTS, fmu_params)
+    ref = PIDController(params).run({n: recorded[n] for n in PID_INPUTS})
+    assert np.max(np.abs(u_fmu - ref["u"])) <= 1e-9
+
+
+def test_l1_projection_under_adversarial_inputs(l1_fmu):
+    rng = np.random.default_rng(3)
+    inst = Instance(l1_fmu).initialize(Gamma=1e8)
+    theta_names = [f"theta_{j}" for j in range(1, 28)]
+    for k in range(3000):
+        scale = 10.0 ** rng.uniform(-3, 6)
+        inst.set(**{name: rng.normal() * scale for name in L1_INPUTS})
+        inst.slave.doStep(k * H, H)
+        u, omega = inst.get("u", "Omega_hat")
+        theta = np.array(inst.get(*theta_names))
+        assert abs(u) <= 10.0
+        assert 0.01 <= omega <= 20.0
+        assert np.all(np.abs(theta) <= 20.0)
+    assert np.max(np.abs(theta)) == 20.0  # the bounds were really reached
+
+
+def test_step_size_rule(l1_fmu, pid_fmu):
+    for path in (l1_fmu, pid_fmu):
+        inst = Instance(path).initialize()
+        assert call_status(inst.slave.doStep, 0.0, 1.5e-3) == 3
+        assert "not a positive integer multiple of Ts" in inst.errors()[-1]
+        assert call_status(inst.slave.doStep, 0.0, 1e-4) == 3
+
+
+def test_one_step_of_three_samples_equals_three_steps(l1_fmu):
+    inputs = {"y_ref": 0.01, "y_ref_d": 0.02, "y": 0.0, "v": 0.0, "a": 0.1, "p_P": 5.3e5, "p_N": 5.2e5}
+    a = Instance(l1_fmu).initialize()
+    b = Instance(l1_fmu).initialize()
+    a.set(**inputs)
+    b.set(**inputs)
+    a.slave.doStep(0.0, 3e-3)
+    for k in range(3):
+        b.slave.doStep(k * H, H)
+    assert a.get("u", "s_hat", "Omega_hat", "theta_norm") == b.get("u", "s_hat", "Omega_hat", "theta_norm")
+
+
+def test_l1_state_round_trip_is_bit_exact(l1_fmu, recorded):
+    inst = Instance(l1_fmu).initialize(Gamma=1e5)
+
+    def drive(k0, n):
+        out = []
+        for k in range(k0, k0 + n):
+            inst.set(**{name: recorded[name][k] for name in L1_INPUTS})
+            inst.slave.doStep(k * H, H)
+            out.append(inst.get("u", "s_hat", "Omega_hat", "theta_norm"))
+        return out
+
+    drive(0, 500)
+    state = inst.slave.getFMUstate()
+    blob = inst.slave.serializeFMUstate(state)
+    first = drive(500, 500)
+    inst.slave.setFMUstate(state)
+    assert drive(500, 500) == first
+    inst.slave.setFMUstate(inst.slave.deSerializeFMUstate(blob))
+    assert drive(500, 500) == first
