@@ -51,9 +51,14 @@ void fmu_log(const FmuInstance *inst, fmi2Status status, const char *category, c
     va_start(args, fmt);
     vsnprintf(message, sizeof message, fmt, args);
     va_end(args);
-    /* The logger treats the message as a format string: never pass a '%' through. */
-    for (char *p = message; *p; p++)
-        if (*p == '%') *p = '#';
+    /* The logger treats the message as a format string: never pass a '%' through. Bytes that
+     * are not printable ASCII (e.g. from a corrupted buffer) become '?', so the message is
+     * always valid text for the host. */
+    for (char *p = message; *p; p++) {
+        unsigned char ch = (unsigned char)*p;
+        if (ch == '%') *p = '#';
+        else if (ch < 0x20 || ch > 0x7e) *p = '?';
+    }
     inst->callbacks.logger(inst->callbacks.componentEnvironment, inst->name ? inst->name : "?", status,
                            category, message);
 }

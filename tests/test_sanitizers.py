@@ -1,0 +1,123 @@
+"""Memory and undefined-behaviour checking of the FMUs' C code:
+
+- the FMU test suite (errors, plant, controllers, conformance, robustness, fuzz) runs once
+  more in a subprocess against FMUs built with ``--sanitize`` (AddressSanitizer + UBSan, UBSan
+  errors fatal), with libasan preloaded into Python;
+- the torture driver (tests/torture_driver.c: 1,000-instance style runs, abuse, FMU states
+  never freed) runs under valgrind against the release binaries, and under ASan with leak
+  checking against the sanitized ones (no Python in those processes, so leaks are exact).
+"""
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import pytest
+from fmpy import read_model_description
+
+from cosim import build
+from fmu_util import SANITIZED
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+MODELS = ["PneumaticActuator", "L1FuzzyController", "PIDController"]
+SUITE = ["test_fmi_errors.py", "test_plant_fmu.py", "test_controller_fmus.py", "test_conformance.py",
+         "test_robustness.py", "test_fuzz.py"]
+
+pytestmark = pytest.mark.skipif(SANITIZED, reason="already the sanitizer run")
+
+
+def _runtime(name: str) -> str | None:
+    """The path of a sanitizer runtime of the C compiler (libasan.so, libubsan.so), or None."""
+    try:
+        path = subprocess.run(["gcc", f"-print-file-name={name}"], capture_output=True, text=True,
+                              check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    return str(Path(path).resolve()) if os.path.isabs(path) and Path(path).exists() else None
+
+
+@pytest.fixture(scope="module")
+def sanitized_dir(tmp_path_factory):
+    if not _runtime("libasan.so") or not _runtime("libubsan.so"):
+        pytest.skip("gcc's libasan / libubsan not installed")
+    out = tmp_path_factory.mktemp("sanitized")
+    for fmu in build.build_all(out, sanitize=True):
+        assert fmu.compiler_output.strip() == "", fmu.compiler_output
+    return out
+
+
+def sanitizer_env(**extra) -> dict[str, str]:
+    env = dict(os.environ)
+    env.update(
+        # Python itself is not built with ASan: the runtime must come first in the process
+        LD_PRELOAD=" ".join(filter(None, [_runtime("libasan.so"), _runtime("libubsan.so")])),
+        # CPython keeps its objects to the end on purpose: no leak report for the interpreter
+        # (the torture test below checks the FMUs' own memory with leak detection on)
+        ASAN_OPTIONS="detect_leaks=0:abort_on_error=0:halt_on_error=1:exitcode=86:"
+                     "strict_string_checks=1:detect_stack_use_after_return=1",
+        UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1:exitcode=87",
+        PYTHONPATH=os.pathsep.join([str(ROOT), str(HERE), env.get("PYTHONPATH", "")]),
+    )
+    env.update(extra)
+    return env
+
+
+def test_fmu_suite_under_asan_and_ubsan(sanitized_dir):
+    env = sanitizer_env(COSIM_FMU_DIR=str(sanitized_dir), COSIM_SANITIZED="1")
+    proc = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
+                           *[str(HERE / f) for f in SUITE]],
+                          cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
+    tail = (proc.stdout[-4000:] + "\n" + proc.stderr[-6000:])
+    assert "ERROR: AddressSanitizer" not in proc.stderr and "runtime error:" not in proc.stderr, tail
+    assert proc.returncode == 0, tail
+    assert " passed" in proc.stdout and " failed" not in proc.stdout, tail
+
+
+# --- the torture driver ------------------------------------------------------------------------
+
+def _driver(tmp_path: Path, sanitize: bool) -> Path:
+    if not shutil.which("gcc"):
+        pytest.skip("gcc not installed")
+    exe = tmp_path / ("torture_asan" if sanitize else "torture")
+    flags = ["-O1", "-g"] + (["-fsanitize=address,undefined", "-fno-omit-frame-pointer"] if sanitize else [])
+    subprocess.run(["gcc", "-std=c99", "-Wall", "-Wextra", "-Werror", *flags, f"-I{build.FMI_HEADERS_DIR}",
+                    str(HERE / "torture_driver.c"), "-o", str(exe), "-ldl", "-lm"], check=True)
+    return exe
+
+
+def _arguments(fmu: Path, folder: Path, instances: int, steps: int) -> list[str]:
+    zipfile.ZipFile(fmu).extractall(folder)
+    md = read_model_description(str(folder))
+    ins = ",".join(str(v.valueReference) for v in md.modelVariables if v.causality == "input")
+    outs = ",".join(str(v.valueReference) for v in md.modelVariables if v.causality in ("output", "local"))
+    lib = folder / "binaries" / "linux64" / f"{md.coSimulation.modelIdentifier}.so"
+    return [str(lib), md.guid, str(instances), str(steps), "1e-3", ins, outs]
+
+
+@pytest.mark.skipif(not shutil.which("valgrind"), reason="valgrind not installed (Debian package valgrind)")
+@pytest.mark.parametrize("model", MODELS)
+def test_torture_under_valgrind(fmu_dir, tmp_path, model):
+    exe = _driver(tmp_path, sanitize=False)
+    args = _arguments(fmu_dir / f"{model}.fmu", tmp_path / "fmu", instances=200, steps=40)
+    proc = subprocess.run(["valgrind", "-q", "--error-exitcode=99", "--leak-check=full",
+                           "--errors-for-leak-kinds=definite,indirect", "--track-origins=yes", str(exe), *args],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stdout + proc.stderr[-6000:]
+    assert "0 failures" in proc.stdout and proc.stderr == "", proc.stderr[-6000:]
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_torture_under_asan_with_leak_check(sanitized_dir, tmp_path, model):
+    exe = _driver(tmp_path, sanitize=True)
+    args = _arguments(sanitized_dir / f"{model}.fmu", tmp_path / "fmu", instances=1000, steps=20)
+    env = dict(os.environ, ASAN_OPTIONS="detect_leaks=1:halt_on_error=1", UBSAN_OPTIONS="halt_on_error=1")
+    proc = subprocess.run([str(exe), *args], capture_output=True, text=True, timeout=300, env=env)
+    if "LeakSanitizer has encountered a fatal error" in proc.stderr or "does not work under ptrace" in proc.stderr:
+        pytest.skip("LeakSanitizer cannot run here (ptrace restricted); valgrind checks leaks")
+    assert proc.returncode == 0, proc.stdout + proc.stderr[-6000:]
+    assert "0 failures" in proc.stdout

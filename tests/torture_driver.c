@@ -1,0 +1,148 @@
+/* Torture driver for one FMU binary, run under valgrind and AddressSanitizer by
+ * tests/test_sanitizers.py (no Python in the process, so leak checking is exact).
+ *
+ *   torture_driver LIB.so GUID N_INSTANCES N_STEPS H INPUT_VRS OUTPUT_VRS
+ *
+ * INPUT_VRS / OUTPUT_VRS are comma-separated value references. It runs N instances side by
+ * side with their own inputs, then each alone, and compares bit for bit; then abuses the API
+ * (out-of-order calls, NULL arrays, unknown references, NaN, corrupted and foreign states,
+ * FMU states never freed) and frees everything. Exit status 0: all as expected. */
+#include <dlfcn.h>
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "fmi2Functions.h"
+
+#define MAXV 64
+#define LOAD(name) name##TYPE *name = (name##TYPE *)dlsym(lib, #name); if (!name) { fprintf(stderr, "no %s\n", #name); return 2; }
+
+static int n_messages;
+static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status, fmi2String category,
+                   fmi2String message, ...) {
+    (void)env, (void)name, (void)status, (void)category, (void)message;
+    n_messages++;
+}
+
+static int parse(const char *s, fmi2ValueReference *out) {
+    int n = 0;
+    while (*s && n < MAXV) {
+        out[n++] = (fmi2ValueReference)strtoul(s, (char **)&s, 10);
+        if (*s == ',') s++;
+    }
+    return n;
+}
+
+static int failures;
+#define EXPECT(cond) do { if (!(cond)) { fprintf(stderr, "line %d: %s\n", __LINE__, #cond); failures++; } } while (0)
+
+int main(int argc, char **argv) {
+    if (argc != 8) {
+        fprintf(stderr, "usage: %s LIB GUID N STEPS H INPUT_VRS OUTPUT_VRS\n", argv[0]);
+        return 2;
+    }
+    void *lib = dlopen(argv[1], RTLD_NOW | RTLD_LOCAL);
+    if (!lib) { fprintf(stderr, "%s\n", dlerror()); return 2; }
+    const char *guid = argv[2];
+    int n = atoi(argv[3]), steps = atoi(argv[4]);
+    double h = atof(argv[5]);
+    fmi2ValueReference in[MAXV], out[MAXV];
+    int n_in = parse(argv[6], in), n_out = parse(argv[7], out);
+
+    LOAD(fmi2Instantiate) LOAD(fmi2FreeInstance) LOAD(fmi2SetupExperiment) LOAD(fmi2EnterInitializationMode)
+    LOAD(fmi2ExitInitializationMode) LOAD(fmi2Terminate) LOAD(fmi2Reset) LOAD(fmi2GetReal) LOAD(fmi2SetReal)
+    LOAD(fmi2DoStep) LOAD(fmi2GetFMUstate) LOAD(fmi2SetFMUstate) LOAD(fmi2FreeFMUstate)
+    LOAD(fmi2SerializedFMUstateSize) LOAD(fmi2SerializeFMUstate) LOAD(fmi2DeSerializeFMUstate)
+    LOAD(fmi2SetDebugLogging) LOAD(fmi2GetInteger) LOAD(fmi2GetRealStatus)
+
+    fmi2CallbackFunctions cb = {logger, calloc, free, NULL, NULL};
+    fmi2Component *c = calloc((size_t)n, sizeof *c);
+    double *together = calloc((size_t)n * n_out, sizeof(double)), *alone = calloc((size_t)n_out, sizeof(double));
+    double u[MAXV];
+    char name[32];
+
+    /* N instances side by side, each with its own inputs */
+    for (int i = 0; i < n; i++) {
+        snprintf(name, sizeof name, "inst%d", i);
+        c[i] = fmi2Instantiate(name, fmi2CoSimulation, guid, "", &cb, fmi2False, i % 7 == 0);
+        EXPECT(c[i] && fmi2SetupExperiment(c[i], fmi2False, 0.0, 0.0, fmi2False, 0.0) == fmi2OK);
+        EXPECT(fmi2EnterInitializationMode(c[i]) == fmi2OK && fmi2ExitInitializationMode(c[i]) == fmi2OK);
+    }
+    for (int k = 0; k < steps; k++)
+        for (int j = 0; j < n; j++) {
+            int i = (j * 7919 + k * 104729) % n; /* a different interleaving at every step */
+            for (int m = 0; m < n_in; m++) u[m] = 0.5 * sin(0.01 * (k + 1) * (1.0 + 0.37 * i) + m);
+            EXPECT(fmi2SetReal(c[i], in, (size_t)n_in, u) == fmi2OK);
+            EXPECT(fmi2DoStep(c[i], k * h, h, fmi2True) == fmi2OK);
+        }
+    for (int i = 0; i < n; i++) EXPECT(fmi2GetReal(c[i], out, (size_t)n_out, together + (size_t)i * n_out) == fmi2OK);
+
+    /* FMU states, some never freed (fmi2FreeInstance must free them) */
+    for (int i = 0; i < n; i++) {
+        fmi2FMUstate s = NULL, t = NULL;
+        size_t size = 0;
+        EXPECT(fmi2GetFMUstate(c[i], &s) == fmi2OK && fmi2SerializedFMUstateSize(c[i], s, &size) == fmi2OK);
+        fmi2Byte *blob = malloc(size);
+        EXPECT(fmi2SerializeFMUstate(c[i], s, blob, size) == fmi2OK);
+        EXPECT(fmi2DeSerializeFMUstate(c[i], blob, size, &t) == fmi2OK && fmi2SetFMUstate(c[i], t) == fmi2OK);
+        blob[size / 2] ^= 0x10;
+        EXPECT(fmi2DeSerializeFMUstate(c[i], blob, size, &t) == fmi2Error);
+        EXPECT(fmi2DeSerializeFMUstate(c[i], blob, size - 1, &t) == fmi2Error);
+        free(blob);
+        if (i % 2) EXPECT(fmi2FreeFMUstate(c[i], &s) == fmi2OK && s == NULL);
+        if (i % 3 == 0) EXPECT(fmi2FreeFMUstate(c[(i + 1) % n], &t) == fmi2OK); /* through another instance */
+    }
+    /* abuse: none of it may crash or leak */
+    for (int i = 0; i < n; i += 5) {
+        double nan_value = NAN, x = 0.0;
+        fmi2ValueReference unknown = 100000;
+        fmi2Integer iv;
+        int before = n_messages;
+        EXPECT(fmi2SetReal(c[i], in, 1, &nan_value) == fmi2Error);
+        EXPECT(fmi2GetReal(c[i], &unknown, 1, &x) == fmi2Error);
+        EXPECT(fmi2GetInteger(c[i], in, 1, &iv) == fmi2Error);
+        EXPECT(fmi2GetReal(c[i], NULL, 1, NULL) == fmi2Error);
+        EXPECT(fmi2SetDebugLogging(c[i], fmi2True, 1, NULL) == fmi2Error);
+        EXPECT(fmi2EnterInitializationMode(c[i]) == fmi2Error);
+        EXPECT(fmi2DoStep(c[i], -1.0, h, fmi2True) == fmi2Error);
+        EXPECT(fmi2DoStep(c[i], steps * h, NAN, fmi2True) == fmi2Error);
+        EXPECT(fmi2DoStep(c[i], steps * h, -h, fmi2True) == fmi2Error);
+        EXPECT(fmi2SetFMUstate(c[i], NULL) == fmi2Error);
+        EXPECT(n_messages - before >= 10);
+        EXPECT(fmi2Terminate(c[i]) == fmi2OK && fmi2GetReal(c[i], out, 1, &x) == fmi2OK);
+        EXPECT(fmi2DoStep(c[i], 0.0, h, fmi2True) == fmi2Error);
+        EXPECT(fmi2Reset(c[i]) == fmi2OK && fmi2GetRealStatus(c[i], fmi2LastSuccessfulTime, &x) == fmi2Error);
+        EXPECT(fmi2EnterInitializationMode(c[i]) == fmi2OK && fmi2ExitInitializationMode(c[i]) == fmi2OK);
+        EXPECT(fmi2DoStep(c[i], 0.0, 1e300, fmi2True) == fmi2Error); /* a model failure: error state */
+        EXPECT(fmi2GetReal(c[i], out, 1, &x) == fmi2OK && fmi2DoStep(c[i], 0.0, h, fmi2True) == fmi2Error);
+    }
+    for (int i = 0; i < n; i++) fmi2FreeInstance(c[i]);
+    fmi2FreeInstance(NULL);
+
+    /* each alone gives the same outputs */
+    for (int i = 0; i < n; i++) {
+        fmi2Component one = fmi2Instantiate("alone", fmi2CoSimulation, guid, "", &cb, fmi2False, fmi2False);
+        EXPECT(one && fmi2EnterInitializationMode(one) == fmi2OK && fmi2ExitInitializationMode(one) == fmi2OK);
+        for (int k = 0; k < steps; k++) {
+            for (int m = 0; m < n_in; m++) u[m] = 0.5 * sin(0.01 * (k + 1) * (1.0 + 0.37 * i) + m);
+            fmi2SetReal(one, in, (size_t)n_in, u);
+            EXPECT(fmi2DoStep(one, k * h, h, fmi2True) == fmi2OK);
+        }
+        EXPECT(fmi2GetReal(one, out, (size_t)n_out, alone) == fmi2OK);
+        if (memcmp(alone, together + (size_t)i * n_out, (size_t)n_out * sizeof(double)) != 0) {
+            fprintf(stderr, "instance %d differs from its run alone\n", i);
+            failures++;
+        }
+        fmi2FreeInstance(one);
+    }
+    EXPECT(fmi2Instantiate("x", fmi2CoSimulation, "{wrong}", "", &cb, fmi2False, fmi2False) == NULL);
+    EXPECT(fmi2Instantiate("", fmi2CoSimulation, guid, "", &cb, fmi2False, fmi2False) == NULL);
+    EXPECT(fmi2Instantiate("x", fmi2ModelExchange, guid, "", &cb, fmi2False, fmi2False) == NULL);
+    free(c);
+    free(together);
+    free(alone);
+    dlclose(lib);
+    printf("%d instances x %d steps, %d messages, %d failures\n", n, steps, n_messages, failures);
+    return failures ? 1 : 0;
+}
