@@ -1,0 +1,756 @@
+"""A fixed-step FMI 2.0 co-simulation master on top of fmpy.
+
+The FMUs are loaded with fmpy (`read_model_description`, `extract`, `FMU2Slave`); the set-up
+calls go through fmpy's wrappers, the per-step calls through the FMUs' raw C functions.
+
+    sim = CoSimulation(
+        fmus={"plant": "PneumaticActuator.fmu", "controller": "PIDController.fmu"},
+        connections=[("plant.y", "controller.y"), ("controller.u", "plant.u"),
+                     ("y_ref", "controller.y_ref"), ...],
+        signals={"y_ref": lambda t: 0.05 * np.sin(t), ...},   # vectorised functions of t
+        parameters={"controller.Kd": 0.0},
+        record=["controller.I"],
+        step=1e-3, stop=15.0)
+    result = sim.run()          # numpy structured array, one row per communication point
+
+Sources of a connection are FMU outputs ("role.variable") or external signals (a name in
+`signals`, evaluated for the whole time grid before the run); targets are FMU inputs. At each
+communication point t_k the master reads outputs and sets inputs in an order derived from the
+FMUs' ModelStructure (`evaluation_order`): an output is read only after every input it depends
+on (direct feedthrough) has been set to its value of t_k, an input is set once its source has
+been read. This is a topological order of the variable graph; a cycle in it is an algebraic
+loop and raises AlgebraicLoopError naming its variables. Then every FMU steps over
+[t_k, t_k + h]; the last point t_N is recorded but not stepped from. For plant + controller
+this gives MODEL.md's order: plant F_ext; read the plant; set the controller's reference and
+measurements; read u; set the plant's u; doStep both.
+
+Every value of point k lives in row k of one preallocated float64 matrix (time, the signals,
+then the variables read from the FMUs): fmi2GetReal writes straight into the current row,
+fmi2SetReal reads straight from it, so nothing is allocated and nothing is looked up by name
+while stepping. The result is a structured view of that matrix. FMU errors (any status worse
+than fmi2Warning) stop the run with a CosimError of one line: the FMU, the call, the time and
+the FMU's own log message.
+
+The stepping loop has two implementations of the same call plan (`kernel`): "python", the
+reference, a loop over prebuilt ctypes calls (2-3 us of overhead per step), and "c", the
+kernel of cosim/kernel/stepper.c (compiled on first use, see cosim.kernel), which makes the
+same FMI calls with the same arguments in C for a chunk of points per call: the trajectories
+are identical bit for bit. "auto" (the default; $COSIM_KERNEL overrides it) uses the C kernel
+when it can be built and falls back to Python with a KernelWarning otherwise.
+"""
+from __future__ import annotations
+
+import math
+import os
+import shutil
+import tempfile
+import time
+import warnings
+from collections import deque
+from ctypes import byref, c_double, c_int, c_size_t, c_uint, c_void_p
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Iterable, Mapping, Sequence
+
+import numpy as np
+from fmpy import calloc, extract, free, read_model_description
+from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+
+STATUS_NAMES = ("fmi2OK", "fmi2Warning", "fmi2Discard", "fmi2Error", "fmi2Fatal", "fmi2Pending")
+TIME_RTOL = 1e-9
+
+
+class CosimError(RuntimeError):
+    """A co-simulation that cannot run or was stopped by an FMU; the message is one line."""
+
+
+class KernelWarning(RuntimeWarning):
+    """kernel="auto" could not use the C kernel and runs the Python loop instead."""
+
+
+KERNELS = ("auto", "c", "python")
+KERNEL_ENV_VAR = "COSIM_KERNEL"
+
+
+class AlgebraicLoopError(CosimError):
+    """The connections and the FMUs' direct feedthrough form a cycle (`loop`: its variables)."""
+
+    def __init__(self, loop: Sequence[str]):
+        self.loop = list(loop)
+        super().__init__("algebraic loop: " + " -> ".join(self.loop + self.loop[:1]))
+
+
+# --- FMU log messages --------------------------------------------------------------------------
+#
+# fmpy formats the FMU's variadic log messages in a small C proxy (fmpy.logging.addLoggerProxy)
+# that holds ONE process-wide Python logger. So every instance created here gets its own
+# callbacks struct with the same dispatching logger, and its componentEnvironment set to a key
+# that routes the message to that instance's log. Messages of instances this module does not
+# know (e.g. fmpy's own simulate_fmu after a master ran) are printed as fmpy does by default.
+
+_LOGS: dict[int, "deque"] = {}
+_next_log_key = 1
+
+
+def _dispatch_log(env, instance_name, status, category, message) -> None:
+    log = _LOGS.get(env or 0)
+    text = message.decode("utf-8", "replace") if message else ""
+    if log is None:
+        label = STATUS_NAMES[status] if 0 <= status < len(STATUS_NAMES) else str(status)
+        print(f"[{label}] {text}")
+        return
+    log.append((int(status), category.decode("utf-8", "replace") if category else "", text))
+
+
+_LOGGER = fmi2CallbackLoggerTYPE(_dispatch_log)
+
+
+def _make_callbacks(log: deque) -> tuple[fmi2CallbackFunctions, int]:
+    global _next_log_key
+    key = _next_log_key
+    _next_log_key += 1
+    _LOGS[key] = log
+    cb = fmi2CallbackFunctions()
+    cb.logger = _LOGGER
+    cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+    cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+    cb.componentEnvironment = key
+    from fmpy.logging import addLoggerProxy
+    addLoggerProxy(byref(cb))
+    return cb, key
+
+
+# --- one FMU instance -------------------------------------------------------------------------
+
+@dataclass
+class Variable:
+    name: str
+    vr: int
+    type: str            # Real, Integer, Boolean, String, Enumeration
+    causality: str
+    variability: str
+    start: object = None
+
+
+class FMUDescription:
+    """The variable table of an FMU, read from its modelDescription.xml with fmpy."""
+
+    def __init__(self, role: str, path: str | Path):
+        self.role = role
+        self.path = Path(path)
+        if not self.path.is_file():
+            raise CosimError(f"{role}: FMU not found: {self.path}")
+        try:
+            self.md = read_model_description(str(self.path))
+        except Exception as e:  # noqa: BLE001 - fmpy raises plain Exceptions
+            raise CosimError(f"{role}: cannot read {self.path}: {' '.join(str(e).split())}") from e
+        if self.md.coSimulation is None:
+            raise CosimError(f"{role}: {self.path.name} is not a co-simulation FMU")
+        self.model_name = self.md.modelName
+        self.variables: dict[str, Variable] = {
+            v.name: Variable(v.name, v.valueReference, v.type, v.causality, v.variability, v.start)
+            for v in self.md.modelVariables}
+        self.inputs = [v.name for v in self.md.modelVariables if v.causality == "input"]
+        # direct feedthrough: output -> the inputs it depends on (no attribute: on all of them)
+        self.feedthrough: dict[str, list[str]] = {}
+        for unknown in self.md.outputs:
+            deps = unknown.dependencies
+            names = self.inputs if deps is None else [d.name for d in deps if d.causality == "input"]
+            self.feedthrough[unknown.variable.name] = list(names)
+        self.outputs = list(self.feedthrough)
+
+    @property
+    def label(self) -> str:
+        return f"{self.role} ({self.model_name})"
+
+    def parameter_names(self) -> list[str]:
+        return [v.name for v in self.variables.values() if v.causality == "parameter"]
+
+    def variable(self, name: str) -> Variable:
+        try:
+            return self.variables[name]
+        except KeyError:
+            raise CosimError(f"{self.label} has no variable {name!r}") from None
+
+    def convert(self, name: str, value) -> float | int | bool:
+        """value (a number or a string) converted to the type of parameter `name`."""
+        var = self.variables.get(name)
+        if var is None or var.causality != "parameter":
+            raise CosimError(f"{self.role} has no parameter {name!r}; valid: {', '.join(self.parameter_names())}")
+        try:
+            if var.type == "Real":
+                x = float(value)
+            elif var.type in ("Integer", "Enumeration"):
+                x = float(value)
+                if not x.is_integer():
+                    raise ValueError
+                x = int(x)
+            elif var.type == "Boolean":
+                text = str(value).strip().lower()
+                if text not in ("1", "0", "true", "false"):
+                    raise ValueError
+                x = text in ("1", "true")
+            else:
+                raise CosimError(f"{self.role}.{name}: {var.type} parameters are not supported")
+        except (TypeError, ValueError, OverflowError):
+            raise CosimError(f"{self.role}.{name} is {var.type}: cannot use {value!r}") from None
+        return x
+
+
+class FMUInstance(FMUDescription):
+    """One co-simulation FMU loaded with fmpy, with its variable table and raw C functions.
+
+    Life cycle: __init__ (extract, load, instantiate) -> setup(params) -> ... -> close().
+    The FMU's log messages (all statuses it reports) collect in `log`.
+    """
+
+    def __init__(self, role: str, path: str | Path, log_size: int = 200):
+        self._unzipdir = None
+        self.slave = None
+        self._instantiated = self._initialized = False
+        super().__init__(role, path)
+        self.log: deque = deque(maxlen=log_size)
+        self._unzipdir = tempfile.mkdtemp(prefix=f"cosim-{role}-")
+        try:
+            extract(str(self.path), unzipdir=self._unzipdir)
+            self.slave = FMU2Slave(guid=self.md.guid, unzipDirectory=self._unzipdir,
+                                   modelIdentifier=self.md.coSimulation.modelIdentifier,
+                                   instanceName=role)
+            self._callbacks, self._log_key = _make_callbacks(self.log)
+            self.slave.instantiate(callbacks=self._callbacks, loggingOn=False)
+            self._instantiated = True
+        except Exception as e:  # noqa: BLE001
+            self.close()
+            raise CosimError(f"{self.label}: cannot load {self.path.name}: {self.last_error() or e}") from e
+        self.component = c_void_p(self.slave.component)
+        # Own function objects (not fmpy's, whose argtypes its wrappers rely on), without
+        # argtypes: every argument is passed as a prebuilt ctypes object, the fastest ctypes call.
+        self.raw = {name: self._raw_function(name)
+                    for name in ("fmi2GetReal", "fmi2SetReal", "fmi2DoStep")}
+
+    def _raw_function(self, name: str):
+        fn = self.slave.dll[name]
+        fn.restype = c_int
+        return fn
+
+    # -- messages
+    def last_error(self) -> str:
+        """The FMU's latest log messages with a non-OK status, as one line."""
+        msgs = [m for s, _, m in self.log if s != 0]
+        return " | ".join(" ".join(m.split()) for m in msgs[-3:])
+
+    def error(self, call: str, status: int, t: float | None = None) -> CosimError:
+        name = STATUS_NAMES[status] if 0 <= status < len(STATUS_NAMES) else f"status {status}"
+        at = "" if t is None else f" at t = {t:.6g} s"
+        msg = self.last_error()
+        return CosimError(f"{self.label}: {call} returned {name}{at}" + (f": {msg}" if msg else ""))
+
+    def _call(self, call: str, fn, *args, t=None) -> None:
+        """An fmpy wrapper call during set-up: FMI errors become CosimError."""
+        try:
+            status = fn(*args)
+        except Exception as e:  # noqa: BLE001 - fmpy's FMICallException
+            status = getattr(e, "status", 3)
+            raise self.error(call, status, t) from e
+        if isinstance(status, int) and status > 1:
+            raise self.error(call, status, t)
+
+    # -- set-up
+    def set_parameter(self, name: str, value) -> None:
+        var = self.variables[name]
+        x = self.convert(name, value)
+        setter = {"Real": self.slave.setReal, "Integer": self.slave.setInteger,
+                  "Enumeration": self.slave.setInteger, "Boolean": self.slave.setBoolean}[var.type]
+        self._call(f"fmi2Set{'Integer' if var.type == 'Enumeration' else var.type}({name} = {x!r})",
+                   setter, [var.vr], [x])
+
+    def setup(self, start: float, stop: float | None, parameters: Mapping[str, object]) -> None:
+        self._call("fmi2SetupExperiment", lambda: self.slave.setupExperiment(
+            startTime=start, stopTime=stop))
+        for name, value in parameters.items():
+            self.set_parameter(name, value)
+        self._call("fmi2EnterInitializationMode", self.slave.enterInitializationMode, t=start)
+        self._call("fmi2ExitInitializationMode", self.slave.exitInitializationMode, t=start)
+        self._initialized = True
+
+    def close(self) -> None:
+        """Terminate (if initialised and healthy), free the instance, unload, delete files."""
+        s = self.slave
+        if s is not None:
+            if self._instantiated:
+                if self._initialized:
+                    try:
+                        s.terminate()
+                    except Exception:  # noqa: BLE001 - an FMU in the error state refuses
+                        pass
+                try:
+                    s.freeInstance()
+                except Exception:  # noqa: BLE001
+                    pass
+            try:
+                s.freeLibrary()
+            except Exception:  # noqa: BLE001
+                pass
+            self.slave = None
+            self._instantiated = self._initialized = False
+            self.raw = {}
+        _LOGS.pop(getattr(self, "_log_key", None), None)
+        if self._unzipdir:
+            shutil.rmtree(self._unzipdir, ignore_errors=True)
+            self._unzipdir = None
+
+
+# --- the evaluation order -----------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Batch:
+    """One FMI call of a communication point: read (`get`) or write (`set`) variables of one FMU."""
+    kind: str                 # "get" or "set"
+    role: str
+    names: tuple[str, ...]
+
+    def __str__(self) -> str:
+        return f"{self.kind} {self.role}.{{{', '.join(self.names)}}}"
+
+
+def _split(ref: str) -> tuple[str, str]:
+    role, sep, name = ref.partition(".")
+    if not sep or not role or not name:
+        raise CosimError(f"{ref!r} is neither an external signal nor 'role.variable'")
+    return role, name
+
+
+def evaluation_order(feedthrough: Mapping[str, Mapping[str, Sequence[str]]],
+                     connections: Sequence[tuple[str, str]], signals: Iterable[str] = (),
+                     record: Iterable[str] = (), roles: Sequence[str] | None = None,
+                     variables: Mapping[str, Sequence[str]] | None = None) -> list[Batch]:
+    """The get/set calls of one communication point, in order.
+
+    feedthrough[role][output] lists the inputs of `role` that `output` depends on directly.
+    The variable graph has the connected inputs and the outputs that are connected or recorded
+    as nodes, an edge from each connection's source to its target and one from an input to
+    every output that depends on it. The calls follow a topological order of that graph,
+    batched into one call per FMU where the order allows:
+
+      repeat: take the first FMU (in `roles` order) having an unread output whose inputs can
+              all be set now (their sources are signals or outputs already read); set every
+              input of that FMU whose source is available (one call), then read all of its
+              outputs that have become readable (one call);
+      finally set the inputs still unset (their sources have all been read by then).
+
+    So outputs without direct feedthrough are read before anything they feed is set, and an
+    output with feedthrough only after the inputs it depends on have their values of t_k.
+    If unread outputs remain that no FMU can read, the graph has a cycle: AlgebraicLoopError
+    names its variables. Within a call the variables keep the order of `variables[role]`
+    (the model's variable order; default: that of `feedthrough`).
+    """
+    roles = list(roles or feedthrough)
+    signals = set(signals)
+    rank = {(role, name): i for role, names in (variables or feedthrough).items()
+            for i, name in enumerate(names)}
+    source: dict[tuple[str, str], str] = {}       # connected input -> its source
+    wanted: list[tuple[str, str]] = []            # outputs to read
+    for src, dst in connections:
+        source[_split(dst)] = src
+        if src not in signals and _split(src) not in wanted:
+            wanted.append(_split(src))
+    for ref in record:
+        role, name = _split(ref)
+        if name in feedthrough.get(role, {}) and (role, name) not in wanted:
+            wanted.append((role, name))
+    for role, name in wanted:
+        if name not in feedthrough.get(role, {}):
+            raise CosimError(f"{role}.{name} is not an output of {role}")
+
+    available = set(signals)                      # sources whose value of t_k is known
+    is_set: set[tuple[str, str]] = set()
+    unread = set(wanted)
+
+    def settable(role):
+        return sorted((i for i in source if i[0] == role and i not in is_set and source[i] in available),
+                      key=lambda i: (rank.get(i, len(rank)), i[1]))
+
+    def readable(role):
+        return sorted((o for o in unread if o[0] == role and all(
+            (role, i) not in source or (role, i) in is_set or source[(role, i)] in available
+            for i in feedthrough[role][o[1]])), key=lambda o: (rank.get(o, len(rank)), o[1]))
+
+    batches: list[Batch] = []
+    while unread:
+        role = next((r for r in roles if readable(r)), None)
+        if role is None:
+            raise AlgebraicLoopError(_residual_cycle(feedthrough, source, wanted, signals))
+        inputs = settable(role)
+        if inputs:
+            batches.append(Batch("set", role, tuple(n for _, n in inputs)))
+            is_set.update(inputs)
+        outputs = readable(role)
+        batches.append(Batch("get", role, tuple(n for _, n in outputs)))
+        unread.difference_update(outputs)
+        available.update(f"{r}.{n}" for r, n in outputs)
+    for role in roles:
+        inputs = settable(role)
+        if inputs:
+            batches.append(Batch("set", role, tuple(n for _, n in inputs)))
+            is_set.update(inputs)
+    return batches
+
+
+def _residual_cycle(feedthrough, source, wanted, signals) -> list[str]:
+    """A cycle of the variable graph: Kahn's algorithm strips what can be ordered; every node
+    left has a predecessor left, and walking back along those finds the cycle."""
+    preds: dict[tuple, set] = {("in", *i): set() for i in source}
+    preds.update({("out", *o): set() for o in wanted})
+    for i, src in source.items():
+        if src not in signals:
+            preds[("in", *i)].add(("out", *_split(src)))
+    for role, name in wanted:
+        preds[("out", role, name)].update(("in", role, i) for i in feedthrough[role][name]
+                                          if (role, i) in source)
+    left = set(preds)
+    while True:
+        free = {n for n in left if not (preds[n] & left)}
+        if not free:
+            break
+        left -= free
+    return _find_cycle(left, preds)
+
+
+def _find_cycle(nodes: set, preds: Mapping[tuple, set]) -> list[str]:
+    """A cycle among `nodes` (each of which has an unresolved predecessor), in flow order."""
+    node = min(nodes)
+    seen: list[tuple] = []
+    while node not in seen:   # walk backwards; every node left has a predecessor left
+        seen.append(node)
+        node = min(p for p in preds[node] if p in nodes)
+    cycle = seen[seen.index(node):]
+    cycle.reverse()           # predecessors were followed: flip to source -> target order
+    start = min(range(len(cycle)), key=lambda i: (cycle[i][0] != "out", cycle[i]))
+    cycle = cycle[start:] + cycle[:start]
+    return [f"{role}.{name}" for _, role, name in cycle]
+
+
+# --- the master --------------------------------------------------------------------------------
+
+@dataclass
+class RunInfo:
+    steps: int = 0
+    wall_time_s: float = 0.0          # the stepping loop only
+    setup_time_s: float = 0.0         # loading, instantiation, initialisation
+    warnings: list[str] = field(default_factory=list)
+    kernel: str = ""                  # the stepping loop that ran: "c" or "python"
+
+    @property
+    def steps_per_s(self) -> float:
+        return self.steps / self.wall_time_s if self.wall_time_s > 0 else math.inf
+
+
+Signal = Callable[[np.ndarray], np.ndarray] | np.ndarray | float
+
+
+class CoSimulation:
+    """A fixed-step co-simulation of several FMUs (see the module docstring).
+
+    fmus:        role -> path of a co-simulation FMU (role names are the prefixes used below)
+    connections: (source, target) pairs; source "role.output" or a signal name, target "role.input"
+    signals:     name -> a vectorised function of the time grid, an array over it, or a constant
+    parameters:  "role.parameter" -> value (a number or its text), set before initialisation
+    record:      extra "role.variable" (Real) to record; connected outputs are always recorded
+    kernel:      the stepping loop, "auto" (default: $COSIM_KERNEL, else "auto"), "c" or "python"
+                 (see the module docstring); the attribute can be changed before run()
+    """
+
+    def __init__(self, fmus: Mapping[str, str | Path], connections: Sequence[tuple[str, str]],
+                 signals: Mapping[str, Signal] | None = None, parameters: Mapping[str, object] | None = None,
+                 record: Sequence[str] = (), step: float = 1e-3, stop: float = 15.0, start: float = 0.0,
+                 kernel: str | None = None):
+        self.kernel = kernel or os.environ.get(KERNEL_ENV_VAR) or "auto"
+        _check_kernel(self.kernel)
+        self.fmu_paths = {role: Path(p) for role, p in fmus.items()}
+        self.connections = [tuple(c) for c in connections]
+        self.signals = dict(signals or {})
+        self.parameters = dict(parameters or {})
+        self.record = list(record)
+        if not (step > 0 and math.isfinite(step)):
+            raise CosimError(f"communication step must be positive, got {step}")
+        if not (stop > start):
+            raise CosimError(f"stop time {stop} must be after the start time {start}")
+        n = round((stop - start) / step)
+        if abs(n * step - (stop - start)) > TIME_RTOL * max(1.0, abs(stop)):
+            raise CosimError(f"the interval [{start}, {stop}] is not a whole number of steps of {step}")
+        self.start, self.stop, self.step, self.n_steps = float(start), float(stop), float(step), int(n)
+        for name in self.signals:
+            if "." in name or name == "time":
+                raise CosimError(f"signal name {name!r} must not contain '.' nor be 'time'")
+        self._check_parameter_syntax()
+        self.info = RunInfo()
+
+    def _check_parameter_syntax(self) -> None:
+        for ref in self.parameters:
+            role, _ = _split(ref)
+            if role not in self.fmu_paths:
+                raise CosimError(f"unknown FMU {role!r} in {ref!r}; FMUs: {', '.join(self.fmu_paths)}")
+
+    # -- static checks from the model descriptions, shared by run() and schedule()
+    def _resolve(self, inst: Mapping[str, FMUDescription]) -> list[Batch]:
+        targets = set()
+        for src, dst in self.connections:
+            role, name = _split(dst)
+            var = self._var(inst, role, name)
+            if var.causality != "input":
+                raise CosimError(f"connection target {dst} is not an input (it is a {var.causality})")
+            if dst in targets:
+                raise CosimError(f"input {dst} has more than one source")
+            targets.add(dst)
+            if var.type != "Real":
+                raise CosimError(f"{dst} is {var.type}: only Real connections are supported")
+            if src in self.signals:
+                continue
+            if "." not in src:
+                raise CosimError(f"connection source {src!r} is neither an output 'role.variable' nor a signal "
+                                 f"(signals: {', '.join(self.signals) or 'none'})")
+            srole, sname = _split(src)
+            svar = self._var(inst, srole, sname)
+            if svar.causality != "output":
+                raise CosimError(f"connection source {src} is neither an output nor a signal "
+                                 f"(signals: {', '.join(self.signals) or 'none'})")
+            if svar.type != "Real":
+                raise CosimError(f"{src} is {svar.type}: only Real connections are supported")
+        for ref in self.record:
+            role, name = _split(ref)
+            if self._var(inst, role, name).type != "Real":
+                raise CosimError(f"{ref}: only Real variables can be recorded")
+        feed = {role: i.feedthrough for role, i in inst.items()}
+        batches = evaluation_order(feed, self.connections, self.signals, self.record, list(inst),
+                                   {role: list(i.variables) for role, i in inst.items()})
+        return _add_recorded(batches, self.record)
+
+    @staticmethod
+    def _var(inst: Mapping[str, FMUDescription], role: str, name: str) -> Variable:
+        if role not in inst:
+            raise CosimError(f"unknown FMU {role!r} in {role}.{name}; FMUs: {', '.join(inst)}")
+        return inst[role].variable(name)
+
+    def schedule(self) -> list[Batch]:
+        """The get/set calls of every communication point, in order (after them come the
+        doSteps of all FMUs), derived from the model descriptions alone."""
+        return self._resolve({role: FMUDescription(role, p) for role, p in self.fmu_paths.items()})
+
+    # -- running
+    def run(self, progress: Callable[[int, int], None] | None = None, chunk: int = 1000,
+            csv: str | Path | None = None) -> np.ndarray:
+        """Runs start -> stop and returns the recorded values (structured array, one row per
+        communication point t_k = start + k*step, k = 0..n_steps; fields "time", the signal
+        names and "role.variable"), also written to `csv` if given. progress(k, n_steps) is
+        called every `chunk` steps. Timings and warnings: self.info."""
+        t_setup = time.perf_counter()
+        self.schedule()                  # wiring errors before anything is loaded
+        run_c = _use_c_kernel(self.kernel)
+        inst: dict[str, FMUInstance] = {}
+        try:
+            for role, path in self.fmu_paths.items():
+                inst[role] = FMUInstance(role, path)
+            batches = self._resolve(inst)
+            params: dict[str, dict] = {role: {} for role in inst}
+            for ref, value in self.parameters.items():
+                role, name = _split(ref)
+                inst[role].convert(name, value)     # unknown names fail before any FMU call
+                params[role][name] = value
+            for role, i in inst.items():
+                i.setup(self.start, self.stop, params[role])
+            plan = _Plan(self, inst, batches)
+            self.info = RunInfo(setup_time_s=time.perf_counter() - t_setup, kernel="c" if run_c else "python")
+            t0 = time.perf_counter()
+            (plan.execute_c if run_c else plan.execute)(progress, chunk)
+            self.info.wall_time_s = time.perf_counter() - t0
+            self.info.steps = self.n_steps
+            self.info.warnings = [f"{i.label}: {m}" for i in inst.values() for s, _, m in i.log if s == 1]
+        finally:
+            for i in inst.values():
+                i.close()
+        result = plan.result()
+        if csv is not None:
+            from .recording import write_csv
+            write_csv(result, csv)
+        return result
+
+
+def _check_kernel(kernel: str) -> None:
+    if kernel not in KERNELS:
+        raise CosimError(f"unknown kernel {kernel!r}; choose from {', '.join(KERNELS)}")
+
+
+_kernel_warned: set[str] = set()
+
+
+def _use_c_kernel(kernel: str) -> bool:
+    """Whether to run the C kernel (building it on first use). "c" without one is a
+    CosimError; "auto" falls back to Python, with a KernelWarning once per reason."""
+    _check_kernel(kernel)
+    if kernel == "python":
+        return False
+    from . import kernel as ckernel
+    try:
+        ckernel.load()
+        return True
+    except ckernel.KernelUnavailable as e:
+        if kernel == "c":
+            raise CosimError(f"the C stepping kernel is not available: {e}") from e
+        if str(e) not in _kernel_warned:
+            _kernel_warned.add(str(e))
+            warnings.warn(f"the C stepping kernel is not available ({e}); using the Python loop",
+                          KernelWarning, stacklevel=3)
+        return False
+
+
+def _add_recorded(batches: list[Batch], record: Iterable[str]) -> list[Batch]:
+    """Appends the reads of recorded variables that the order does not read anyway (locals,
+    parameters, inputs, unconnected outputs are already in it): at the end of the point, after
+    every input of their FMU is set, joined to the FMU's last call if that is a read."""
+    batches = list(batches)
+    read = {(b.role, n) for b in batches if b.kind == "get" for n in b.names}
+    extra: dict[str, list[str]] = {}
+    for ref in record:
+        role, name = _split(ref)
+        if (role, name) not in read and name not in extra.get(role, []):
+            extra.setdefault(role, []).append(name)
+    for role, names in extra.items():
+        last = max((i for i, b in enumerate(batches) if b.role == role), default=None)
+        if last is not None and batches[last].kind == "get":
+            batches[last] = Batch("get", role, batches[last].names + tuple(names))
+        else:
+            batches.append(Batch("get", role, tuple(names)))
+    return batches
+
+
+class _Plan:
+    """The precomputed per-step work: the row layout, the ctypes arguments of every call."""
+
+    def __init__(self, sim: CoSimulation, inst: Mapping[str, FMUInstance], batches: list[Batch]):
+        self.sim, self.inst = sim, inst
+        n_rows = sim.n_steps + 1
+        sources = {_split(dst): src for src, dst in sim.connections}
+        self.times = sim.start + np.arange(n_rows) * sim.step
+
+        # Columns: time, the signals, then the variables of each read in order. The signals
+        # are ordered by the call that sets them (unused ones first), so that the inputs of a
+        # call usually sit side by side in the row, whatever their sources: one call each.
+        first_use = {}
+        for i, b in enumerate(batches):
+            for n in b.names if b.kind == "set" else ():
+                src = sources[(b.role, n)]
+                if src in sim.signals:
+                    first_use.setdefault(src, i)
+        signals = sorted(sim.signals, key=lambda s: first_use.get(s, -1))
+        columns: list[str] = ["time", *signals]
+        for b in batches:
+            if b.kind == "get":
+                columns += [f"{b.role}.{n}" for n in b.names]
+        self.batches, self.columns = batches, columns
+        col = {c: i for i, c in enumerate(columns)}
+
+        self.data = np.zeros((n_rows, len(columns)))
+        self.data[:, 0] = self.times
+        for name in signals:
+            self.data[:, col[name]] = self._evaluate(name, sim.signals[name])
+
+        # One FMI call per run of consecutive columns; its value pointer is moved to the
+        # current row before each call (the call writes or reads the row in place).
+        actions, kinds = [], []
+        for b in batches:
+            fmu = inst[b.role]
+            if b.kind == "get":
+                pairs = [(col[f"{b.role}.{n}"], n) for n in b.names]
+            else:
+                pairs = sorted((col[sources[(b.role, n)]], n) for n in b.names)
+            runs: list[tuple[int, list[str]]] = []
+            for c, n in pairs:
+                if runs and c == runs[-1][0] + len(runs[-1][1]):
+                    runs[-1][1].append(n)
+                else:
+                    runs.append((c, [n]))
+            fn = fmu.raw["fmi2GetReal" if b.kind == "get" else "fmi2SetReal"]
+            for c, names in runs:
+                vrs = (c_uint * len(names))(*[fmu.variables[n].vr for n in names])
+                what = f"fmi2{'Get' if b.kind == 'get' else 'Set'}Real({', '.join(names)})"
+                actions.append((fn, fmu.component, vrs, c_size_t(len(names)), c_void_p(), 8 * c, (fmu, what)))
+                kinds.append(b.kind)
+        self.actions, self.kinds = actions, kinds
+        self.steppers = [(f.raw["fmi2DoStep"], f.component, f) for f in inst.values()]
+        self.callers = [a[6] for a in actions] + [(f, "fmi2DoStep") for f in inst.values()]
+
+    def _evaluate(self, name: str, sig: Signal) -> np.ndarray:
+        values = sig(self.times) if callable(sig) else sig
+        values = np.broadcast_to(np.asarray(values, dtype=float), self.times.shape)
+        if not np.all(np.isfinite(values)):
+            raise CosimError(f"signal {name} is not finite on the time grid")
+        return values
+
+    def execute(self, progress, chunk: int) -> None:
+        data, times = self.data, self.times.tolist()
+        base, stride = data.ctypes.data, data.strides[0]
+        actions, steppers = self.actions, self.steppers
+        t, h, no_set_prior = c_double(), c_double(self.sim.step), c_int(1)
+        n = self.sim.n_steps
+        chunk = max(1, int(chunk))
+        for first in range(0, n + 1, chunk):
+            for k in range(first, min(first + chunk, n + 1)):
+                row = base + k * stride
+                for fn, comp, vrs, nvr, ptr, offset, who in actions:
+                    ptr.value = row + offset
+                    status = fn(comp, vrs, nvr, ptr)
+                    if status:
+                        self._status(status, who, times[k])
+                if k == n:
+                    break
+                t.value = times[k]
+                for do_step, comp, fmu in steppers:
+                    status = do_step(comp, t, h, no_set_prior)
+                    if status:
+                        self._status(status, (fmu, "fmi2DoStep"), times[k])
+            if progress is not None:
+                progress(min(first + chunk, n), n)
+
+    def execute_c(self, progress, chunk: int) -> None:
+        """The same loop in the C kernel (cosim/kernel/stepper.c), `chunk` points per call."""
+        from . import kernel as ckernel
+        run_plan = ckernel.load()
+        calls = (ckernel.Call * max(1, len(self.actions)))()
+        for c, (fn, comp, vrs, nvr, _, offset, _), kind in zip(calls, self.actions, self.kinds):
+            c.function = ckernel.function_address(fn)
+            c.component = comp.value
+            c.vrs = vrs
+            c.nvr = nvr.value
+            c.column = offset // 8
+            c.kind = ckernel.CALL_GET_REAL if kind == "get" else ckernel.CALL_SET_REAL
+        steps = (ckernel.Step * len(self.steppers))()
+        for s, (fn, comp, _) in zip(steps, self.steppers):
+            s.function = ckernel.function_address(fn)
+            s.component = comp.value
+        data, times = self.data, self.times
+        assert data.flags.c_contiguous and times.flags.c_contiguous and data.dtype == times.dtype == np.float64
+        n_points = self.sim.n_steps + 1
+        n = self.sim.n_steps
+        chunk = max(1, int(chunk))
+        fail = ckernel.Failure()
+        args = (calls, len(self.actions), steps, len(self.steppers), data.ctypes.data, data.shape[1],
+                times.ctypes.data, n_points, self.sim.step)
+        for first in range(0, n_points, chunk):
+            last = min(first + chunk, n_points)
+            status = run_plan(*args, first, last, byref(fail))
+            if status:
+                self._status(fail.status, self.callers[fail.call], float(times[fail.point]))
+            if progress is not None:
+                progress(min(last, n), n)
+
+    @staticmethod
+    def _status(status: int, who, t: float) -> None:
+        fmu, call = who
+        if status == 1:   # fmi2Warning: the call did its job; the message stays in the log
+            return
+        raise fmu.error(call, status, t)
+
+    def result(self) -> np.ndarray:
+        dtype = np.dtype([(c, np.float64) for c in self.columns])
+        return self.data.view(dtype).reshape(self.data.shape[0])

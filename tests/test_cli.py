@@ -1,0 +1,138 @@
+"""The command line: run, paper, build on first use, and one-line errors."""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cosim import fmus as fmu_files
+from cosim.cli import main
+from cosim.metrics import compute_metrics
+from cosim.recording import read_csv, read_json
+
+ROOT = Path(__file__).resolve().parent.parent
+METRIC_KEYS = {"mean_abs_e", "min_e", "max_e", "std_e", "max_abs_u", "du_rms", "p_min", "p_max",
+               "wall_time_s", "steps"}
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+def test_run_writes_csv_metrics_and_plot(tmp_path, fmu_dir, capsys):
+    out = tmp_path / "run"
+    assert main(["run", "--controller", "pid", "--stop", "6", "--out", str(out), "--fmu-dir", str(fmu_dir)]) == 0
+    stdout = capsys.readouterr().out
+    assert "mean |e|" in stdout and "du_rms" in stdout and "steps/s" in stdout
+    header = (out / "result.csv").read_text().splitlines()[0].split(",")
+    assert header[:8] == ["time", "y_ref", "y", "e", "u", "F_ext", "p_P", "p_N"] and "I" in header
+    metrics = read_json(out / "metrics.json")
+    assert METRIC_KEYS <= set(metrics)
+    assert metrics["steps"] == 6000 and metrics["window_s"] == [5.0, 6.0]
+    data = read_csv(out / "result.csv")
+    again = compute_metrics(data["time"], data["e"], data["u"], data["p_P"], data["p_N"], (5.0, 6.0))
+    for k, v in again.items():
+        assert metrics[k] == v, k
+    assert (out / "run.png").read_bytes()[:8] == PNG
+
+
+def test_run_set_parameters(tmp_path, fmu_dir):
+    common = ["run", "--controller", "l1", "--stop", "0.5", "--fmu-dir", str(fmu_dir)]
+    assert main(common + ["--out", str(tmp_path / "a")]) == 0
+    assert main(common + ["--out", str(tmp_path / "b"), "--set", "controller.Gamma=5e3",
+                          "--set", "plant.noise_std=1e-6", "--set", "plant.noise_seed=3",
+                          "--no-perturbation"]) == 0
+    a, b = read_csv(tmp_path / "a" / "result.csv"), read_csv(tmp_path / "b" / "result.csv")
+    assert not np.array_equal(a["y"], b["y"])
+    assert np.all(b["F_ext"] == 0) and np.any(a["F_ext"] != 0)
+
+
+@pytest.mark.parametrize("args,expect", [
+    (["--set", "Gamma=1e4"], "bad --set 'Gamma=1e4': expected fmu.variable=value"),
+    (["--set", "motor.x=1"], "unknown FMU 'motor'"),
+    (["--set", "controller.Gamma2=1"], "controller has no parameter 'Gamma2'; valid: lambda, alpha, K, Gamma"),
+    (["--set", "plant.noise_seed=0.5"], "plant.noise_seed is Integer"),
+    (["--step", "0.0015", "--stop", "0.3"], "controller (L1FuzzyController): fmi2DoStep returned fmi2Error at t = 0 s"),
+    (["--stop", "0.0105"], "not a whole number of steps"),
+])
+def test_run_errors_are_one_line(tmp_path, fmu_dir, capsys, args, expect):
+    assert main(["run", "--fmu-dir", str(fmu_dir), "--out", str(tmp_path), "--stop", "0.1", *args]) == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("cosim run: error: ")
+    assert expect in err
+
+
+def test_missing_fmu_is_one_line(tmp_path, capsys):
+    assert main(["run", "--no-build", "--fmu-dir", str(tmp_path / "none"), "--out", str(tmp_path)]) == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "FMU not found" in err and "PneumaticActuator.fmu" in err
+
+
+@pytest.mark.parametrize("args", [["run", "--controller", "foo"], ["run", "--trajectory", "1pi"],
+                                  ["run", "--stop", "-1"], ["paper", "--stop", "x"]])
+def test_bad_choices_are_argparse_errors(args, capsys):
+    with pytest.raises(SystemExit) as info:
+        main(args)
+    assert info.value.code == 2
+    assert "error:" in capsys.readouterr().err
+
+
+def test_entry_point_prints_no_traceback(tmp_path, fmu_dir):
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    proc = subprocess.run([sys.executable, "-m", "cosim", "run", "--controller", "pid", "--stop", "0.3",
+                           "--step", "0.0015", "--fmu-dir", str(fmu_dir), "--out", str(tmp_path)],
+                          capture_output=True, text=True, env=env, cwd=tmp_path, timeout=120)
+    assert proc.returncode == 1
+    assert "Traceback" not in proc.stderr and proc.stderr.count("\n") == 1
+    assert "controller (PIDController): fmi2DoStep returned fmi2Error at t = 0 s" in proc.stderr
+
+
+def test_paper_tables_and_figures(tmp_path, fmu_dir, capsys):
+    out = tmp_path / "paper"
+    assert main(["paper", "--stop", "5.5", "--out", str(out), "--fmu-dir", str(fmu_dir)]) == 0
+    tables = (out / "tables.md").read_text()
+    assert "Table 1." in tables and "Table 2." in tables and "[5 s, 5.5 s]" in tables
+    for row in ("| L1 fuzzy adaptive controller |", "| PID Controller |", "| PI Controller |", "| ratio L1 / PID |"):
+        assert tables.count(row) == (2 if "ratio" in row else 4), row   # the error table + the effort table
+    for paper_value in ("4.187e-04", "3.400e-03", "7.224e-04", "5.700e-03", "5.900e-03", "(-1.15e-02, 1.22e-02)"):
+        assert paper_value in tables
+    for name in ("fig03_error_force", "fig04_position", "fig05_control", "fig06_s_prediction",
+                 "fig07_pressure_N", "fig08_pressure_P", "fig09_omega_hat", "fig10_theta_norm",
+                 "compare_0.2pi", "compare_0.4pi"):
+        assert (out / f"{name}.png").read_bytes()[:8] == PNG, name
+    metrics = read_json(out / "metrics.json")
+    assert set(metrics) == {"0.2pi", "0.4pi"} and set(metrics["0.4pi"]) == {"l1", "pid", "pi"}
+    assert METRIC_KEYS <= set(metrics["0.2pi"]["l1"])
+    assert "Table 1." in capsys.readouterr().out
+
+
+def test_build_on_first_use_and_when_stale(tmp_path, monkeypatch, capsys):
+    """The README's fresh-clone path: run builds the missing FMUs into the cache folder."""
+    cache = tmp_path / "cache"
+    monkeypatch.setenv("COSIM_FMU_DIR", str(cache))
+    assert fmu_files.default_fmu_dir() == cache
+    assert main(["run", "--controller", "pid", "--stop", "0.05", "--out", str(tmp_path / "r")]) == 0
+    assert "building PIDController.fmu" in capsys.readouterr().err
+    pid = cache / "PIDController.fmu"
+    assert pid.is_file() and (cache / "PneumaticActuator.fmu").is_file()
+    assert not (cache / "L1FuzzyController.fmu").exists()     # only what the run needs
+    stamp = pid.stat().st_mtime_ns
+    fmu_files.ensure_fmus(["PIDController"])                    # up to date: untouched
+    assert pid.stat().st_mtime_ns == stamp
+    os.utime(pid, (1_000_000, 1_000_000))                       # older than its sources
+    fmu_files.ensure_fmus(["PIDController"])
+    assert pid.stat().st_mtime > 1_000_000
+
+
+def test_default_cache_folder(monkeypatch, tmp_path):
+    monkeypatch.delenv("COSIM_FMU_DIR", raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    assert fmu_files.default_fmu_dir() == tmp_path / "l1-pneumatic-cosim" / "fmus"
+    assert fmu_files.default_fmu_dir("/x/y") == Path("/x/y")
+
+
+def test_build_command_still_works(tmp_path, capsys):
+    assert main(["build", "--out", str(tmp_path)]) == 0
+    assert sorted(p.name for p in tmp_path.glob("*.fmu")) == [
+        "L1FuzzyController.fmu", "PIDController.fmu", "PneumaticActuator.fmu"]

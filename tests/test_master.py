@@ -1,0 +1,322 @@
+"""The co-simulation master (cosim.master, cosim.scenarios) against independent loops.
+
+* an independent loop written here with plain fmpy FMU2Slave calls (no cosim code): the
+  master's trajectories must be identical, bit for bit;
+* the Python references (plant.PlantReference + controller/) stepped with the same 1 ms
+  protocol: mean |e| within 1 % (PID) and 5 % (L1), on the full 15 s runs over [5, 15] s
+  (the scipy plant takes about 5 s for 15 000 steps); the L1 controller both with MODEL.md's
+  law (variant 0) and with the FMU's default variant;
+* the evaluation order: causality of the PID (u_k from the measurements at t_k) and of the L1
+  controller (u_k is its state), the order derived from the ModelStructure, and an algebraic
+  loop that is reported with its variables;
+* FMU errors: one line naming the FMU, the call, the time and the FMU's own message.
+
+Uses the session fixtures of tests/conftest.py (the FMUs built once into a temporary folder).
+"""
+from __future__ import annotations
+
+import glob
+import os
+import tempfile
+
+import numpy as np
+import pytest
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
+
+from cosim.master import AlgebraicLoopError, CoSimulation, CosimError, evaluation_order
+from cosim.recording import read_csv
+from cosim.scenarios import (CONTROLLERS, Scenario, closed_loop, default_connections, run_closed_loop,
+                             tidy)
+
+A, H = 0.05, 1e-3
+L1_MEAS = ["y", "v", "a", "p_P", "p_N"]
+
+
+# --------------------------------------------------------------------------- independent loops
+
+def _load(path, name):
+    md = read_model_description(str(path))
+    d = extract(str(path))
+    s = FMU2Slave(guid=md.guid, unzipDirectory=d, modelIdentifier=md.coSimulation.modelIdentifier,
+                  instanceName=name)
+    s.instantiate()
+    return s, {v.name: v.valueReference for v in md.modelVariables}
+
+
+def fmpy_loop(plant_fmu, ctrl_fmu, ctrl, w, n, params=None):
+    """The closed loop with fmpy's plain wrappers, in the order of MODEL.md section 4."""
+    p, pv = _load(plant_fmu, "plant")
+    c, cv = _load(ctrl_fmu, "ctrl")
+    for name, value in (params or {}).items():
+        (c.setInteger if isinstance(value, int) else c.setReal)([cv[name]], [value])
+    for s in (p, c):
+        s.setupExperiment(startTime=0.0)
+        s.enterInitializationMode()
+        s.exitInitializationMode()
+    out = {k: np.empty(n + 1) for k in ("y", "u", "p_P", "a")}
+    for k in range(n + 1):
+        t = k * H
+        F = 200 * np.tanh(5 * np.sin(2 * np.pi * 0.15 * t))
+        p.setReal([pv["F_ext"]], [F])
+        y, v, a, pP, pN = p.getReal([pv[m] for m in L1_MEAS])
+        yr = [A * np.sin(w * t), A * w * np.cos(w * t), -A * w * w * np.sin(w * t), -A * w ** 3 * np.cos(w * t)]
+        if ctrl == "l1":
+            c.setReal([cv[m] for m in ["y_ref", "y_ref_d", "y_ref_dd", "y_ref_ddd"] + L1_MEAS],
+                      yr + [y, v, a, pP, pN])
+        else:
+            c.setReal([cv[m] for m in ["y_ref", "y_ref_d", "y", "v"]], yr[:2] + [y, v])
+        u = c.getReal([cv["u"]])[0]
+        out["y"][k], out["u"][k], out["p_P"][k], out["a"][k] = y, u, pP, a
+        if k == n:
+            break
+        p.setReal([pv["u"]], [u])
+        p.doStep(t, H)
+        c.doStep(t, H)
+    for s in (p, c):
+        s.terminate()
+        s.freeInstance()
+    return out
+
+
+def reference_loop(ctrl, w, n, variant=0, Gamma=None):
+    """The same protocol with the Python references of plant/ and controller/."""
+    from controller import PI_PARAMS, L1FuzzyController, L1Params, PIDController, PIDParams
+    from plant import PlantReference
+
+    p = PlantReference()
+    l1_params = L1Params(variant=variant) if Gamma is None else L1Params(variant=variant, Gamma=Gamma)
+    c = (L1FuzzyController(l1_params) if ctrl == "l1"
+         else PIDController(PIDParams() if ctrl == "pid" else PI_PARAMS))
+    t_all = np.arange(n + 1) * H
+    e, u_all = np.empty(n + 1), np.empty(n + 1)
+    for k in range(n + 1):
+        t = k * H
+        F = 200 * np.tanh(5 * np.sin(2 * np.pi * 0.15 * t))
+        o = p.outputs(F)
+        yr = [A * np.sin(w * t), A * w * np.cos(w * t), -A * w * w * np.sin(w * t), -A * w ** 3 * np.cos(w * t)]
+        if ctrl == "l1":
+            u = c.u                      # the output at t_k is the state u_k
+            c.update(*yr, o["y"], o["v"], o["a"], o["p_P"], o["p_N"])
+        else:
+            u = c.update(yr[0], yr[1], o["y"], o["v"])
+        e[k], u_all[k] = yr[0] - o["y"], u
+        if k == n:
+            break
+        p.do_step(u, F, H)
+    return t_all, e, u_all
+
+
+def _paths(fmu_dir, ctrl):
+    return {"PneumaticActuator": fmu_dir / "PneumaticActuator.fmu",
+            CONTROLLERS[ctrl].model: fmu_dir / f"{CONTROLLERS[ctrl].model}.fmu"}
+
+
+V0_GAMMA = 1e4  # Gamma of the variant-0 runs
+
+
+def default_variant(l1_fmu) -> int:
+    md = read_model_description(str(l1_fmu))
+    return int(next(v.start for v in md.modelVariables if v.name == "variant"))
+
+
+@pytest.fixture(scope="module")
+def runs(fmu_dir):
+    """The master's full 15 s runs at 0.2 pi, perturbation on (l1: the FMU's defaults;
+    l1_v0: MODEL.md's law, variant 0, at Gamma 1e4 where it chatters least: at the default Gamma
+    it limit-cycles at +-10 V, which amplifies any difference between two plant implementations)."""
+    out = {c: run_closed_loop(c, Scenario(), fmu_paths=_paths(fmu_dir, c)) for c in ("pid", "l1")}
+    out["l1_v0"] = run_closed_loop("l1", Scenario(), fmu_paths=_paths(fmu_dir, "l1"),
+                                   overrides={"controller.variant": 0, "controller.Gamma": V0_GAMMA})
+    return out
+
+
+# --------------------------------------------------------------------------- identical trajectories
+
+@pytest.mark.parametrize("run", ["pid", "l1", "l1_v0"])
+def test_identical_to_plain_fmpy_loop(runs, plant_fmu, fmu_dir, run):
+    ctrl = run[:2] if run.startswith("l1") else run
+    ctrl_fmu = fmu_dir / f"{CONTROLLERS[ctrl].model}.fmu"
+    ref = fmpy_loop(plant_fmu, ctrl_fmu, ctrl, 0.2 * np.pi, 15000, {"variant": 0, "Gamma": V0_GAMMA} if run == "l1_v0" else None)
+    d = runs[run].data
+    assert d.shape == (15001,)
+    for k in ("y", "u", "p_P", "a"):
+        np.testing.assert_array_equal(d[k], ref[k], err_msg=k)
+
+
+def test_identical_pi_at_04pi_short(fmu_dir, plant_fmu, pid_fmu):
+    res = run_closed_loop("pi", Scenario(trajectory="0.4pi", stop=2.0), fmu_paths=_paths(fmu_dir, "pi"))
+    ref = fmpy_loop(plant_fmu, pid_fmu, "pi", 0.4 * np.pi, 2000, {"Kp": 250.0, "Ki": 50.0, "Kd": 0.0})
+    np.testing.assert_array_equal(res.data["y"], ref["y"])
+    np.testing.assert_array_equal(res.data["u"], ref["u"])
+
+
+def test_time_grid_and_columns(runs):
+    d = runs["l1"].data
+    assert np.array_equal(d["time"], np.arange(15001) * H)
+    np.testing.assert_array_equal(d["e"], d["y_ref"] - d["y"])
+    for name in ("time", "y_ref", "y", "e", "u", "F_ext", "p_P", "p_N", "s", "s_hat", "Omega_hat", "theta_norm"):
+        assert name in d.dtype.names
+    assert "I" in runs["pid"].data.dtype.names
+    assert runs["l1"].info.steps == 15000 and runs["l1"].info.wall_time_s > 0
+
+
+# --------------------------------------------------------------------------- Python references
+
+@pytest.mark.parametrize("run,rtol", [("pid", 0.01), ("l1_v0", 0.05), ("l1", 0.05)])
+def test_against_python_references(runs, l1_fmu, run, rtol):
+    variant = 0 if run == "l1_v0" else default_variant(l1_fmu)
+    if run == "l1" and variant == 0:
+        pytest.skip("the FMU's default is variant 0: covered by l1_v0")
+    t, e, _ = reference_loop(run[:2] if run.startswith("l1") else run, 0.2 * np.pi, 15000, variant,
+                             V0_GAMMA if run == "l1_v0" else None)
+    m = (t >= 5 - 1e-9) & (t <= 15 + 1e-9)
+    ref = float(np.mean(np.abs(e[m])))
+    got = runs[run].metrics["mean_abs_e"]
+    assert got == pytest.approx(ref, rel=rtol), (got, ref)
+
+
+# --------------------------------------------------------------------------- evaluation order
+
+def _pos(batches, kind, role, name):
+    return next(i for i, b in enumerate(batches) if b.kind == kind and b.role == role and name in b.names)
+
+
+def test_order_from_model_structure(fmu_dir, plant_fmu, pid_fmu, l1_fmu):
+    sc = Scenario(stop=0.01)
+    pid = closed_loop(CONTROLLERS["pid"], sc, plant_fmu, pid_fmu).schedule()
+    # F_ext before a (feedthrough); y, v before the PID's u (feedthrough); u then to the plant
+    assert _pos(pid, "set", "plant", "F_ext") < _pos(pid, "get", "plant", "y")
+    assert _pos(pid, "set", "controller", "v") < _pos(pid, "get", "controller", "u")
+    assert _pos(pid, "get", "plant", "v") < _pos(pid, "set", "controller", "v")
+    assert _pos(pid, "get", "controller", "u") < _pos(pid, "set", "plant", "u")
+    l1 = closed_loop(CONTROLLERS["l1"], sc, plant_fmu, l1_fmu).schedule()
+    assert _pos(l1, "set", "plant", "F_ext") < _pos(l1, "get", "plant", "a")
+    assert _pos(l1, "get", "plant", "a") < _pos(l1, "set", "controller", "a")
+    assert _pos(l1, "get", "controller", "u") < _pos(l1, "set", "plant", "u")
+    # wire only the inputs that exist
+    assert {d for _, d in default_connections(["y_ref", "y_ref_d", "y", "v"]) if d.startswith("controller")} == {
+        "controller.y_ref", "controller.y_ref_d", "controller.y", "controller.v"}
+
+
+def test_pid_is_causal(runs):
+    """u_k = clamp(Kp e_k + Ki I_k + Kd (yr'_k - v_k)): the measurements of the same instant."""
+    d = runs["pid"].data
+    raw = 250.0 * d["e"] + 40.0 * d["I"] + 15.0 * (d["y_ref_d"] - d["v"])
+    np.testing.assert_allclose(d["u"], np.clip(raw, -10, 10), rtol=1e-12, atol=1e-15)
+    # a one-sample-late measurement would not match
+    late = 250.0 * (d["y_ref"][1:] - d["y"][:-1]) + 40.0 * d["I"][1:] + 15.0 * (d["y_ref_d"][1:] - d["v"][:-1])
+    assert np.max(np.abs(d["u"][1:] - late)) > 1e-6
+
+
+@pytest.mark.parametrize("run", ["l1_v0", "l1"])
+def test_l1_output_is_its_state(runs, l1_fmu, run):
+    """Replaying the recorded inputs through the Python L1 law: the FMU's u at t_k is the state
+    u_k (from the inputs up to t_{k-1}); its locals read at t_k are those of update k-1."""
+    from controller import L1_INPUTS, L1FuzzyController, L1Params
+
+    variant = 0 if run == "l1_v0" else default_variant(l1_fmu)
+    d = runs[run].data[:3001]
+    params = L1Params(variant=0, Gamma=V0_GAMMA) if run == "l1_v0" else L1Params(variant=variant)
+    ref = L1FuzzyController(params).run({n: d[n] for n in L1_INPUTS})
+    np.testing.assert_allclose(d["u"], ref["u"], rtol=0, atol=1e-9)
+    for name in ("s", "s_hat", "Omega_hat", "theta_norm"):
+        np.testing.assert_allclose(d[name][1:], ref[name][:-1], rtol=1e-9, atol=1e-9, err_msg=name)
+
+
+def test_algebraic_loop_is_reported(plant_fmu, pid_fmu):
+    conns = [("plant.y", "controller.y"), ("plant.a", "controller.v"), ("controller.u", "plant.F_ext"),
+             ("y_ref", "controller.y_ref")]
+    sim = CoSimulation({"plant": plant_fmu, "controller": pid_fmu}, conns, {"y_ref": 0.0}, stop=0.01)
+    with pytest.raises(AlgebraicLoopError) as info:
+        sim.schedule()
+    assert info.value.loop == ["controller.u", "plant.F_ext", "plant.a", "controller.v"]
+    assert "controller.u -> plant.F_ext -> plant.a -> controller.v -> controller.u" in str(info.value)
+    with pytest.raises(AlgebraicLoopError):
+        sim.run()
+
+
+def test_evaluation_order_on_a_chain():
+    """A (no feedthrough) -> B (feedthrough) -> C (feedthrough) -> A."""
+    ft = {"A": {"ya": []}, "B": {"yb": ["ub"]}, "C": {"yc": ["uc"]}}
+    conns = [("A.ya", "B.ub"), ("B.yb", "C.uc"), ("C.yc", "A.ua"), ("s", "B.ub2")]
+    order = [str(b) for b in evaluation_order(ft, conns, signals=["s"], roles=["C", "B", "A"])]
+    assert order == ["get A.{ya}", "set B.{ub, ub2}", "get B.{yb}", "set C.{uc}", "get C.{yc}", "set A.{ua}"]
+    ft["A"]["ya"] = ["ua"]   # now A feeds through: a loop over all three
+    with pytest.raises(AlgebraicLoopError) as info:
+        evaluation_order(ft, conns, signals=["s"])
+    assert set(info.value.loop) == {"A.ya", "B.ub", "B.yb", "C.uc", "C.yc", "A.ua"}
+
+
+# --------------------------------------------------------------------------- recording, errors
+
+def test_records_locals_inputs_and_progress(tmp_path, plant_fmu, pid_fmu):
+    sc = Scenario(stop=0.5)
+    sim = closed_loop(CONTROLLERS["pid"], sc, plant_fmu, pid_fmu, record=["plant.q_P", "controller.y", "plant.y_true"])
+    calls = []
+    raw = sim.run(progress=lambda k, n: calls.append((k, n)), chunk=100, csv=tmp_path / "raw.csv")
+    assert raw.shape == (501,)
+    back = read_csv(tmp_path / "raw.csv")
+    assert back.dtype.names == raw.dtype.names and np.array_equal(back["plant.q_P"], raw["plant.q_P"])
+    np.testing.assert_array_equal(raw["controller.y"], raw["plant.y"])   # an input reads back its source
+    np.testing.assert_array_equal(raw["plant.y_true"], raw["plant.y"])   # no noise by default
+    assert np.any(raw["plant.q_P"] != 0)
+    assert calls[-1] == (500, 500) and len(calls) == 6
+    data = tidy(raw, CONTROLLERS["pid"], ["plant.q_P"])
+    assert "plant.q_P" in data.dtype.names
+
+
+def test_no_files_left_behind(plant_fmu, pid_fmu):
+    before = set(glob.glob(os.path.join(tempfile.gettempdir(), "cosim-*")))
+    closed_loop(CONTROLLERS["pid"], Scenario(stop=0.01), plant_fmu, pid_fmu).run()
+    assert set(glob.glob(os.path.join(tempfile.gettempdir(), "cosim-*"))) <= before
+
+
+def test_fmu_error_at_a_step_is_one_line(plant_fmu, pid_fmu):
+    sim = closed_loop(CONTROLLERS["pid"], Scenario(stop=1.0), plant_fmu, pid_fmu)
+    sim.signals["F_ext"] = lambda t: np.where(t >= 0.5, 1e300, 0.0)   # the integrator gives up
+    with pytest.raises(CosimError) as info:
+        sim.run()
+    msg = str(info.value)
+    assert "\n" not in msg
+    assert msg.startswith("plant (PneumaticActuator): fmi2DoStep returned fmi2Error at t = 0.5 s: ")
+    assert "integrator" in msg
+
+
+def test_fmu_error_messages_name_the_right_fmu(plant_fmu, l1_fmu):
+    sim = closed_loop(CONTROLLERS["l1"], Scenario(stop=0.3, step=1.5e-3), plant_fmu, l1_fmu)
+    with pytest.raises(CosimError, match=r"^controller \(L1FuzzyController\): fmi2DoStep returned "
+                                         r"fmi2Error at t = 0 s: .*multiple of Ts"):
+        sim.run()
+    sim = closed_loop(CONTROLLERS["l1"], Scenario(stop=0.01), plant_fmu, l1_fmu, overrides={"plant.b_crit": 2.0})
+    with pytest.raises(CosimError, match=r"^plant \(PneumaticActuator\): fmi2SetReal\(b_crit = 2.0\) "
+                                         r"returned fmi2Error: .*outside its range"):
+        sim.run()
+
+
+def test_parameters_by_type(plant_fmu, l1_fmu):
+    base = closed_loop(CONTROLLERS["l1"], Scenario(stop=0.2), plant_fmu, l1_fmu).run()
+    noisy = closed_loop(CONTROLLERS["l1"], Scenario(stop=0.2), plant_fmu, l1_fmu,
+                        overrides={"plant.noise_std": "1e-5", "plant.noise_seed": "7",
+                                   "controller.Gamma": 5e3}).run()
+    assert not np.array_equal(base["plant.y"], noisy["plant.y"])
+    with pytest.raises(CosimError, match="no parameter 'Gamma2'; valid: .*Gamma"):
+        closed_loop(CONTROLLERS["l1"], Scenario(stop=0.2), plant_fmu, l1_fmu,
+                    overrides={"controller.Gamma2": 1.0}).run()
+    with pytest.raises(CosimError, match="noise_seed is Integer"):
+        closed_loop(CONTROLLERS["l1"], Scenario(stop=0.2), plant_fmu, l1_fmu,
+                    overrides={"plant.noise_seed": 1.5}).run()
+
+
+def test_bad_wiring_is_reported(plant_fmu, pid_fmu):
+    fmus = {"plant": plant_fmu, "controller": pid_fmu}
+    with pytest.raises(CosimError, match="not an input"):
+        CoSimulation(fmus, [("plant.y", "controller.u")], stop=0.01).schedule()
+    with pytest.raises(CosimError, match="more than one source"):
+        CoSimulation(fmus, [("plant.y", "controller.y"), ("plant.v", "controller.y")], stop=0.01).schedule()
+    with pytest.raises(CosimError, match="neither an output .* nor a signal"):
+        CoSimulation(fmus, [("ref", "controller.y")], stop=0.01).schedule()
+    with pytest.raises(CosimError, match="has no variable 'yy'"):
+        CoSimulation(fmus, [("plant.yy", "controller.y")], stop=0.01).schedule()
+    with pytest.raises(CosimError, match="whole number of steps"):
+        CoSimulation(fmus, [], stop=0.0105, step=1e-3)
