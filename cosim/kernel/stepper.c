@@ -1,0 +1,105 @@
+/* The stepping kernel of cosim.master: executes the master's precomputed call plan for many
+ * communication points per call, so that no Python runs between the FMI calls.
+ *
+ * The plan is what cosim.master._Plan builds for its pure-Python loop: for every point k a
+ * sequence of fmi2GetReal / fmi2SetReal calls on one row of the record matrix (the call's
+ * values are the `nvr` doubles at column `column` of row k: GetReal writes them, SetReal reads
+ * them), then, unless k is the last point, fmi2DoStep(t_k, h, fmi2True) of every FMU in order.
+ * The function pointers are the FMUs' own fmi2 functions (taken from the loaded libraries by
+ * the Python side), so the calls and their arguments are exactly those of the Python loop and
+ * the trajectories are identical bit for bit.
+ *
+ * Status handling is the master's: fmi2OK and fmi2Warning go on, anything else stops the run
+ * and is reported through *fail (the point, the index of the call: the i-th call of the plan,
+ * or n_calls + j for the doStep of the j-th FMU, and the status). The FMU's log messages reach
+ * the Python logger through the callbacks it was instantiated with, as in the Python loop.
+ *
+ * No global state: everything the kernel touches is passed in. Build: cc -std=c99 -O2 -fPIC
+ * -shared -Wall -Wextra (warning-free).
+ */
+#include <stddef.h>
+
+typedef void *fmi2Component;
+typedef unsigned int fmi2ValueReference;
+typedef double fmi2Real;
+typedef int fmi2Boolean;
+typedef int fmi2Status;
+
+typedef fmi2Status (*get_real_fn)(fmi2Component, const fmi2ValueReference *, size_t, fmi2Real *);
+typedef fmi2Status (*set_real_fn)(fmi2Component, const fmi2ValueReference *, size_t, const fmi2Real *);
+typedef fmi2Status (*do_step_fn)(fmi2Component, fmi2Real, fmi2Real, fmi2Boolean);
+
+enum { CALL_GET_REAL = 0, CALL_SET_REAL = 1 };
+
+/* one fmi2GetReal / fmi2SetReal of a communication point (layout: cosim.kernel.Call) */
+typedef struct {
+    void *function;                   /* the FMU's fmi2GetReal or fmi2SetReal */
+    fmi2Component component;
+    const fmi2ValueReference *vrs;
+    size_t nvr;
+    size_t column;                    /* the first of the nvr values in the row */
+    int kind;                         /* CALL_GET_REAL or CALL_SET_REAL */
+} cosim_call;
+
+/* one FMU's fmi2DoStep (layout: cosim.kernel.Step) */
+typedef struct {
+    void *function;
+    fmi2Component component;
+} cosim_step;
+
+/* where a run stopped (layout: cosim.kernel.Failure) */
+typedef struct {
+    long long point;
+    long long call;
+    int status;
+} cosim_failure;
+
+/* Function pointers travel as void * (from ctypes); converting them back through a union of
+ * the two keeps the conversion defined in ISO C without a cast between object and function
+ * pointers. */
+typedef union { void *object; get_real_fn get; set_real_fn set; do_step_fn step; } any_fn;
+
+/* Runs the points first..last-1 (last <= n_points) of a plan over `data`, a row-major matrix
+ * of n_points rows of `row_length` doubles; times[k] is t_k, h the communication step. The
+ * last point of the run (k == n_points - 1) is evaluated but not stepped from.
+ * Returns 0, or the status of the failing call (details in *fail). */
+int cosim_run_plan(const cosim_call *calls, long long n_calls, const cosim_step *steps, long long n_steps,
+                   double *data, long long row_length, const double *times, long long n_points, double h,
+                   long long first, long long last, cosim_failure *fail)
+{
+    long long k, i;
+    for (k = first; k < last; k++) {
+        double *row = data + k * row_length;
+        for (i = 0; i < n_calls; i++) {
+            const cosim_call *c = &calls[i];
+            any_fn f;
+            fmi2Status status;
+            f.object = c->function;
+            if (c->kind == CALL_GET_REAL)
+                status = f.get(c->component, c->vrs, c->nvr, row + c->column);
+            else
+                status = f.set(c->component, c->vrs, c->nvr, row + c->column);
+            if (status != 0 && status != 1) {     /* worse than fmi2Warning */
+                fail->point = k;
+                fail->call = i;
+                fail->status = status;
+                return status;
+            }
+        }
+        if (k == n_points - 1)
+            break;
+        for (i = 0; i < n_steps; i++) {
+            any_fn f;
+            fmi2Status status;
+            f.object = steps[i].function;
+            status = f.step(steps[i].component, times[k], h, 1);
+            if (status != 0 && status != 1) {
+                fail->point = k;
+                fail->call = n_calls + i;
+                fail->status = status;
+                return status;
+            }
+        }
+    }
+    return 0;
+}
