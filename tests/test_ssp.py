@@ -1,0 +1,264 @@
+"""The SSP 1.0 package of the closed loop (cosim/ssp.py): schema, fmpy's SSP reader, and the
+same system run in OMSimulator (cosim/omsimulator.py) against fmpy loops.
+
+OMSimulator vs fmpy: OMSimulator's fixed-step master accumulates its time, t_(k+1) = t_k + h in
+floating point, and passes each FMU h_k = t_(k+1) - t_k, which differs from h = 1e-3 in the last
+bits; cosim.master passes t_k = k h and h itself. The plant's error-controlled integrator takes
+slightly different internal steps for h_k, so the trajectories part at the 1e-21 m level from
+the 9th step on. An fmpy loop that does OMSimulator's time arithmetic reproduces OMSimulator's
+trajectory bit for bit over the whole 15 s (test_omsimulator_is_bit_identical_...): same
+parameters from the bindings, same evaluation order (F_ext before a is read, measurements before
+the controller steps), same values. Against cosim.master the loop stays within 1e-9 (relative)
+for the first 2 s; then the L1 law at K = 65, which chatters, amplifies the last-bit difference
+to visible size (u apart by volts at single samples), while the statistics of the run (the
+MODEL.md metrics over [5, 15] s) agree: mean |e|, std e and du_rms to 1 %, the extremes max |e|
+and max |u| (single samples) to 10 %.
+"""
+from __future__ import annotations
+
+import zipfile
+
+import numpy as np
+import pytest
+from fmpy import read_model_description
+from fmpy.ssp.ssd import get_connections, read_ssd
+
+from cosim import omsimulator, ssp
+from fmu_util import Instance
+
+H = 1e-3
+
+
+@pytest.fixture(scope="module")
+def ssp_file(fmu_dir, tmp_path_factory):
+    return ssp.build_ssp(fmu_dir, tmp_path_factory.mktemp("ssp"))
+
+
+def _ssd_text(path) -> bytes:
+    with zipfile.ZipFile(path) as zf:
+        return zf.read("SystemStructure.ssd")
+
+
+# --- the package --------------------------------------------------------------------------------
+
+def test_package_holds_the_fmus_and_a_valid_ssp_1_0_ssd(ssp_file, fmu_dir):
+    with zipfile.ZipFile(ssp_file) as zf:
+        assert sorted(zf.namelist()) == ["SystemStructure.ssd", "resources/L1FuzzyController.fmu",
+                                         "resources/PneumaticActuator.fmu"]
+        for model in ("PneumaticActuator", "L1FuzzyController"):
+            assert zf.read(f"resources/{model}.fmu") == (fmu_dir / f"{model}.fmu").read_bytes()
+    text = _ssd_text(ssp_file)
+    ssp.validate_ssd(text)                       # SSD schema + the inline SSV parameter sets
+    from lxml import etree
+    root = etree.fromstring(text)
+    assert root.tag == "{http://ssp-standard.org/SSP1/SystemStructureDescription}SystemStructureDescription"
+    assert root.get("version") == "1.0" and root.get("name") == "L1PneumaticLoop"
+
+
+def test_invalid_ssd_is_rejected(ssp_file):
+    bad = _ssd_text(ssp_file).replace(b'kind="input"', b'kind="sideways"', 1)
+    with pytest.raises(ssp.SSPError, match="not valid SSP 1.0"):
+        ssp.validate_ssd(bad)
+
+
+def test_fmpy_reads_the_system(ssp_file):
+    ssd = read_ssd(str(ssp_file), validate=True)
+    assert ssd.version == "1.0" and ssd.name == "L1PneumaticLoop"
+    system = ssd.system
+    assert system.name == "loop"
+    assert [(c.name, c.kind) for c in system.connectors] == [(n, "input") for n in ssp.EXTERNAL_INPUTS]
+    comps = {e.name: e for e in system.elements}
+    assert {n: c.source for n, c in comps.items()} == {"plant": "resources/PneumaticActuator.fmu",
+                                                       "controller": "resources/L1FuzzyController.fmu"}
+    got = {((c.startElement or "") + "." + c.startConnector).lstrip("."): (c.endElement + "." + c.endConnector)
+           for c in system.connections}
+    expected = {"y_ref": "controller.y_ref", "y_ref_d": "controller.y_ref_d", "y_ref_dd": "controller.y_ref_dd",
+                "y_ref_ddd": "controller.y_ref_ddd", "F_ext": "plant.F_ext", "plant.y": "controller.y",
+                "plant.v": "controller.v", "plant.a": "controller.a", "plant.p_P": "controller.p_P",
+                "plant.p_N": "controller.p_N", "controller.u": "plant.u"}
+    assert got == expected and len(system.connections) == 11
+    # fmpy resolves every input connector to its source
+    pairs = get_connections(system)
+    assert len(pairs) == 11
+
+
+def test_connectors_are_the_fmus_inputs_and_outputs_and_every_input_is_fed(ssp_file, fmu_dir):
+    system = read_ssd(str(ssp_file)).system
+    targets = [f"{c.endElement}.{c.endConnector}" for c in system.connections]
+    assert len(targets) == len(set(targets))
+    for comp in system.elements:
+        md = read_model_description(str(fmu_dir / comp.source.split("/")[-1]))
+        io = [(v.name, v.causality) for v in md.modelVariables if v.causality in ("input", "output")]
+        assert [(c.name, c.kind) for c in comp.connectors] == io
+        for name, kind in io:
+            if kind == "input":
+                assert f"{comp.name}.{name}" in targets, f"{comp.name}.{name} is not connected"
+
+
+def test_parameter_bindings_carry_the_paper_values_and_the_plant_defaults(ssp_file, fmu_dir):
+    bound = ssp.bound_parameters(ssp_file)
+    ctrl = {k: float(v) for k, v in bound["controller"].items()}
+    assert {k: ctrl[k] for k in ("lambda", "alpha", "K", "Omega_min", "Omega_max", "Omega_0", "theta_max",
+                                 "theta_0", "u_max", "Ts")} == {
+        "lambda": 2.5, "alpha": 10.0, "K": 65.0, "Omega_min": 0.01, "Omega_max": 20.0, "Omega_0": 0.01,
+        "theta_max": 20.0, "theta_0": 0.0, "u_max": 10.0, "Ts": 1e-3}
+    md_c = read_model_description(str(fmu_dir / "L1FuzzyController.fmu"))
+    gamma_default = next(float(v.start) for v in md_c.modelVariables if v.name == "Gamma")
+    assert ctrl["Gamma"] == gamma_default
+    md_p = read_model_description(str(fmu_dir / "PneumaticActuator.fmu"))
+    defaults = {v.name: v.start for v in md_p.modelVariables if v.causality == "parameter"}
+    assert set(bound["plant"]) == set(defaults)
+    for name, value in bound["plant"].items():
+        assert float(value) == float(defaults[name]), name
+    assert float(bound["plant"]["M"]) == 17.0 and float(bound["plant"]["C_max"]) == 1e-8
+
+
+def test_parameters_can_be_overridden_and_unknown_ones_are_refused(fmu_dir, tmp_path):
+    path = ssp.build_ssp(fmu_dir, tmp_path, parameters={"controller": {"K": 30.0}, "plant": {"noise_seed": 7}})
+    bound = ssp.bound_parameters(path)
+    assert float(bound["controller"]["K"]) == 30.0 and bound["plant"]["noise_seed"] == "7"
+    with pytest.raises(ssp.SSPError, match="no parameter 'Kappa'"):
+        ssp.build_ssp(fmu_dir, tmp_path, parameters={"controller": {"Kappa": 1.0}})
+
+
+def test_cli_writes_the_ssp(fmu_dir, tmp_path):
+    from cosim.cli import main
+    assert main(["ssp", "--out", str(tmp_path), "--fmu-dir", str(fmu_dir), "--no-build"]) == 0
+    read_ssd(str(tmp_path / "L1PneumaticLoop.ssp"), validate=True)
+
+
+# --- OMSimulator ------------------------------------------------------------------------------------
+
+needs_omsimulator = pytest.mark.skipif(
+    omsimulator.find_installation() is None,
+    reason=f"OMSimulator is not built in {omsimulator.cache_dir()} "
+           "(run `python -m cosim omsimulator-build`, about 5 min on 2 cores)")
+
+
+def fmpy_loop(ssp_file, fmu_dir, stop: float, oms_time: bool, **signal_args) -> np.ndarray:
+    """The .ssp's system run with plain fmpy calls in the order of MODEL.md section 4, the
+    parameters from the .ssp's bindings. oms_time: communication points as OMSimulator computes
+    them (t_(k+1) = t_k + h accumulated, step t_(k+1) - t_k) instead of t_k = k h, step h."""
+    bound = ssp.bound_parameters(ssp_file)
+    n = int(round(stop / H))
+    times = np.arange(n + 1) * H
+    sig = {k: f(times) for k, f in ssp.external_signals(**signal_args).items()}
+    inst = {}
+    for role, model in ssp.COMPONENTS.items():
+        i = Instance(fmu_dir / f"{model}.fmu", role)
+        values = {k: (int(v) if i.types[k] == "Integer" else float(v)) for k, v in bound[role].items()}
+        inst[role] = i.initialize(**values)
+    plant, ctrl = inst["plant"], inst["controller"]
+    out = np.empty((n + 1, 6))
+    t = 0.0
+    try:
+        for k in range(n + 1):
+            plant.set(F_ext=sig["F_ext"][k])
+            meas = plant.get(*ssp.MEASUREMENTS)
+            ctrl.set(**{s: sig[s][k] for s in ssp.EXTERNAL_INPUTS[:4]}, **dict(zip(ssp.MEASUREMENTS, meas)))
+            (u,) = ctrl.get("u")
+            plant.set(u=u)
+            out[k] = (*meas, u)
+            if k == n:
+                break
+            if oms_time:
+                t_next = t + H
+                h = t_next - t
+            else:
+                t, t_next, h = k * H, (k + 1) * H, H
+            plant.slave.doStep(t, h)
+            ctrl.slave.doStep(t, h)
+            t = t_next
+    finally:
+        for i in inst.values():
+            i.free()
+    return out
+
+
+COLUMNS = [f"plant.{m}" for m in ssp.MEASUREMENTS] + ["controller.u"]
+
+
+@pytest.fixture(scope="module")
+def oms_result(ssp_file):
+    messages: list[str] = []
+    result = omsimulator.simulate_closed_loop(ssp_file, messages=messages)
+    return result, messages
+
+
+@needs_omsimulator
+def test_omsimulator_imports_the_ssp_without_warnings(ssp_file):
+    # OMSimulator validates the SSD against the SSP schemas (Xerces) and reports deprecated content
+    assert omsimulator.import_messages(ssp_file) == []
+
+
+@needs_omsimulator
+def test_omsimulator_is_bit_identical_to_fmpy_with_its_time_arithmetic(oms_result, ssp_file, fmu_dir):
+    result, messages = oms_result
+    assert messages == []
+    assert len(result) == 15001 and result["time"][-1] == pytest.approx(15.0)
+    ref = fmpy_loop(ssp_file, fmu_dir, 15.0, oms_time=True)
+    for j, name in enumerate(COLUMNS):
+        np.testing.assert_array_equal(result[name], ref[:, j], err_msg=name)
+    for name, f in ssp.external_signals().items():
+        np.testing.assert_array_equal(result[name], f(result["time"]))
+
+
+def _metrics(y_ref, y, u, t):
+    w = (t >= 5.0 - 1e-9) & (t <= 15.0 + 1e-9)
+    e = (y_ref - y)[w]
+    return {"mean_abs_e": np.mean(np.abs(e)), "std_e": np.std(e), "max_abs_e": np.max(np.abs(e)),
+            "max_abs_u": np.max(np.abs(u[w])), "du_rms": np.sqrt(np.mean(np.diff(u[w]) ** 2))}
+
+
+@needs_omsimulator
+def test_omsimulator_agrees_with_the_master(oms_result, ssp_file, fmu_dir):
+    from cosim.master import CoSimulation
+
+    result, _ = oms_result
+    sim = CoSimulation(fmus={r: fmu_dir / f"{m}.fmu" for r, m in ssp.COMPONENTS.items()},
+                       connections=list(ssp.CONNECTIONS), signals=ssp.external_signals(),
+                       parameters=ssp.master_parameters(ssp_file), step=H, stop=15.0)
+    master = sim.run()
+    t = result["time"]
+    # the first steps are identical; then the step sizes' last bits part them
+    for name in COLUMNS:
+        np.testing.assert_array_equal(result[name][:9], master[name][:9], err_msg=name)
+    early = t <= 2.0
+    for name in COLUMNS:
+        a, b = result[name][early], master[name][early]
+        scale = max(1.0, float(np.max(np.abs(b)))) if name != "plant.y" else 0.05
+        assert np.max(np.abs(a - b)) <= 1e-9 * scale, name
+    m_oms = _metrics(result["y_ref"], result["plant.y"], result["controller.u"], t)
+    m_master = _metrics(master["y_ref"], master["plant.y"], master["controller.u"], master["time"])
+    print({k: (float(m_oms[k]), float(m_master[k])) for k in m_oms})
+    # the averages agree to 1 % (measured: 0.2 % for mean |e|, 0.6 % for std e); the extremes,
+    # single samples of a chattering signal, to 10 % (measured: 3 % for max |e|)
+    for key, rel in (("mean_abs_e", 0.01), ("std_e", 0.01), ("du_rms", 0.01), ("max_abs_e", 0.1), ("max_abs_u", 0.1)):
+        assert m_oms[key] == pytest.approx(m_master[key], rel=rel), key
+
+
+@needs_omsimulator
+def test_omsimulator_applies_the_parameter_bindings(fmu_dir, tmp_path):
+    # K = 30 and a softer adaptation: a loop visibly different from the default one
+    params = {"controller": {"K": 30.0, "Gamma": 1e3}}
+    path = ssp.build_ssp(fmu_dir, tmp_path, parameters=params)
+    result = omsimulator.simulate_closed_loop(path, stop=0.5)
+    ref = fmpy_loop(path, fmu_dir, 0.5, oms_time=True)
+    np.testing.assert_array_equal(result["controller.u"], ref[:, 5])
+    default = omsimulator.simulate_closed_loop(fmu_dir=fmu_dir, stop=0.5)
+    assert np.max(np.abs(default["controller.u"] - result["controller.u"])) > 1e-3
+    # parameters= sets values on top of the bindings: the default .ssp with K = 30, Gamma = 1e3
+    again = omsimulator.simulate_closed_loop(fmu_dir=fmu_dir, stop=0.5,
+                                             parameters={"controller.K": 30.0, "controller.Gamma": 1e3})
+    np.testing.assert_array_equal(again["controller.u"], result["controller.u"])
+
+
+def test_fmpy_ssp_simulation_runs_it(ssp_file):
+    """fmpy's own (simple, Jacobi-type) SSP simulator loads and steps the package too; its
+    scheme differs from MODEL.md's (outputs reach inputs one step late), so only that it runs."""
+    from fmpy.ssp.simulation import simulate_ssp
+
+    signals = {k: (lambda t, f=f: float(f(np.asarray(t)))) for k, f in ssp.external_signals().items()}
+    result = simulate_ssp(str(ssp_file), stop_time=0.1, step_size=H, input=signals)
+    assert {"plant.y", "controller.u", "y_ref", "F_ext"} <= set(result.dtype.names)
+    assert np.all(np.isfinite(result["plant.y"]))
