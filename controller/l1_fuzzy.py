@@ -5,6 +5,17 @@ evaluation order of MODEL.md, left to right, with plain float64 operations; dot 
 and norms are summed sequentially in rule order j = 0..26, as a C loop does. (The C side
 must not contract a*b + c into FMA: build with -ffp-contract=off.)
 
+Variants (L1Params.variant; the FMU's Integer parameter `variant`, docs/tracking-study.md):
+  0  the law of MODEL.md section 2 exactly (the default of L1Params);
+  1  0 plus the piecewise-constant adaptive law of Cao & Hovakimyan for sampled systems:
+     sigma_hat = -Phi(Ts)^-1 exp(-alpha Ts) s_tilde, Phi(Ts) = (1 - exp(-alpha Ts))/alpha, added
+     to eta in the exactly discretised predictor and in the filter, gain K_pc;
+  2  1 with the second-order filter D(s) = (s + z_D)/s^2, u = K_pc (x1 + z_D x2), x1' = r,
+     x2' = x1 (the integrators stop while u is clamped);
+  3  2 with the sample-mean acceleration a + beta, beta = (v_k - v_{k-1})/Ts - (a_{k-1} + a_k)/2
+     (the reference treats every update as one communication step of length Ts; an update whose
+     v and a equal the previous ones keeps beta: no new measurement).
+
 Also here: the fast-adaptation-limit yardstick (a sampled PI on s) and the paper's
 closed-loop reference system (eq. 29) in transfer-function form.
 """
@@ -42,7 +53,7 @@ class L1Params:
     lam: float = 2.5          # lambda of s = e'' + 2 lambda e' + lambda^2 e
     alpha: float = 10.0       # predictor pole; also in d
     K: float = 65.0           # filter gain, C(s) = Omega K / (s + Omega K)
-    Gamma: float = 1e4        # adaptation gain: placeholder, chosen later by a sweep
+    Gamma: float = 100.0      # adaptation gain: the FMU default, chosen by the sweep (docs/tracking-study.md)
     Omega_min: float = 0.01
     Omega_max: float = 20.0
     Omega_0: float = 0.01
@@ -56,6 +67,9 @@ class L1Params:
     w_p: float = 0.5
     c_d: tuple = (-0.04, 0.0, 0.04)
     w_d: float = 0.01
+    variant: int = 0          # 0: the MODEL.md law (the FMU defaults to 3: L1Params(variant=3))
+    K_pc: float = 15.0        # filter gain of variants 1-3
+    z_D: float = 20.0         # zero of D(s) = (s + z_D)/s^2 (variants 2, 3)
 
     def __post_init__(self):
         if not (0.0 < self.Omega_min <= self.Omega_0 <= self.Omega_max):
@@ -64,6 +78,8 @@ class L1Params:
             raise ValueError("need |theta_0| <= theta_max")
         if self.Ts <= 0.0 or self.u_max <= 0.0:
             raise ValueError("need Ts > 0 and u_max > 0")
+        if self.variant not in (0, 1, 2, 3):
+            raise ValueError("variant must be 0, 1, 2 or 3")
 
     def basis(self, p_u, p_bar, d) -> np.ndarray:
         return fuzzy_basis(p_u, p_bar, d, self.c_u, self.w_u, self.c_p, self.w_p,
@@ -95,10 +111,15 @@ class L1FuzzyController:
         self.theta_norm = math.sqrt(_seq_dot(self.theta_hat, self.theta_hat))
         self.phi = np.zeros(N_RULES)
         self._first = True    # s_hat is initialised with s on the first sample
+        self.sigma_hat = self.a_used = 0.0
+        self._x1 = self._x2 = 0.0                    # variants 2-3: integrators of D(s)
+        self._v_prev = self._a_prev = self._beta = 0.0   # variant 3
 
     def update(self, y_ref, y_ref_d, y_ref_dd, y_ref_ddd, y, v, a, p_P, p_N) -> float:
         """One sample of the law with the inputs at t_k; returns u_{k+1}."""
         p = self.params
+        if p.variant != 0:
+            return self._update_pc(y_ref, y_ref_d, y_ref_dd, y_ref_ddd, y, v, a, p_P, p_N)
         lam, alpha, Ts, G = p.lam, p.alpha, p.Ts, p.Gamma
         u = self.u                                   # u_k on every right-hand side
 
@@ -127,6 +148,57 @@ class L1FuzzyController:
         self.s, self.d, self.s_tilde, self.eta, self.phi = s, d, s_tilde, eta, phi
         self.Omega_hat, self.theta_hat, self.s_hat = Omega_hat, theta_hat, s_hat
         self.theta_norm = math.sqrt(_seq_dot(theta_hat, theta_hat))
+        self.a_used = float(a)
+        self.u = u_next
+        return u_next
+
+    def _update_pc(self, y_ref, y_ref_d, y_ref_dd, y_ref_ddd, y, v, a, p_P, p_N) -> float:
+        """Variants 1-3 (module docstring), in the evaluation order of the C FMU."""
+        p = self.params
+        lam, alpha, Ts, G = p.lam, p.alpha, p.Ts, p.Gamma
+        u = self.u
+        a = float(a)
+        if p.variant == 3:
+            if not self._first and not (float(v) == self._v_prev and a == self._a_prev):
+                self._beta = (float(v) - self._v_prev) / Ts - (self._a_prev + a) / 2.0
+            self._v_prev, self._a_prev = float(v), a
+            a = a + self._beta
+
+        e = float(y_ref) - float(y)
+        e1 = float(y_ref_d) - float(v)
+        e2 = float(y_ref_dd) - a
+        s = e2 + 2.0 * lam * e1 + lam * lam * e
+        d = float(y_ref_ddd) + 2.0 * lam * e2 + lam * lam * e1 + alpha * s
+        p_bar = (float(p_P) + float(p_N)) / 2.0 / PA_PER_BAR
+        phi = p.basis(u, p_bar, d)
+        if self._first:
+            self.s_hat = s
+            self._first = False
+
+        s_tilde = self.s_hat - s
+        Omega_hat = _clamp(self.Omega_hat + Ts * G * s_tilde * u, p.Omega_min, p.Omega_max)
+        theta_hat = np.minimum(np.maximum(self.theta_hat - Ts * G * s_tilde * phi,
+                                          -p.theta_max), p.theta_max)
+        eta = _seq_dot(phi, theta_hat)
+        ea = math.exp(-alpha * Ts)
+        Phi = (1.0 - ea) / alpha if alpha > 0.0 else Ts
+        sigma = -(ea / Phi) * s_tilde                # piecewise-constant adaptive law
+        r = (eta + sigma) - Omega_hat * u
+        s_hat = ea * self.s_hat + Phi * r
+        if p.variant == 1:
+            u_next = _clamp(u + Ts * p.K_pc * r, -p.u_max, p.u_max)
+        else:
+            x1 = self._x1 + Ts * r
+            x2 = self._x2 + Ts * self._x1
+            raw = p.K_pc * (x1 + p.z_D * x2)
+            if abs(raw) <= p.u_max:                  # anti-windup: stop while clamped
+                self._x1, self._x2 = x1, x2
+            u_next = _clamp(raw, -p.u_max, p.u_max)
+
+        self.s, self.d, self.s_tilde, self.eta, self.phi = s, d, s_tilde, eta, phi
+        self.Omega_hat, self.theta_hat, self.s_hat = Omega_hat, theta_hat, s_hat
+        self.theta_norm = math.sqrt(_seq_dot(theta_hat, theta_hat))
+        self.sigma_hat, self.a_used = sigma, a
         self.u = u_next
         return u_next
 
@@ -136,7 +208,7 @@ class L1FuzzyController:
         Returns arrays of length N, index k = sample k:
           u          output at sample k = state u_k *before* update k (what the FMU
                      shows at t_k); u_next[k] = u_{k+1} = u[k+1]
-          s, d, s_tilde, eta, s_hat, Omega_hat, theta_norm   after update k
+          s, d, s_tilde, eta, s_hat, Omega_hat, theta_norm, sigma_hat, a_used   after update k
           theta_hat, phi                                     (N, 27), after update k
         With reset=True (default) the controller is reset first.
         """
@@ -147,7 +219,7 @@ class L1FuzzyController:
         if any(c.shape != (n,) for c in cols):
             raise ValueError("inputs must be 1-D arrays of equal length")
         scalars = ("u", "u_next", "s", "d", "s_tilde", "eta", "s_hat", "Omega_hat",
-                   "theta_norm")
+                   "theta_norm", "sigma_hat", "a_used")
         out = {k: np.empty(n) for k in scalars}
         out["theta_hat"] = np.empty((n, N_RULES))
         out["phi"] = np.empty((n, N_RULES))

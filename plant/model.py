@@ -83,10 +83,25 @@ def rhs(t, x, u, F_ext, par: PlantParams) -> np.ndarray:
     return np.array([v, _force_balance(y, v, pP, pN, F_ext, par), dpP, dpN])
 
 
+# solve_ivp has no step limit; a sane run needs < 2e3 evaluations per 1 ms..10 ms interval.
+# This cap turns a stalled integration (e.g. a broken model chattering on a discontinuity)
+# into an error instead of a hang.
+MAX_RHS_EVALS = 500_000
+
+
 def _step(x, t0, h, u, F_ext, par: PlantParams, rtol, atol) -> np.ndarray:
     """Integrate one communication interval [t0, t0 + h] with u and F_ext held."""
-    sol = solve_ivp(rhs, (t0, t0 + h), x, method="DOP853", rtol=rtol, atol=atol,
-                    args=(u, F_ext, par))
+    n_evals = 0
+
+    def fun(t, xx):
+        nonlocal n_evals
+        n_evals += 1
+        if n_evals > MAX_RHS_EVALS:
+            raise RuntimeError(f"plant integration stalled on [{t0}, {t0 + h}] at t={t}: "
+                               f"more than {MAX_RHS_EVALS} rhs evaluations")
+        return rhs(t, xx, u, F_ext, par)
+
+    sol = solve_ivp(fun, (t0, t0 + h), x, method="DOP853", rtol=rtol, atol=atol)
     if not sol.success:
         raise RuntimeError(f"plant integration failed on [{t0}, {t0 + h}]: {sol.message}")
     return sol.y[:, -1].copy()

@@ -24,7 +24,7 @@ def reference(t, w=0.4 * np.pi, A=0.05):
 def recorded(plant_fmu, l1_fmu):
     """Controller inputs recorded from a plant + L1 closed loop with the perturbation on."""
     plant = Instance(plant_fmu, "plant").initialize()
-    ctrl = Instance(l1_fmu, "ctrl").initialize(Gamma=1e4)
+    ctrl = Instance(l1_fmu, "ctrl").initialize(Gamma=1e4, variant=0)
     rows = []
     for k in range(N_SAMPLES):
         t = k * H
@@ -57,8 +57,8 @@ def replay(path, inputs, names, parameters, diagnostics=(), feedthrough=False):
 
 @pytest.mark.parametrize("gamma", [1e3, 1e4, 1e6])
 def test_l1_fmu_matches_reference(l1_fmu, recorded, gamma):
-    u_fmu, diag = replay(l1_fmu, recorded, L1_INPUTS, {"Gamma": gamma}, DIAGNOSTICS)
-    ref = L1FuzzyController(L1Params(Gamma=gamma)).run(recorded)
+    u_fmu, diag = replay(l1_fmu, recorded, L1_INPUTS, {"Gamma": gamma, "variant": 0}, DIAGNOSTICS)
+    ref = L1FuzzyController(L1Params(Gamma=gamma, variant=0)).run(recorded)
     assert np.ptp(ref["u"]) > 0.5  # a realistic, moving control signal
     assert np.max(np.abs(u_fmu - ref["u"])) <= 1e-9
     for i, name in enumerate(DIAGNOSTICS):
@@ -67,11 +67,11 @@ def test_l1_fmu_matches_reference(l1_fmu, recorded, gamma):
 
 def test_l1_fmu_matches_reference_with_other_parameters(l1_fmu, recorded):
     """Every parameter is wired: move each away from its default at once."""
-    fmu_names = {"lambda": 3.0, "alpha": 8.0, "K": 30.0, "Gamma": 5e4, "Omega_min": 0.02, "Omega_max": 10.0,
+    fmu_names = {"variant": 0, "lambda": 3.0, "alpha": 8.0, "K": 30.0, "Gamma": 5e4, "Omega_min": 0.02, "Omega_max": 10.0,
                  "Omega_0": 0.5, "theta_max": 5.0, "theta_0": 0.1, "u_max": 4.0,
                  "c_u_1": -3.0, "c_u_2": 0.5, "c_u_3": 3.0, "w_u": 0.8, "c_p_1": 3.0, "c_p_2": 5.0, "c_p_3": 6.5,
                  "w_p": 0.7, "c_d_1": -0.05, "c_d_2": 0.01, "c_d_3": 0.05, "w_d": 0.02}
-    params = L1Params(lam=3.0, alpha=8.0, K=30.0, Gamma=5e4, Omega_min=0.02, Omega_max=10.0, Omega_0=0.5,
+    params = L1Params(variant=0, lam=3.0, alpha=8.0, K=30.0, Gamma=5e4, Omega_min=0.02, Omega_max=10.0, Omega_0=0.5,
                       theta_max=5.0, theta_0=0.1, u_max=4.0, c_u=(-3.0, 0.5, 3.0), w_u=0.8, c_p=(3.0, 5.0, 6.5),
                       w_p=0.7, c_d=(-0.05, 0.01, 0.05), w_d=0.02)
     u_fmu, _ = replay(l1_fmu, recorded, L1_INPUTS, fmu_names)
@@ -90,7 +90,7 @@ def test_pid_fmu_matches_reference(pid_fmu, recorded, params):
 
 def test_l1_projection_under_adversarial_inputs(l1_fmu):
     rng = np.random.default_rng(3)
-    inst = Instance(l1_fmu).initialize(Gamma=1e8)
+    inst = Instance(l1_fmu).initialize(Gamma=1e8, variant=0)
     theta_names = [f"theta_{j}" for j in range(1, 28)]
     for k in range(3000):
         scale = 10.0 ** rng.uniform(-3, 6)
@@ -112,10 +112,12 @@ def test_step_size_rule(l1_fmu, pid_fmu):
         assert call_status(inst.slave.doStep, 0.0, 1e-4) == 3
 
 
-def test_one_step_of_three_samples_equals_three_steps(l1_fmu):
+@pytest.mark.parametrize("variant", [0, 1, 2, 3])
+def test_one_step_of_three_samples_equals_three_steps(l1_fmu, variant):
+    """h = 3 Ts performs three updates with the inputs held, exactly as three steps of Ts."""
     inputs = {"y_ref": 0.01, "y_ref_d": 0.02, "y": 0.0, "v": 0.0, "a": 0.1, "p_P": 5.3e5, "p_N": 5.2e5}
-    a = Instance(l1_fmu).initialize()
-    b = Instance(l1_fmu).initialize()
+    a = Instance(l1_fmu).initialize(variant=variant)
+    b = Instance(l1_fmu).initialize(variant=variant)
     a.set(**inputs)
     b.set(**inputs)
     a.slave.doStep(0.0, 3e-3)
@@ -125,7 +127,7 @@ def test_one_step_of_three_samples_equals_three_steps(l1_fmu):
 
 
 def test_l1_state_round_trip_is_bit_exact(l1_fmu, recorded):
-    inst = Instance(l1_fmu).initialize(Gamma=1e5)
+    inst = Instance(l1_fmu).initialize(Gamma=1e5, variant=0)
 
     def drive(k0, n):
         out = []

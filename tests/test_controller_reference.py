@@ -114,7 +114,7 @@ def test_initial_diagnostics_and_reset():
 
 def test_default_parameters():
     p = L1Params()
-    assert (p.lam, p.alpha, p.K, p.Gamma) == (2.5, 10.0, 65.0, 1e4)
+    assert (p.lam, p.alpha, p.K, p.Gamma, p.variant) == (2.5, 10.0, 65.0, 100.0, 0)
     assert (p.Omega_min, p.Omega_max, p.Omega_0) == (0.01, 20.0, 0.01)
     assert (p.theta_max, p.theta_0, p.u_max, p.Ts) == (20.0, 0.0, 10.0, 1e-3)
     assert (tuple(p.c_u), p.w_u, tuple(p.c_p), p.w_p, tuple(p.c_d), p.w_d) == (

@@ -88,6 +88,9 @@ def test_flow_function_shape():
     fs = flow_function(xs, b, xl)
     assert np.all(np.diff(fs) <= 0.0)
     np.testing.assert_allclose(fs, [f_ref(x) for x in xs], rtol=1e-14, atol=1e-16)
+    # The scalar fast path (used inside the integrator) must agree with the definition too.
+    scalar = [f(float(x)) for x in xs[::20]]
+    np.testing.assert_allclose(scalar, [f_ref(x) for x in xs[::20]], rtol=1e-14, atol=1e-16)
     # Laminar branch is the straight line from (x_lam, f(x_lam)) to (1, 0).
     assert f(0.9995) == pytest.approx(0.5 * f_ref(xl), rel=1e-9)
 
@@ -96,6 +99,10 @@ def test_orifice_flow_sign_and_regimes():
     C = 2e-9
     assert orifice_flow(C, 5e5, 5e5, PAR) == 0.0
     assert orifice_flow(C, 6e5, 1e5, PAR) == pytest.approx(C * 6e5 * GAIN, rel=1e-15)  # choked
+    hot = PAR.replace(T=330.0)                           # flow scales with sqrt(T0/T)
+    want_hot = C * 6e5 * 1.185 * math.sqrt(293.15 / 330.0)
+    assert orifice_flow(C, 6e5, 1e5, hot) == pytest.approx(want_hot, rel=1e-15)
+    assert orifice_flow(np.array([C]), 6e5, 1e5, hot)[0] == pytest.approx(want_hot, rel=1e-15)
     w = orifice_flow(C, 3e5, 4e5, PAR)
     assert w < 0 and w == pytest.approx(-m_ref(C, 4e5, 3e5), rel=1e-14)
     assert orifice_flow(C, 4e5, 3e5, PAR) == pytest.approx(-w, rel=1e-15)

@@ -1,4 +1,5 @@
-/* L1 fuzzy adaptive controller, MODEL.md section 2: the discrete-time law at Ts with
+/* L1 fuzzy adaptive controller, MODEL.md section 2 (variant 0) and the variants 1-3 of
+ * docs/tracking-study.md: the discrete-time law at Ts with
  * semi-implicit Euler (estimates first, then predictor and filter with the new estimates).
  * Expressions are written in the evaluation order of controller/l1_fuzzy.py, the reference
  * that the tests hold this code to within 1e-9 V. */
@@ -42,40 +43,98 @@ static double theta_norm(const double theta[N_RULES]) {
     return sqrt(sum);
 }
 
-/* One sample of the law with the inputs held: u_k -> u_{k+1}. */
-static void update(FmuInstance *inst) {
-    ModelState *st = &inst->data.model;
-    const double lam = V(lambda), alpha = V(alpha), Ts = V(Ts), G = V(Gamma), u = st->u;
-    double phi[N_RULES];
-
+/* s, d and the basis phi of sample k from the inputs, with the acceleration a_meas. */
+static void sliding_variables(FmuInstance *inst, double a_meas, double *s_out, double *d_out, double phi[N_RULES]) {
+    const double lam = V(lambda), alpha = V(alpha);
     double e = V(y_ref) - V(y);
     double e1 = V(y_ref_d) - V(v);
-    double e2 = V(y_ref_dd) - V(a);
+    double e2 = V(y_ref_dd) - a_meas;
     double s = e2 + 2.0 * lam * e1 + lam * lam * e;
     double d = V(y_ref_ddd) + 2.0 * lam * e2 + lam * lam * e1 + alpha * s;
     double p_bar = (V(p_P) + V(p_N)) / 2.0 / 1e5;
-    fuzzy_basis(inst, u, p_bar, d, phi);
+    fuzzy_basis(inst, inst->data.model.u, p_bar, d, phi);
+    *s_out = s;
+    *d_out = d;
+}
 
+/* The gradient laws of MODEL.md (semi-implicit: the new estimates are used at once), clamped.
+ * Updates Omega_hat and theta; returns eta = phi . theta_hat. */
+static double gradient_laws(FmuInstance *inst, double s_tilde, const double phi[N_RULES]) {
+    ModelState *st = &inst->data.model;
+    const double Ts = V(Ts), G = V(Gamma), u = st->u;
+    double gain = Ts * G * s_tilde, eta = 0.0;
+    st->Omega_hat = clamp(st->Omega_hat + Ts * G * s_tilde * u, V(Omega_min), V(Omega_max));
+    for (int j = 0; j < N_RULES; j++) {
+        st->theta[j] = clamp(st->theta[j] - gain * phi[j], -V(theta_max), V(theta_max));
+        eta += phi[j] * st->theta[j];
+    }
+    return eta;
+}
+
+/* Variant 0, one sample of the law with the inputs held: u_k -> u_{k+1}. */
+static void update(FmuInstance *inst) {
+    ModelState *st = &inst->data.model;
+    const double alpha = V(alpha), Ts = V(Ts), u = st->u;
+    double phi[N_RULES], s, d;
+
+    sliding_variables(inst, V(a), &s, &d, phi);
     if (st->first_sample) {
         st->s_hat = s;
         st->first_sample = 0;
     }
     double s_tilde = st->s_hat - s;
-    double Omega = clamp(st->Omega_hat + Ts * G * s_tilde * u, V(Omega_min), V(Omega_max));
-    double gain = Ts * G * s_tilde, eta = 0.0;
-    for (int j = 0; j < N_RULES; j++) {
-        st->theta[j] = clamp(st->theta[j] - gain * phi[j], -V(theta_max), V(theta_max));
-        eta += phi[j] * st->theta[j];
-    }
+    double eta = gradient_laws(inst, s_tilde, phi);
+    double Omega = st->Omega_hat;
     st->s_hat = st->s_hat + Ts * (-alpha * st->s_hat - Omega * u + eta);
     /* the state clamp of u is both the projection and the anti-windup */
     st->u = clamp(u + Ts * V(K) * (eta - Omega * u), -V(u_max), V(u_max));
-    st->Omega_hat = Omega;
 
     V(s) = s;
     V(d) = d;
     V(s_tilde) = s_tilde;
     V(eta) = eta;
+    V(a_used) = V(a);
+}
+
+/* Variants 1-3, one sample: the gradient laws of variant 0 plus the piecewise-constant law
+ * (Hovakimyan & Cao 2010, sec. 3.3) on the exactly discretised predictor
+ * s' = -alpha s + eta + sigma - Omega u: sigma_hat = -Phi^-1 exp(-alpha Ts) s_tilde cancels the
+ * prediction error in one sample. Filter: u = K_pc D(s) r, r = eta + sigma_hat - Omega_hat u,
+ * with D(s) = 1/s (variant 1) or (s + z_D)/s^2 (variants 2, 3). */
+static void update_pc(FmuInstance *inst, int variant, double a_meas) {
+    ModelState *st = &inst->data.model;
+    const double alpha = V(alpha), Ts = V(Ts), Kpc = V(K_pc), u = st->u;
+    const double ea = exp(-alpha * Ts), Phi = alpha > 0.0 ? (1.0 - ea) / alpha : Ts;
+    double phi[N_RULES], s, d;
+
+    sliding_variables(inst, a_meas, &s, &d, phi);
+    if (st->first_sample) {
+        st->s_hat = s;
+        st->first_sample = 0;
+    }
+    double s_tilde = st->s_hat - s;
+    double eta = gradient_laws(inst, s_tilde, phi);
+    double sigma = -(ea / Phi) * s_tilde;
+    double r = (eta + sigma) - st->Omega_hat * u;
+    st->s_hat = ea * st->s_hat + Phi * r;
+    if (variant == 1) {
+        st->u = clamp(u + Ts * Kpc * r, -V(u_max), V(u_max));
+    } else {
+        double x1 = st->x1 + Ts * r, x2 = st->x2 + Ts * st->x1;
+        double raw = Kpc * (x1 + V(z_D) * x2);
+        if (fabs(raw) <= V(u_max)) { /* anti-windup: the integrators stop while u is clamped */
+            st->x1 = x1;
+            st->x2 = x2;
+        }
+        st->u = clamp(raw, -V(u_max), V(u_max));
+    }
+
+    V(s) = s;
+    V(d) = d;
+    V(s_tilde) = s_tilde;
+    V(eta) = eta;
+    V(sigma_hat) = sigma;
+    V(a_used) = a_meas;
 }
 
 #define REQUIRE(cond, ...)                                                                          \
@@ -93,6 +152,7 @@ fmi2Status model_check_parameters(FmuInstance *inst) {
     REQUIRE(V(u_max) > 0.0, "u_max = %g must be positive", V(u_max));
     REQUIRE(V(Ts) > 0.0, "Ts = %g must be positive", V(Ts));
     REQUIRE(V(w_u) > 0.0 && V(w_p) > 0.0 && V(w_d) > 0.0, "the membership widths w_u, w_p, w_d must be positive");
+    REQUIRE(V(variant) >= 0.0 && V(variant) <= 3.0, "variant = %g is not one of 0, 1, 2, 3", V(variant));
     return fmi2OK;
 }
 
@@ -103,7 +163,11 @@ fmi2Status model_initialize(FmuInstance *inst) {
     st->Omega_hat = V(Omega_0);
     for (int j = 0; j < N_RULES; j++) st->theta[j] = V(theta_0);
     st->first_sample = 1;
-    V(s) = V(s_tilde) = V(d) = V(eta) = 0.0;
+    st->x1 = st->x2 = 0.0;
+    st->v_prev = st->a_prev = st->beta = 0.0;
+    st->h_prev = 0.0;
+    V(s) = V(s_tilde) = V(d) = V(eta) = V(sigma_hat) = 0.0;
+    V(a_used) = 0.0;
     return fmi2OK;
 }
 
@@ -120,7 +184,24 @@ void model_update_outputs(FmuInstance *inst) {
 fmi2Status model_do_step(FmuInstance *inst, double t, double h) {
     long n;
     (void)t;
+    ModelState *st = &inst->data.model;
+    const int variant = (int)V(variant);
     if (fmu_samples_in_step(inst, h, V(Ts), &n) != fmi2OK) return fmi2Error;
-    for (long k = 0; k < n; k++) update(inst);
+    if (variant == 0) {
+        for (long k = 0; k < n; k++) update(inst);
+        return fmi2OK;
+    }
+    if (variant == 3) {
+        /* Sample-mean acceleration: over the last communication step the mean of a is
+         * (v_k - v_k-1)/h_prev exactly; its excess over the trapezoid of the sampled a is the
+         * jump that a zero-order-held force input causes at each communication point. */
+        /* a communication point that brings no new measurement (v and a unchanged) keeps beta */
+        if (st->h_prev > 0.0 && !(V(v) == st->v_prev && V(a) == st->a_prev))
+            st->beta = (V(v) - st->v_prev) / st->h_prev - (st->a_prev + V(a)) / 2.0;
+        st->v_prev = V(v);
+        st->a_prev = V(a);
+        st->h_prev = h;
+    }
+    for (long k = 0; k < n; k++) update_pc(inst, variant, variant == 3 ? V(a) + st->beta : V(a));
     return fmi2OK;
 }

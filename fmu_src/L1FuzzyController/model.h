@@ -10,6 +10,10 @@ typedef struct {
     double Omega_hat;       /* input-gain estimate */
     double theta[N_RULES];  /* fuzzy consequent estimates */
     int first_sample;       /* the predictor starts at s on the first sample */
+    double x1, x2;          /* variants 2-3: the integrators of D(s) = (s + z_D)/s^2, u = K (x1 + z_D x2) */
+    double v_prev, a_prev;  /* variant 3: v and a of the previous sample */
+    double beta;            /* variant 3: correction of the sampled acceleration */
+    double h_prev;          /* variant 3: length of the previous communication step (0 before the first) */
 } ModelState;
 
 #endif

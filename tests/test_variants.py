@@ -1,0 +1,151 @@
+"""The variants of the L1 fuzzy controller FMU (Integer parameter `variant`, docs/tracking-study.md)
+against the Python reference controller/l1_fuzzy.py, plus one short closed-loop property each."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from controller import L1FuzzyController, L1Params
+from controller.l1_fuzzy import L1_INPUTS
+from cosim.sweep import RunSpec, simulate
+from fmu_util import Instance, call_status
+
+H = 1e-3
+N_SAMPLES = 1500
+DIAGNOSTICS = ("s", "s_hat", "s_tilde", "d", "eta", "Omega_hat", "theta_norm", "sigma_hat", "a_used")
+
+
+def reference(t, w=0.4 * np.pi, A=0.05):
+    return {"y_ref": A * np.sin(w * t), "y_ref_d": A * w * np.cos(w * t),
+            "y_ref_dd": -A * w ** 2 * np.sin(w * t), "y_ref_ddd": -A * w ** 3 * np.cos(w * t)}
+
+
+@pytest.fixture(scope="module")
+def recorded(plant_fmu, l1_fmu):
+    """Controller inputs from a plant + L1 (default variant) closed loop, perturbation on."""
+    plant = Instance(plant_fmu, "plant").initialize()
+    ctrl = Instance(l1_fmu, "ctrl").initialize()
+    rows = []
+    for k in range(N_SAMPLES):
+        t = k * H
+        plant.set(F_ext=200.0 * np.tanh(5.0 * np.sin(2 * np.pi * 0.15 * t)) + 150.0 * (t > 0.8))
+        meas = dict(zip(("y", "v", "a", "p_P", "p_N"), plant.get("y", "v", "a", "p_P", "p_N")))
+        inputs = {**reference(t), **meas}
+        ctrl.set(**inputs)
+        (u,) = ctrl.get("u")
+        plant.set(u=u)
+        plant.slave.doStep(t, H)
+        ctrl.slave.doStep(t, H)
+        rows.append(inputs)
+    return {name: np.array([r[name] for r in rows]) for name in rows[0]}
+
+
+def replay(path, inputs, parameters):
+    inst = Instance(path).initialize(**parameters)
+    n = len(inputs["y"])
+    u = np.empty(n)
+    diag = np.empty((n, len(DIAGNOSTICS)))
+    for k in range(n):
+        inst.set(**{name: inputs[name][k] for name in L1_INPUTS})
+        (u[k],) = inst.get("u")
+        inst.slave.doStep(k * H, H)
+        diag[k] = inst.get(*DIAGNOSTICS)
+    return u, diag
+
+
+@pytest.mark.parametrize("variant,gamma", [(0, 1e3), (0, 1e5), (1, 1e2), (1, 1e4), (2, 1e3), (3, 1e2), (3, 1e5)])
+def test_variant_matches_reference(l1_fmu, recorded, variant, gamma):
+    u_fmu, diag = replay(l1_fmu, recorded, {"variant": variant, "Gamma": gamma})
+    ref = L1FuzzyController(L1Params(variant=variant, Gamma=gamma)).run(recorded)
+    assert np.ptp(ref["u"]) > 0.5
+    assert np.max(np.abs(u_fmu - ref["u"])) <= 1e-9
+    for i, name in enumerate(DIAGNOSTICS):
+        assert np.allclose(diag[:, i], ref[name], rtol=1e-9, atol=1e-9), name
+
+
+def test_variant_parameters_are_wired(l1_fmu, recorded):
+    fmu = {"variant": 2, "Gamma": 3e3, "K_pc": 12.0, "z_D": 7.0, "alpha": 8.0, "lambda": 3.0, "u_max": 2.0}
+    params = L1Params(variant=2, Gamma=3e3, K_pc=12.0, z_D=7.0, alpha=8.0, lam=3.0, u_max=2.0)
+    u_fmu, _ = replay(l1_fmu, recorded, fmu)
+    ref = L1FuzzyController(params).run(recorded)
+    assert np.any(np.abs(ref["u"]) == 2.0)          # the anti-windup path is exercised
+    assert np.max(np.abs(u_fmu - ref["u"])) <= 1e-9
+
+
+def test_variant_zero_is_the_model_md_law(l1_fmu, recorded):
+    """variant = 0 gives exactly the reference with L1Params' defaults (the MODEL.md law)."""
+    u_fmu, _ = replay(l1_fmu, recorded, {"variant": 0, "Gamma": 1e4})
+    ref = L1FuzzyController(L1Params(Gamma=1e4)).run(recorded)
+    assert L1Params().variant == 0
+    assert np.max(np.abs(u_fmu - ref["u"])) <= 1e-9
+
+
+def test_default_variant_and_documentation(l1_fmu):
+    inst = Instance(l1_fmu)
+    var = {v.name: v for v in inst.md.modelVariables}
+    assert var["variant"].type == "Integer" and int(var["variant"].start) == 3
+    assert int(var["variant"].max) == 3
+    for value in ("0:", "1:", "2:", "3 (default):"):
+        assert value in var["variant"].description
+    assert float(var["K"].start) == 65.0           # variant 0 keeps the paper's K
+    assert float(var["K_pc"].start) == 15.0 and float(var["z_D"].start) == 20.0
+
+
+def test_unknown_variant_is_an_error(l1_fmu):
+    inst = Instance(l1_fmu)
+    inst.slave.setupExperiment(startTime=0.0)
+    assert call_status(inst.slave.setInteger, [inst.vr["variant"]], [4]) == 3   # max = 3
+    assert "variant" in inst.errors()[-1]
+
+
+@pytest.mark.parametrize("variant", [1, 2, 3])
+def test_multi_sample_step_equals_sample_steps(l1_fmu, variant):
+    """A step of 2 Ts gives the same as two steps of Ts with the same inputs (in variant 3 a
+    communication point without a new measurement keeps beta)."""
+    inputs = {"y_ref": 0.01, "y_ref_d": 0.02, "y": 0.0, "v": 0.001, "a": 0.1, "p_P": 5.3e5, "p_N": 5.2e5}
+    a = Instance(l1_fmu).initialize(variant=variant)
+    b = Instance(l1_fmu).initialize(variant=variant)
+    a.set(**inputs)
+    b.set(**inputs)
+    a.slave.doStep(0.0, 2e-3)
+    b.slave.doStep(0.0, 1e-3)
+    b.slave.doStep(1e-3, 1e-3)
+    assert a.get("u", "s_hat", "sigma_hat") == b.get("u", "s_hat", "sigma_hat")
+
+
+# --- one short closed-loop property per kept variant ------------------------------------------------
+
+def short(fmu_dir, **params):
+    spec = RunSpec(controller="l1", w=0.4 * math.pi, stop=7.0, window=(5.0, 7.0), fmu_dir=str(fmu_dir),
+                   params=tuple(sorted(params.items())))
+    return simulate(spec)
+
+
+@pytest.fixture(scope="module")
+def short_runs(fmu_dir):
+    return {v: short(fmu_dir, variant=v, Gamma=1e3) for v in (0, 1, 2, 3)} | {
+        "pid": simulate(RunSpec(controller="pid", w=0.4 * math.pi, stop=7.0, window=(5.0, 7.0),
+                                fmu_dir=str(fmu_dir)))}
+
+
+def test_variant1_reaches_the_fast_adaptation_limit_smoothly(fmu_dir, short_runs):
+    spi = simulate(RunSpec(controller="spi", w=0.4 * math.pi, stop=7.0, window=(5.0, 7.0), fmu_dir=str(fmu_dir),
+                           params=(("K", 15.0),)))                # the same gain as K_pc
+    m = short_runs[1]
+    assert m["du_rms"] < 0.05 and m["max_abs_u"] < 10.0
+    assert m["mean_abs_e"] < 1.2 * spi["mean_abs_e"]
+    assert m["mean_abs_e"] < 0.5 * short_runs[0]["mean_abs_e"]
+
+
+def test_variant2_improves_on_variant1(short_runs):
+    assert short_runs[2]["du_rms"] < 0.05
+    assert short_runs[2]["mean_abs_e"] < short_runs[1]["mean_abs_e"]
+
+
+def test_variant3_tracks_far_better_than_pid(short_runs):
+    m = short_runs[3]
+    assert m["du_rms"] < 0.05 and m["max_abs_u"] < 10.0
+    assert m["mean_abs_e"] < 0.7 * short_runs[2]["mean_abs_e"]
+    assert m["mean_abs_e"] < 0.1 * short_runs["pid"]["mean_abs_e"]
