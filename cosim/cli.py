@@ -91,7 +91,7 @@ def cmd_paper(args) -> int:
 
     out = Path(args.out)
     res = run_paper(out, stop=args.stop, fmu_dir=args.fmu_dir, build=not args.no_build,
-                    progress=not args.no_progress, log=lambda m: print(m, file=sys.stderr))
+                    progress=not args.no_progress, log=lambda m: print(m, file=sys.stderr), readme=args.readme)
     print((out / "tables.md").read_text())
     print(f"wrote {len(res['files'])} files to {out}")
     return 0
@@ -140,6 +140,7 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="out/paper", help="output folder (default: %(default)s)")
     p.add_argument("--stop", type=_positive, default=None, help="shorter horizon in s, for tests (default: 15)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--readme", default=None, help="also write the results table into this README's results block")
     _add_fmu_options(p)
     p.set_defaults(func=cmd_paper)
     for module in (ssp, crosscheck, omsimulator):
