@@ -13,11 +13,7 @@ static double raw_control(const FmuInstance *inst, double e) {
 static double clamp_control(const FmuInstance *inst, double raw) { return fmin(fmax(raw, -V(u_max)), V(u_max)); }
 
 fmi2Status model_check_parameters(FmuInstance *inst) {
-    if (!(V(u_max) > 0.0 && V(Ts) > 0.0)) {
-        fmu_log(inst, fmi2Error, "logStatusError", "fmi2ExitInitializationMode: u_max = %g and Ts = %g must be positive",
-                V(u_max), V(Ts));
-        return fmi2Error;
-    }
+    FMU_REQUIRE_PARAMETERS(V(u_max) > 0.0 && V(Ts) > 0.0, "u_max = %g and Ts = %g must be positive", V(u_max), V(Ts));
     return fmi2OK;
 }
 

@@ -178,29 +178,21 @@ static double gaussian(uint64_t *state) {
 
 /* --- callbacks of the FMI layer ---------------------------------------------------------- */
 
-#define REQUIRE(cond, ...)                                                                          \
-    do {                                                                                            \
-        if (!(cond)) {                                                                              \
-            fmu_log(inst, fmi2Error, "logStatusError", "fmi2ExitInitializationMode: " __VA_ARGS__); \
-            return fmi2Error;                                                                       \
-        }                                                                                           \
-    } while (0)
-
 fmi2Status model_check_parameters(FmuInstance *inst) {
-    REQUIRE(V(M) > 0.0, "M = %g must be positive", V(M));
-    REQUIRE(V(S) > 0.0, "S = %g must be positive", V(S));
-    REQUIRE(V(k) > 0.0 && V(r) > 0.0 && V(T) > 0.0 && V(rho0) > 0.0 && V(T0) > 0.0,
+    FMU_REQUIRE_PARAMETERS(V(M) > 0.0, "M = %g must be positive", V(M));
+    FMU_REQUIRE_PARAMETERS(V(S) > 0.0, "S = %g must be positive", V(S));
+    FMU_REQUIRE_PARAMETERS(V(k) > 0.0 && V(r) > 0.0 && V(T) > 0.0 && V(rho0) > 0.0 && V(T0) > 0.0,
             "k, r, T, rho0 and T0 must be positive");
-    REQUIRE(V(y_stop) > 0.0, "y_stop = %g must be positive", V(y_stop));
-    REQUIRE(V(V0) > V(S) * V(y_stop), "V0 = %g must exceed S*y_stop = %g (a chamber would vanish inside the stroke)",
+    FMU_REQUIRE_PARAMETERS(V(y_stop) > 0.0, "y_stop = %g must be positive", V(y_stop));
+    FMU_REQUIRE_PARAMETERS(V(V0) > V(S) * V(y_stop), "V0 = %g must exceed S*y_stop = %g (a chamber would vanish inside the stroke)",
             V(V0), V(S) * V(y_stop));
-    REQUIRE(V(p_e) > 0.0 && V(p_e) < V(p_s), "need 0 < p_e < p_s (p_e = %g, p_s = %g)", V(p_e), V(p_s));
-    REQUIRE(V(b_crit) < 1.0 && V(x_lam) > V(b_crit) && V(x_lam) < 1.0,
+    FMU_REQUIRE_PARAMETERS(V(p_e) > 0.0 && V(p_e) < V(p_s), "need 0 < p_e < p_s (p_e = %g, p_s = %g)", V(p_e), V(p_s));
+    FMU_REQUIRE_PARAMETERS(V(b_crit) < 1.0 && V(x_lam) > V(b_crit) && V(x_lam) < 1.0,
             "need 0 <= b_crit < x_lam < 1 (b_crit = %g, x_lam = %g)", V(b_crit), V(x_lam));
-    REQUIRE(V(u_max) > 0.0, "u_max = %g must be positive", V(u_max));
-    REQUIRE(V(rel_tol) > 0.0, "rel_tol = %g must be positive", V(rel_tol));
-    REQUIRE(fabs(V(y_0)) * V(S) < V(V0), "y_0 = %g puts the piston outside the cylinder", V(y_0));
-    REQUIRE(V(C_leak) > 0.0 || (V(p_P0) > 0.0 && V(p_N0) > 0.0),
+    FMU_REQUIRE_PARAMETERS(V(u_max) > 0.0, "u_max = %g must be positive", V(u_max));
+    FMU_REQUIRE_PARAMETERS(V(rel_tol) > 0.0, "rel_tol = %g must be positive", V(rel_tol));
+    FMU_REQUIRE_PARAMETERS(fabs(V(y_0)) * V(S) < V(V0), "y_0 = %g puts the piston outside the cylinder", V(y_0));
+    FMU_REQUIRE_PARAMETERS(V(C_leak) > 0.0 || (V(p_P0) > 0.0 && V(p_N0) > 0.0),
             "with C_leak = 0 there is no rest pressure: set p_P0 and p_N0");
     return fmi2OK;
 }

@@ -88,6 +88,16 @@ enum { LOG_EVENTS = 1, LOG_STATUS_WARNING = 2, LOG_STATUS_ERROR = 4, LOG_ALL = 8
 #endif
 void fmu_log(const FmuInstance *inst, fmi2Status status, const char *category, const char *fmt, ...) FMU_PRINTF_FORMAT;
 
+/* For model_check_parameters: unless cond holds, log the message as the reason why
+ * fmi2ExitInitializationMode fails and return fmi2Error. */
+#define FMU_REQUIRE_PARAMETERS(cond, ...)                                                           \
+    do {                                                                                            \
+        if (!(cond)) {                                                                              \
+            fmu_log(inst, fmi2Error, "logStatusError", "fmi2ExitInitializationMode: " __VA_ARGS__); \
+            return fmi2Error;                                                                       \
+        }                                                                                           \
+    } while (0)
+
 /* Relative tolerance used when comparing communication points and step sizes. */
 #define FMU_TIME_RTOL 1e-9
 
