@@ -13,6 +13,13 @@ calls go through fmpy's wrappers, the per-step calls through the FMUs' raw C fun
         step=1e-3, stop=15.0)
     result = sim.run()          # numpy structured array, one row per communication point
 
+Many runs of the same FMUs (sweeps) keep one instance set loaded and reset it with fmi2Reset
+between runs, which gives the same trajectories, bit for bit, as fresh instances:
+
+    with sim:                   # open(): extract, load and instantiate once
+        a = sim.run()
+        b = sim.rerun(parameters={"controller.Kd": 5.0}, signals={"y_ref": 0.0}, stop=5.0)
+
 Sources of a connection are FMU outputs ("role.variable") or external signals (a name in
 `signals`, evaluated for the whole time grid before the run); targets are FMU inputs. At each
 communication point t_k the master reads outputs and sets inputs in an order derived from the
@@ -40,6 +47,7 @@ when it can be built and falls back to Python with a KernelWarning otherwise.
 """
 from __future__ import annotations
 
+import itertools
 import math
 import os
 import shutil
@@ -90,7 +98,7 @@ class AlgebraicLoopError(CosimError):
 # know (e.g. fmpy's own simulate_fmu after a master ran) are printed as fmpy does by default.
 
 _LOGS: dict[int, "deque"] = {}
-_next_log_key = 1
+_log_keys = itertools.count(1)      # next() is atomic: instances may be made in several threads
 
 
 def _dispatch_log(env, instance_name, status, category, message) -> None:
@@ -107,9 +115,7 @@ _LOGGER = fmi2CallbackLoggerTYPE(_dispatch_log)
 
 
 def _make_callbacks(log: deque) -> tuple[fmi2CallbackFunctions, int]:
-    global _next_log_key
-    key = _next_log_key
-    _next_log_key += 1
+    key = next(_log_keys)
     _LOGS[key] = log
     cb = fmi2CallbackFunctions()
     cb.logger = _LOGGER
@@ -273,6 +279,23 @@ class FMUInstance(FMUDescription):
         self._call("fmi2EnterInitializationMode", self.slave.enterInitializationMode, t=start)
         self._call("fmi2ExitInitializationMode", self.slave.exitInitializationMode, t=start)
         self._initialized = True
+
+    def terminate(self) -> None:
+        """fmi2Terminate after a run that is to be followed by fmi2Reset (errors ignored: an
+        FMU in the error state refuses, and fmi2Reset leaves that state anyway)."""
+        if self._initialized:
+            try:
+                self.slave.terminate()
+            except Exception:  # noqa: BLE001
+                pass
+            self._initialized = False
+
+    def reset(self) -> None:
+        """fmi2Reset: back to the state right after fmi2Instantiate (every variable at its
+        start value), ready for setup() with new parameters. The log is cleared."""
+        self._call("fmi2Reset", self.slave.reset)
+        self._initialized = False
+        self.log.clear()
 
     def close(self) -> None:
         """Terminate (if initialised and healthy), free the instance, unload, delete files."""
@@ -472,6 +495,14 @@ class CoSimulation:
         self.signals = dict(signals or {})
         self.parameters = dict(parameters or {})
         self.record = list(record)
+        self._set_grid(start, stop, step)
+        self._check_signal_names()
+        self._check_parameter_syntax()
+        self.info = RunInfo()
+        self._inst: dict[str, FMUInstance] | None = None   # kept between runs by open()
+        self._used = False                                 # the kept instances need fmi2Reset
+
+    def _set_grid(self, start: float, stop: float, step: float) -> None:
         if not (step > 0 and math.isfinite(step)):
             raise CosimError(f"communication step must be positive, got {step}")
         if not (stop > start):
@@ -480,11 +511,11 @@ class CoSimulation:
         if abs(n * step - (stop - start)) > TIME_RTOL * max(1.0, abs(stop)):
             raise CosimError(f"the interval [{start}, {stop}] is not a whole number of steps of {step}")
         self.start, self.stop, self.step, self.n_steps = float(start), float(stop), float(step), int(n)
+
+    def _check_signal_names(self) -> None:
         for name in self.signals:
             if "." in name or name == "time":
                 raise CosimError(f"signal name {name!r} must not contain '.' nor be 'time'")
-        self._check_parameter_syntax()
-        self.info = RunInfo()
 
     def _check_parameter_syntax(self) -> None:
         for ref in self.parameters:
@@ -537,20 +568,111 @@ class CoSimulation:
         doSteps of all FMUs), derived from the model descriptions alone."""
         return self._resolve({role: FMUDescription(role, p) for role, p in self.fmu_paths.items()})
 
+    # -- reusing one instance set for several runs
+    def open(self) -> "CoSimulation":
+        """Loads the FMUs (extract, load, instantiate) and keeps them for the runs that follow:
+        each run() then starts from fmi2Reset instead of loading the FMUs again, and gives
+        the same result, bit for bit, as a fresh CoSimulation with the same settings.
+        close() (or the end of a `with` block) frees them. Returns self."""
+        if self._inst is None:
+            self.schedule()              # wiring errors before anything is loaded
+            inst: dict[str, FMUInstance] = {}
+            try:
+                for role, path in self.fmu_paths.items():
+                    inst[role] = FMUInstance(role, path)
+            except BaseException:
+                for i in inst.values():
+                    i.close()
+                raise
+            self._inst, self._used = inst, False
+        return self
+
+    @property
+    def is_open(self) -> bool:
+        return self._inst is not None
+
+    def close(self) -> None:
+        """Frees the instances kept by open() (nothing to do otherwise)."""
+        inst, self._inst = self._inst, None
+        for i in (inst or {}).values():
+            i.close()
+
+    def __enter__(self) -> "CoSimulation":
+        return self.open()
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def reset(self) -> None:
+        """fmi2Reset on every kept instance (after fmi2Terminate): back to the state right
+        after instantiation, every parameter at its start value. run() does this itself
+        before each run but the first, so calling it is only needed to leave an FMU's error
+        state early. A failing reset frees the instances (the next run loads them again)."""
+        if self._inst is None:
+            return
+        try:
+            for i in self._inst.values():
+                i.terminate()
+                i.reset()
+        except CosimError:
+            self.close()
+            raise
+        self._used = False
+
+    def rerun(self, parameters: Mapping[str, object] | None = None, signals: Mapping[str, Signal] | None = None,
+              *, start: float | None = None, stop: float | None = None, step: float | None = None,
+              progress: Callable[[int, int], None] | None = None, chunk: int = 1000) -> np.ndarray:
+        """Runs again on the kept instance set (opening it first if needed) after fmi2Reset.
+
+        parameters: the complete set of this run ("role.parameter" -> value), replacing
+                    self.parameters (those not given keep the FMUs' start values, as in a
+                    fresh CoSimulation); None keeps the current ones
+        signals:    replace the signals of the same name (new names are added)
+        start, stop, step: a new time grid (default: unchanged)
+        """
+        saved = (self.parameters, self.signals, self.start, self.stop, self.step, self.n_steps)
+        try:
+            if parameters is not None:
+                self.parameters = dict(parameters)
+                self._check_parameter_syntax()
+            if signals:
+                self.signals = {**self.signals, **signals}
+                self._check_signal_names()
+            if start is not None or stop is not None or step is not None:
+                self._set_grid(self.start if start is None else start, self.stop if stop is None else stop,
+                               self.step if step is None else step)
+        except CosimError:     # nothing changes
+            self.parameters, self.signals, self.start, self.stop, self.step, self.n_steps = saved
+            raise
+        self.open()
+        return self.run(progress=progress, chunk=chunk)
+
     # -- running
     def run(self, progress: Callable[[int, int], None] | None = None, chunk: int = 1000,
             csv: str | Path | None = None) -> np.ndarray:
         """Runs start -> stop and returns the recorded values (structured array, one row per
         communication point t_k = start + k*step, k = 0..n_steps; fields "time", the signal
         names and "role.variable"), also written to `csv` if given. progress(k, n_steps) is
-        called every `chunk` steps. Timings and warnings: self.info."""
+        called every `chunk` steps. Timings and warnings: self.info.
+
+        Without open() the FMUs are loaded for this run and freed after it; with open() the
+        kept instances are used (reset first if they have run before) and stay loaded."""
         t_setup = time.perf_counter()
-        self.schedule()                  # wiring errors before anything is loaded
+        keep = self._inst is not None
+        if not keep:
+            self.schedule()              # wiring errors before anything is loaded
         run_c = _use_c_kernel(self.kernel)
-        inst: dict[str, FMUInstance] = {}
+        inst: dict[str, FMUInstance] = self._inst if keep else {}
+        ok = False
         try:
-            for role, path in self.fmu_paths.items():
-                inst[role] = FMUInstance(role, path)
+            if keep:
+                if self._used:
+                    self.reset()
+                    inst = self._inst
+                self._used = True
+            else:
+                for role, path in self.fmu_paths.items():
+                    inst[role] = FMUInstance(role, path)
             batches = self._resolve(inst)
             params: dict[str, dict] = {role: {} for role in inst}
             for ref, value in self.parameters.items():
@@ -566,9 +688,14 @@ class CoSimulation:
             self.info.wall_time_s = time.perf_counter() - t0
             self.info.steps = self.n_steps
             self.info.warnings = [f"{i.label}: {m}" for i in inst.values() for s, _, m in i.log if s == 1]
+            ok = True
         finally:
-            for i in inst.values():
-                i.close()
+            if not keep:
+                for i in inst.values():
+                    i.close()
+            elif ok:
+                for i in inst.values():
+                    i.terminate()
         result = plan.result()
         if csv is not None:
             from .recording import write_csv
