@@ -12,9 +12,13 @@ Variants (L1Params.variant; the FMU's Integer parameter `variant`, docs/tracking
      to eta in the exactly discretised predictor and in the filter, gain K_pc;
   2  1 with the second-order filter D(s) = (s + z_D)/s^2, u = K_pc (x1 + z_D x2), x1' = r,
      x2' = x1 (the integrators stop while u is clamped);
-  3  2 with the sample-mean acceleration a + beta, beta = (v_k - v_{k-1})/Ts - (a_{k-1} + a_k)/2
-     (the reference treats every update as one communication step of length Ts; an update whose
-     v and a equal the previous ones keeps beta: no new measurement).
+  3  2 with the sample-mean acceleration a + beta. beta is defined per communication step from the
+     inputs at two consecutive communication points t_{k-1}, t_k: beta_k = (v_k - v_{k-1})/h_{k-1}
+     - (a_{k-1} + a_k)/2, h_{k-1} = t_k - t_{k-1} the length of the step that just ended (the mean of
+     a over that step minus the trapezoid of its two samples); beta = 0 at the first communication
+     point. It is computed once per communication step (`do_step`), whatever the inputs, low-pass
+     filtered (beta_k = e^{-w_beta h_{k-1}} beta_{k-1} + (1 - e^{-w_beta h_{k-1}}) beta_raw_k; w_beta = 0:
+     unfiltered) and held over the h/Ts samples of the step; `update` is `do_step` with h = Ts.
 
 Also here: the fast-adaptation-limit yardstick (a sampled PI on s) and the paper's
 closed-loop reference system (eq. 29) in transfer-function form.
@@ -70,6 +74,7 @@ class L1Params:
     variant: int = 0          # 0: the MODEL.md law (the FMU defaults to 3: L1Params(variant=3))
     K_pc: float = 15.0        # filter gain of variants 1-3
     z_D: float = 20.0         # zero of D(s) = (s + z_D)/s^2 (variants 2, 3)
+    w_beta: float = 30.0      # variant 3: low-pass cut-off (rad/s) on beta; 0 = unfiltered
 
     def __post_init__(self):
         if not (0.0 < self.Omega_min <= self.Omega_0 <= self.Omega_max):
@@ -78,6 +83,8 @@ class L1Params:
             raise ValueError("need |theta_0| <= theta_max")
         if self.Ts <= 0.0 or self.u_max <= 0.0:
             raise ValueError("need Ts > 0 and u_max > 0")
+        if self.w_beta < 0.0:
+            raise ValueError("need w_beta >= 0")
         if self.variant not in (0, 1, 2, 3):
             raise ValueError("variant must be 0, 1, 2 or 3")
 
@@ -113,13 +120,39 @@ class L1FuzzyController:
         self._first = True    # s_hat is initialised with s on the first sample
         self.sigma_hat = self.a_used = 0.0
         self._x1 = self._x2 = 0.0                    # variants 2-3: integrators of D(s)
-        self._v_prev = self._a_prev = self._beta = 0.0   # variant 3
+        self._v_prev = self._a_prev = self.beta = 0.0    # variant 3
+        self._h_prev = 0.0                           # variant 3: length of the previous step (0: none)
 
     def update(self, y_ref, y_ref_d, y_ref_dd, y_ref_ddd, y, v, a, p_P, p_N) -> float:
-        """One sample of the law with the inputs at t_k; returns u_{k+1}."""
+        """One sample of the law with the inputs at t_k (a communication step of length Ts);
+        returns u_{k+1}."""
+        return self.do_step(self.params.Ts, y_ref, y_ref_d, y_ref_dd, y_ref_ddd, y, v, a, p_P, p_N)
+
+    def do_step(self, h, y_ref, y_ref_d, y_ref_dd, y_ref_ddd, y, v, a, p_P, p_N) -> float:
+        """One communication step of length h = n Ts with the inputs at its start (the FMU's
+        doStep): beta once (variant 3), then n samples with the inputs held; returns u after it."""
         p = self.params
-        if p.variant != 0:
-            return self._update_pc(y_ref, y_ref_d, y_ref_dd, y_ref_ddd, y, v, a, p_P, p_N)
+        n = int(round(h / p.Ts))
+        if p.variant == 3:
+            v, a = float(v), float(a)
+            raw = ((v - self._v_prev) / self._h_prev - (self._a_prev + a) / 2.0
+                   if self._h_prev > 0.0 else 0.0)
+            if p.w_beta > 0.0:                       # low-pass at w_beta, exact at h_{k-1}
+                eb = math.exp(-p.w_beta * self._h_prev)
+                raw = eb * self.beta + (1.0 - eb) * raw
+            self.beta = raw
+            self._v_prev, self._a_prev, self._h_prev = v, a, float(h)
+            a = a + self.beta
+        for _ in range(n):
+            if p.variant == 0:
+                self._update0(y_ref, y_ref_d, y_ref_dd, y_ref_ddd, y, v, a, p_P, p_N)
+            else:
+                self._update_pc(y_ref, y_ref_d, y_ref_dd, y_ref_ddd, y, v, a, p_P, p_N)
+        return self.u
+
+    def _update0(self, y_ref, y_ref_d, y_ref_dd, y_ref_ddd, y, v, a, p_P, p_N) -> float:
+        """Variant 0: one sample of the MODEL.md law."""
+        p = self.params
         lam, alpha, Ts, G = p.lam, p.alpha, p.Ts, p.Gamma
         u = self.u                                   # u_k on every right-hand side
 
@@ -153,16 +186,12 @@ class L1FuzzyController:
         return u_next
 
     def _update_pc(self, y_ref, y_ref_d, y_ref_dd, y_ref_ddd, y, v, a, p_P, p_N) -> float:
-        """Variants 1-3 (module docstring), in the evaluation order of the C FMU."""
+        """Variants 1-3 (module docstring), one sample, in the evaluation order of the C FMU
+        (variant 3: a is already a + beta)."""
         p = self.params
         lam, alpha, Ts, G = p.lam, p.alpha, p.Ts, p.Gamma
         u = self.u
         a = float(a)
-        if p.variant == 3:
-            if not self._first and not (float(v) == self._v_prev and a == self._a_prev):
-                self._beta = (float(v) - self._v_prev) / Ts - (self._a_prev + a) / 2.0
-            self._v_prev, self._a_prev = float(v), a
-            a = a + self._beta
 
         e = float(y_ref) - float(y)
         e1 = float(y_ref_d) - float(v)
@@ -208,7 +237,7 @@ class L1FuzzyController:
         Returns arrays of length N, index k = sample k:
           u          output at sample k = state u_k *before* update k (what the FMU
                      shows at t_k); u_next[k] = u_{k+1} = u[k+1]
-          s, d, s_tilde, eta, s_hat, Omega_hat, theta_norm, sigma_hat, a_used   after update k
+          s, d, s_tilde, eta, s_hat, Omega_hat, theta_norm, sigma_hat, a_used, beta   after update k
           theta_hat, phi                                     (N, 27), after update k
         With reset=True (default) the controller is reset first.
         """
@@ -219,7 +248,7 @@ class L1FuzzyController:
         if any(c.shape != (n,) for c in cols):
             raise ValueError("inputs must be 1-D arrays of equal length")
         scalars = ("u", "u_next", "s", "d", "s_tilde", "eta", "s_hat", "Omega_hat",
-                   "theta_norm", "sigma_hat", "a_used")
+                   "theta_norm", "sigma_hat", "a_used", "beta")
         out = {k: np.empty(n) for k in scalars}
         out["theta_hat"] = np.empty((n, N_RULES))
         out["phi"] = np.empty((n, N_RULES))

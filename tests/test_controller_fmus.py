@@ -112,9 +112,11 @@ def test_step_size_rule(l1_fmu, pid_fmu):
         assert call_status(inst.slave.doStep, 0.0, 1e-4) == 3
 
 
-@pytest.mark.parametrize("variant", [0, 1, 2, 3])
+@pytest.mark.parametrize("variant", [0, 1, 2])
 def test_one_step_of_three_samples_equals_three_steps(l1_fmu, variant):
-    """h = 3 Ts performs three updates with the inputs held, exactly as three steps of Ts."""
+    """h = 3 Ts performs three updates with the inputs held, exactly as three steps of Ts. (Not in
+    variant 3: its beta is defined per communication step, so three communication points with
+    repeated v and a carry other information than one; tests/test_variants.py covers it.)"""
     inputs = {"y_ref": 0.01, "y_ref_d": 0.02, "y": 0.0, "v": 0.0, "a": 0.1, "p_P": 5.3e5, "p_N": 5.2e5}
     a = Instance(l1_fmu).initialize(variant=variant)
     b = Instance(l1_fmu).initialize(variant=variant)

@@ -14,7 +14,7 @@ from fmu_util import Instance, call_status
 
 H = 1e-3
 N_SAMPLES = 1500
-DIAGNOSTICS = ("s", "s_hat", "s_tilde", "d", "eta", "Omega_hat", "theta_norm", "sigma_hat", "a_used")
+DIAGNOSTICS = ("s", "s_hat", "s_tilde", "d", "eta", "Omega_hat", "theta_norm", "sigma_hat", "a_used", "beta")
 
 
 def reference(t, w=0.4 * np.pi, A=0.05):
@@ -91,6 +91,7 @@ def test_default_variant_and_documentation(l1_fmu):
         assert value in var["variant"].description
     assert float(var["K"].start) == 65.0           # variant 0 keeps the paper's K
     assert float(var["K_pc"].start) == 15.0 and float(var["z_D"].start) == 20.0
+    assert float(var["w_beta"].start) == L1Params().w_beta == 30.0
 
 
 def test_unknown_variant_is_an_error(l1_fmu):
@@ -100,10 +101,9 @@ def test_unknown_variant_is_an_error(l1_fmu):
     assert "variant" in inst.errors()[-1]
 
 
-@pytest.mark.parametrize("variant", [1, 2, 3])
+@pytest.mark.parametrize("variant", [1, 2])
 def test_multi_sample_step_equals_sample_steps(l1_fmu, variant):
-    """A step of 2 Ts gives the same as two steps of Ts with the same inputs (in variant 3 a
-    communication point without a new measurement keeps beta)."""
+    """Without beta, a step of 2 Ts gives the same as two steps of Ts with the same inputs."""
     inputs = {"y_ref": 0.01, "y_ref_d": 0.02, "y": 0.0, "v": 0.001, "a": 0.1, "p_P": 5.3e5, "p_N": 5.2e5}
     a = Instance(l1_fmu).initialize(variant=variant)
     b = Instance(l1_fmu).initialize(variant=variant)
@@ -113,6 +113,75 @@ def test_multi_sample_step_equals_sample_steps(l1_fmu, variant):
     b.slave.doStep(0.0, 1e-3)
     b.slave.doStep(1e-3, 1e-3)
     assert a.get("u", "s_hat", "sigma_hat") == b.get("u", "s_hat", "sigma_hat")
+
+
+BETA_STEPS = [  # (h, v, a) at consecutive communication points; the last two repeat v and a
+    (1e-3, 0.001, 0.1), (2e-3, 0.0012, 0.3), (1e-3, 0.0015, 0.2), (1e-3, 0.0015, 0.2), (3e-3, 0.0015, 0.2)]
+
+
+@pytest.mark.parametrize("w_beta", [0.0, 30.0])
+def test_beta_is_defined_per_communication_step(l1_fmu, w_beta):
+    """Variant 3: beta_raw_k = (v_k - v_k-1)/h_k-1 - (a_k-1 + a_k)/2 at every doStep (also when v and
+    a repeat: then the mean acceleration over the step was 0), 0 at the first; low-pass filtered at
+    w_beta (exact at h_k-1; 0 = raw); held over the h/Ts samples of a step. FMU and reference
+    (do_step) agree with any step lengths."""
+    fixed = {"y_ref": 0.01, "y_ref_d": 0.02, "y_ref_dd": 0.0, "y_ref_ddd": 0.0, "y": 0.0,
+             "p_P": 5.3e5, "p_N": 5.2e5}
+    inst = Instance(l1_fmu).initialize(variant=3, w_beta=w_beta)
+    ref = L1FuzzyController(L1Params(variant=3, w_beta=w_beta))
+    t, prev, expected = 0.0, None, 0.0
+    for h, v, acc in BETA_STEPS:
+        inst.set(**fixed, v=v, a=acc)
+        inst.slave.doStep(t, h)
+        u_ref = ref.do_step(h, *(fixed[k] if k in fixed else {"v": v, "a": acc}[k] for k in L1_INPUTS))
+        raw = 0.0 if prev is None else (v - prev[1]) / prev[0] - (prev[2] + acc) / 2.0
+        if w_beta > 0.0 and prev is not None:
+            eb = math.exp(-w_beta * prev[0])
+            raw = eb * expected + (1.0 - eb) * raw
+        expected = raw
+        beta, a_used, u = inst.get("beta", "a_used", "u")
+        assert beta == expected == ref.beta
+        assert a_used == acc + expected
+        assert abs(u - u_ref) <= 1e-9
+        t, prev = t + h, (h, v, acc)
+    if w_beta == 0.0:
+        assert expected == -0.2                      # v repeated: beta = 0 - (a + a)/2
+
+
+def test_noisy_measurements_match_reference(l1_fmu, recorded):
+    """Variant 3 on the recorded inputs with white noise on v and a (beta differentiates v)."""
+    rng = np.random.default_rng(1)
+    noisy = dict(recorded)
+    noisy["v"] = recorded["v"] + 1e-3 * rng.standard_normal(N_SAMPLES)
+    noisy["a"] = recorded["a"] + 1e-1 * rng.standard_normal(N_SAMPLES)
+    u_fmu, diag = replay(l1_fmu, noisy, {"variant": 3})
+    ref = L1FuzzyController(L1Params(variant=3)).run(noisy)
+    assert np.max(np.abs(u_fmu - ref["u"])) <= 1e-9
+    assert np.allclose(diag[:, DIAGNOSTICS.index("beta")], ref["beta"], rtol=1e-9, atol=1e-9)
+
+
+def test_gamma_zero_freezes_the_fuzzy_estimates(l1_fmu, recorded):
+    """Gamma = 0 (allowed: min 0) keeps theta_hat and Omega_hat at their initial values (ablation)."""
+    u_fmu, diag = replay(l1_fmu, recorded, {"variant": 3, "Gamma": 0.0})
+    assert np.all(diag[:, DIAGNOSTICS.index("Omega_hat")] == 0.01)
+    assert np.all(diag[:, DIAGNOSTICS.index("theta_norm")] == 0.0)
+    ref = L1FuzzyController(L1Params(variant=3, Gamma=0.0)).run(recorded)
+    assert np.max(np.abs(u_fmu - ref["u"])) <= 1e-9
+
+
+@pytest.mark.parametrize("variant,gamma", [(0, 1e4), (1, 1e3), (2, 1e3), (3, 1e2), (3, 1e5)])
+def test_prototype_defaults_equal_reference(recorded, variant, gamma):
+    """controller/l1_experimental.py with default options is the reference law bit for bit, so the
+    remedies of docs/tracking-study.md differ from the FMU only by the remedy."""
+    from controller.l1_experimental import ExperimentalL1
+    params = L1Params(variant=variant, Gamma=gamma)
+    ref = L1FuzzyController(params).run(recorded)
+    proto = ExperimentalL1(params, base=variant)
+    u = np.empty(N_SAMPLES)
+    for k in range(N_SAMPLES):
+        u[k] = proto.u
+        proto.do_step(H, *(recorded[name][k] for name in L1_INPUTS))
+    assert np.array_equal(u, ref["u"])
 
 
 # --- one short closed-loop property per kept variant ------------------------------------------------

@@ -152,6 +152,7 @@ fmi2Status model_check_parameters(FmuInstance *inst) {
     REQUIRE(V(u_max) > 0.0, "u_max = %g must be positive", V(u_max));
     REQUIRE(V(Ts) > 0.0, "Ts = %g must be positive", V(Ts));
     REQUIRE(V(w_u) > 0.0 && V(w_p) > 0.0 && V(w_d) > 0.0, "the membership widths w_u, w_p, w_d must be positive");
+    REQUIRE(V(w_beta) >= 0.0, "w_beta = %g must not be negative", V(w_beta));
     REQUIRE(V(variant) >= 0.0 && V(variant) <= 3.0, "variant = %g is not one of 0, 1, 2, 3", V(variant));
     return fmi2OK;
 }
@@ -167,7 +168,7 @@ fmi2Status model_initialize(FmuInstance *inst) {
     st->v_prev = st->a_prev = st->beta = 0.0;
     st->h_prev = 0.0;
     V(s) = V(s_tilde) = V(d) = V(eta) = V(sigma_hat) = 0.0;
-    V(a_used) = 0.0;
+    V(a_used) = V(beta) = 0.0;
     return fmi2OK;
 }
 
@@ -192,15 +193,24 @@ fmi2Status model_do_step(FmuInstance *inst, double t, double h) {
         return fmi2OK;
     }
     if (variant == 3) {
-        /* Sample-mean acceleration: over the last communication step the mean of a is
-         * (v_k - v_k-1)/h_prev exactly; its excess over the trapezoid of the sampled a is the
-         * jump that a zero-order-held force input causes at each communication point. */
-        /* a communication point that brings no new measurement (v and a unchanged) keeps beta */
-        if (st->h_prev > 0.0 && !(V(v) == st->v_prev && V(a) == st->a_prev))
-            st->beta = (V(v) - st->v_prev) / st->h_prev - (st->a_prev + V(a)) / 2.0;
+        /* Sample-mean acceleration, defined per communication step from the inputs at the two
+         * consecutive communication points t_k-1 and t_k: over [t_k-1, t_k] the mean of a is
+         * (v_k - v_k-1)/h_k-1 exactly; its excess over the trapezoid (a_k-1 + a_k)/2 of the two
+         * samples is the jump that a zero-order-held force input causes at each communication
+         * point. beta = 0 at the first communication point; held over the h/Ts samples.
+         * beta is a slowly varying bias (the force's change per step over 2M) but the difference
+         * quotient has gain 1/h on noise in v: a first-order low-pass at w_beta (exact at h_k-1;
+         * w_beta = 0: unfiltered) averages it. */
+        double raw = st->h_prev > 0.0 ? (V(v) - st->v_prev) / st->h_prev - (st->a_prev + V(a)) / 2.0 : 0.0;
+        if (V(w_beta) > 0.0) {
+            double eb = exp(-V(w_beta) * st->h_prev);
+            raw = eb * st->beta + (1.0 - eb) * raw;
+        }
+        st->beta = raw;
         st->v_prev = V(v);
         st->a_prev = V(a);
         st->h_prev = h;
+        V(beta) = st->beta;
     }
     for (long k = 0; k < n; k++) update_pc(inst, variant, variant == 3 ? V(a) + st->beta : V(a));
     return fmi2OK;
