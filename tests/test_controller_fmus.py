@@ -8,6 +8,7 @@ import pytest
 from controller import L1FuzzyController, L1Params, PIDController, PIDParams, PI_PARAMS
 from controller.l1_fuzzy import L1_INPUTS
 from fmu_util import Instance, call_status
+from recordings import record_closed_loop, replay
 
 H = 1e-3
 N_SAMPLES = 4000
@@ -15,49 +16,15 @@ PID_INPUTS = ("y_ref", "y_ref_d", "y", "v")
 DIAGNOSTICS = ("s", "s_hat", "s_tilde", "d", "eta", "Omega_hat", "theta_norm")
 
 
-def reference(t, w=0.4 * np.pi, A=0.05):
-    return {"y_ref": A * np.sin(w * t), "y_ref_d": A * w * np.cos(w * t),
-            "y_ref_dd": -A * w ** 2 * np.sin(w * t), "y_ref_ddd": -A * w ** 3 * np.cos(w * t)}
-
-
 @pytest.fixture(scope="module")
 def recorded(plant_fmu, l1_fmu):
-    """Controller inputs recorded from a plant + L1 closed loop with the perturbation on."""
-    plant = Instance(plant_fmu, "plant").initialize()
-    ctrl = Instance(l1_fmu, "ctrl").initialize(Gamma=1e4, variant=0)
-    rows = []
-    for k in range(N_SAMPLES):
-        t = k * H
-        plant.set(F_ext=200.0 * np.tanh(5.0 * np.sin(2 * np.pi * 0.15 * t)))
-        meas = dict(zip(("y", "v", "a", "p_P", "p_N"), plant.get("y", "v", "a", "p_P", "p_N")))
-        inputs = {**reference(t), **meas}
-        ctrl.set(**inputs)
-        (u,) = ctrl.get("u")
-        plant.set(u=u)
-        plant.slave.doStep(t, H)
-        ctrl.slave.doStep(t, H)
-        rows.append(inputs)
-    return {name: np.array([r[name] for r in rows]) for name in rows[0]}
-
-
-def replay(path, inputs, names, parameters, diagnostics=(), feedthrough=False):
-    """Feeds recorded inputs to a fresh FMU instance; u at each sample, then diagnostics after it."""
-    inst = Instance(path).initialize(**parameters)
-    n = len(inputs[names[0]])
-    u = np.empty(n)
-    diag = np.empty((n, len(diagnostics)))
-    for k in range(n):
-        inst.set(**{name: inputs[name][k] for name in names})
-        (u[k],) = inst.get("u")
-        inst.slave.doStep(k * H, H)
-        if diagnostics:
-            diag[k] = inst.get(*diagnostics)
-    return u, diag
+    """Controller inputs recorded from a plant + L1 (MODEL.md law) closed loop, perturbation on."""
+    return record_closed_loop(plant_fmu, l1_fmu, N_SAMPLES, {"Gamma": 1e4, "variant": 0})
 
 
 @pytest.mark.parametrize("gamma", [1e3, 1e4, 1e6])
 def test_l1_fmu_matches_reference(l1_fmu, recorded, gamma):
-    u_fmu, diag = replay(l1_fmu, recorded, L1_INPUTS, {"Gamma": gamma, "variant": 0}, DIAGNOSTICS)
+    u_fmu, diag = replay(l1_fmu, recorded, {"Gamma": gamma, "variant": 0}, DIAGNOSTICS)
     ref = L1FuzzyController(L1Params(Gamma=gamma, variant=0)).run(recorded)
     assert np.ptp(ref["u"]) > 0.5  # a realistic, moving control signal
     assert np.max(np.abs(u_fmu - ref["u"])) <= 1e-9
@@ -74,7 +41,7 @@ def test_l1_fmu_matches_reference_with_other_parameters(l1_fmu, recorded):
     params = L1Params(variant=0, lam=3.0, alpha=8.0, K=30.0, Gamma=5e4, Omega_min=0.02, Omega_max=10.0, Omega_0=0.5,
                       theta_max=5.0, theta_0=0.1, u_max=4.0, c_u=(-3.0, 0.5, 3.0), w_u=0.8, c_p=(3.0, 5.0, 6.5),
                       w_p=0.7, c_d=(-0.05, 0.01, 0.05), w_d=0.02)
-    u_fmu, _ = replay(l1_fmu, recorded, L1_INPUTS, fmu_names)
+    u_fmu, _ = replay(l1_fmu, recorded, fmu_names)
     ref = L1FuzzyController(params).run(recorded)
     assert np.max(np.abs(u_fmu - ref["u"])) <= 1e-9
 
@@ -83,7 +50,7 @@ def test_l1_fmu_matches_reference_with_other_parameters(l1_fmu, recorded):
 def test_pid_fmu_matches_reference(pid_fmu, recorded, params):
     """u at t_k uses the inputs set at t_k (direct feedthrough); includes a saturating tuning."""
     fmu_params = {"Kp": params.Kp, "Ki": params.Ki, "Kd": params.Kd, "u_max": params.u_max}
-    u_fmu, _ = replay(pid_fmu, recorded, PID_INPUTS, fmu_params)
+    u_fmu, _ = replay(pid_fmu, recorded, fmu_params, names=PID_INPUTS)
     ref = PIDController(params).run({n: recorded[n] for n in PID_INPUTS})
     assert np.max(np.abs(u_fmu - ref["u"])) <= 1e-9
 

@@ -10,7 +10,7 @@ import faulthandler
 import math
 import os
 import random
-from ctypes import byref, c_char, c_char_p, c_double, c_int, c_size_t, c_void_p
+from ctypes import byref, c_char, c_char_p, c_double, c_int, c_void_p
 
 import pytest
 

@@ -74,7 +74,7 @@ def test_sweep_cli_writes_csv_and_plots(fmu_dir, tmp_path, capsys):
 from dataclasses import replace  # noqa: E402
 
 from cosim import parallel  # noqa: E402
-from cosim.master import CoSimulation, CosimError  # noqa: E402
+from cosim.master import CosimError  # noqa: E402
 from cosim.scenarios import CONTROLLERS, Scenario, closed_loop, run_closed_loop  # noqa: E402
 from cosim.sweep import (RESULT_FIELDS, SweepError, expand, parse_grid, parse_random,  # noqa: E402
                          read_csv_table, sweep_specs, table_fields, write_table)

@@ -11,48 +11,24 @@ from controller import L1FuzzyController, L1Params
 from controller.l1_fuzzy import L1_INPUTS
 from cosim.sweep import RunSpec, simulate
 from fmu_util import Instance, call_status
+from recordings import paper_force, record_closed_loop
+from recordings import replay as replay_inputs
 
 H = 1e-3
 N_SAMPLES = 1500
 DIAGNOSTICS = ("s", "s_hat", "s_tilde", "d", "eta", "Omega_hat", "theta_norm", "sigma_hat", "a_used", "beta")
 
 
-def reference(t, w=0.4 * np.pi, A=0.05):
-    return {"y_ref": A * np.sin(w * t), "y_ref_d": A * w * np.cos(w * t),
-            "y_ref_dd": -A * w ** 2 * np.sin(w * t), "y_ref_ddd": -A * w ** 3 * np.cos(w * t)}
-
-
 @pytest.fixture(scope="module")
 def recorded(plant_fmu, l1_fmu):
-    """Controller inputs from a plant + L1 (default variant) closed loop, perturbation on."""
-    plant = Instance(plant_fmu, "plant").initialize()
-    ctrl = Instance(l1_fmu, "ctrl").initialize()
-    rows = []
-    for k in range(N_SAMPLES):
-        t = k * H
-        plant.set(F_ext=200.0 * np.tanh(5.0 * np.sin(2 * np.pi * 0.15 * t)) + 150.0 * (t > 0.8))
-        meas = dict(zip(("y", "v", "a", "p_P", "p_N"), plant.get("y", "v", "a", "p_P", "p_N")))
-        inputs = {**reference(t), **meas}
-        ctrl.set(**inputs)
-        (u,) = ctrl.get("u")
-        plant.set(u=u)
-        plant.slave.doStep(t, H)
-        ctrl.slave.doStep(t, H)
-        rows.append(inputs)
-    return {name: np.array([r[name] for r in rows]) for name in rows[0]}
+    """Controller inputs from a plant + L1 (default variant) closed loop, perturbation on, with a
+    force step at 0.8 s."""
+    return record_closed_loop(plant_fmu, l1_fmu, N_SAMPLES,
+                              force=lambda t: paper_force(t) + 150.0 * (t > 0.8))
 
 
 def replay(path, inputs, parameters):
-    inst = Instance(path).initialize(**parameters)
-    n = len(inputs["y"])
-    u = np.empty(n)
-    diag = np.empty((n, len(DIAGNOSTICS)))
-    for k in range(n):
-        inst.set(**{name: inputs[name][k] for name in L1_INPUTS})
-        (u[k],) = inst.get("u")
-        inst.slave.doStep(k * H, H)
-        diag[k] = inst.get(*DIAGNOSTICS)
-    return u, diag
+    return replay_inputs(path, inputs, parameters, DIAGNOSTICS)
 
 
 @pytest.mark.parametrize("variant,gamma", [(0, 1e3), (0, 1e5), (1, 1e2), (1, 1e4), (2, 1e3), (3, 1e2), (3, 1e5)])

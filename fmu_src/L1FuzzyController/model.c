@@ -137,23 +137,15 @@ static void update_pc(FmuInstance *inst, int variant, double a_meas) {
     V(a_used) = a_meas;
 }
 
-#define REQUIRE(cond, ...)                                                                          \
-    do {                                                                                            \
-        if (!(cond)) {                                                                              \
-            fmu_log(inst, fmi2Error, "logStatusError", "fmi2ExitInitializationMode: " __VA_ARGS__); \
-            return fmi2Error;                                                                       \
-        }                                                                                           \
-    } while (0)
-
 fmi2Status model_check_parameters(FmuInstance *inst) {
-    REQUIRE(V(Omega_min) > 0.0 && V(Omega_min) <= V(Omega_0) && V(Omega_0) <= V(Omega_max),
+    FMU_REQUIRE_PARAMETERS(V(Omega_min) > 0.0 && V(Omega_min) <= V(Omega_0) && V(Omega_0) <= V(Omega_max),
             "need 0 < Omega_min <= Omega_0 <= Omega_max (got %g, %g, %g)", V(Omega_min), V(Omega_0), V(Omega_max));
-    REQUIRE(fabs(V(theta_0)) <= V(theta_max), "|theta_0| = %g exceeds theta_max = %g", fabs(V(theta_0)), V(theta_max));
-    REQUIRE(V(u_max) > 0.0, "u_max = %g must be positive", V(u_max));
-    REQUIRE(V(Ts) > 0.0, "Ts = %g must be positive", V(Ts));
-    REQUIRE(V(w_u) > 0.0 && V(w_p) > 0.0 && V(w_d) > 0.0, "the membership widths w_u, w_p, w_d must be positive");
-    REQUIRE(V(w_beta) >= 0.0, "w_beta = %g must not be negative", V(w_beta));
-    REQUIRE(V(variant) >= 0.0 && V(variant) <= 3.0, "variant = %g is not one of 0, 1, 2, 3", V(variant));
+    FMU_REQUIRE_PARAMETERS(fabs(V(theta_0)) <= V(theta_max), "|theta_0| = %g exceeds theta_max = %g", fabs(V(theta_0)), V(theta_max));
+    FMU_REQUIRE_PARAMETERS(V(u_max) > 0.0, "u_max = %g must be positive", V(u_max));
+    FMU_REQUIRE_PARAMETERS(V(Ts) > 0.0, "Ts = %g must be positive", V(Ts));
+    FMU_REQUIRE_PARAMETERS(V(w_u) > 0.0 && V(w_p) > 0.0 && V(w_d) > 0.0, "the membership widths w_u, w_p, w_d must be positive");
+    FMU_REQUIRE_PARAMETERS(V(w_beta) >= 0.0, "w_beta = %g must not be negative", V(w_beta));
+    FMU_REQUIRE_PARAMETERS(V(variant) >= 0.0 && V(variant) <= 3.0, "variant = %g is not one of 0, 1, 2, 3", V(variant));
     return fmi2OK;
 }
 

@@ -1,0 +1,57 @@
+"""Realistic controller input sequences, recorded from a plant + L1 closed loop, and their replay
+through a fresh controller FMU: the material of the FMU-vs-reference tests."""
+from __future__ import annotations
+
+import numpy as np
+
+from controller.l1_fuzzy import L1_INPUTS
+from fmu_util import Instance
+
+H = 1e-3
+
+
+def reference(t, w=0.4 * np.pi, A=0.05):
+    """yr = A sin(w t) and its exact derivatives."""
+    return {"y_ref": A * np.sin(w * t), "y_ref_d": A * w * np.cos(w * t),
+            "y_ref_dd": -A * w ** 2 * np.sin(w * t), "y_ref_ddd": -A * w ** 3 * np.cos(w * t)}
+
+
+def paper_force(t):
+    return 200.0 * np.tanh(5.0 * np.sin(2 * np.pi * 0.15 * t))
+
+
+def record_closed_loop(plant_fmu, l1_fmu, n, controller_params=None, force=paper_force):
+    """The L1 controller's inputs at each of n samples of a plant + L1 closed loop (MODEL.md 4 order)."""
+    plant = Instance(plant_fmu, "plant").initialize()
+    ctrl = Instance(l1_fmu, "ctrl").initialize(**(controller_params or {}))
+    rows = []
+    for k in range(n):
+        t = k * H
+        plant.set(F_ext=force(t))
+        inputs = {**reference(t), **dict(zip(("y", "v", "a", "p_P", "p_N"), plant.get("y", "v", "a", "p_P", "p_N")))}
+        ctrl.set(**inputs)
+        (u,) = ctrl.get("u")
+        plant.set(u=u)
+        plant.slave.doStep(t, H)
+        ctrl.slave.doStep(t, H)
+        rows.append(inputs)
+    plant.free()
+    ctrl.free()
+    return {name: np.array([r[name] for r in rows]) for name in rows[0]}
+
+
+def replay(path, inputs, parameters, diagnostics=(), names=L1_INPUTS):
+    """Feeds recorded inputs to a fresh FMU instance: u at each sample (read after setting the
+    inputs, before the step), and the diagnostics after the step."""
+    inst = Instance(path).initialize(**parameters)
+    n = len(inputs[names[0]])
+    u = np.empty(n)
+    diag = np.empty((n, len(diagnostics)))
+    for k in range(n):
+        inst.set(**{name: inputs[name][k] for name in names})
+        (u[k],) = inst.get("u")
+        inst.slave.doStep(k * H, H)
+        if diagnostics:
+            diag[k] = inst.get(*diagnostics)
+    inst.free()
+    return u, diag
