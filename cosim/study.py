@@ -8,8 +8,9 @@ grid of `python -m cosim sweep` (its CSV and plots) is summarised too.
 """
 from __future__ import annotations
 
+import sys
+
 import csv
-import math
 import shutil
 import time
 from pathlib import Path
@@ -360,15 +361,20 @@ def run_study(fmu_dir: Path, doc: Path, grid_dir: Path | None, workers: int = 2)
 
 
 def cmd_study(args) -> int:
+    from . import fmus as fmu_files
     grid = Path(args.grid) if args.grid else None
-    run_study(Path(args.fmu_dir), Path(args.out), grid, workers=args.workers)
+    paths = fmu_files.ensure_fmus([fmu_files.PLANT, fmu_files.L1, fmu_files.PID], args.fmu_dir,
+                                  build=not args.no_build, log=lambda m: print(m, file=sys.stderr))
+    run_study(paths[fmu_files.PLANT].parent, Path(args.out), grid, workers=args.workers)
     print(f"wrote {args.out}")
     return 0
 
 
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser("study", help="run the tracking study and write docs/tracking-study.md")
-    p.add_argument("--fmu-dir", default=str(DEFAULT_FMU_DIR), help="folder of the built FMUs (default: %(default)s)")
+    p.add_argument("--fmu-dir", default=None,
+                   help="FMU folder (default: $COSIM_FMU_DIR, else ~/.cache/l1-pneumatic-cosim/fmus); built on first use")
+    p.add_argument("--no-build", action="store_true", help="use the FMUs in the folder as they are, never build")
     p.add_argument("--out", default="docs/tracking-study.md", help="report path (default: %(default)s)")
     p.add_argument("--grid", default="build/sweep", help="folder of a `cosim sweep` run to summarise ('' = none)")
     p.add_argument("--workers", type=int, default=2, help="worker processes, at most 2 (default: %(default)s)")

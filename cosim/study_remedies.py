@@ -6,17 +6,17 @@ Runs, in the loop with the plant FMU (MODEL.md section 4 order, 1 ms, metrics ov
   - the L1 FMU itself (sub-sampling with u also sub-sampled = the FMU at Ts = h/n; Gamma = 0;
     noise on the measured v and a, which cosim.sweep does not model),
 and writes the sections "Remedies tried", "What the default's performance comes from" and
-"The beta correction" of docs/tracking-study.md. The loop is written out here (fmpy only), with
-the same metrics as cosim.sweep.simulate; a check row shows that the prototype with default
-options reproduces the FMU's runs.
+"The beta correction" of docs/tracking-study.md. The loop is cosim.study_loops.run_loop (the
+prototype as a Python controller, noise on the measured y, v, a from the loop), with the metrics
+of cosim.sweep.simulate; a check row shows that the prototype with default options reproduces
+the FMU's runs.
 """
 from __future__ import annotations
 
-import csv
 import math
+import os
 import time
-from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -52,90 +52,31 @@ class LoopSpec:
     tag: str = ""
 
 
-def _slave(path: Path, name: str, values: dict):
-    from fmpy import extract, read_model_description
-    from fmpy.fmi2 import FMU2Slave
-    md = read_model_description(str(path))
-    folder = extract(str(path))
-    vr = {v.name: v.valueReference for v in md.modelVariables}
-    types = {v.name: v.type for v in md.modelVariables}
-    s = FMU2Slave(guid=md.guid, unzipDirectory=folder, modelIdentifier=md.coSimulation.modelIdentifier,
-                  instanceName=name)
-    s.instantiate()
-    s.setupExperiment(startTime=0.0)
-    for key, value in values.items():
-        if types[key] == "Integer":
-            s.setInteger([vr[key]], [int(value)])
-        else:
-            s.setReal([vr[key]], [float(value)])
-    s.enterInitializationMode()
-    s.exitInitializationMode()
-    return s, vr, folder
+def _scenario(spec: LoopSpec):
+    from .sweep import RunSpec
+    return RunSpec(w=spec.w, F_amp=spec.F_amp, stop=spec.stop, h=spec.h, window=spec.window).scenario()
 
 
 def simulate_loop(spec: LoopSpec) -> dict:
-    """Runs one closed loop; returns the metrics of MODEL.md section 4 (as cosim.sweep.simulate)
-    plus, for the prototype, the fraction of samples at which the projection acted."""
-    import shutil
+    """Runs one closed loop (cosim.study_loops.run_loop); returns the metrics of MODEL.md section 4
+    (cosim.study_loops.loop_metrics, as cosim.sweep.simulate) plus, for the prototype, the fraction
+    of samples at which the projection acted."""
     from controller import L1Params
     from controller.l1_experimental import ExpOptions, ExperimentalL1
+    from .parallel import local_fmu
+    from .study_loops import MeasurementNoise, StepLoop, loop_metrics, run_loop
     fmu_dir = Path(spec.fmu_dir)
-    n = int(round(spec.stop / spec.h))
-    t = np.arange(n + 1) * spec.h
-    A, w = 0.05, spec.w
-    yr = np.stack([A * np.sin(w * t), A * w * np.cos(w * t), -A * w ** 2 * np.sin(w * t),
-                   -A * w ** 3 * np.cos(w * t)], axis=1)
-    F = spec.F_amp * np.tanh(5.0 * np.sin(2.0 * np.pi * 0.15 * t))
-    rng = np.random.default_rng(spec.seed)
-    ny, nv, na = (sd * rng.standard_normal(n + 1) if sd > 0.0 else np.zeros(n + 1)
-                  for sd in (spec.noise_y, spec.noise_v, spec.noise_a))
-    plant, pvr, pfolder = _slave(fmu_dir / "PneumaticActuator.fmu", "plant", {})
-    meas = [pvr[k] for k in ("y", "v", "a", "p_P", "p_N")]
-    ctrl = proto = None
-    folders = [pfolder]
+    scenario = _scenario(spec)
+    noise = MeasurementNoise(spec.noise_y, spec.noise_v, spec.noise_a, spec.seed)
+    proto = None
     if spec.ctrl == "proto":
         proto = ExperimentalL1(L1Params(variant=spec.base, **dict(spec.params)), spec.base,
                                ExpOptions(**dict(spec.opts)))
+        kw = {"controller": StepLoop(proto)}
     else:
-        ctrl, cvr, cfolder = _slave(fmu_dir / "L1FuzzyController.fmu", "ctrl", dict(spec.params))
-        folders.append(cfolder)
-        in_refs = [cvr[k] for k in ("y_ref", "y_ref_d", "y_ref_dd", "y_ref_ddd", "y", "v", "a", "p_P", "p_N")]
-        u_ref = cvr["u"]
-    y, u, pP, pN = (np.empty(n + 1) for _ in range(4))
-    try:
-        for k in range(n + 1):
-            plant.setReal([pvr["F_ext"]], [F[k]])
-            yk, vk, ak, pPk, pNk = plant.getReal(meas)
-            y[k], pP[k], pN[k] = yk, pPk, pNk
-            inputs = (*yr[k], yk + ny[k], vk + nv[k], ak + na[k], pPk, pNk)
-            if proto is not None:
-                uk = proto.u
-            else:
-                ctrl.setReal(in_refs, list(inputs))
-                (uk,) = ctrl.getReal([u_ref])
-            u[k] = uk
-            if k == n:
-                break
-            plant.setReal([pvr["u"]], [uk])
-            plant.doStep(t[k], spec.h)
-            if proto is not None:
-                proto.do_step(spec.h, *inputs)
-            else:
-                ctrl.doStep(t[k], spec.h)
-    finally:
-        for s in (plant, ctrl):
-            if s is not None:
-                s.terminate()
-                s.freeInstance()
-        for f in folders:
-            shutil.rmtree(f, ignore_errors=True)
-    e = yr[:, 0] - y
-    lo, hi = spec.window
-    sel = (t >= lo - 1e-9) & (t <= hi + 1e-9)
-    ew, uw = e[sel], u[sel]
-    out = {"mean_abs_e": float(np.mean(np.abs(ew))), "min_e": float(ew.min()), "max_e": float(ew.max()),
-           "std_e": float(np.std(ew)), "max_abs_u": float(np.max(np.abs(uw))),
-           "du_rms": float(np.sqrt(np.mean(np.diff(uw) ** 2))), "finite": bool(np.all(np.isfinite(ew)))}
+        kw = {"controller_fmu": local_fmu(fmu_dir / "L1FuzzyController.fmu"), "controller_params": dict(spec.params)}
+    sig = run_loop(scenario, local_fmu(fmu_dir / "PneumaticActuator.fmu"), {}, noise=noise, **kw)
+    out = loop_metrics(sig, scenario.metric_window())
     if proto is not None:
         out["proj_active"] = proto.proj_active / max(1, proto.n_laws)
         out["theta_norm"] = float(np.sqrt(proto.theta_hat @ proto.theta_hat))
@@ -155,11 +96,10 @@ def _row(spec: LoopSpec) -> dict:
 
 
 def run_loops(specs, workers: int = 2) -> list[dict]:
-    specs = list(specs)
-    if workers <= 1 or len(specs) < 2:
-        return [_row(s) for s in specs]
-    with ProcessPoolExecutor(max_workers=min(workers, 2)) as pool:
-        return list(pool.map(_row, specs, chunksize=2))
+    """One row per spec, in order, on cosim.parallel's process pool (at most 2 workers)."""
+    from .parallel import map_runs
+    specs = [s if os.path.isabs(s.fmu_dir) else replace(s, fmu_dir=os.path.abspath(s.fmu_dir)) for s in specs]
+    return map_runs(_row, specs, workers=min(max(1, workers), 2), desc="remedies")
 
 
 # --- the experiments ---------------------------------------------------------------------------
@@ -433,7 +373,7 @@ def write_sections(L: list, res: Results, frows=None) -> dict:
     w("Piecewise-constant law off at the other Gammas (F on, 0.2 pi / 0.4 pi): " + "; ".join(
         f"Gamma {g:g}: {_cell(p[0])} and {_cell(p[1])}" for g, p in pc_off.items()) + ".")
     w("")
-    d0, g0, nb, nraw, nf, npc = ab[0], ab[1], ab[2], ab[3], ab[4], ab[5]
+    d0, g0, nb, _, nf, npc = ab[0], ab[1], ab[2], ab[3], ab[4], ab[5]
 
     def x(a, b, i):
         return b[i]["mean_abs_e"] / a[i]["mean_abs_e"]

@@ -1,0 +1,104 @@
+"""cosim.study_loops: the one closed loop of the tracking study beside the master (FMU or Python
+controller, f_substeps, measurement noise), against cosim.master and against itself."""
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from controller import L1Params, SPIController
+from controller.l1_experimental import ExperimentalL1
+from cosim import study_remedies
+from cosim.scenarios import Scenario, run_closed_loop
+from cosim.study_loops import MeasurementNoise, SPILoop, StepLoop, loop_metrics, run_loop, simulate_special
+
+SIGNALS = (("time", "t"), ("y_ref", "y_ref"), ("y", "y"), ("u", "u"), ("F_ext", "F_ext"), ("p_P", "p_P"),
+           ("p_N", "p_N"))
+
+
+def _same(a, b):
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    return a.shape == b.shape and a.tobytes() == b.tobytes()
+
+
+@pytest.mark.parametrize("controller,scenario", [
+    ("l1", Scenario(stop=1.0, window=(0.5, 1.0))),
+    ("pid", Scenario(trajectory="0.4pi", perturbation=False, stop=0.6, window=(0.3, 0.6))),
+])
+def test_fmu_controller_equals_the_master(plant_fmu, fmu_dir, controller, scenario):
+    """No options: the loop is MODEL.md section 4's protocol, as cosim.master runs it."""
+    from cosim.scenarios import controller_spec
+    spec = controller_spec(controller)
+    ctrl_fmu = fmu_dir / f"{spec.model}.fmu"
+    ref = run_closed_loop(controller, scenario, fmu_paths={"PneumaticActuator": plant_fmu, spec.model: ctrl_fmu})
+    got = run_loop(scenario, plant_fmu, controller_fmu=ctrl_fmu, controller_params=spec.parameters)
+    for master_name, name in SIGNALS:
+        assert _same(ref.data[master_name], got[name]), name
+    assert np.ptp(got["u"]) > 0.1
+    assert loop_metrics(got, scenario.metric_window()) == {**ref.metrics, "finite": True}
+    # the defaults of the options are no options
+    again = run_loop(scenario, plant_fmu, controller_fmu=ctrl_fmu, controller_params=spec.parameters,
+                     f_substeps=1, noise=MeasurementNoise(seed=5))
+    assert all(_same(got[n], again[n]) for _, n in SIGNALS)
+
+
+def test_prototype_at_default_options_equals_the_l1_fmu(plant_fmu, l1_fmu, fmu_dir):
+    """The Python path: ExperimentalL1 with default options (variant 3) is the L1 FMU, bit for bit
+    (the check row of the report's remedies section)."""
+    scenario = Scenario(stop=1.5, window=(0.5, 1.5))
+    fmu = run_loop(scenario, plant_fmu, controller_fmu=l1_fmu)
+    proto = ExperimentalL1(L1Params(variant=3), 3)
+    py = run_loop(scenario, plant_fmu, controller=StepLoop(proto))
+    for _, name in SIGNALS:
+        assert _same(fmu[name], py[name]), name
+    assert proto.n_laws == 1500
+    # the same through study_remedies (LoopSpec -> metrics), with noise on v and a too
+    base = study_remedies.LoopSpec(stop=1.5, window=(0.5, 1.5), fmu_dir=str(fmu_dir))
+    for spec in (base, replace(base, noise_v=1e-4, noise_a=1e-2, seed=7)):
+        p = study_remedies.simulate_loop(spec)
+        f = study_remedies.simulate_loop(replace(spec, ctrl="fmu"))
+        assert {k: p[k] for k in f} == f
+    assert study_remedies.simulate_loop(base)["mean_abs_e"] == loop_metrics(fmu, scenario.metric_window())["mean_abs_e"]
+
+
+def test_noise_is_seeded_and_reaches_the_controller_only(plant_fmu, l1_fmu):
+    scenario = Scenario(stop=0.5, window=(0.2, 0.5))
+    clean = run_loop(scenario, plant_fmu, controller_fmu=l1_fmu)
+    noise = MeasurementNoise(y=1e-5, v=1e-4, a=1e-2, seed=3)
+    a = run_loop(scenario, plant_fmu, controller_fmu=l1_fmu, noise=noise)
+    b = run_loop(scenario, plant_fmu, controller_fmu=l1_fmu, noise=noise)
+    assert all(_same(a[n], b[n]) for _, n in SIGNALS)
+    assert not _same(a["u"], clean["u"])
+    assert _same(a["y_ref"], clean["y_ref"])                   # the error is on the true position
+    draws = noise.draws(4)
+    rng = np.random.default_rng(3)
+    want = [sd * rng.standard_normal(4) for sd in (1e-5, 1e-4, 1e-2)]
+    assert all(_same(draws[k], w) for k, w in zip("yva", want))
+    assert list(MeasurementNoise(v=1.0, seed=3).draws(4)) == ["v"]
+    assert _same(MeasurementNoise(v=1.0, seed=3).draws(4)["v"], np.random.default_rng(3).standard_normal(4))
+
+
+def test_spi_adapter_and_force_substeps(plant_fmu, l1_fmu):
+    scenario = Scenario(stop=0.5, window=(0.2, 0.5))
+    sig = simulate_special(scenario, plant_fmu, {}, spi_params={"K": 20.0})
+    direct = run_loop(scenario, plant_fmu, controller=SPILoop(SPIController(K=20.0)))
+    assert all(_same(sig[n], direct[n]) for _, n in SIGNALS)
+    assert sig["u"][0] == 0.0 and np.ptp(sig["u"]) > 0.1
+    held = run_loop(scenario, plant_fmu, controller_fmu=l1_fmu)
+    fine = run_loop(scenario, plant_fmu, controller_fmu=l1_fmu, f_substeps=10)
+    assert _same(held["F_ext"], fine["F_ext"]) and not _same(held["y"], fine["y"])   # the force inside the step
+    assert loop_metrics(fine, (0.2, 0.5))["finite"]
+    with pytest.raises(ValueError, match="exactly one"):
+        run_loop(scenario, plant_fmu)
+
+
+def test_run_loops_on_the_pool_equals_in_process(fmu_dir):
+    specs = [study_remedies.LoopSpec(stop=0.3, window=(0.1, 0.3), fmu_dir=str(fmu_dir), tag="a"),
+             study_remedies.LoopSpec(ctrl="fmu", params=(("variant", 2),), noise_v=1e-4, seed=7, stop=0.3,
+                                     window=(0.1, 0.3), fmu_dir=str(fmu_dir), tag="b"),
+             study_remedies.LoopSpec(base=0, params=(("Gamma", 1e4),), opts=(("projection", "smooth"),),
+                                     stop=0.3, window=(0.1, 0.3), fmu_dir=str(fmu_dir), tag="c")]
+    pool, serial = study_remedies.run_loops(specs, workers=2), study_remedies.run_loops(specs, workers=1)
+    assert pool == serial and [r["tag"] for r in pool] == ["a", "b", "c"]
+    assert all(r["finite"] and "error" not in r for r in pool)
