@@ -150,8 +150,9 @@ class L1FuzzyController:
                 self._update_pc(y_ref, y_ref_d, y_ref_dd, y_ref_ddd, y, v, a, p_P, p_N)
         return self.u
 
-    def _update0(self, y_ref, y_ref_d, y_ref_dd, y_ref_ddd, y, v, a, p_P, p_N) -> float:
-        """Variant 0: one sample of the MODEL.md law."""
+    def _adapt(self, y_ref, y_ref_d, y_ref_dd, y_ref_ddd, y, v, a, p_P, p_N):
+        """The part of one sample that every variant shares: s, d and the fuzzy basis from the
+        inputs at t_k and u_k, then the gradient laws (semi-implicit: these estimates come first)."""
         p = self.params
         lam, alpha, Ts, G = p.lam, p.alpha, p.Ts, p.Gamma
         u = self.u                                   # u_k on every right-hand side
@@ -168,47 +169,38 @@ class L1FuzzyController:
             self.s_hat = s
             self._first = False
 
-        # Semi-implicit Euler: estimates first, then predictor and filter use them.
         s_tilde = self.s_hat - s
         Omega_hat = _clamp(self.Omega_hat + Ts * G * s_tilde * u, p.Omega_min, p.Omega_max)
         theta_hat = np.minimum(np.maximum(self.theta_hat - Ts * G * s_tilde * phi,
                                           -p.theta_max), p.theta_max)
         eta = _seq_dot(phi, theta_hat)
-        s_hat = self.s_hat + Ts * (-alpha * self.s_hat - Omega_hat * u + eta)
-        # The state clamp of u is both the projection and the anti-windup.
-        u_next = _clamp(u + Ts * p.K * (eta - Omega_hat * u), -p.u_max, p.u_max)
+        return s, d, phi, s_tilde, Omega_hat, theta_hat, eta
 
+    def _store(self, s, d, phi, s_tilde, Omega_hat, theta_hat, eta, s_hat, u_next, a, sigma=0.0) -> float:
         self.s, self.d, self.s_tilde, self.eta, self.phi = s, d, s_tilde, eta, phi
         self.Omega_hat, self.theta_hat, self.s_hat = Omega_hat, theta_hat, s_hat
         self.theta_norm = math.sqrt(_seq_dot(theta_hat, theta_hat))
-        self.a_used = float(a)
+        self.sigma_hat, self.a_used = sigma, float(a)
         self.u = u_next
         return u_next
+
+    def _update0(self, y_ref, y_ref_d, y_ref_dd, y_ref_ddd, y, v, a, p_P, p_N) -> float:
+        """Variant 0: one sample of the MODEL.md law."""
+        p, u = self.params, self.u
+        s, d, phi, s_tilde, Omega_hat, theta_hat, eta = self._adapt(
+            y_ref, y_ref_d, y_ref_dd, y_ref_ddd, y, v, a, p_P, p_N)
+        s_hat = self.s_hat + p.Ts * (-p.alpha * self.s_hat - Omega_hat * u + eta)
+        # The state clamp of u is both the projection and the anti-windup.
+        u_next = _clamp(u + p.Ts * p.K * (eta - Omega_hat * u), -p.u_max, p.u_max)
+        return self._store(s, d, phi, s_tilde, Omega_hat, theta_hat, eta, s_hat, u_next, a)
 
     def _update_pc(self, y_ref, y_ref_d, y_ref_dd, y_ref_ddd, y, v, a, p_P, p_N) -> float:
         """Variants 1-3 (module docstring), one sample, in the evaluation order of the C FMU
         (variant 3: a is already a + beta)."""
-        p = self.params
-        lam, alpha, Ts, G = p.lam, p.alpha, p.Ts, p.Gamma
-        u = self.u
-        a = float(a)
-
-        e = float(y_ref) - float(y)
-        e1 = float(y_ref_d) - float(v)
-        e2 = float(y_ref_dd) - a
-        s = e2 + 2.0 * lam * e1 + lam * lam * e
-        d = float(y_ref_ddd) + 2.0 * lam * e2 + lam * lam * e1 + alpha * s
-        p_bar = (float(p_P) + float(p_N)) / 2.0 / PA_PER_BAR
-        phi = p.basis(u, p_bar, d)
-        if self._first:
-            self.s_hat = s
-            self._first = False
-
-        s_tilde = self.s_hat - s
-        Omega_hat = _clamp(self.Omega_hat + Ts * G * s_tilde * u, p.Omega_min, p.Omega_max)
-        theta_hat = np.minimum(np.maximum(self.theta_hat - Ts * G * s_tilde * phi,
-                                          -p.theta_max), p.theta_max)
-        eta = _seq_dot(phi, theta_hat)
+        p, u = self.params, self.u
+        alpha, Ts = p.alpha, p.Ts
+        s, d, phi, s_tilde, Omega_hat, theta_hat, eta = self._adapt(
+            y_ref, y_ref_d, y_ref_dd, y_ref_ddd, y, v, a, p_P, p_N)
         ea = math.exp(-alpha * Ts)
         Phi = (1.0 - ea) / alpha if alpha > 0.0 else Ts
         sigma = -(ea / Phi) * s_tilde                # piecewise-constant adaptive law
@@ -223,13 +215,7 @@ class L1FuzzyController:
             if abs(raw) <= p.u_max:                  # anti-windup: stop while clamped
                 self._x1, self._x2 = x1, x2
             u_next = _clamp(raw, -p.u_max, p.u_max)
-
-        self.s, self.d, self.s_tilde, self.eta, self.phi = s, d, s_tilde, eta, phi
-        self.Omega_hat, self.theta_hat, self.s_hat = Omega_hat, theta_hat, s_hat
-        self.theta_norm = math.sqrt(_seq_dot(theta_hat, theta_hat))
-        self.sigma_hat, self.a_used = sigma, a
-        self.u = u_next
-        return u_next
+        return self._store(s, d, phi, s_tilde, Omega_hat, theta_hat, eta, s_hat, u_next, a, sigma)
 
     def run(self, inputs: dict, reset: bool = True) -> dict:
         """Feed a recorded input sequence (keys L1_INPUTS, equal-length 1-D arrays).

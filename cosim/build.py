@@ -114,25 +114,26 @@ def write_sources(model_dir: Path, dest: Path) -> tuple[str, str]:
     return guid, render_model_description(iface, guid, generation_date(model_dir))
 
 
-def compile_shared_library(sources: Path, output: Path, cc: str | None = None, sanitize: bool = False) -> str:
-    cc = cc or os.environ.get("CC", "gcc")
-    output.parent.mkdir(parents=True, exist_ok=True)
-    flags = CFLAGS + (SANITIZE_CFLAGS if sanitize else [])
-    cmd = [cc, *flags, f"-I{sources}", str(sources / "all.c"), "-o", str(output), *LDFLAGS]
+def _compile(cmd: list[str]) -> str:
+    """Runs one compiler command; returns its messages (warnings), raises BuildError on failure."""
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:
         raise BuildError(f"{' '.join(cmd)}\n{proc.stderr}")
     return proc.stderr
+
+
+def compile_shared_library(sources: Path, output: Path, cc: str | None = None, sanitize: bool = False) -> str:
+    """Compiles sources/all.c into the linux64 shared library; returns the compiler's messages."""
+    cc = cc or os.environ.get("CC", "gcc")
+    output.parent.mkdir(parents=True, exist_ok=True)
+    flags = CFLAGS + (SANITIZE_CFLAGS if sanitize else [])
+    return _compile([cc, *flags, f"-I{sources}", str(sources / "all.c"), "-o", str(output), *LDFLAGS])
 
 
 def compile_win64_library(sources: Path, output: Path, cc: str) -> str:
     """Cross-compiles sources/all.c into a win64 DLL; returns the compiler's messages."""
     output.parent.mkdir(parents=True, exist_ok=True)
-    cmd = [cc, *WIN64_CFLAGS, f"-I{sources}", str(sources / "all.c"), "-o", str(output), *WIN64_LDFLAGS]
-    proc = subprocess.run(cmd, capture_output=True, text=True)
-    if proc.returncode != 0:
-        raise BuildError(f"{' '.join(cmd)}\n{proc.stderr}")
-    return proc.stderr
+    return _compile([cc, *WIN64_CFLAGS, f"-I{sources}", str(sources / "all.c"), "-o", str(output), *WIN64_LDFLAGS])
 
 
 def _zip_dir(folder: Path, target: Path, date: str) -> None:

@@ -190,13 +190,8 @@ def build_specs(fmu_dir) -> list[LoopSpec]:
 
 def _best(rows_by_g: dict, du_limit: float = 0.05):
     """cosim.sweep.best_gamma's criterion on {Gamma: (row 0.2 pi, row 0.4 pi)}."""
-    full = {g: rs for g, rs in rows_by_g.items() if all(r.get("finite") for r in rs)}
-    smooth = {g: rs for g, rs in full.items() if all(r["du_rms"] <= du_limit for r in rs)}
-    pool = smooth or full
-    if not pool:
-        return None, False
-    score = {g: math.sqrt(rs[0]["mean_abs_e"] * rs[1]["mean_abs_e"]) for g, rs in pool.items()}
-    return min(score, key=score.get), bool(smooth)
+    from .sweep import best_of
+    return best_of({g: rs for g, rs in rows_by_g.items() if all(r.get("finite") for r in rs)}, du_limit)
 
 
 def refresh_grid(grid_dir: Path, fmu_dir: Path, workers: int = 2) -> int:

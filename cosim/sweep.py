@@ -306,9 +306,14 @@ def best_gamma(rows, variant: int, k: float, du_limit: float = 0.05):
     for r in rows:
         if r.get("variant") == variant and r.get(gain) == k and r["F_amp"] > 0 and r.get("finite"):
             by_g.setdefault(r["Gamma"], []).append(r)
-    full = {g: rs for g, rs in by_g.items() if len(rs) == 2}
-    smooth = {g: rs for g, rs in full.items() if all(r["du_rms"] <= du_limit for r in rs)}
-    pool = smooth or full
+    return best_of({g: rs for g, rs in by_g.items() if len(rs) == 2}, du_limit)
+
+
+def best_of(rows_by_gamma: dict, du_limit: float = 0.05):
+    """{Gamma: (row at 0.2 pi, row at 0.4 pi)} -> (the Gamma with the smallest geometric mean of
+    mean|e|, preferring those with du_rms <= du_limit on both; smooth?)."""
+    smooth = {g: rs for g, rs in rows_by_gamma.items() if all(r["du_rms"] <= du_limit for r in rs)}
+    pool = smooth or rows_by_gamma
     if not pool:
         return None, False
     score = {g: math.sqrt(rs[0]["mean_abs_e"] * rs[1]["mean_abs_e"]) for g, rs in pool.items()}
