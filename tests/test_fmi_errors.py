@@ -128,7 +128,7 @@ def test_non_physical_plant_parameters_are_rejected_at_exit_init(plant_fmu, para
 def test_out_of_range_parameter_is_rejected_when_set(plant_fmu):
     inst = Instance(plant_fmu)
     assert call_status(inst.slave.setReal, [inst.vr["M"]], [-17.0]) == ERROR
-    assert "M = -17 is outside its range" in inst.errors()[-1]
+    assert "M = -17 is outside its range: below its minimum 0" in inst.errors()[-1]
     assert call_status(inst.slave.setInteger, [inst.vr["noise_seed"]], [-1]) == ERROR
 
 

@@ -139,8 +139,13 @@ static fmi2Status check_value(const FmuInstance *inst, const char *function, fmi
         LOG_ERROR(inst, "%s: %s = %g is not a finite number", function, var->name, value);
         return fmi2Error;
     }
-    if (value < var->min || value > var->max) {
-        LOG_ERROR(inst, "%s: %s = %.17g is outside its range [%g, %g]", function, var->name, value, var->min,
+    if (value < var->min) { /* a bound of +-DBL_MAX stands for "unbounded" and is never hit */
+        LOG_ERROR(inst, "%s: %s = %.17g is outside its range: below its minimum %g", function, var->name, value,
+                  var->min);
+        return fmi2Error;
+    }
+    if (value > var->max) {
+        LOG_ERROR(inst, "%s: %s = %.17g is outside its range: above its maximum %g", function, var->name, value,
                   var->max);
         return fmi2Error;
     }
