@@ -65,9 +65,16 @@ def model_names() -> list[str]:
     return sorted(p.parent.name for p in FMU_SRC.glob("*/model.toml"))
 
 
+GENERATED = ("variables.h", "variables.c")  # rendered from model.toml, never taken from a folder
+
+
+def hand_written_c(folder: Path) -> list[Path]:
+    return sorted(f for f in folder.glob("*.[ch]") if f.name not in GENERATED)
+
+
 def source_files(model_dir: Path) -> list[Path]:
     """Everything an FMU is made from (for staleness checks and for sources/)."""
-    files = [FMU_SRC / "units.toml", *sorted(FRAMEWORK_DIR.glob("*.[ch]")), *sorted(model_dir.glob("*.[ch]")),
+    files = [FMU_SRC / "units.toml", *hand_written_c(FRAMEWORK_DIR), *hand_written_c(model_dir),
              model_dir / "model.toml", Path(__file__), Path(__file__).with_name("interface.py")]
     return files
 
@@ -105,7 +112,7 @@ def write_sources(model_dir: Path, dest: Path) -> tuple[str, str]:
     dest.mkdir(parents=True, exist_ok=True)
     (dest / "variables.h").write_text(render_header(iface, guid))
     (dest / "variables.c").write_text(render_table(iface))
-    for f in [*FRAMEWORK_DIR.glob("*.[ch]"), *model_dir.glob("*.[ch]")]:
+    for f in [*hand_written_c(FRAMEWORK_DIR), *hand_written_c(model_dir)]:
         shutil.copy2(f, dest / f.name)
     for h in FMI_HEADERS:
         shutil.copy2(FMI_HEADERS_DIR / h, dest / h)
@@ -148,6 +155,17 @@ def _zip_dir(folder: Path, target: Path, date: str) -> None:
     tmp.replace(target)  # never leave a half-written FMU behind
 
 
+def _leave_header_beside_sources(header: Path, model_dir: Path) -> None:
+    """A copy of the generated variables.h in the model folder (git ignores it), so editors and
+    `gcc -fsyntax-only` on fmu_src/ see the value references; the build never reads it."""
+    try:
+        target = model_dir / "variables.h"
+        if not target.is_file() or target.read_bytes() != header.read_bytes():
+            shutil.copyfile(header, target)
+    except OSError:
+        pass  # e.g. an installed, read-only package: nothing depends on the copy
+
+
 def build_fmu(name: str, out_dir: Path = DEFAULT_OUT, cc: str | None = None, sanitize: bool = False,
               win64: bool | None = None) -> BuiltFMU:
     """Builds one FMU. win64: cross-compile the DLL too (None: if mingw-w64 is installed and
@@ -161,6 +179,7 @@ def build_fmu(name: str, out_dir: Path = DEFAULT_OUT, cc: str | None = None, san
         root = Path(tmp)
         guid, xml = write_sources(model_dir, root / "sources")
         (root / "modelDescription.xml").write_text(xml)
+        _leave_header_beside_sources(root / "sources" / "variables.h", model_dir)
         output = compile_shared_library(root / "sources", root / "binaries" / "linux64" / f"{name}.so", cc, sanitize)
         platforms = ["linux64"]
         mingw = mingw_compiler()

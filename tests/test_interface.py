@@ -65,3 +65,12 @@ def _broken_copy(tmp_path, model, old, new):
 def test_an_illegal_table_is_refused(tmp_path, old, new, message):
     with pytest.raises(InterfaceError, match=message):
         load_interface(_broken_copy(tmp_path, "PneumaticActuator", old, new))
+
+
+def test_a_stale_header_beside_the_sources_is_never_used(tmp_path):
+    """`cosim build` leaves a copy of variables.h in the model folder for editors; the FMU's
+    sources/ must always get the freshly generated one."""
+    model_dir = _broken_copy(tmp_path, "PIDController", 'start = 250.0', 'start = 250.0')
+    (model_dir / "variables.h").write_text("#error stale copy\n")
+    guid, _ = build.write_sources(model_dir, tmp_path / "sources")
+    assert (tmp_path / "sources" / "variables.h").read_text() == render_header(load_interface(model_dir), guid)

@@ -5,6 +5,9 @@
  * that the tests hold this code to within 1e-9 V. */
 #include <math.h>
 
+/* this model's own generated value references and state first: fmu_framework.h needs them */
+#include "variables.h"
+#include "model.h"
 #include "fmu_framework.h"
 
 static double clamp(double x, double lo, double hi) { return fmin(fmax(x, lo), hi); }

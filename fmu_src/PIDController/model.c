@@ -3,6 +3,9 @@
  * order of controller/pid.py, the reference the tests compare against. */
 #include <math.h>
 
+/* this model's own generated value references and state first: fmu_framework.h needs them */
+#include "variables.h"
+#include "model.h"
 #include "fmu_framework.h"
 
 /* The unclamped control from the current inputs and integrator. */

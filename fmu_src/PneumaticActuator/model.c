@@ -4,6 +4,9 @@
 #include <math.h>
 #include <string.h>
 
+/* this model's own generated value references and state first: fmu_framework.h needs them */
+#include "variables.h"
+#include "model.h"
 #include "fmu_framework.h"
 
 enum { Y, VEL, PP, PN, N_STATES };
