@@ -48,7 +48,8 @@ import numpy as np
 
 from . import fmus as fmu_files
 from . import kernel as ckernel
-from .master import CoSimulation, CosimError
+from .fmu_instance import CosimError
+from .master import CoSimulation
 from .metrics import compute_metrics
 from .scenarios import CONTROLLERS, PLANT, REFERENCE_SIGNALS, Scenario, closed_loop
 
@@ -68,7 +69,7 @@ class LoopLayout:
     schedule makes them: value references and names, for the C program and the fmpy loop."""
 
     def __init__(self, sim: CoSimulation):
-        from .master import FMUDescription
+        from .fmu_instance import FMUDescription
         batches = [(b.kind, b.role, list(b.names)) for b in sim.schedule()]
         shape = [(k, r) for k, r, _ in batches]
         if shape != [("set", "plant"), ("get", "plant"), ("set", "controller"), ("get", "controller"),

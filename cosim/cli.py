@@ -162,7 +162,7 @@ def _one_line(e: BaseException) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from .master import CosimError
+    from .fmu_instance import CosimError
 
     parser = make_parser()
     args = parser.parse_args(argv)

@@ -13,7 +13,8 @@ from typing import Callable, Mapping
 import numpy as np
 
 from . import fmus as fmu_files
-from .master import CoSimulation, CosimError, FMUDescription, RunInfo
+from .fmu_instance import CosimError, FMUDescription
+from .master import CoSimulation, RunInfo
 from .metrics import WINDOW, compute_metrics
 
 #: trajectory name -> omega / pi (yr = A sin(omega t))

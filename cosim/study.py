@@ -18,7 +18,8 @@ from pathlib import Path
 import numpy as np
 
 from . import study_remedies
-from .sweep import (DEFAULT_FMU_DIR, GAMMAS, SPI_K, W_FAST, W_SLOW, RunSpec, best_gamma, run_grid)
+from .sweep_grid import best_gamma
+from .sweep_runs import DEFAULT_FMU_DIR, GAMMAS, SPI_K, W_FAST, W_SLOW, RunSpec, run_grid
 
 #: the paper's Tables 1-2 (bench measurements): mean |e|, (min e, max e), std e, all in m
 PAPER = {
@@ -102,7 +103,7 @@ def _trace_plot(specs_rows, path: Path):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from .sweep import simulate
+    from .sweep_runs import simulate
     fig, axes = plt.subplots(2, 1, figsize=(11, 6.5), sharex=True)
     for label, spec in specs_rows:
         sig = simulate(spec, record=True)["signals"]

@@ -35,7 +35,7 @@ from typing import Mapping, Protocol
 
 import numpy as np
 
-from .master import FMUInstance
+from .fmu_instance import FMUInstance
 from .metrics import compute_metrics, window_mask
 from .scenarios import PLANT_OUTPUTS, REFERENCE_SIGNALS, Scenario
 

@@ -53,7 +53,7 @@ class LoopSpec:
 
 
 def _scenario(spec: LoopSpec):
-    from .sweep import RunSpec
+    from .sweep_runs import RunSpec
     return RunSpec(w=spec.w, F_amp=spec.F_amp, stop=spec.stop, h=spec.h, window=spec.window).scenario()
 
 
@@ -190,7 +190,7 @@ def build_specs(fmu_dir) -> list[LoopSpec]:
 
 def _best(rows_by_g: dict, du_limit: float = 0.05):
     """cosim.sweep.best_gamma's criterion on {Gamma: (row 0.2 pi, row 0.4 pi)}."""
-    from .sweep import best_of
+    from .sweep_grid import best_of
     return best_of({g: rs for g, rs in rows_by_g.items() if all(r.get("finite") for r in rs)}, du_limit)
 
 
