@@ -84,7 +84,7 @@ def test_one_step_of_three_samples_equals_three_steps(l1_fmu, variant):
     """h = 3 Ts performs three updates with the inputs held, exactly as three steps of Ts. (Not in
     variant 3: its beta is defined per communication step, so three communication points with
     repeated v and a carry other information than one; tests/test_variants.py covers it.)"""
-    inputs = {"y_ref": 0.01, "y_ref_d": 0.02, "y": 0.0, "v": 0.0, "a": 0.1, "p_P": 5.3e5, "p_N": 5.2e5}
+    inputs = {"y_ref": 0.01, "y_ref_d": 0.02, "y": 0.0, "v": 0.001, "a": 0.1, "p_P": 5.3e5, "p_N": 5.2e5}
     a = Instance(l1_fmu).initialize(variant=variant)
     b = Instance(l1_fmu).initialize(variant=variant)
     a.set(**inputs)
@@ -92,7 +92,8 @@ def test_one_step_of_three_samples_equals_three_steps(l1_fmu, variant):
     a.slave.doStep(0.0, 3e-3)
     for k in range(3):
         b.slave.doStep(k * H, H)
-    assert a.get("u", "s_hat", "Omega_hat", "theta_norm") == b.get("u", "s_hat", "Omega_hat", "theta_norm")
+    names = ("u", "s_hat", "Omega_hat", "theta_norm", "sigma_hat")
+    assert a.get(*names) == b.get(*names)
 
 
 def test_l1_state_round_trip_is_bit_exact(l1_fmu, recorded):

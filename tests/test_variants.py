@@ -77,20 +77,6 @@ def test_unknown_variant_is_an_error(l1_fmu):
     assert "variant" in inst.errors()[-1]
 
 
-@pytest.mark.parametrize("variant", [1, 2])
-def test_multi_sample_step_equals_sample_steps(l1_fmu, variant):
-    """Without beta, a step of 2 Ts gives the same as two steps of Ts with the same inputs."""
-    inputs = {"y_ref": 0.01, "y_ref_d": 0.02, "y": 0.0, "v": 0.001, "a": 0.1, "p_P": 5.3e5, "p_N": 5.2e5}
-    a = Instance(l1_fmu).initialize(variant=variant)
-    b = Instance(l1_fmu).initialize(variant=variant)
-    a.set(**inputs)
-    b.set(**inputs)
-    a.slave.doStep(0.0, 2e-3)
-    b.slave.doStep(0.0, 1e-3)
-    b.slave.doStep(1e-3, 1e-3)
-    assert a.get("u", "s_hat", "sigma_hat") == b.get("u", "s_hat", "sigma_hat")
-
-
 BETA_STEPS = [  # (h, v, a) at consecutive communication points; the last two repeat v and a
     (1e-3, 0.001, 0.1), (2e-3, 0.0012, 0.3), (1e-3, 0.0015, 0.2), (1e-3, 0.0015, 0.2), (3e-3, 0.0015, 0.2)]
 
