@@ -42,6 +42,7 @@ COMMANDS = {
                   "the closed loop (plant + controller) as one FMI 2.0 FMU, built with fmpy's container"),
     "crosscheck": ("cosim.exchange.crosscheck", ("fmus",),
                    "FMI cross-check files (_in.csv, _ref.csv, _ref.opt) for the FMUs"),
+    "diagram": ("cosim.report.diagram", None, "draw the closed loop's block diagram (PNG, docs/closed-loop.png)"),
     "bench": ("cosim.tools.bench", ("fmus",), "benchmark the master against a C loop, fmpy and OMSimulator"),
     "omsimulator-build": ("cosim.tools.omsimulator", None,
                           "build OMSimulator from the vendored source into the cache (for the SSP tests)"),
