@@ -35,13 +35,14 @@ __all__ = ["__version__", "build_fmus", *_PUBLIC]
 
 def build_fmus(out_dir=None, **options) -> list:
     """Compiles the three models in FMI 2.0 and 3.0: out_dir/<Name>.fmu and out_dir/fmi3/<Name>.fmu.
-    out_dir defaults to the FMU folder ($COSIM_FMU_DIR, else ~/.cache/l1-pneumatic-cosim/fmus),
-    the one every command and run_closed_loop use. options: those of cosim.fmu.build.build_all
+    out_dir defaults to $COSIM_FMU_DIR, else ~/.cache/l1-pneumatic-cosim/fmus (cosim.fmu.store.build_dir:
+    the FMU folder of every command and run_closed_loop, unless the installation has packaged
+    FMUs, which are never rebuilt). options: those of cosim.fmu.build.build_all
     (cc, sanitize, win64, log, fmi_versions). Returns the built FMUs (path, guid, compiler_output).
     Raises cosim.fmu.build.BuildError (a CosimError) when a model does not compile."""
     from cosim.fmu.build import build_all
-    from cosim.fmu.store import default_fmu_dir
-    return build_all(default_fmu_dir(out_dir), **options)
+    from cosim.fmu.store import build_dir
+    return build_all(build_dir(out_dir), **options)
 
 
 def __getattr__(name: str):

@@ -17,7 +17,9 @@ Co-simulation of an electropneumatic actuator and its L1 fuzzy adaptive (or PID)
 controller, all FMUs. Every command has --help.
 
 The commands that run FMUs find them in the one FMU folder (--fmu-dir, else $COSIM_FMU_DIR,
-else ~/.cache/l1-pneumatic-cosim/fmus) and build them there on first use, unless --no-build.
+else the FMUs packaged with a wheel install, else ~/.cache/l1-pneumatic-cosim/fmus) and build
+them there on first use, unless --no-build (packaged FMUs are never rebuilt; `cosim fmus` shows
+the folder, `cosim fmus --copy-to DIR` copies the FMU files for another tool).
 
 Errors, bad arguments included, are one line on stderr ("cosim COMMAND: error: ...") and exit
 code 1; an interrupted command exits with 130. Nothing half-written is left behind."""
@@ -43,6 +45,7 @@ COMMANDS = {
     "crosscheck": ("cosim.exchange.crosscheck", ("fmus",),
                    "FMI cross-check files (_in.csv, _ref.csv, _ref.opt) for the FMUs"),
     "diagram": ("cosim.report.diagram", None, "draw the closed loop's block diagram (PNG, docs/closed-loop.png)"),
+    "fmus": ("cosim.fmu.export", ("fmus",), "list the FMUs the commands use; --copy-to DIR copies them for another tool"),
     "bench": ("cosim.tools.bench", ("fmus",), "benchmark the master against a C loop, fmpy and OMSimulator"),
     "omsimulator-build": ("cosim.tools.omsimulator", None,
                           "build OMSimulator from the vendored source into the cache (for the SSP tests)"),
@@ -75,18 +78,23 @@ def cmd_build(args) -> int:
     if args.out is not None:
         print("note: build --out is deprecated; use --fmu-dir", file=sys.stderr)
     from cosim.recording import check_writable
-    out = check_writable(fmu_store.default_fmu_dir(args.fmu_dir or args.out))    # before compiling
+    out = check_writable(fmu_store.build_dir(args.fmu_dir or args.out))    # before compiling; never the package
     for fmu in fmu_build.build_all(out, sanitize=args.sanitize):
         print(f"built {fmu.path}  (GUID {fmu.guid})")
         if fmu.compiler_output.strip():
             print(fmu.compiler_output, file=sys.stderr)
+    folder, origin = fmu_store.locate(args.fmu_dir or args.out)
+    if origin == "package":
+        print(f"note: the other commands run the FMUs packaged with this installation ({folder}); "
+              f"to run these, pass --fmu-dir {out} or set COSIM_FMU_DIR={out}", file=sys.stderr)
     return 0
 
 
 def _add_build_parser(sub) -> None:
     p = sub.add_parser("build", help=COMMANDS["build"][2])
     p.add_argument("--fmu-dir", default=None,
-                   help="FMU folder (default: $COSIM_FMU_DIR, else ~/.cache/l1-pneumatic-cosim/fmus)")
+                   help="FMU folder (default: $COSIM_FMU_DIR, else ~/.cache/l1-pneumatic-cosim/fmus; never the "
+                        "FMUs packaged with a wheel install)")
     p.add_argument("--out", default=None, help=argparse.SUPPRESS)   # the former name of --fmu-dir
     p.add_argument("--sanitize", action="store_true", help="build with AddressSanitizer + UBSan (for testing)")
     p.set_defaults(func=cmd_build)
