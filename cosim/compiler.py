@@ -55,6 +55,13 @@ def find_compiler() -> str | None:
     return next(filter(None, map(shutil.which, CANDIDATES)), None)
 
 
+def no_compiler_message() -> str:
+    """Why find_compiler() found none: the same words with CC set and unset (tests match them)."""
+    if os.environ.get("CC"):
+        return f"no C compiler found ($CC={os.environ['CC']} is not an executable on PATH)"
+    return "no C compiler found (set CC, or install gcc)"
+
+
 def mingw_name() -> str:
     return os.environ.get("MINGW_CC") or MINGW_CC
 
@@ -109,7 +116,7 @@ def compile_c(sources: Iterable[str | os.PathLike], output: str | os.PathLike, *
     cc = cc or (find_mingw() if win64 else find_compiler())
     if cc is None:
         raise CompileError(f"{mingw_name()} not found (install Debian's gcc-mingw-w64-x86-64)" if win64
-                           else "no C compiler found (set CC, or install gcc)")
+                           else no_compiler_message())
     sources = [str(s) for s in sources]
     output = Path(output)
     output.parent.mkdir(parents=True, exist_ok=True)
@@ -148,7 +155,7 @@ def cached_build(source: Path, folder: Path, *, suffix: str = ".so", shared: boo
     temporary one is used."""
     cc = cc or find_compiler()
     if cc is None:
-        raise CompileError("no C compiler found (set CC, or install gcc)")
+        raise CompileError(no_compiler_message())
     h = hashlib.sha256(Path(source).read_bytes())
     for extra_file in (*sources, *headers):
         h.update(Path(extra_file).read_bytes())

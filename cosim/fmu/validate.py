@@ -576,6 +576,9 @@ def check_sources_compile(report: Report, folder: Path) -> None:
     if not shutil.which("cmake"):
         report.add("the source FMU compiles with fmpy and matches the binary", None, "cmake not installed")
         return
+    if fmu_build.compiler.find_compiler() is None:     # e.g. a wheel install: pip's cmake, no gcc
+        report.add("the source FMU compiles with fmpy and matches the binary", None, "no C compiler for CMake")
+        return
     import numpy as np
     from fmpy import simulate_fmu
     from fmpy.build import build_platform_binary

@@ -112,12 +112,16 @@ class RunResult:
     health: dict | None = None
 
     def summary(self) -> dict:
-        """metrics.json: the metrics, wall_time_s and steps, the health, what was run (controller,
+        """metrics.json: the metrics, wall_time_s and steps, the stepping loop that ran (kernel: "c" or
+        "python", kernel_reason: why Python; me_integrators with a Model Exchange plant), the health, what was run (controller,
         label, trajectory, perturbation) and the whole request (replayable)."""
         out = {**self.metrics, "wall_time_s": self.info.wall_time_s, "steps": self.info.steps,
-               "steps_per_s": self.info.steps_per_s, "window_s": list(self.window),
+               "steps_per_s": self.info.steps_per_s, "kernel": getattr(self.info, "kernel", ""),
+               "kernel_reason": getattr(self.info, "kernel_reason", ""), "window_s": list(self.window),
                "controller": self.spec.key, "label": self.label, "trajectory": self.scenario.trajectory,
                "perturbation": self.scenario.perturbation, "sensing": self.scenario.sensing}
+        if getattr(self.info, "me_integrators", None):
+            out["me_integrators"] = dict(self.info.me_integrators)
         if self.health is not None:
             out["health"] = dict(self.health)
         if self.request is not None:

@@ -45,7 +45,9 @@ reference, a loop over prebuilt ctypes calls (2-3 us of overhead per step), and 
 kernel of cosim/master/kernel/stepper.c (compiled on first use, see cosim.master.kernel), which makes the
 same FMI calls with the same arguments in C for a chunk of points per call: the trajectories
 are identical bit for bit. "auto" (the default; $COSIM_KERNEL overrides it) uses the C kernel
-when it can be built and falls back to Python with a KernelWarning otherwise.
+when it can be built and falls back to Python with a KernelWarning otherwise (no C compiler,
+e.g. a wheel install on a machine without one); RunInfo.kernel says which loop ran and
+RunInfo.kernel_reason why it was Python (metrics.json: "kernel", "kernel_reason").
 
 The FMUs are loaded and their log messages routed by cosim.master.instance, the evaluation order
 comes from cosim.master.ordering.
@@ -88,6 +90,8 @@ class RunInfo:
     setup_time_s: float = 0.0         # loading, instantiation, initialisation
     warnings: list[str] = field(default_factory=list)
     kernel: str = ""                  # the stepping loop that ran: "c" or "python"
+    kernel_reason: str = ""           # why "python" ran: kernel="python" asked for, or why the C kernel is unavailable
+    me_integrators: dict[str, str] = field(default_factory=dict)   # ME role -> "dopri5" (the kernel's) or "cvode"
 
     @property
     def steps_per_s(self) -> float:
@@ -356,7 +360,7 @@ class CoSimulation:
         keep = self._inst is not None
         if not keep:
             self.schedule()              # wiring errors before anything is loaded
-        run_c = _use_c_kernel(self.kernel)
+        run_c, why_python = _kernel_choice(self.kernel)
         inst: dict[str, FMUInstance] = self._inst if keep else {}
         ok = False
         try:
@@ -377,7 +381,9 @@ class CoSimulation:
             for role, i in inst.items():
                 i.setup(self.start, self.stop, params[role])
             plan = _Plan(self, inst, batches)
-            self.info = RunInfo(setup_time_s=time.perf_counter() - t_setup, kernel="c" if run_c else "python")
+            self.info = RunInfo(setup_time_s=time.perf_counter() - t_setup, kernel="c" if run_c else "python",
+                                kernel_reason=why_python,
+                                me_integrators={r: i.integrator for r, i in inst.items() if hasattr(i, "integrator")})
             t0 = time.perf_counter()
             (plan.execute_c if run_c else plan.execute)(progress, chunk)
             self.info.wall_time_s = time.perf_counter() - t0
@@ -405,15 +411,16 @@ def _check_kernel(kernel: str) -> None:
 _kernel_warned: set[str] = set()
 
 
-def _use_c_kernel(kernel: str) -> bool:
-    """Whether to run the C kernel (building it on first use). "c" without one is a
-    CosimError; "auto" falls back to Python, with a KernelWarning once per reason."""
+def _kernel_choice(kernel: str) -> tuple[bool, str]:
+    """(whether to run the C kernel, building it on first use; why not: "" when it runs,
+    recorded as RunInfo.kernel_reason). "c" without one is a CosimError; "auto" falls back to
+    Python, with a KernelWarning once per reason."""
     _check_kernel(kernel)
     if kernel == "python":
-        return False
+        return False, "the Python loop was asked for (kernel='python')"
     try:
         ckernel.load()
-        return True
+        return True, ""
     except ckernel.KernelUnavailable as e:
         if kernel == "c":
             raise CosimError(f"the C stepping kernel is not available: {e}") from e
@@ -421,7 +428,7 @@ def _use_c_kernel(kernel: str) -> bool:
             _kernel_warned.add(str(e))
             warnings.warn(f"the C stepping kernel is not available ({e}); using the Python loop",
                           KernelWarning, stacklevel=3)
-        return False
+        return False, f"the C stepping kernel is not available: {e}"
 
 
 def _add_recorded(batches: list[Batch], record: Iterable[str]) -> list[Batch]:

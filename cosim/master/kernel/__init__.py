@@ -9,8 +9,11 @@ renames). The folder is cosim.cache.cache_dir("kernel", "COSIM_KERNEL_DIR"): $CO
 else the user cache (~/.cache/l1-pneumatic-cosim/kernel on Linux); if it cannot be written, a
 temporary folder is used.
 
-`load()` raises KernelUnavailable (with the reason: no compiler, a compiler error) when the
-kernel cannot be built; the master then falls back to its pure-Python loop with a warning.
+`load()` raises KernelUnavailable (with the reason: no compiler, e.g. a wheel install on a
+machine without one; a compiler error; a missing source) when the kernel cannot be built; the
+master then falls back to its pure-Python loop with a warning, and records which loop ran and
+why (cosim.master.RunInfo.kernel and kernel_reason; "kernel" and "kernel_reason" in a run's
+metrics.json). Nothing else needs the kernel: every command runs without a C compiler.
 """
 from __future__ import annotations
 
@@ -93,6 +96,8 @@ def build(source: Path, *, suffix: str = ".so", shared: bool = True, extra: tupl
                                      extra=extra, libs=libs, sources=sources, headers=headers)
     except compiler.CompileError as e:
         raise KernelUnavailable(str(e)) from e
+    except FileNotFoundError as e:       # an installation without the C sources
+        raise KernelUnavailable(f"the kernel's source {e.filename} is missing") from e
 
 
 _library = None
