@@ -24,7 +24,7 @@ the folder, `cosim fmus --copy-to DIR` copies the FMU files for another tool).
 Errors, bad arguments included, are one line on stderr ("cosim COMMAND: error: ...") and exit
 code 1; an interrupted command exits with 130. Nothing half-written is left behind."""
 
-#: exit codes (README, "Command line")
+#: exit codes (docs/usage.md, "The FMU folder and errors")
 EXIT_ERROR, EXIT_INTERRUPTED = 1, 130
 
 #: command -> (the module whose add_parser defines it, the shared option groups it takes, one-line

@@ -1,4 +1,7 @@
-"""The README's results are generated from a real run, and CI runs the README's test command."""
+"""The README's results are generated from a real run, CI runs the README's test command, the
+README stays a five-minute read (its first screen, its length, its picture, the default
+controller's paragraph above the headline table), every generated block stands in the file its
+command writes, and every link of the README and of the docs it leads to resolves."""
 from __future__ import annotations
 
 import re
@@ -9,6 +12,9 @@ import pytest
 from cosim.report.paper import README_BEGIN, README_END, render_summary, run_paper
 
 ROOT = Path(__file__).resolve().parent.parent
+#: the README and the reference material moved out of it (docs/model.md and docs/tracking-study.md
+#: are generated elsewhere and checked by their own tests)
+DOCUMENTS = [ROOT / "README.md", *(ROOT / "docs" / f"{name}.md" for name in ("usage", "toolchains", "design"))]
 
 
 @pytest.mark.slow       # over a second: an end-to-end run
@@ -40,3 +46,78 @@ def test_readme_bench_rows_are_what_the_bench_preset_gives(fmu_dir):
                                 build=False).metrics["mean_abs_e"] for t in ("0.2pi", "0.4pi")]
     assert shown == pytest.approx(measured, rel=5e-3), \
         "README bench rows are stale: run `python -m cosim.study.bench_sensing --readme README.md`"
+
+
+def test_the_readme_is_a_five_minute_read():
+    lines = (ROOT / "README.md").read_text().splitlines()
+    first_section = next(i for i, line in enumerate(lines) if line.startswith("## "))
+    assert first_section <= 45, f"{first_section} lines before the first section"
+    assert len(lines) <= 200, f"{len(lines)} lines"
+    assert "![" in "\n".join(lines[:first_section]) and "```bash" in "\n".join(lines[:first_section])
+
+
+def test_the_readme_shows_the_diagram():
+    from cosim.report.diagram import DEFAULT_OUT
+    head = (ROOT / "README.md").read_text().split("\n## ", 1)[0]
+    assert f"]({DEFAULT_OUT})" in head and (ROOT / DEFAULT_OUT).is_file()
+
+
+def test_the_default_controller_paragraph_stands_right_above_the_headline_table():
+    """One short paragraph, marked, says what the default is and what the table's controllers
+    measure (the default is about to change: one place to rewrite)."""
+    text = (ROOT / "README.md").read_text()
+    marker = "<!-- default-controller -->"
+    assert text.count(marker) == 1
+    between = text.split(marker, 1)[1].split(README_BEGIN, 1)[0].strip()
+    assert between and "\n\n" not in between and len(between.splitlines()) <= 6, between
+    assert "default" in between and "measure" in between
+
+
+def _blocks():
+    """(marker begin, marker end) of every generated block of the README and the docs."""
+    from cosim.study import bench_sensing, tracking
+    from cosim.tools import bench
+    return [(README_BEGIN, README_END), (bench_sensing.README_BEGIN, bench_sensing.README_END),
+            (tracking.ROBUSTNESS_BEGIN, tracking.ROBUSTNESS_END), (bench.BENCH_BEGIN, bench.BENCH_END)]
+
+
+@pytest.mark.parametrize("begin,end", _blocks(), ids=["results", "bench-rows", "robustness", "bench"])
+def test_every_generated_block_is_in_the_file_its_command_writes(begin, end):
+    target = re.search(r"--readme (\S+?)`", begin).group(1)
+    for doc in DOCUMENTS:
+        text = doc.read_text()
+        here = doc == ROOT / target
+        assert text.count(begin) == (1 if here else 0), f"{doc.name}: {begin}"
+        if here:
+            assert text.count(end) >= 1 and text.index(begin) < text.index(end, text.index(begin))
+
+
+def _slug(heading: str) -> str:
+    """The anchor GitHub gives a heading."""
+    return re.sub(r"[^\w\- ]", "", heading.strip().lower()).replace(" ", "-")
+
+
+def _anchors(path: Path) -> set[str]:
+    text = re.sub(r"```.*?```", "", path.read_text(), flags=re.S)
+    return {_slug(h) for h in re.findall(r"^#+ (.*)$", text, flags=re.M)}
+
+
+@pytest.mark.parametrize("doc", DOCUMENTS, ids=lambda p: p.name)
+def test_every_link_resolves(doc):
+    text = re.sub(r"```.*?```", "", doc.read_text(), flags=re.S)
+    links = re.findall(r"\]\(([^)\s]+)\)", text)
+    assert links
+    for link in links:
+        if re.match(r"\w+://|mailto:", link):
+            continue
+        file, _, anchor = link.partition("#")
+        target = (doc.parent / file).resolve() if file else doc
+        assert target.exists(), f"{doc.name}: {link}"
+        if anchor and target.suffix == ".md":
+            assert anchor in _anchors(target), f"{doc.name}: {link}"
+
+
+def test_the_readme_leads_to_every_doc():
+    readme = (ROOT / "README.md").read_text()
+    for doc in [*DOCUMENTS[1:], ROOT / "docs" / "model.md", ROOT / "docs" / "tracking-study.md"]:
+        assert f"](docs/{doc.name})" in readme, doc.name

@@ -1,7 +1,9 @@
-"""Every command line the README names (in code blocks, inline code and its generated-block
-markers), and every one the package's own messages tell a user to type, is one the command line
-accepts: the command exists, every option it uses is one of that command's, and a line without
-placeholders parses whole; the modules of `python -m cosim.<module>` exist."""
+"""Every command line the README and the docs it leads to (docs/usage.md, docs/toolchains.md,
+docs/design.md) name (in code blocks, inline code and generated-block markers), and every one the
+package's own messages tell a user to type, is one the command line accepts: the command exists,
+every option it uses is one of that command's, and a line without placeholders parses whole; the
+modules of `python -m cosim.<module>` exist. The README's and docs/usage.md's command tables list
+every command."""
 from __future__ import annotations
 
 import argparse
@@ -14,8 +16,10 @@ import pytest
 
 from cosim.cli import COMMANDS, make_parser
 
-ROOT = Path(__file__).resolve().parent.parent
+from test_readme import DOCUMENTS, ROOT
+
 README = (ROOT / "README.md").read_text()
+USAGE = (ROOT / "docs" / "usage.md").read_text()
 
 
 def readme_commands(text: str) -> list[str]:
@@ -35,12 +39,19 @@ def _placeholder(word: str) -> bool:
             or re.fullmatch(r"\[?[A-Z][A-Z_]*:?\]?", word) is not None)
 
 
-COMMAND_LINES = readme_commands(README)
+COMMAND_LINES = [line for doc in DOCUMENTS for line in readme_commands(doc.read_text())]
 
 
 def test_the_readme_names_commands():
-    assert len(COMMAND_LINES) >= 20
-    assert any("study --docs --readme README.md" in c for c in COMMAND_LINES)
+    assert len(COMMAND_LINES) >= 20 and len(readme_commands(README)) >= 5
+    assert any("study --docs --readme README.md" in c for c in readme_commands(README))
+
+
+@pytest.mark.parametrize("text", [README, USAGE], ids=["README.md", "usage.md"])
+def test_the_command_tables_list_every_command(text):
+    table = re.search(r"\| command \| what it does \|\n((?:\|.*\n)+)", text).group(1)
+    listed = {name for row in table.splitlines()[1:] for name in re.findall(r"`([\w-]+)[ `]", row.split("|")[1])}
+    assert listed == set(COMMANDS)
 
 
 def source_commands() -> list[str]:

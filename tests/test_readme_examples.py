@@ -1,12 +1,14 @@
-"""Every example the README marks with `<!-- example -->` (the code block after the marker) runs
-and is healthy with the controller it names; so are the examples of `--set`/`--at` in --help and
-the command lines of `cosim sweep --help` (every run of each example sweep healthy)."""
+"""Every example the README and the docs it leads to (docs/usage.md, docs/toolchains.md,
+docs/design.md) mark with `<!-- example -->` (the code block after the marker) runs and is
+healthy with the controller it names; so are the examples of `--set`/`--at` in --help and the
+command lines of `cosim sweep --help` (every run of each example sweep healthy)."""
 from __future__ import annotations
 
 import re
 import shlex
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from cosim.argtypes import parameter_options
@@ -15,8 +17,11 @@ from cosim.recording import read_json
 from cosim.sweep import read_csv_table
 from cosim.sweep.command import HELP as SWEEP_HELP
 
-ROOT = Path(__file__).resolve().parent.parent
+from test_readme import DOCUMENTS, ROOT
+
 MARKER = "<!-- example -->"
+#: the FMU folder the examples name (the default one); the tests run them on the session's
+DEFAULT_FMU_DIR = "~/.cache/l1-pneumatic-cosim/fmus"
 
 
 def marked_blocks(text: str) -> list[tuple[str, str]]:
@@ -31,20 +36,25 @@ def command_lines(code: str) -> list[list[str]]:
     return [w[3:] for w in words]
 
 
-README = (ROOT / "README.md").read_text()
-BLOCKS = marked_blocks(README)
+TEXTS = {doc: doc.read_text() for doc in DOCUMENTS}
+#: (document, language, code) of every marked block, the README's first, each document's in order
+MARKED = [(doc, lang, code) for doc, text in TEXTS.items() for lang, code in marked_blocks(text)]
+BLOCKS = [(lang, code) for _, lang, code in MARKED]
 SHELL = [cmd for lang, code in BLOCKS if lang in ("sh", "bash") for cmd in command_lines(code)]
 COMMANDS = [cmd for cmd in SHELL if cmd[0] != "sweep"]
 #: the example sweeps: the README's marked ones and those of `cosim sweep --help`, each once
 SWEEPS = list({tuple(cmd): cmd for cmd in [*(c for c in SHELL if c[0] == "sweep"),
                                            *command_lines(SWEEP_HELP)]}.values())
-PYTHON = [code for lang, code in BLOCKS if lang == "python"]
+PYTHON = [(doc, code) for doc, lang, code in MARKED if lang == "python"]
 
 
 def test_the_readme_marks_examples():
-    assert len(COMMANDS) >= 3 and PYTHON
-    assert len(SWEEPS) >= 3 and all(len(c) > 3 for c in SWEEPS)   # the README's and the help's, parsed whole
-    assert README.count(MARKER) == len(BLOCKS)         # every marker is followed by a block
+    assert len(COMMANDS) >= 3 and len(PYTHON) >= 2
+    assert len(SWEEPS) >= 3 and all(len(c) > 3 for c in SWEEPS)   # the docs' and the help's, parsed whole
+    for doc, text in TEXTS.items():                   # every marker is followed by a block
+        markers = re.findall(rf"^{re.escape(MARKER)}$", text, flags=re.M)   # a marker is a line of its own
+        assert len(markers) == len(marked_blocks(text)), doc.name
+    assert {doc.name for doc, _, _ in MARKED} >= {"README.md", "usage.md", "toolchains.md"}
 
 
 def _out_of(argv: list[str]) -> str:
@@ -73,13 +83,19 @@ def test_every_marked_command_runs_healthy(in_tmp, capsys):
             assert again == (in_tmp / Path(original).parent / "result.csv").read_bytes()
 
 
-def test_every_marked_python_block_runs_healthy(in_tmp, capsys):
-    for code in PYTHON:
+def test_every_marked_python_block_runs_healthy(in_tmp, capsys, fmu_dir):
+    """A block that runs the closed loop gives healthy runs; one that loads an FMU file itself
+    (docs/toolchains.md's fmpy example) runs on the session's FMU folder."""
+    for doc, code in PYTHON:
         scope: dict = {}
-        exec(compile(code, "README.md", "exec"), scope)
+        exec(compile(code.replace(DEFAULT_FMU_DIR, str(fmu_dir)), str(doc), "exec"), scope)
         capsys.readouterr()
         results = [v for v in scope.values() if hasattr(v, "health") and hasattr(v, "request")]
-        assert results and all(r.health["healthy"] for r in results), [r.health for r in results]
+        if "run_closed_loop" in code:
+            assert results and all(r.health["healthy"] for r in results), [r.health for r in results]
+        else:                                          # fmpy's results: finite, and as long as asked
+            arrays = [v for v in scope.values() if isinstance(v, np.ndarray) and v.dtype.names]
+            assert arrays and all(np.isfinite(a["y"]).all() and a["time"][-1] > 1.9 for a in arrays)
 
 
 @pytest.mark.slow       # over a second: an end-to-end run

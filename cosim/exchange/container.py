@@ -14,8 +14,8 @@ not with code of this project. The container's interface:
 and inside it the connections of cosim.loop.default_connections. Its fixed internal step is
 the loop's 1 ms: a host steps it at 1 ms (or a multiple).
 
-Step semantics (measured in tests/test_interop_container.py, explained in the README section
-"Loading the FMUs elsewhere"): inside fmi2DoStep the container steps every component, then
+Step semantics (measured in tests/test_interop_container.py, explained in docs/toolchains.md,
+"Step semantics"): inside fmi2DoStep the container steps every component, then
 copies the connections, so it is a Jacobi master: an output with direct feedthrough reaches its
 consumer with the inputs of the previous point (the PID's u: one step of delay; the plant's a
 from F_ext). Against cosim.master (ordered) the L1 loop without the perturbation is equal up to

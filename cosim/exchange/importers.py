@@ -10,7 +10,7 @@ ecos through `set_real` on the inputs before each `step()`. Both take every inpu
 the step (neither sets input derivatives): the master's twin is Scenario(input_derivatives=False).
 
 Step semantics (what separates them from cosim.master, measured in tests/test_interop_importers.py
-and in the README, "Loading the FMUs elsewhere"): cosim.master is ordered (Gauss-Seidel) in
+and in docs/toolchains.md, "Step semantics"): cosim.master is ordered (Gauss-Seidel) in
 the order the ModelStructure dependencies imply: at t_k it sets F_ext(t_k), reads the plant
 outputs, sets the controller inputs, reads u(t_k), sets the plant's u, then steps both. libcosim
 and ecos are Jacobi: both FMUs step, then the connections carry the outputs read after the

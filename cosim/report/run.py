@@ -119,7 +119,7 @@ def add_parser(subparsers, parents) -> None:
     p = subparsers.add_parser("run", help="run one closed loop (plant + controller FMUs)", parents=parents)
     p.add_argument("--controller", choices=list(CONTROLLERS), default=None, metavar="KEY",
                    help=f"the controller preset: {', '.join(CONTROLLERS)} (default: {DEFAULT_CONTROLLER}; "
-                        "README, 'Controller presets')")
+                        "docs/usage.md, 'Controller presets and sensing')")
     p.add_argument("--trajectory", choices=list(TRAJECTORIES), default=None,
                    help=f"the reference y_r = 50 sin(w t) mm, w in rad/s (default: {DEFAULT_TRAJECTORY})")
     p.add_argument("--no-perturbation", action="store_true", help="F_ext = 0 (default: the perturbation force)")
