@@ -1,13 +1,17 @@
 """Sweeps that keep what they finished: the journal written as runs arrive, an interrupt that
 keeps every finished run, --resume that runs the rest once, and a Dask cluster that loses a
-worker (its runs are retried) or every worker (reported within the timeout)."""
+worker (its runs are retried) or every worker (reported within the timeout). No test here depends
+on the machine's speed: the interrupt and the worker kills happen at points the sweep waits at
+(a test hook of the sweep, runs held by a worker until it is killed)."""
 from __future__ import annotations
 
+import itertools
 import math
 import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -16,6 +20,7 @@ import pytest
 from cosim import cli
 from cosim.sweep import read_csv_table
 from cosim.sweep import runs as sweep_runs
+from cosim.sweep.command import TEST_HOLD_ENV
 from cosim.sweep.store import JOURNAL, read_finished
 
 ARGS = ["--controller", "pid", "--grid", "plant.M=8.5,17,25.5", "--grid", "plant.C_max=7e-9,1.3e-8",
@@ -124,39 +129,78 @@ def test_runs_are_matched_by_their_parameters_not_their_place(fmu_dir, tmp_path,
             assert r["mean_abs_e"] == done[r["run_id"]]["mean_abs_e"] and r["run"] != done[r["run_id"]]["run"]
 
 
+HELD_AT = 11             # the finished runs when the interrupt arrives (of 60: 30 masses x 2 trajectories)
+
+
 @pytest.mark.slow
 def test_ctrl_c_on_a_pool_keeps_the_finished_runs(fmu_dir, tmp_path):
-    """A real SIGINT to the sweep's process group (what Ctrl-C sends) during a 2-process pool."""
-    out = tmp_path / "s"
-    args = ["sweep", "--controller", "pid", "--grid", "plant.M=5:30:100", "--stop", "2", "--workers", "2",
+    """A real SIGINT to the sweep's process group (what Ctrl-C sends) during a 2-process pool.
+    The sweep's test hook ($COSIM_SWEEP_TEST_HOLD) holds it after its HELD_AT-th run, with the
+    pool's processes alive, until the signal arrives: a sweep that ends before the signal (a
+    busy machine) cannot happen."""
+    out, held = tmp_path / "s", tmp_path / "held"
+    args = ["sweep", "--controller", "pid", "--grid", "plant.M=5:30:30", "--stop", "2", "--workers", "2",
             "--no-progress", "--fmu-dir", str(fmu_dir), "--no-build", "--out", str(out)]
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parent.parent)}
-    p = subprocess.Popen([sys.executable, "-m", "cosim", *args], start_new_session=True, env=env, text=True,
+    env.pop(TEST_HOLD_ENV, None)
+    p = subprocess.Popen([sys.executable, "-m", "cosim", *args], start_new_session=True, text=True,
+                         env={**env, TEST_HOLD_ENV: f"{HELD_AT}:{held}"},
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     journal = out / JOURNAL
-    deadline = time.monotonic() + 120
-    while not (journal.exists() and journal.read_text().count("\n") > 10) and time.monotonic() < deadline:
-        time.sleep(0.01)
-    os.killpg(p.pid, signal.SIGINT)
-    _, err = p.communicate(timeout=120)
+    try:
+        deadline = time.monotonic() + 300               # only against a hang: the sweep waits for us
+        while not held.exists() and p.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert held.exists(), f"the sweep did not reach its hold (exit status {p.poll()})"
+        assert len(read_csv_table(journal)) == HELD_AT       # the finished runs are in the journal
+        os.killpg(p.pid, signal.SIGINT)
+        _, err = p.communicate(timeout=300)
+    finally:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+            p.wait()
     assert p.returncode == 130, err
-    kept = len(read_csv_table(journal))
-    assert 10 <= kept < 200
-    assert err.strip().splitlines()[-1].startswith(f"cosim sweep: interrupted: {kept} of 200 runs kept in ")
+    assert len(read_csv_table(journal)) == HELD_AT       # every finished run kept, none half-written
+    assert err.strip().splitlines()[-1].startswith(f"cosim sweep: interrupted: {HELD_AT} of 60 runs kept in ")
     assert "Traceback" not in err
     done = subprocess.run([sys.executable, "-m", "cosim", *args, "--resume"], env=env, text=True,
                           capture_output=True, timeout=300)
     assert done.returncode == 0, done.stderr
-    assert f"{kept} already done, {200 - kept} to run" in done.stderr
+    assert f"{HELD_AT} already done, {60 - HELD_AT} to run" in done.stderr
     rows = read_csv_table(out / "sweep.csv")
-    assert [r["run"] for r in rows] == list(range(200)) and len({r["run_id"] for r in rows}) == 200
+    assert [r["run"] for r in rows] == list(range(60)) and len({r["run_id"] for r in rows}) == 60
+
+
+def test_pool_processes_leave_ctrl_c_to_the_parent():
+    """What keeps a worker's traceback out of an interrupted sweep, wherever the signal finds
+    the worker (mid-run or waiting between two runs): SIGINT is ignored in the pool's processes."""
+    from cosim.sweep.parallel import map_runs
+    assert map_runs(signal.getsignal, [signal.SIGINT] * 4, workers=2, chunksize=1) == [signal.SIG_IGN] * 4
 
 
 # --- Dask: a lost worker, no worker left --------------------------------------------------------------
+#
+# The workers are `dask worker` processes started here (they import held_simulate from this file).
+# A worker started with $COSIM_TEST_HOLD = "K:FOLDER" finishes its first K runs; every later run
+# it starts writes a file in FOLDER (the worker holds a run) and waits there until the worker is
+# killed. A test kills a worker when it is known to hold a run, however fast the machine.
 
-def slow_simulate(spec, record=False):
-    """The real run, slowed down so that a worker can be killed while it holds runs."""
-    time.sleep(0.15)
+HOLD_ENV = "COSIM_TEST_HOLD"
+_started_here = itertools.count()
+
+
+def held_simulate(spec, record=False):
+    """The real run, or on a worker started with $COSIM_TEST_HOLD a run held until the worker
+    is killed (see above)."""
+    hold = os.environ.get(HOLD_ENV)
+    if hold:
+        finish, _, folder = hold.partition(":")
+        if next(_started_here) >= int(finish):
+            (Path(folder) / f"{os.getpid()}-{spec.run_id()}").touch()
+            deadline = time.monotonic() + 300           # only against a stray worker: it is killed
+            while time.monotonic() < deadline:
+                time.sleep(0.05)
+            raise RuntimeError("a held run was not ended by a kill")
     return sweep_runs.simulate(spec, record)
 
 
@@ -168,9 +212,12 @@ def _dask_specs(fmu_dir):
     return specs                                          # 16 runs
 
 
-def _start_workers(address, n):
-    here = Path(__file__).resolve().parent             # the workers import slow_simulate from this file
+def _start_workers(address, n, hold=None):
+    here = Path(__file__).resolve().parent             # the workers import held_simulate from this file
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(here.parent), str(here)])}
+    env.pop(HOLD_ENV, None)
+    if hold is not None:
+        env[HOLD_ENV] = hold
     return [subprocess.Popen([sys.executable, "-m", "dask", "worker", address, "--no-nanny", "--nthreads", "1",
                               "--no-dashboard"], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
             for _ in range(n)]
@@ -194,40 +241,52 @@ def _wait_for_workers(address, n):
 
 
 @pytest.mark.slow
-def test_dask_lost_worker_runs_are_retried_once_each(fmu_dir, scheduler):
+def test_dask_lost_worker_runs_are_retried_once_each(fmu_dir, scheduler, tmp_path):
+    """Worker 1 holds every run it gets until it is killed: its runs can only come from worker 0."""
     address, workers = scheduler
-    workers += _start_workers(address, 2)
+    held = tmp_path / "held"
+    held.mkdir()
+    workers += _start_workers(address, 1) + _start_workers(address, 1, hold=f"0:{held}")
     _wait_for_workers(address, 2)
     specs = _dask_specs(fmu_dir)
     want = sweep_runs.run_grid(specs, workers=1)
     arrived = []
 
-    def on_result(i, row):
-        arrived.append(i)
-        if len(arrived) == 1:
-            workers[1].kill()                          # a worker process dies while it holds runs
-    got = sweep_runs.run_grid(specs, dask=address, simulate=slow_simulate, chunksize=1, on_result=on_result)
-    assert workers[1].wait(timeout=10) != 0
+    def kill_once_it_holds_a_run():
+        deadline = time.monotonic() + 120              # only against a hang: the run waits for the kill
+        while not any(held.iterdir()) and time.monotonic() < deadline:
+            time.sleep(0.01)
+        workers[1].kill()                              # a worker process dies while it holds a run
+    killer = threading.Thread(target=kill_once_it_holds_a_run, daemon=True)
+    killer.start()
+    got = sweep_runs.run_grid(specs, dask=address, simulate=held_simulate, chunksize=1,
+                              on_result=lambda i, row: arrived.append(i))
+    killer.join(timeout=120)
+    assert any(held.iterdir()), "worker 1 never held a run"
+    assert workers[1].wait(timeout=60) != 0
     assert sorted(arrived) == list(range(16))          # every run reported exactly once
     for a, b in zip(want, got):
         assert {k: v for k, v in a.items() if k != "wall_s"} == {k: v for k, v in b.items() if k != "wall_s"}
 
 
 @pytest.mark.slow
-def test_dask_cluster_without_workers_is_reported_in_time(fmu_dir, scheduler):
+def test_dask_cluster_without_workers_is_reported_in_time(fmu_dir, scheduler, tmp_path):
+    """The only worker finishes one run, holds the next, and is killed when the first arrives."""
     from cosim.sweep.parallel import ClusterLost
     address, workers = scheduler
-    workers += _start_workers(address, 1)
+    workers += _start_workers(address, 1, hold=f"1:{tmp_path}")
     _wait_for_workers(address, 1)
     specs = _dask_specs(fmu_dir)
-    arrived = []
+    arrived, killed = [], []
 
     def on_result(i, row):
         arrived.append(i)
         if len(arrived) == 1:
             workers[0].kill()                          # the last worker goes
-    t0 = time.monotonic()
-    with pytest.raises(ClusterLost, match=r"no worker for 2 s \(\d+ of 16 runs finished\)"):
-        sweep_runs.run_grid(specs, dask=address, simulate=slow_simulate, chunksize=1, on_result=on_result,
+            killed.append(time.monotonic())
+    with pytest.raises(ClusterLost, match=r"no worker for 2 s \(1 of 16 runs finished\)"):
+        sweep_runs.run_grid(specs, dask=address, simulate=held_simulate, chunksize=1, on_result=on_result,
                             dask_timeout=2.0)
-    assert time.monotonic() - t0 < 30 and 1 <= len(arrived) < 16
+    waited = time.monotonic() - killed[0]
+    # at least the timeout; the upper bound only tells the given timeout from the 60 s default
+    assert len(arrived) == 1 and 2.0 <= waited < 30

@@ -7,10 +7,12 @@ cosim.sweep.grid's, the table and plot cosim.sweep.report's; this module is the 
 from __future__ import annotations
 
 import argparse
+import os
 import shlex
 import sys
 import time
 from pathlib import Path
+from typing import Callable
 
 from cosim.argtypes import positive_float, positive_int
 from cosim.errors import CosimError
@@ -142,11 +144,13 @@ def _sweep_into(args, out, controller, cspec, grid, random, fixed, events) -> in
           + (f"; {len(done)} already done, {len(todo)} to run" if args.resume else ""), file=sys.stderr)
 
     rows: dict[int, dict] = dict(done)
+    hold = _test_hold()
 
     def arrived(k: int, row: dict) -> None:
         i = todo[k]
         rows[i] = {**row, **meta[i]}
         journal.append(rows[i])
+        hold(len(rows) - len(done))
 
     journal.start([rows[i] for i in sorted(rows)])
     t0 = time.perf_counter()
@@ -196,6 +200,36 @@ def _sweep_into(args, out, controller, cspec, grid, random, fixed, events) -> in
               f"F {'on' if best['perturbation'] else 'off'}{', ' + desc if desc else ''}"
               f"{'' if best.get('healthy', True) else ', unhealthy: ' + str(best.get('health_issue'))})")
     return 0
+
+
+#: A test hook, not for use outside tests: $COSIM_SWEEP_TEST_HOLD = "N:PATH" makes the sweep,
+#: once N runs of this invocation have arrived (and are in the journal), create the file PATH
+#: and wait there for an interrupt (Ctrl-C: SIGINT raises KeyboardInterrupt in the wait). A test
+#: waits for PATH, then signals: the interrupt reaches the sweep while it is under way, however
+#: fast or slow the machine (tests/test_sweep_resume.py). No interrupt within TEST_HOLD_LIMIT s
+#: ends the sweep with a SweepError instead of hanging.
+TEST_HOLD_ENV = "COSIM_SWEEP_TEST_HOLD"
+TEST_HOLD_LIMIT = 300.0
+
+
+def _test_hold() -> Callable[[int], None]:
+    """hold(n), called with the number of runs arrived so far (see TEST_HOLD_ENV)."""
+    value = os.environ.get(TEST_HOLD_ENV)
+    if not value:
+        return lambda n: None
+    count, _, path = value.partition(":")
+    if not count.isdigit() or int(count) < 1 or not path:
+        raise SweepError(f"${TEST_HOLD_ENV} = {value!r}: expected N:PATH (N >= 1)")
+
+    def hold(n: int) -> None:
+        if n != int(count):
+            return
+        Path(path).touch()
+        deadline = time.monotonic() + TEST_HOLD_LIMIT
+        while time.monotonic() < deadline:
+            time.sleep(0.05)            # a signal's handler runs here
+        raise SweepError(f"${TEST_HOLD_ENV}: no interrupt within {TEST_HOLD_LIMIT:g} s of run {n}")
+    return hold
 
 
 #: the columns a finished run's row takes from the journal (the others describe the run and
