@@ -57,6 +57,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from controller.gain_estimator import GainEstimator, GainEstimatorParams
 from controller.observer import Observer
 
 from .fuzzy import N_RULES, fuzzy_basis
@@ -66,7 +67,7 @@ PA_PER_BAR = 1e5
 
 #: the items of the FMU's L1Variant, by value (tests/test_variant_parameters.py: equal to model.toml's)
 VARIANT_NAMES = ("paper_literal", "piecewise_constant", "second_order_filter", "sample_mean_acceleration", "linear",
-                 "gain_adaptive")
+                 "gain_adaptive", "bench_adaptive")
 
 #: input names of L1FuzzyController.update / run, in argument order
 L1_INPUTS = ("y_ref", "y_ref_d", "y_ref_dd", "y_ref_ddd", "y", "v", "a", "p_P", "p_N")
@@ -88,7 +89,7 @@ def _seq_dot(a, b) -> float:
 class L1Params:
     """Parameters of docs/model.md section 2 (SI units; centres of p_bar in bar). The defaults are
     the FMU's start values (fmu_src/L1FuzzyController/model.toml)."""
-    lam: float = 2.5          # lambda of s = e'' + 2 lambda e' + lambda^2 e
+    lam: float = 12.0         # lambda of s = e'' + 2 lambda e' + lambda^2 e
     alpha: float = 10.0       # predictor pole; also in d
     K: float = 65.0           # filter gain, C(s) = Omega K / (s + Omega K)
     Gamma: float = 1.0        # adaptation gain of the gradient laws of variants 0-3
@@ -105,25 +106,37 @@ class L1Params:
     w_p: float = 0.5
     c_d: tuple = (-0.04, 0.0, 0.04)
     w_d: float = 0.01
-    variant: int = 5          # as the FMU; 0 is the paper-literal law
-    K_pc: float = 15.0        # filter gain of variants 1-5
+    variant: int = 6          # as the FMU; 0 is the paper-literal law
+    K_pc: float = 4.0         # filter gain of variants 1-6
     z_D: float = 20.0         # zero of D(s) = (s + z_D)/s^2 (variants 2-5)
     w_beta: float = 30.0      # variants 3-5: low-pass cut-off (rad/s) on beta; 0 = unfiltered
-    Omega_n: float = 28.0     # variant 5: nominal input gain, start of Omega_hat; K = K_pc at Omega_hat = Omega_n
+    Omega_n: float = 40.0     # variants 5, 6 and the bench observer: nominal input gain, start of Omega_hat; K = K_pc at Omega_hat = Omega_n
     Omega_lo: float = 2.8     # variant 5: projection bounds of Omega_hat
     Omega_hi: float = 280.0
     psi_0: float = 1e-3       # variant 5: V, regularisation of the normalised gradient
     A_probe: float = 5e-3     # variant 5: V, amplitude of the probing square wave (0: none)
     N_probe: int = 8          # variant 5: its period in samples (even, >= 2)
     theta_rate: float = 0.0   # variant 5: gain of the theta_hat law relative to Omega_rate (0: frozen)
-    sensing: int = 0          # 0: v and a are inputs (exact states); 1: bench, estimated by the observer
+    sensing: int = 1          # 0: v and a are inputs (exact states); 1: bench, estimated by the observer
     obs_w0: float = 100.0     # bench: observer bandwidth (rad/s), poles at exp(-obs_w0 Ts)
     obs_input: int = 0        # bench: 0 the command (q = Omega_n u - obs_k v - obs_c a), 1 the pressure force
-    obs_k: float = 0.0        # bench, obs_input 0: nominal pneumatic stiffness per unit mass (1/s^2)
-    obs_c: float = 0.0        # bench, obs_input 0: nominal viscous damping per unit mass (1/s)
+    obs_k: float = 1262.0     # bench, obs_input 0: nominal pneumatic stiffness per unit mass (1/s^2)
+    obs_c: float = 8.8        # bench, obs_input 0: nominal viscous damping per unit mass (1/s)
     S_n: float = 4.5e-3       # bench, obs_input 1: nominal piston area (m^2)
     M_n: float = 17.0         # bench, obs_input 1: nominal moving mass (kg)
     Omega_rate: float = 1.0   # variant 5: 1/s, rate of the normalised gradient law of Omega_hat (0: every estimate fixed)
+    # variant 6: the gain estimator (controller/gain_estimator.py)
+    dither_A: float = 0.05
+    dither_N: int = 64
+    lockin_tau: float = 0.25
+    lockin_hp: float = 30.0
+    vel_lp: float = 10.0
+    vel_hp: float = 0.5
+    vel_tau: float = 4.0
+    k_vel: float = 900.0
+    k_hf: float = 0.4
+    gain_warmup: float = 1.0
+    model_tau: float = 0.3
 
     def __post_init__(self):
         if not (0.0 < self.Omega_min <= self.Omega_0 <= self.Omega_max):
@@ -144,6 +157,15 @@ class L1Params:
             raise ValueError("N_probe must be an even integer >= 2")
         if self.sensing not in (0, 1) or self.obs_input not in (0, 1) or not self.obs_w0 > 0.0:
             raise ValueError("need sensing and obs_input in (0, 1) and obs_w0 > 0")
+        if not (self.lockin_tau > 0.0 and self.vel_tau > 0.0 and self.model_tau > 0.0):
+            raise ValueError("need lockin_tau, vel_tau and model_tau > 0")
+        if not (isinstance(self.dither_N, int) and self.dither_N >= 4):
+            raise ValueError("dither_N must be an integer >= 4")
+
+    def gain_estimator_params(self) -> GainEstimatorParams:
+        """Variant 6's estimator parameters (the fields of the same names)."""
+        names = GainEstimatorParams.__dataclass_fields__
+        return GainEstimatorParams(**{k: getattr(self, k) for k in names})
 
     def basis(self, p_u, p_bar, d) -> np.ndarray:
         return fuzzy_basis(p_u, p_bar, d, self.c_u, self.w_u, self.c_p, self.w_p,
@@ -186,7 +208,7 @@ class L1FuzzyController:
         p = self.params
         self.u = 0.0
         self.s = self.s_hat = self.s_tilde = self.d = self.eta = 0.0
-        self.Omega_hat = float(p.Omega_n if p.variant == 5 else p.Omega_0)
+        self.Omega_hat = float(p.Omega_n if p.variant in (5, 6) else p.Omega_0)
         self.theta_hat = np.full(N_RULES, float(p.theta_0))
         self.theta_norm = math.sqrt(_seq_dot(self.theta_hat, self.theta_hat))
         self.phi = np.zeros(N_RULES)
@@ -201,6 +223,9 @@ class L1FuzzyController:
         self._n_fresh = 0                            # variant 5: consecutive one-sample steps (capped at 4)
         self._phase = 0                              # variant 5: phase of the probing square wave
         self.K_eff = 0.0                             # variant 5: the normalised filter gain of the last sample
+        self.estimator = GainEstimator(p.gain_estimator_params())   # variant 6
+        self.gain_hf = self.gain_vel = 0.0           # variant 6: the estimates after the last sample
+        self._fresh = False                          # variant 6: this step has one sample (fresh inputs)
         self.observer = Observer(p.obs_w0, p.Ts, 2 if p.obs_input == 1 else 3)   # bench sensing
         self.v_est = self.a_est = 0.0                # bench sensing: the estimates of the last sample
         self._s_lpf = 0.0                            # options.lpf: the filtered prediction error
@@ -231,6 +256,7 @@ class L1FuzzyController:
                 a = a + self.beta
         if p.variant == 5:                           # the gain law needs fresh inputs at every sample
             self._n_fresh = min(self._n_fresh + 1, 4) if n == 1 else 0
+        self._fresh = n == 1                         # variant 6's estimates likewise
         for _ in range(n):
             self._law_sample(y_ref, y_ref_d, y_ref_dd, y_ref_ddd, y, v, a, p_P, p_N)
         return self.u
@@ -240,6 +266,8 @@ class L1FuzzyController:
         variant = self.params.variant
         if variant == 4:
             self._update_linear(y_ref, y_ref_d, y_ref_dd, y_ref_ddd, y, v, a)
+        elif variant == 6:
+            self._update6(y_ref, y_ref_d, y_ref_dd, y_ref_ddd, y, v, a)
         elif variant == 5:
             self._update5(y_ref, y_ref_d, y_ref_dd, y_ref_ddd, y, v, a, p_P, p_N)
         else:
@@ -250,7 +278,8 @@ class L1FuzzyController:
         p, x = self.params, self.observer.x
         if p.obs_input == 1:
             return p.S_n * (float(p_P) - float(p_N)) / p.M_n
-        return p.Omega_n * u - p.obs_k * x[1] - p.obs_c * x[2]
+        gain = self.Omega_hat if p.variant == 6 else p.Omega_n    # variant 6: its model gain
+        return gain * u - p.obs_k * x[1] - p.obs_c * x[2]
 
     def _do_step_bench(self, n, y_ref, y_ref_d, y_ref_dd, y_ref_ddd, y, p_P, p_N) -> float:
         """Bench sensing: the observer takes y once per communication step (the fresh sample);
@@ -258,6 +287,7 @@ class L1FuzzyController:
         p, obs = self.params, self.observer
         if p.variant == 5:
             self._n_fresh = min(self._n_fresh + 1, 4) if n == 1 else 0
+        self._fresh = n == 1
         obs.correct(y)
         for _ in range(n):
             v = float(obs.x[1])
@@ -385,6 +415,28 @@ class L1FuzzyController:
         self.s, self.d, self.a_used = s, d, float(a)
         return self.u
 
+    def _update6(self, y_ref, y_ref_d, y_ref_dd, y_ref_ddd, y, v, a) -> float:
+        """Variant 6 (docs/model.md section 2.9), one sample: variant 4's law, a sine dither on u, and
+        on a fresh sample the gain estimator, whose model gain the bench observer uses."""
+        p, est, u = self.params, self.estimator, self.u
+        ea, Phi = self._predictor_coefficients()
+        s, d = self._sliding(y_ref, y_ref_d, y_ref_dd, y_ref_ddd, y, v, a)
+        m = p.theta_0 - p.Omega_0 * u
+        r = m if self._first else (ea / Phi) * (s - ea * self._s_prev) + (m - ea * self._m_prev)
+        x1, x2 = self._x1 + p.Ts * r, self._x2 + p.Ts * self._x1
+        raw = p.K_pc * (x1 + p.z_D * x2)
+        if abs(raw) <= p.u_max:                      # anti-windup: stop while clamped
+            self._x1, self._x2 = x1, x2
+        phasor = est.phasor()
+        if self._fresh:
+            self.Omega_hat = est.update(float(y), float(y_ref), u, phasor)
+        self.u = _clamp(raw + est.dither(), -p.u_max, p.u_max)
+        self._first = False
+        self._s_prev, self._m_prev = s, m
+        self.s, self.d, self.a_used = s, d, float(a)
+        self.gain_hf, self.gain_vel = est.gain_hf, est.gain_vel
+        return self.u
+
     def _update5(self, y_ref, y_ref_d, y_ref_dd, y_ref_ddd, y, v, a, p_P, p_N) -> float:
         """Variant 5 (module docstring, docs/model.md section 2.7), one sample (a is already a + beta),
         in the evaluation order of the C FMU."""
@@ -443,7 +495,7 @@ class L1FuzzyController:
         if any(c.shape != (n,) for c in cols):
             raise ValueError("inputs must be 1-D arrays of equal length")
         scalars = ("u", "u_next", "s", "d", "s_tilde", "eta", "s_hat", "Omega_hat",
-                   "theta_norm", "sigma_hat", "a_used", "beta", "K_eff")
+                   "theta_norm", "sigma_hat", "a_used", "beta", "K_eff", "gain_hf", "gain_vel")
         out = {k: np.empty(n) for k in scalars}
         out["theta_hat"] = np.empty((n, N_RULES))
         out["phi"] = np.empty((n, N_RULES))

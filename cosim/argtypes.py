@@ -52,10 +52,10 @@ def parameter_options() -> argparse.ArgumentParser:
                         "7.5:plant.M=34 (repeatable)")
     g.add_argument("--no-input-derivatives", action="store_true",
                    help="hold F_ext over each step instead of passing dF_ext/dt to the plant")
-    g.add_argument("--sensing", choices=("exact", "bench", "noisy-bench"), default="exact",
-                   help="what the controller measures: exact (the plant's y, v, a; default), bench (y at 1 um and "
-                        "the pressures with 200 Pa rms noise; v and a estimated in the controller), noisy-bench "
-                        "(bench + 2 um rms on y); docs/model.md section 1.6")
+    g.add_argument("--sensing", choices=("exact", "bench", "noisy-bench"), default="bench",
+                   help="what the controller measures: bench (y at 1 um and the pressures with 200 Pa rms noise; v "
+                        "and a estimated in the controller; default), exact (the plant's exact y, v, a, which no "
+                        "bench measures), noisy-bench (bench + 2 um rms on y); docs/model.md section 1.6")
     return p
 
 

@@ -54,19 +54,25 @@ def _short(value) -> str:
 
 #: recorded when the FMU has them (sigma_hat, a_used: variants 1-5; K_eff: variant 5)
 L1_DIAGNOSTICS = ("s", "s_hat", "s_tilde", "d", "eta", "Omega_hat", "theta_norm", "sigma_hat", "a_used", "K_eff",
-                  "v_est", "a_est")
+                  "v_est", "a_est", "gain_hf", "gain_vel")
 #: the paper's PI tuning (docs/model.md section 3); the PID's 250 / 40 / 15 are the FMU defaults
 PI_GAINS = {"Kp": 250.0, "Ki": 50.0, "Kd": 0.0}
-#: the gains chosen for bench sensing (docs/tracking-study.md, "What a bench measures": the best
-#: worst case over the M x C_max grid of a sweep of K_pc, obs_w0 and Omega_n under both bench
-#: sensings): the fixed linear law of variant 4 with a faster error dynamics (lambda 12: an
-#: acceleration-estimate error eps costs about eps/lambda^2 of position), a lower loop gain (K_pc 4:
-#: less of the estimate's noise reaches u), the observer at 100 rad/s with the nominal pneumatic
-#: stiffness (about 1262 1/s^2 at mid-stroke, docs/model.md section 1.4) and damping b_v/M in its
-#: model, and its input gain Omega_n at 40 m/s^3/V, 1.4x the nominal plant's: an observer that
-#: under-states the plant's gain destabilises the loop at the grid's high-gain corner (2.8x)
+#: the FMU's defaults are the bench-sensing gains (docs/tracking-study.md, "What a bench measures":
+#: the best worst case over the M x C_max grid of a sweep of K_pc, obs_w0 and Omega_n under both
+#: bench sensings): a faster error dynamics (lambda 12: an acceleration-estimate error eps costs
+#: about eps/lambda^2 of position), a lower loop gain (K_pc 4: less of the estimate's noise reaches
+#: u), the observer at 100 rad/s with the nominal pneumatic stiffness (about 1262 1/s^2 at
+#: mid-stroke, docs/model.md section 1.4) and damping b_v/M in its model, its input gain Omega_n
+#: at 40 m/s^3/V (the start of variant 6's model gain; l1-bench's fixed one). l1-bench is the
+#: fixed linear law of variant 4 with them, the yardstick of the bench-adaptive default.
 BENCH_GAINS = {"variant": 4, "lambda": 12.0, "K_pc": 4.0, "obs_w0": 100.0, "obs_k": 1262.0, "obs_c": 8.8,
                "Omega_n": 40.0}
+#: the gains of the exact-state laws (the FMU's defaults before bench sensing became the default:
+#: the paper's lambda 2.5, K_pc 15, the observer's model without stiffness at the nominal gain 28),
+#: so that their presets reproduce the exact-state numbers
+EXACT_GAINS = {"lambda": 2.5, "K_pc": 15.0, "Omega_n": 28.0, "obs_k": 0.0, "obs_c": 0.0}
+#: variant 0 has no K_pc (its filter gain is K)
+_WITHOUT_K_PC = {k: v for k, v in EXACT_GAINS.items() if k != "K_pc"}
 #: the paper-literal law's best Gamma in the tracking study's sweep (docs/tracking-study.md)
 PAPER_LAW_BEST_GAMMA = 3162.2776601683795
 
@@ -118,20 +124,29 @@ def check_used(spec: "ControllerSpec", set_names, parameters: Mapping[str, objec
 
 
 CONTROLLERS = {
-    "l1": ControllerSpec("l1", "L1 default: variant {variant} ({structure}), Omega_rate {Omega_rate}", L1_MODEL, {},
-                         L1_DIAGNOSTICS),
+    "l1": ControllerSpec("l1", "L1 default: variant {variant} ({structure}; dither {dither_A} V, k_vel {k_vel}, "
+                         "k_hf {k_hf})", L1_MODEL, {}, L1_DIAGNOSTICS),
+    # with its estimate frozen at Omega_n and no dither, variant 6 is l1-bench (tests/test_l1_variant6.py)
+    "l1-frozen": ControllerSpec("l1-frozen", "L1 default with its model gain frozen at Omega_n {Omega_n}, no dither "
+                                "(variant {variant}, = l1-bench)", L1_MODEL,
+                                {"dither_A": 0.0, "Omega_lo": 40.0, "Omega_hi": 40.0}, L1_DIAGNOSTICS),
+    "l1-v5": ControllerSpec("l1-v5", "L1 variant 5 (the former exact-state default: {structure}), Omega_rate "
+                            "{Omega_rate}, lambda {lambda}, K_pc {K_pc}", L1_MODEL, {"variant": 5, **EXACT_GAINS},
+                            L1_DIAGNOSTICS),
     # Omega_rate = 0 freezes Omega_hat and theta_hat (whose gain is Omega_rate theta_rate)
-    "l1-gamma0": ControllerSpec("l1-gamma0", "L1 default with Omega_rate = 0: variant {variant}, every estimate "
-                                "fixed at its start (its fixed twin)", L1_MODEL, {"Omega_rate": 0.0}, L1_DIAGNOSTICS),
-    "l1-v3": ControllerSpec("l1-v3", "L1 variant 3 (the former default: {structure}), Gamma {Gamma}", L1_MODEL,
-                            {"variant": 3, "Gamma": 100.0}, L1_DIAGNOSTICS),
+    "l1-gamma0": ControllerSpec("l1-gamma0", "L1 variant 5 with Omega_rate = 0: every estimate fixed at its start "
+                                "(its fixed twin)", L1_MODEL, {"variant": 5, "Omega_rate": 0.0, **EXACT_GAINS},
+                                L1_DIAGNOSTICS),
+    "l1-v3": ControllerSpec("l1-v3", "L1 variant 3 (a former default: {structure}), Gamma {Gamma}", L1_MODEL,
+                            {"variant": 3, "Gamma": 100.0, **EXACT_GAINS}, L1_DIAGNOSTICS),
     "l1-linear": ControllerSpec("l1-linear", "l1-linear: fixed linear twin (variant 4, K_pc {K_pc}, z_D {z_D}, beta)",
-                                L1_MODEL, {"variant": 4}, L1_DIAGNOSTICS),
+                                L1_MODEL, {"variant": 4, **EXACT_GAINS}, L1_DIAGNOSTICS),
     "l1-paper": ControllerSpec("l1-paper", "paper-literal L1 law (variant 0, K {K}), Gamma {Gamma} (its best)",
-                               L1_MODEL, {"variant": 0, "Gamma": PAPER_LAW_BEST_GAMMA}, L1_DIAGNOSTICS),
+                               L1_MODEL, {"variant": 0, "Gamma": PAPER_LAW_BEST_GAMMA, **_WITHOUT_K_PC},
+                               L1_DIAGNOSTICS),
     "l1-paper-fmu-gamma": ControllerSpec("l1-paper-fmu-gamma",
                                          "paper-literal L1 law (variant 0, K {K}), Gamma {Gamma} (variant 3's)",
-                                         L1_MODEL, {"variant": 0, "Gamma": 100.0}, L1_DIAGNOSTICS),
+                                         L1_MODEL, {"variant": 0, "Gamma": 100.0, **_WITHOUT_K_PC}, L1_DIAGNOSTICS),
     "l1-bench": ControllerSpec("l1-bench", "l1-bench: fixed linear law (variant {variant}, lambda {lambda}, K_pc {K_pc}, "
                                "z_D {z_D}) on the observer (obs_w0 {obs_w0}, input gain Omega_n {Omega_n}, stiffness obs_k {obs_k}); "
                                "adaptive parts off",

@@ -88,7 +88,7 @@ class Scenario:
     #: parameter changes during the run: (t, "role.parameter", value), at the point t before its step
     events: tuple = ()
     #: what the controller measures: a key of cosim.loop.sensing.SENSINGS (exact, bench, noisy-bench)
-    sensing: str = "exact"
+    sensing: str = "bench"
 
     def __post_init__(self):
         if self.trajectory not in TRAJECTORIES:

@@ -66,7 +66,7 @@ def _replayed(args):
                                     ("--no-input-derivatives", args.no_input_derivatives),
                                     ("--fmi", args.fmi != 2), ("--plant-interface", args.plant_interface != "cs"),
                                     ("--me-tolerance", args.me_tolerance != 1e-10),
-                                    ("--sensing", args.sensing != "exact")) if on]
+                                    ("--sensing", args.sensing != "bench")) if on]
     if given:
         raise CosimError(f"--replay repeats the recorded run as it was: it cannot be combined with {', '.join(given)}")
     try:

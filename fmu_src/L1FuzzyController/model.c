@@ -6,6 +6,7 @@
  * filter with the new estimates). Expressions are written in the evaluation order of
  * controller/l1_fuzzy.py, the reference that the tests hold this code to within 1e-9 V. */
 #include <math.h>
+#include <string.h>
 
 /* this model's own generated value references and state first: fmu_core.h needs them */
 #include "variables.h"
@@ -14,6 +15,8 @@
 #include "observer.h"
 
 static double clamp(double x, double lo, double hi) { return fmin(fmax(x, lo), hi); }
+
+static const double TWO_PI = 6.283185307179586;  /* M_PI is not ISO C */
 
 /* log mu of the three Gaussian memberships of one input */
 static void log_memberships(double x, const double centre[3], double width, double out[3]) {
@@ -247,6 +250,103 @@ static void update5(FmuInstance *inst, double v_meas, double a_meas) {
     V(K_eff) = K;
 }
 
+/* Variant 6's filters: one first-order section each, with c = e^(-w Ts) set at the start. */
+static double low_pass(double *state, double c, double in) {
+    *state = c * *state + (1.0 - c) * in;
+    return *state;
+}
+
+static double high_pass(double *in_prev, double *out_prev, double c, double in) {
+    *out_prev = c * (*out_prev + (in - *in_prev));
+    *in_prev = in;
+    return *out_prev;
+}
+
+/* Variant 6: takes the fresh sample (y, y_ref, and u_k, the command applied over the sample) into
+ * the two gain estimates and moves the model gain Omega_hat towards its target (docs/model.md
+ * section 2.9). cos_t, sin_t: the dither's phasor at this sample. */
+static void estimate_gains(FmuInstance *inst, double u, double cos_t, double sin_t) {
+    ModelState *st = &inst->data.model;
+    GainEstimator *g = &st->est;
+    const double Ts = V(Ts), y = V(y);
+    const double x[2] = {y - V(y_ref), u};
+    if (g->n_fresh == 0) { /* the filters start at the first sample's values: no start-up step */
+        for (int i = 0; i < 2; i++) g->hp_in[i][0] = x[i];
+        g->y_prev = y;
+    }
+    /* the high-frequency gain: lock-in of y - y_ref and u at the dither frequency */
+    double mag[2];
+    for (int i = 0; i < 2; i++) {
+        double xf = high_pass(&g->hp_in[i][0], &g->hp_out[i][0], g->c_hp, x[i]);
+        if (g->n_fresh == 0) g->hp_in[i][1] = xf;
+        xf = high_pass(&g->hp_in[i][1], &g->hp_out[i][1], g->c_hp, xf);
+        double re = low_pass(&g->lock[i][0][0], g->c_lock, xf * cos_t);
+        double im = low_pass(&g->lock[i][1][0], g->c_lock, -(xf * sin_t));
+        re = low_pass(&g->lock[i][0][1], g->c_lock, re);
+        im = low_pass(&g->lock[i][1][1], g->c_lock, im);
+        mag[i] = sqrt(re * re + im * im);
+    }
+    if (V(dither_A) > 0.0 && mag[1] > 0.0) {
+        const double w = TWO_PI / (V(dither_N) * Ts);
+        g->gain_hf = ((w * w) * w) * (mag[0] / mag[1]);
+    }
+    /* the velocity gain: regression of the measured velocity on u, both band-passed */
+    const double vm[2] = {(y - g->y_prev) / Ts, u};
+    double vf[2];
+    for (int i = 0; i < 2; i++) {
+        double z = low_pass(&g->vlp[i][0], g->c_vlp, vm[i]);
+        z = low_pass(&g->vlp[i][1], g->c_vlp, z);
+        if (g->n_fresh == 0) g->vhp_in[i] = z;
+        vf[i] = high_pass(&g->vhp_in[i], &g->vhp_out[i], g->c_vhp, z);
+    }
+    g->P_vu = low_pass(&g->P_vu, g->c_vel, vf[0] * vf[1]);
+    g->P_uu = low_pass(&g->P_uu, g->c_vel, vf[1] * vf[1]);
+    if (g->P_uu > 0.0) g->gain_vel = g->P_vu / g->P_uu;
+    g->y_prev = y;
+    g->n_fresh++;
+    /* the model gain: what the accuracy asks for, never below the chatter floor, within bounds */
+    if ((double)g->n_fresh * Ts > V(gain_warmup)) {
+        double target = clamp(fmax(V(k_vel) * g->gain_vel, V(k_hf) * g->gain_hf), V(Omega_lo), V(Omega_hi));
+        st->Omega_hat = low_pass(&st->Omega_hat, g->c_model, target);
+    }
+}
+
+/* Variant 6, one sample (docs/model.md section 2.9): variant 4's linear law on s; the command
+ * adds a sine dither; on a fresh sample the gain estimates move the model gain that the bench
+ * observer uses (observer_input). */
+static void update6(FmuInstance *inst, double v_meas, double a_meas, int fresh) {
+    ModelState *st = &inst->data.model;
+    GainEstimator *g = &st->est;
+    const double Ts = V(Ts), u = st->u;
+    double ea, Phi, d;
+    predictor_coefficients(inst, &ea, &Phi);
+    double s = sliding_variable(inst, v_meas, a_meas, &d);
+    double m = V(theta_0) - V(Omega_0) * u;
+    double r = st->first_sample ? m : (ea / Phi) * (s - ea * st->s_prev) + (m - ea * st->m_prev);
+    double x1 = st->x1 + Ts * r, x2 = st->x2 + Ts * st->x1;
+    double raw = V(K_pc) * (x1 + V(z_D) * x2);
+    if (fabs(raw) <= V(u_max)) {              /* anti-windup: the integrators stop while clamped */
+        st->x1 = x1;
+        st->x2 = x2;
+    }
+    /* the dither, and the gain estimates from this sample */
+    const double theta = TWO_PI * g->phase / V(dither_N);
+    const double cos_t = cos(theta), sin_t = sin(theta);
+    if (fresh) estimate_gains(inst, u, cos_t, sin_t);
+    g->phase = (g->phase + 1) % (int)V(dither_N);
+    double w = V(dither_A) * sin(TWO_PI * g->phase / V(dither_N));
+    st->u = clamp(raw + w, -V(u_max), V(u_max));
+    st->first_sample = 0;
+    st->s_prev = s;
+    st->m_prev = m;
+
+    V(s) = s;
+    V(d) = d;
+    V(a_used) = a_meas;
+    V(gain_hf) = g->gain_hf;
+    V(gain_vel) = g->gain_vel;
+}
+
 FmuStatus model_check_parameters(FmuInstance *inst) {
     FMU_REQUIRE_PARAMETERS(V(Omega_min) > 0.0 && V(Omega_min) <= V(Omega_0) && V(Omega_0) <= V(Omega_max),
             "need 0 < Omega_min <= Omega_0 <= Omega_max (got %g, %g, %g)", V(Omega_min), V(Omega_0), V(Omega_max));
@@ -266,6 +366,8 @@ FmuStatus model_check_parameters(FmuInstance *inst) {
             "obs_input = %g is not 0 (the command u) or 1 (the pressure force)", V(obs_input));
     FMU_REQUIRE_PARAMETERS(V(obs_w0) > 0.0 && V(obs_w0) * V(Ts) < 700.0, "obs_w0 = %g must be positive (and obs_w0 Ts < 700)", V(obs_w0));
     FMU_REQUIRE_PARAMETERS(V(S_n) > 0.0 && V(M_n) > 0.0, "S_n = %g and M_n = %g must be positive", V(S_n), V(M_n));
+    FMU_REQUIRE_PARAMETERS(V(lockin_tau) > 0.0 && V(vel_tau) > 0.0 && V(model_tau) > 0.0,
+            "lockin_tau, vel_tau and model_tau must be positive (got %g, %g, %g)", V(lockin_tau), V(vel_tau), V(model_tau));
     FMU_REQUIRE_PARAMETERS(V(N_probe) >= 2.0 && fmod(V(N_probe), 2.0) == 0.0, "N_probe = %g must be even and at least 2", V(N_probe));
     return FMU_OK;
 }
@@ -285,6 +387,16 @@ FmuStatus model_initialize(FmuInstance *inst) {
     st->u1 = st->u2 = st->u3 = 0.0;
     st->n_fresh = 0;
     st->phase = 0;
+    memset(&st->est, 0, sizeof st->est);
+    st->y_first = 0.0;
+    st->started = st->warned = 0;
+    st->est.c_hp = exp(-V(lockin_hp) * V(Ts));
+    st->est.c_lock = exp(-V(Ts) / V(lockin_tau));
+    st->est.c_vlp = exp(-V(vel_lp) * V(Ts));
+    st->est.c_vhp = exp(-V(vel_hp) * V(Ts));
+    st->est.c_vel = exp(-V(Ts) / V(vel_tau));
+    st->est.c_model = exp(-V(Ts) / V(model_tau));
+    if ((int)V(variant) == L1Variant_bench_adaptive) st->Omega_hat = V(Omega_n);
     if (observer_init(&st->obs, V(obs_w0), V(Ts), (int)V(obs_input) == 1 ? 2 : 3) != 0) {
         fmu_log(inst, FMU_ERROR, "logStatusError", "the observer cannot be set up for obs_w0 = %g, Ts = %g", V(obs_w0), V(Ts));
         return FMU_ERROR;
@@ -292,6 +404,7 @@ FmuStatus model_initialize(FmuInstance *inst) {
     V(v_est) = V(a_est) = 0.0;
     V(s) = V(s_tilde) = V(d) = V(eta) = V(sigma_hat) = V(K_eff) = 0.0;
     V(a_used) = V(beta) = 0.0;
+    V(gain_hf) = V(gain_vel) = 0.0;
     return FMU_OK;
 }
 
@@ -310,8 +423,10 @@ void model_update_outputs(FmuInstance *inst) {
 static double observer_input(const FmuInstance *inst, double u) {
     const Observer *obs = &inst->data.model.obs;
     if ((int)V(obs_input) == 1) return V(S_n) * (V(p_P) - V(p_N)) / V(M_n);
-    /* the nominal linearised plant: y^(3) = Omega_n u - obs_k y' - obs_c y'' + f */
-    return V(Omega_n) * u - V(obs_k) * obs->x[1] - V(obs_c) * obs->x[2];
+    /* the nominal linearised plant: y^(3) = Omega_n u - obs_k y' - obs_c y'' + f; variant 6 puts
+     * its model gain Omega_hat in place of Omega_n */
+    const double gain = (int)V(variant) == L1Variant_bench_adaptive ? inst->data.model.Omega_hat : V(Omega_n);
+    return gain * u - V(obs_k) * obs->x[1] - V(obs_c) * obs->x[2];
 }
 
 /* Variants 3-5: the sample-mean acceleration correction beta of the communication step that just
@@ -344,13 +459,32 @@ static void law_second_order_filter(FmuInstance *inst, double v, double a) { upd
 static void law_sample_mean_acceleration(FmuInstance *inst, double v, double a) { update_pc(inst, 3, v, a); }
 static void law_linear(FmuInstance *inst, double v, double a) { update_linear(inst, v, a); }
 static void law_gain_adaptive(FmuInstance *inst, double v, double a) { update5(inst, v, a); }
+/* variant 6's estimates take only fresh samples: those of one-sample communication steps */
+static void law_bench_adaptive(FmuInstance *inst, double v, double a) { update6(inst, v, a, inst->data.model.n_fresh > 0); }
 /* generated from model.toml: one entry per item, so a new item does not compile without its law */
 static const LawSample LAW_SAMPLE[L1Variant_COUNT] = L1Variant_TABLE(law);
 
 /* Whether the variant corrects the sampled acceleration with beta (variants 3-5). */
 static int corrects_acceleration(int variant) {
     return variant == L1Variant_sample_mean_acceleration || variant == L1Variant_linear ||
-           variant == L1Variant_gain_adaptive;
+           variant == L1Variant_gain_adaptive || variant == L1Variant_bench_adaptive;
+}
+
+/* Exact sensing takes v and a as inputs. A master that wires only what a bench has (u, y, the
+ * pressures) leaves them at their start values 0 and the loop saturates without a hint: once y has
+ * moved by more than 1 mm with v and a still exactly 0, say so, once per run. */
+static void warn_if_unconnected(FmuInstance *inst) {
+    ModelState *st = &inst->data.model;
+    if (!st->started) {
+        st->y_first = V(y);
+        st->started = 1;
+    }
+    if (!st->warned && V(v) == 0.0 && V(a) == 0.0 && fabs(V(y) - st->y_first) > 1e-3) {
+        fmu_log(inst, FMU_WARNING, "logStatusWarning",
+                "sensing = 0 (exact) takes the plant's v and a as inputs, but they are still 0 while y has moved by "
+                "%g m: connect v and a, or set sensing = 1 (bench: v and a estimated from y)", fabs(V(y) - st->y_first));
+        st->warned = 1;
+    }
 }
 
 FmuStatus model_do_step(FmuInstance *inst, double t, double h) {
@@ -359,9 +493,12 @@ FmuStatus model_do_step(FmuInstance *inst, double t, double h) {
     ModelState *st = &inst->data.model;
     const int variant = (int)V(variant), bench = (int)V(sensing) == 1;
     if (fmu_samples_in_step(inst, h, V(Ts), &n) != FMU_OK) return FMU_ERROR;
+    if (!bench) warn_if_unconnected(inst);
     if (corrects_acceleration(variant) && !bench) update_beta(inst, h);
     if (variant == L1Variant_gain_adaptive) /* the gain law needs fresh inputs at every sample: one-sample steps only */
         st->n_fresh = n == 1 ? (st->n_fresh < 4 ? st->n_fresh + 1 : 4) : 0;
+    if (variant == L1Variant_bench_adaptive) /* its estimates likewise: n_fresh > 0 marks a one-sample step */
+        st->n_fresh = n == 1;
     if (bench) /* the measurement is fresh at the first sample of the step only */
         observer_correct(&st->obs, V(y));
     for (long k = 0; k < n; k++) {

@@ -8,6 +8,21 @@
 /* one rule per theta element: the size comes from `count` in model.toml, so they cannot drift */
 #define N_RULES COUNT_theta
 
+/* Variant 6: the plant's gains read from bench signals (docs/model.md section 2.9). Two signals
+ * pass through each filter chain: index 0 the position side, 1 the command u. */
+typedef struct {
+    double c_hp, c_lock, c_vlp, c_vhp, c_vel, c_model;  /* e^(-w Ts) of each filter, set at the start */
+    double hp_in[2][2], hp_out[2][2];  /* [signal][section]: the high-passes of y - y_ref and u */
+    double lock[2][2][2];              /* [signal][re, im][section]: the lock-in's low-passes */
+    double vlp[2][2];                  /* [signal][section]: the low-passes of the measured velocity and u */
+    double vhp_in[2], vhp_out[2];      /* [signal]: their high-pass */
+    double P_vu, P_uu;                 /* the velocity-gain regression's forgetting sums */
+    double gain_hf, gain_vel;          /* the two gain estimates (0 until defined) */
+    double y_prev;                     /* y of the last fresh sample */
+    long n_fresh;                      /* fresh samples since the start */
+    int phase;                         /* the dither's phase, 0 .. dither_N - 1 */
+} GainEstimator;
+
 typedef struct {
     double u;               /* u_k: the filter state and the output */
     double s_hat;           /* predictor state */
@@ -23,6 +38,9 @@ typedef struct {
     double u1, u2, u3;      /* variant 5: u of the last three samples */
     int n_fresh;            /* variant 5: consecutive one-sample communication steps, capped at 4 */
     int phase;              /* variant 5: phase of the probing square wave, 0 .. N_probe - 1 */
+    GainEstimator est;      /* variant 6: the gain estimates */
+    double y_first;         /* exact sensing: y at the first step (the unconnected-input warning) */
+    int started, warned;    /* exact sensing: a step was taken; the warning was logged */
     Observer obs;           /* bench sensing: the estimate of y, v, a and the lumped disturbance */
 } ModelState;
 

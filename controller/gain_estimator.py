@@ -1,0 +1,121 @@
+"""Python reference of variant 6's gain estimator (docs/model.md section 2.9): the plant's
+high-frequency gain from a sine dither with lock-in detection, its low-frequency velocity gain
+from a regression, and the model gain of the bench observer that follows from them.
+
+Per fresh sample k, with y the measured position, y_r the reference and u_k the command applied
+over the sample (dither included), and every filter a first-order section with c = e^(-w Ts):
+
+    high-pass   HP(x)_k = c (HP(x)_k-1 + x_k - x_k-1),        low-pass  LP(x)_k = c LP(x)_k-1 + (1 - c) x_k
+
+    lock-in     X = LP_tau(LP_tau(HP(HP(x)) e^(-j theta_k))) for x = y - y_r and x = u,
+                theta_k = 2 pi phase_k / dither_N;  gain_hf = (2 pi / (dither_N Ts))^3 |Y| / |U|
+    velocity    w = HP(LP(LP(x))) for x = (y_k - y_k-1)/Ts and x = u;
+                gain_vel = LP_vel_tau(w_v w_u) / LP_vel_tau(w_u^2)
+    model gain  after gain_warmup: Omega_k+1 = LP_model_tau(clamp(max(k_vel gain_vel, k_hf gain_hf),
+                Omega_lo, Omega_hi)), from Omega_n
+
+The first sample sets the filters' previous inputs to its own values (no start-up step). This
+module is written from those equations with Python complex numbers and plain floats; the FMU's C
+code (fmu_src/L1FuzzyController/model.c) is tested against it, and the equations against a
+known plant (tests/test_gain_estimator.py).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+
+class _HighPass:
+    def __init__(self, c: float):
+        self.c, self.x_prev, self.y, self.started = c, 0.0, 0.0, False
+
+    def __call__(self, x: float) -> float:
+        if not self.started:
+            self.x_prev, self.started = x, True
+        self.y = self.c * (self.y + (x - self.x_prev))
+        self.x_prev = x
+        return self.y
+
+
+class _LowPass:
+    def __init__(self, c: float, start=0.0):
+        self.c, self.y = c, start
+
+    def __call__(self, x):
+        self.y = self.c * self.y + (1.0 - self.c) * x
+        return self.y
+
+
+@dataclass
+class GainEstimatorParams:
+    Ts: float = 1e-3
+    dither_A: float = 0.05      # V
+    dither_N: int = 64          # samples per period
+    lockin_tau: float = 0.25    # s, each of the two low-passes of the lock-in
+    lockin_hp: float = 30.0     # rad/s, the two high-passes before it
+    vel_lp: float = 10.0        # rad/s, the two low-passes of the velocity regression
+    vel_hp: float = 0.5         # rad/s, its high-pass
+    vel_tau: float = 4.0        # s, its forgetting
+    k_vel: float = 900.0        # 1/s^2, model gain per velocity gain
+    k_hf: float = 0.4           # model gain floor per high-frequency gain
+    gain_warmup: float = 1.0    # s
+    model_tau: float = 0.3      # s
+    Omega_n: float = 40.0       # start of the model gain
+    Omega_lo: float = 2.8
+    Omega_hi: float = 280.0
+
+
+@dataclass
+class GainEstimator:
+    p: GainEstimatorParams = field(default_factory=GainEstimatorParams)
+
+    def __post_init__(self):
+        self.reset()
+
+    def reset(self) -> None:
+        p = self.p
+        c = lambda w: math.exp(-w * p.Ts)  # noqa: E731
+        self._hp = [[_HighPass(c(p.lockin_hp)) for _ in range(2)] for _ in range(2)]
+        self._lock = [[_LowPass(math.exp(-p.Ts / p.lockin_tau), 0j) for _ in range(2)] for _ in range(2)]
+        self._vlp = [[_LowPass(c(p.vel_lp)) for _ in range(2)] for _ in range(2)]
+        self._vhp = [_HighPass(c(p.vel_hp)) for _ in range(2)]
+        self._P_vu, self._P_uu = _LowPass(math.exp(-p.Ts / p.vel_tau)), _LowPass(math.exp(-p.Ts / p.vel_tau))
+        self._model = _LowPass(math.exp(-p.Ts / p.model_tau), p.Omega_n)
+        self.gain_hf = self.gain_vel = 0.0
+        self.Omega = p.Omega_n
+        self.n_fresh = 0
+        self.phase = 0
+        self._y_prev = None
+
+    def phasor(self) -> complex:
+        """e^(-j theta) of the current phase, theta = 2 pi phase / dither_N."""
+        theta = 2.0 * math.pi * self.phase / self.p.dither_N
+        return complex(math.cos(theta), -math.sin(theta))
+
+    def dither(self) -> float:
+        """Advances the phase and returns the dither for the next command."""
+        self.phase = (self.phase + 1) % self.p.dither_N
+        return self.p.dither_A * math.sin(2.0 * math.pi * self.phase / self.p.dither_N)
+
+    def update(self, y: float, y_ref: float, u: float, phasor: complex) -> float:
+        """Takes one fresh sample; returns the model gain."""
+        p = self.p
+        mags = []
+        for i, x in enumerate((y - y_ref, u)):
+            xf = self._hp[i][1](self._hp[i][0](x))
+            z = self._lock[i][1](self._lock[i][0](xf * phasor))
+            mags.append(math.sqrt(z.real * z.real + z.imag * z.imag))   # as C does (abs() is hypot)
+        if p.dither_A > 0.0 and mags[1] > 0.0:
+            w = 2.0 * math.pi / (p.dither_N * p.Ts)
+            self.gain_hf = ((w * w) * w) * (mags[0] / mags[1])
+        v = 0.0 if self._y_prev is None else (y - self._y_prev) / p.Ts
+        wv, wu = (self._vhp[i](self._vlp[i][1](self._vlp[i][0](x))) for i, x in enumerate((v, u)))
+        P_vu, P_uu = self._P_vu(wv * wu), self._P_uu(wu * wu)
+        if P_uu > 0.0:
+            self.gain_vel = P_vu / P_uu
+        self._y_prev = y
+        self.n_fresh += 1
+        if self.n_fresh * p.Ts > p.gain_warmup:
+            target = min(max(max(p.k_vel * self.gain_vel, p.k_hf * self.gain_hf), p.Omega_lo), p.Omega_hi)
+            self.Omega = self._model(target)
+        return self.Omega

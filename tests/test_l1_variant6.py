@@ -1,0 +1,247 @@
+"""Variant 6 of the L1 FMU, the bench-adaptive law (docs/model.md section 2.9): variant 4's linear
+law on the bench observer, whose model gain follows the plant's gains read from bench signals.
+
+  * the FMU against its Python reference (controller/l1_fuzzy.py, controller/gain_estimator.py)
+    on recorded bench-sensing inputs, to 1e-9 V, also with multi-sample steps;
+  * the estimator's equations against a known plant: a linear plant b / (p (p^2 + c p + k))
+    discretised by scipy with a zero-order hold, driven by a slow command plus the dither, its
+    position quantised to 1 um (and with 2 um rms noise): the high-frequency gain converges to
+    within 10 % of the plant's |P(e^jwTs)| w^3 (scipy's frequency response), the velocity gain to
+    within 10 % of b / k, in 3 s; the model gain stays in its bounds;
+  * the FMU state (get, set, serialize) round trip with the estimator's state, bit-exact;
+  * with the dither off, or the estimate frozen (k_vel = k_hf = 0 and Omega_lo = Omega_hi =
+    Omega_n), the law is variant 4's (l1-bench), so the ablation measures the parts it removes.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy import signal
+
+from controller import L1FuzzyController, L1Params
+from controller.gain_estimator import GainEstimator, GainEstimatorParams
+from controller.l1_fuzzy import L1_INPUTS
+from fmu_util import Instance
+from recordings import paper_force, reference
+
+H = 1e-3
+N_SAMPLES = 3000
+DIAGNOSTICS = ("s", "d", "Omega_hat", "a_used", "v_est", "a_est", "gain_hf", "gain_vel")
+#: the bench-tuned gains (l1-bench), explicit so that the test does not depend on the FMU defaults
+BENCH = {"variant": 6, "sensing": 1, "lambda": 12.0, "K_pc": 4.0, "obs_k": 1262.0, "obs_c": 8.8, "Omega_n": 40.0}
+
+
+def record_bench_loop(plant_fmu, l1_fmu, n, controller_params, plant_params=None):
+    """The L1 controller's inputs at each of n samples of a bench-sensing closed loop (position at
+    1 um resolution, pressure noise), v and a never connected."""
+    plant = Instance(plant_fmu, "plant").initialize(y_resolution=1e-6, p_noise_std=200.0, **(plant_params or {}))
+    ctrl = Instance(l1_fmu, "ctrl").initialize(**controller_params)
+    rows = []
+    for k in range(n):
+        t = k * H
+        plant.set(F_ext=paper_force(t))
+        inputs = {**reference(t), **dict(zip(("y", "p_P", "p_N"), plant.get("y", "p_P", "p_N"))), "v": 0.0, "a": 0.0}
+        ctrl.set(**inputs)
+        (u,) = ctrl.get("u")
+        plant.set(u=u)
+        plant.slave.doStep(t, H)
+        ctrl.slave.doStep(t, H)
+        rows.append(inputs)
+    plant.free()
+    ctrl.free()
+    return {name: np.array([r[name] for r in rows]) for name in rows[0]}
+
+
+@pytest.fixture(scope="module")
+def recorded(plant_fmu, l1_fmu):
+    return record_bench_loop(plant_fmu, l1_fmu, N_SAMPLES, BENCH)
+
+
+def reference_params(fmu: dict) -> L1Params:
+    names = {"lambda": "lam"}
+    return L1Params(**{names.get(k, k): v for k, v in fmu.items()})
+
+
+def replay(path, inputs, parameters, steps=None):
+    """u before each step and the diagnostics after it; steps: samples per communication step."""
+    inst = Instance(path).initialize(**parameters)
+    n = len(inputs["y"])
+    steps = steps or [1] * n
+    u, diag, k = [], [], 0
+    for m in steps:
+        if k + m > n:
+            break
+        inst.set(**{name: inputs[name][k] for name in L1_INPUTS})
+        u.append(inst.get("u")[0])
+        inst.slave.doStep(k * H, m * H)
+        diag.append(inst.get(*DIAGNOSTICS))
+        k += m
+    inst.free()
+    return np.array(u), np.array(diag)
+
+
+CASES = [
+    {},
+    {"dither_A": 0.02, "dither_N": 40, "lockin_tau": 0.1, "lockin_hp": 20.0, "vel_lp": 20.0, "vel_hp": 1.0,
+     "vel_tau": 1.0, "k_vel": 500.0, "k_hf": 0.5, "gain_warmup": 0.5, "model_tau": 0.1, "Omega_n": 30.0},
+    {"u_max": 2.5},                                   # the anti-windup path (u clamped in ~250 samples)
+    {"dither_A": 0.0},
+]
+
+
+@pytest.mark.parametrize("fmu_params", CASES)
+def test_variant6_matches_reference(l1_fmu, recorded, fmu_params):
+    fmu = {**BENCH, **fmu_params}
+    ref = L1FuzzyController(reference_params(fmu)).run(recorded)
+    u_fmu, diag = replay(l1_fmu, recorded, fmu)
+    assert np.ptp(ref["u"]) > 0.5
+    assert np.max(np.abs(u_fmu - ref["u"])) <= 1e-9
+    for i, name in enumerate(DIAGNOSTICS[:4] + DIAGNOSTICS[6:]):
+        j = DIAGNOSTICS.index(name)
+        assert np.allclose(diag[:, j], ref[name], rtol=1e-9, atol=1e-9), name
+    if "u_max" in fmu:
+        assert np.sum(np.abs(ref["u"]) == fmu["u_max"]) > 100
+    if fmu.get("dither_A", 0.05) > 0.0:
+        assert np.ptp(ref["Omega_hat"][N_SAMPLES // 2:]) > 0.01   # the model gain moved after the warm-up
+    else:
+        assert np.all(ref["gain_hf"] == 0.0)          # no dither: no high-frequency reading
+
+
+def test_variant6_multi_sample_steps_match_reference(l1_fmu, recorded):
+    """Steps of 1, 2 and 3 samples mixed: the estimates take only one-sample steps (fresh inputs)."""
+    pattern = [1] * 20 + [2, 3]
+    steps = (pattern * (N_SAMPLES // sum(pattern) + 1))
+    fmu = {**BENCH, "gain_warmup": 0.2}
+    u_fmu, diag = replay(l1_fmu, recorded, fmu, steps)
+    ref = L1FuzzyController(reference_params(fmu))
+    ref.reset()
+    k, u_ref, om_ref = 0, [], []
+    for m in steps[:len(u_fmu)]:
+        row = [recorded[name][k] for name in L1_INPUTS]
+        u_ref.append(ref.u)
+        ref.do_step(m * H, *row)
+        om_ref.append(ref.Omega_hat)
+        k += m
+    assert np.max(np.abs(u_fmu - np.array(u_ref))) <= 1e-9
+    assert np.allclose(diag[:, DIAGNOSTICS.index("Omega_hat")], om_ref, rtol=1e-9, atol=1e-9)
+
+
+def test_variant6_state_round_trip_is_bit_exact(l1_fmu, recorded):
+    inst = Instance(l1_fmu).initialize(**BENCH, gain_warmup=0.3)
+
+    def drive(k0, n):
+        out = []
+        for k in range(k0, k0 + n):
+            inst.set(**{name: recorded[name][k] for name in L1_INPUTS})
+            inst.slave.doStep(k * H, H)
+            out.append(inst.get("u", "Omega_hat", "gain_hf", "gain_vel", "v_est"))
+        return out
+
+    drive(0, 1000)
+    state = inst.slave.getFMUstate()
+    blob = inst.slave.serializeFMUstate(state)
+    first = drive(1000, 800)
+    assert np.ptp([row[1] for row in first]) > 0.0     # the model gain moves in the compared stretch
+    inst.slave.setFMUstate(state)
+    assert drive(1000, 800) == first
+    inst.slave.setFMUstate(inst.slave.deSerializeFMUstate(blob))
+    assert drive(1000, 800) == first
+
+
+def test_variant6_frozen_is_variant4(l1_fmu, recorded):
+    """With the dither off and the model gain pinned at Omega_n, variant 6 computes variant 4."""
+    gains = {"sensing": 1, "lambda": 12.0, "K_pc": 4.0, "obs_k": 1262.0, "obs_c": 8.8, "Omega_n": 40.0}
+    u6, _ = replay(l1_fmu, recorded, {**gains, "variant": 6, "dither_A": 0.0, "Omega_lo": 40.0, "Omega_hi": 40.0})
+    u4, _ = replay(l1_fmu, recorded, {**gains, "variant": 4})
+    assert np.array_equal(u6, u4)
+
+
+# --- the estimator against a known plant ---------------------------------------------------------
+
+def plant_response(b, c, k, u, Ts):
+    """y of the plant b / (p (p^2 + c p + k)) to the samples u held over Ts (exact zero-order
+    hold by scipy), and its discrete frequency response function."""
+    sys_c = signal.TransferFunction([b], [1.0, c, k, 0.0])
+    num, den, _ = signal.cont2discrete((sys_c.num, sys_c.den), Ts, method="zoh")
+    num = np.ravel(num)
+    y = signal.lfilter(num, den, u)
+    return y, (lambda w: signal.freqz(num, den, worN=[w * Ts])[1][0])
+
+
+@pytest.mark.parametrize("b, c, k", [(28.0, 8.8, 1262.0), (80.0, 17.6, 2524.0), (9.0, 4.4, 631.0)])
+@pytest.mark.parametrize("noise", [0.0, 2e-6])
+def test_estimator_converges_on_a_known_plant(b, c, k, noise):
+    p = GainEstimatorParams()
+    est = GainEstimator(p)
+    Ts, n = p.Ts, 3000
+    t = np.arange(n) * Ts
+    slow = 1.0 * np.sin(2 * np.pi * 0.2 * t)
+    dither = np.empty(n)
+    phasors = []
+    for i in range(n):               # the dither as the controller adds it, its phasor at each sample
+        phasors.append(est.phasor())
+        dither[i] = p.dither_A * math.sin(2 * math.pi * est.phase / p.dither_N)
+        est.dither()
+    u = slow + dither
+    y, response = plant_response(b, c, k, u, Ts)
+    y_slow, _ = plant_response(b, c, k, slow, Ts)       # the reference a tracking loop would follow
+    rng = np.random.default_rng(1)
+    y_meas = np.round((y + noise * rng.standard_normal(n)) / 1e-6) * 1e-6
+    est.reset()
+    for i in range(n):
+        est.update(y_meas[i], y_slow[i], u[i], phasors[i])
+    w = 2 * np.pi / (p.dither_N * Ts)
+    # y_k responds to u_k-1 ... (u_k is applied over the next sample): the response at y_k is z^-1 ahead
+    expected_hf = abs(response(w)) * w ** 3
+    if noise and b < 28.0:
+        # 2 um of noise against the ~0.5 um dither response of the low-gain plant: the lock-in's
+        # magnitude is biased upwards (|signal + noise|), the safe side for the chatter floor
+        assert 0.95 * expected_hf <= est.gain_hf <= 1.2 * expected_hf
+    else:
+        assert est.gain_hf == pytest.approx(expected_hf, rel=0.10)
+    assert est.gain_vel == pytest.approx(b / k, rel=0.10)
+    assert p.Omega_lo <= est.Omega <= p.Omega_hi
+    target = max(p.k_vel * est.gain_vel, p.k_hf * est.gain_hf)
+    assert est.Omega == pytest.approx(target, rel=0.10)
+
+
+def test_model_gain_stays_in_its_bounds():
+    """A target above Omega_hi or below Omega_lo is clamped (the projection)."""
+    for k_vel, bound in ((1e6, "hi"), (0.0, "lo")):
+        p = GainEstimatorParams(k_vel=k_vel, k_hf=0.0 if bound == "lo" else 0.4, Omega_lo=5.0, Omega_hi=60.0,
+                                gain_warmup=0.1, model_tau=0.01)
+        est = GainEstimator(p)
+        for i in range(2000):
+            u = math.sin(2 * math.pi * 0.5 * i * p.Ts) + est.dither()
+            est.update(0.01 * math.sin(2 * math.pi * 0.5 * i * p.Ts - 1.5), 0.0, u, est.phasor())
+        assert est.Omega == pytest.approx(60.0 if bound == "hi" else 5.0, rel=1e-6)
+
+
+# --- no silent wrong wiring -------------------------------------------------------------------------
+
+def _drive(l1_fmu, recorded, connect_v_a: bool, n=800, **params):
+    inst = Instance(l1_fmu, logging_on=True).initialize(**params)
+    for k in range(n):
+        values = {name: recorded[name][k] for name in L1_INPUTS if connect_v_a or name not in ("v", "a")}
+        inst.set(**values)
+        inst.slave.doStep(k * H, H)
+    warnings = [m for status, _, m in inst.log if status == "Warning"]
+    inst.free()
+    return warnings
+
+
+def test_exact_sensing_with_v_and_a_never_set_warns_once(l1_fmu, plant_fmu):
+    """In exact sensing a controller whose v and a were never set while y moves says so, once,
+    naming the `sensing` parameter; with v and a connected, or in bench sensing, it says nothing."""
+    exact = {"sensing": 0, "variant": 4}
+    moving = {"y_ref": np.zeros(800), "y_ref_d": np.zeros(800), "y_ref_dd": np.zeros(800),
+              "y_ref_ddd": np.zeros(800), "y": np.linspace(0.0, 0.01, 800), "v": np.full(800, 0.0125),
+              "a": np.full(800, 1e-3), "p_P": np.full(800, 5e5), "p_N": np.full(800, 5e5)}
+    unconnected = _drive(l1_fmu, moving, False, **exact)
+    assert len(unconnected) == 1 and "sensing" in unconnected[0] and "v and a" in unconnected[0]
+    assert _drive(l1_fmu, moving, True, **exact) == []
+    assert _drive(l1_fmu, moving, False, sensing=1) == []
+    still = {**moving, "y": np.zeros(800)}                  # y does not move: nothing to warn about
+    assert _drive(l1_fmu, still, False, **exact) == []
