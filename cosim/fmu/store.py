@@ -101,6 +101,12 @@ def packaged_fmu_dir() -> Path | None:
     return PACKAGED_DIR
 
 
+def _is_packaged(folder: Path) -> bool:
+    """Whether `folder` is the packaged FMUs' (also when named with --fmu-dir: never rebuilt there)."""
+    packaged = packaged_fmu_dir()
+    return packaged is not None and folder.resolve() == packaged.resolve()
+
+
 def locate(fmu_dir: str | os.PathLike | None = None) -> tuple[Path, str]:
     """(the FMU folder, where it comes from: one of ORIGINS); the order is the module docstring's."""
     if fmu_dir:
@@ -153,7 +159,7 @@ def ensure_fmus(names: Iterable[str], fmu_dir: str | os.PathLike | None = None, 
     folder, origin = locate(fmu_dir)
     names = list(dict.fromkeys(names))
     paths = {n: fmu_path(n, folder, fmi_version) for n in names}
-    if origin == "package":     # complete (packaged_fmu_dir checked it), used as they are
+    if origin == "package" or _is_packaged(folder):     # complete (packaged_fmu_dir checked it), used as they are
         return paths
     if not build:
         for n, p in paths.items():
