@@ -146,9 +146,23 @@ def _one_line(e: BaseException) -> str:
     return " ".join(lines)
 
 
+def _warning_format(command: str, default):
+    """warnings.formatwarning for a command: the project's own warnings (e.g. the master's
+    KernelWarning on a machine without a C compiler) as one line "cosim COMMAND: warning: ...",
+    any other warning as Python shows it."""
+    def format_warning(message, category, filename, lineno, line=None):
+        if category.__module__.split(".")[0] == __name__.split(".")[0]:
+            return f"cosim {command}: warning: {' '.join(str(message).split())}\n"
+        return default(message, category, filename, lineno, line)
+    return format_warning
+
+
 def main(argv: list[str] | None = None) -> int:
+    import warnings
     argv = sys.argv[1:] if argv is None else list(argv)
     args = make_parser(argv).parse_args(argv)
+    default_format = warnings.formatwarning
+    warnings.formatwarning = _warning_format(args.command, default_format)
     try:
         return args.func(args)
     except BrokenPipeError:   # e.g. `cosim run | head`: stop quietly
@@ -160,3 +174,5 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"cosim {args.command}: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    finally:
+        warnings.formatwarning = default_format
