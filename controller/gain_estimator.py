@@ -57,7 +57,7 @@ class GainEstimatorParams:
     vel_hp: float = 0.5         # rad/s, its high-pass
     vel_tau: float = 4.0        # s, its forgetting
     k_vel: float = 900.0        # 1/s^2, model gain per velocity gain
-    k_hf: float = 0.4           # model gain floor per high-frequency gain
+    k_hf: float = 0.38          # model gain floor per high-frequency gain
     gain_warmup: float = 1.0    # s
     model_tau: float = 0.3      # s
     Omega_n: float = 40.0       # start of the model gain

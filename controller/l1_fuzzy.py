@@ -134,7 +134,7 @@ class L1Params:
     vel_hp: float = 0.5
     vel_tau: float = 4.0
     k_vel: float = 900.0
-    k_hf: float = 0.4
+    k_hf: float = 0.38
     gain_warmup: float = 1.0
     model_tau: float = 0.3
 

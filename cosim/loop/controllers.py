@@ -71,6 +71,11 @@ BENCH_GAINS = {"variant": 4, "lambda": 12.0, "K_pc": 4.0, "obs_w0": 100.0, "obs_
 #: the paper's lambda 2.5, K_pc 15, the observer's model without stiffness at the nominal gain 28),
 #: so that their presets reproduce the exact-state numbers
 EXACT_GAINS = {"lambda": 2.5, "K_pc": 15.0, "Omega_n": 28.0, "obs_k": 0.0, "obs_c": 0.0}
+#: the same for the study's own loops, which set the controller FMU's parameters directly (no
+#: scenario sensing): the exact-state mode too
+EXACT_FMU_PARAMETERS = {**EXACT_GAINS, "sensing": 0}
+#: and for the Python reference (controller.L1Params names)
+EXACT_REFERENCE = {("lam" if k == "lambda" else k): v for k, v in EXACT_FMU_PARAMETERS.items()}
 #: variant 0 has no K_pc (its filter gain is K)
 _WITHOUT_K_PC = {k: v for k, v in EXACT_GAINS.items() if k != "K_pc"}
 #: the paper-literal law's best Gamma in the tracking study's sweep (docs/tracking-study.md)

@@ -32,7 +32,9 @@ from cosim.study.robustness import cases
 TRAJECTORIES = ("0.2pi", "0.4pi")
 BENCH_SENSINGS = ("bench", "noisy-bench")
 #: the controllers of the main table, with what they are
-CONTROLLERS = (("l1", "default: variant 5, gain-adaptive"), ("l1-gamma0", "variant 5, Omega_rate 0 (its fixed twin)"),
+CONTROLLERS = (("l1", "default: variant 6, the model gain adapted from bench signals"),
+               ("l1-v5", "variant 5, gain-adaptive, the former exact-state default"),
+               ("l1-gamma0", "variant 5, Omega_rate 0 (its fixed twin)"),
                ("l1-linear", "variant 4, fixed linear law, paper lambda 2.5"),
                ("l1-bench", "variant 4, fixed linear law tuned for bench sensing: "
                 + ", ".join(f"{k} {v:g}" for k, v in BENCH_GAINS.items() if k != "variant")),
@@ -48,8 +50,8 @@ FIXED_SWEEPS = {
     "exact": ("l1-gamma0", ("exact",), {"controller.K_pc": (5.0, 8.0, 10.0, 12.0, 15.0, 20.0, 30.0)}),
 }
 #: the adaptive controller of the same structure under each sensing: (controller, its overrides)
-ADAPTIVE = {"bench": ("l1", {f"controller.{k}": v for k, v in BENCH_GAINS.items() if k != "variant"}),
-            "exact": ("l1", {})}
+ADAPTIVE = {"bench": ("l1-v5", {f"controller.{k}": v for k, v in BENCH_GAINS.items() if k != "variant"}),
+            "exact": ("l1-v5", {})}
 
 
 def measure(controller, trajectory, sensing, overrides=None, plant=(), events=()) -> dict:
@@ -236,7 +238,7 @@ def readme_rows(res: dict, rob: dict, adapt: dict) -> str:
                           f"{res[(key, sensing, t)][what]:.3f}" for t in TRAJECTORIES)
     rows = ["| controller | sensing | mean abs(e) 0.2π / 0.4π (m) | du_rms [0, 15] s 0.2π / 0.4π (V) |",
             "|---|---|---:|---:|"]
-    for key, what in (("l1-bench", dict(CONTROLLERS)["l1-bench"]), ("l1", "the exact-state default, variant 5"),
+    for key, what in (("l1", dict(CONTROLLERS)["l1"]), ("l1-bench", dict(CONTROLLERS)["l1-bench"]),
                       ("pid", "velocity from the same kind of observer")):
         for s in BENCH_SENSINGS:
             ok = all(on_target(res[(key, s, t)], t) for t in TRAJECTORIES)
@@ -251,8 +253,9 @@ def readme_rows(res: dict, rob: dict, adapt: dict) -> str:
              + ". Adaptation against the best fixed law of its structure (gains by a sweep for the best worst case "
              "over the grid, docs/tracking-study.md): with exact v and a "
              + ("**met**" if adapt["exact"][1] else "**missed**") + f" ({adapt['exact'][2]}); under bench sensing "
-             + ("**met**" if adapt["bench"][1] else "**missed**: the best controller from bench signals is this fixed "
-                f"law ({adapt['bench'][2]})") + "."]
+             + ("**met**" if adapt["bench"][1] else "**missed**") + f" for variant 5 ({adapt['bench'][2]}); the "
+             "default adapts the observer's model gain instead: docs/tracking-study.md, \"The bench-adaptive default "
+             "(variant 6)\"."]
     return "\n".join(rows)
 
 
@@ -260,7 +263,7 @@ def section() -> tuple[str, str]:
     """The study section and the README rows."""
     table, res = main_table()
     rob = {s: robustness("l1-bench", s) for s in BENCH_SENSINGS}
-    rob_v5 = robustness("l1", "bench")
+    rob_v5 = robustness("l1-v5", "bench", {f"controller.{k}": v for k, v in BENCH_GAINS.items() if k != "variant"})
     fixed = {k: best_fixed(k) for k in FIXED_SWEEPS}
     adapt = {k: adaptation_against_fixed(k, fixed[k][0]) for k in FIXED_SWEEPS}
     abl = ablation()
@@ -308,18 +311,18 @@ def section() -> tuple[str, str]:
             "after 1 s):", ""]
     for s, (hits, n, misses, _) in rob.items():
         out.append(f"- `l1-bench`, {SENSINGS[s].label}: **{hits} of {n}**" + (": misses " + "; ".join(misses) if misses else ""))
-    out.append(f"- `l1` (the exact-state default, variant 5) with the bench observer: **{rob_v5[0]} of {rob_v5[1]}**")
+    out.append(f"- `l1-v5` (variant 5, the former exact-state default) with the bench gains and observer: **{rob_v5[0]} of {rob_v5[1]}**")
     friction = next(c for c in cases() if c.name.startswith("dry friction"))
     fp = dict(friction.plant)
     # the steepest slope of the Stribeck term (F_s - F_c) exp(-(v/v_s)^2): sqrt(2/e) (F_s - F_c) / v_s
     slope = np.sqrt(2.0 / np.e) * (fp["F_s"] - fp["F_c"]) / fp["v_s"]
     fr = [rob["bench"][3][(friction.name, t)] for t in TRAJECTORIES]
-    ex = [measure("l1", t, "exact", plant=friction.plant) for t in TRAJECTORIES]
+    ex = [measure("l1-v5", t, "exact", plant=friction.plant) for t in TRAJECTORIES]
     out += ["", f"Dry friction: the Stribeck branch (F_s {fp['F_s']:g} N falling to F_c {fp['F_c']:g} N within v_s = "
             f"{fp['v_s']:g} m/s) is a negative damping of up to sqrt(2/e) (F_s - F_c) / v_s = {slope:.0f} N s/m, an "
             f"unstable pole near {slope / 17.0:.0f} 1/s at M = 17 kg, faster than the observer: near each reversal "
             f"the loop hunts (`l1-bench`, bench: du_rms {fr[0]['du_rms_all']:.3f} / {fr[1]['du_rms_all']:.3f} V). "
-            f"With exact v and a the default has the same trouble: du_rms {ex[0]['du_rms_all']:.3f} / "
+            f"With exact v and a variant 5 has the same trouble: du_rms {ex[0]['du_rms_all']:.3f} / "
             f"{ex[1]['du_rms_all']:.3f} V over the whole run.", ""]
     out += ["### Adaptation against the best fixed law", ""]
     for k, (lines, earns, _) in adapt.items():
@@ -333,7 +336,8 @@ def section() -> tuple[str, str]:
             + "; ".join(f"{name}: {g:g} ({e:.2e} m, shipped {sh:.2e} m, x{sh / e:.2f})" for name, (g, e, sh) in wants.items())
             + ". The shipped gain is the compromise the high-gain corner forces (it chatters below it); an estimate "
             "would have to find each plant's gain from bench signals without ever going below what that corner "
-            "needs, which no adaptive law of this project does yet.", "", *oracle, "",
+            "needs: the default (variant 6, section \"The bench-adaptive default (variant 6)\") does this.", "",
+            *oracle, "",
             "Why variant 5's gain estimate cannot work from bench signals: it learns from the second differences of "
             "the prediction error under its probing square wave (5 mV at 125 Hz). Through the plant's y''' = b u "
             "that probe moves y by about b A / (2 pi 125 Hz)^3 = 3e-10 m, far below the sensor's 1 µm resolution, so "
@@ -353,8 +357,8 @@ def section() -> tuple[str, str]:
             f"({'met' if all_met['noisy-bench'] else 'missed'}).",
             f"- Adaptation against the best fixed law under the same sensing: bench: "
             f"**{'met' if adapt['bench'][1] else 'missed'}**; exact: **{'met' if adapt['exact'][1] else 'missed'}** "
-            "(tables above). The best controller from bench signals is the fixed law `l1-bench`: its adaptive parts "
-            "are off.",
+            "(tables above): variant 5's gain estimate does not work from bench signals (below its probe's "
+            "reach); variant 6, the default, adapts the observer's model gain instead (its own section).",
             f"- PID under the same sensing (its velocity from its own observer at 100 rad/s): "
             f"{pid['0.2pi']['mean_abs_e']:.2e} / {pid['0.4pi']['mean_abs_e']:.2e} m (paper 3.4e-3 / 5.7e-3 m); "
             f"`l1-bench` / PID = {best['0.2pi']['mean_abs_e'] / pid['0.2pi']['mean_abs_e']:.3f} / "
@@ -364,11 +368,9 @@ def section() -> tuple[str, str]:
             f"{v0[('bench', '0.4pi')]['du_rms_all']:.2f} V: it chatters as on exact states "
             f"({v0[('exact', '0.2pi')]['du_rms_all']:.2f} / {v0[('exact', '0.4pi')]['du_rms_all']:.2f} V), because "
             "K = 65 is past the 1 ms sampling limit of the s loop whatever it measures.",
-            "- The default of the FMU and of `cosim run`/`paper`: " +
-            ("bench sensing meets every target above and would become the default."
-             if all(all_met.values()) and adapt["bench"][1] else
-             "stays the exact-state variant 5 in this release, because bench sensing does not meet every target "
-             "(above); bench sensing is `--sensing bench --controller l1-bench` (the README's bench rows)."),
+            "- The default of the FMU and of every command is bench sensing with variant 6 (section \"The "
+            "bench-adaptive default (variant 6)\"); exact sensing is `--sensing exact`, with the exact-state presets "
+            "(`l1-v5`, the former default).",
             "", END]
     return "\n".join(out), readme_rows(res, rob, adapt)
 

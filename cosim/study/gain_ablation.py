@@ -12,8 +12,9 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from controller import L1FuzzyController, L1Options
+from controller import L1FuzzyController, L1Options, L1Params
 from cosim.loop import Scenario
+from cosim.loop.controllers import EXACT_REFERENCE
 from cosim.study import robustness as R
 from cosim.study.loops import StepLoop, loop_metrics, run_loop
 from cosim.study.runs import run_specs
@@ -25,8 +26,8 @@ from cosim.sweep.parallel import local_fmu, map_runs
 #: the FMU variant 5 (docs/model.md section 2.7) and its fixed twin; the presets compared with them
 GAIN_PARAMS = {"variant": 5, "Omega_rate": 1.0}
 FMU_COLUMNS = {
-    "l1-gain": ("l1", GAIN_PARAMS),
-    "l1-gain-gamma0": ("l1", {**GAIN_PARAMS, "Omega_rate": 0.0}),
+    "l1-gain": ("l1-v5", GAIN_PARAMS),
+    "l1-gain-gamma0": ("l1-v5", {**GAIN_PARAMS, "Omega_rate": 0.0}),
 }
 TABLE_COLUMNS = ("l1-gain", "l1-gain-gamma0")
 LABELS = {"l1-gain": "variant 5 (Omega_rate 1)", "l1-gain-gamma0": "its twin (Omega_rate 0)"}
@@ -53,8 +54,8 @@ def _reference_run(item) -> dict:
     fields, fmu_dir)."""
     ci, traj, opts, fmu_dir = item
     case = R.cases()[ci]
-    sc = Scenario(trajectory=traj, events=case.events)
-    ctrl = L1FuzzyController(options=L1Options(**opts))
+    sc = Scenario(trajectory=traj, events=case.events, sensing="exact")
+    ctrl = L1FuzzyController(L1Params(**{**EXACT_REFERENCE, "variant": 5}), L1Options(**opts))
     try:
         sig = run_loop(sc, local_fmu(Path(fmu_dir) / "PneumaticActuator.fmu"), dict(case.plant),
                        controller=StepLoop(ctrl))
@@ -70,7 +71,7 @@ def run_study(fmu_dir, workers: int = 2) -> dict:
     """All runs: {"table": rows of cosim.study.robustness for TABLE_COLUMNS and the FMU ablation,
     "reference": {key: rows}} (rows carry tag "case|key" and trajectory)."""
     extra = dict(FMU_COLUMNS)
-    extra.update({k: ("l1", {**GAIN_PARAMS, **p}) for k, (_, p) in FMU_ABLATION.items()})
+    extra.update({k: ("l1-v5", {**GAIN_PARAMS, **p}) for k, (_, p) in FMU_ABLATION.items()})
     keys = (*TABLE_COLUMNS, *FMU_ABLATION)
     rows = run_specs(R.specs(keys, fmu_dir=fmu_dir, extra=extra), workers=workers)
     items = [(ci, t, opts, str(fmu_dir)) for _, opts in REFERENCE_ABLATION.values()

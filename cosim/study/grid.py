@@ -40,7 +40,7 @@ CSV_FIELDS = ("tag", "controller", "variant", "Gamma", "K", "K_pc", "w_over_pi",
 
 def scenarios() -> list[Scenario]:
     """Both trajectories, with and without the perturbation (in this order)."""
-    return [Scenario(trajectory=t, perturbation=p) for t in ("0.2pi", "0.4pi") for p in (True, False)]
+    return [Scenario(trajectory=t, perturbation=p, sensing="exact") for t in ("0.2pi", "0.4pi") for p in (True, False)]
 
 
 def grid_specs(variant: int, gammas=GAMMAS, ks=KS, fmu_dir=None, extra=()) -> list[StudySpec]:
@@ -50,7 +50,7 @@ def grid_specs(variant: int, gammas=GAMMAS, ks=KS, fmu_dir=None, extra=()) -> li
     specs = []
     for g, k, sc in itertools.product(gammas, ks, scenarios()):
         params = {"variant": variant, "Gamma": g, gain: k, **dict(extra)}
-        specs.append(StudySpec("l1", sc, params=tuple(sorted(params.items())), fmu_dir=fmu_dir,
+        specs.append(StudySpec("l1-v5", sc, params=tuple(sorted(params.items())), fmu_dir=fmu_dir,
                                tag=f"variant{variant}"))
     return specs
 
@@ -141,7 +141,7 @@ def run_tracking_grid(out: Path, fmu_dir=None, variants=tuple(GAIN), gammas=GAMM
     for v in variants:
         specs += grid_specs(v, gammas, ks, fmu_dir)
     rows = run_specs(specs, workers=workers, dask=dask, progress=progress)
-    refs = [r for r in rows if r["controller"] != "l1"]
+    refs = [r for r in rows if r["controller"] != "l1-v5"]
     out = Path(out)
     write_table(rows, CSV_FIELDS, out)
     for v in variants:
@@ -155,7 +155,7 @@ def run_tracking_grid(out: Path, fmu_dir=None, variants=tuple(GAIN), gammas=GAMM
             txt = "  ".join(f"{r['w_over_pi']:g}pi: {r['mean_abs_e']:.3e} m du_rms {r['du_rms']:.3f} V"
                             for r in sorted(sel, key=lambda r: r["w_over_pi"]))
             log(f"variant {v} {gain}={k:g}: best Gamma {g:.3g}{'' if smooth else ' (none smooth)'}  {txt}")
-    l1 = [{**r, "filter gain (K or K_pc)": r[GAIN[r["variant"]][0]]} for r in rows if r["controller"] == "l1"]
+    l1 = [{**r, "filter gain (K or K_pc)": r[GAIN[r["variant"]][0]]} for r in rows if r["controller"] == "l1-v5"]
     plot_summary(l1, ["Gamma", "filter gain (K or K_pc)"] + (["variant"] if len(variants) > 1 else []),
                  out / "summary.png", title="L1 Gamma x K grid", log_axes=["Gamma"])
     return rows

@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from controller import L1FuzzyController, L1Options, L1Params
+from cosim.loop.controllers import EXACT_FMU_PARAMETERS, EXACT_REFERENCE
 from cosim.loop import Scenario, trajectory_of
 from cosim.study.grid import W_FAST, W_SLOW, best_of, run_tracking_grid
 from cosim.study.loops import MeasurementNoise, StepLoop, loop_metrics, run_loop
@@ -69,10 +70,11 @@ def simulate_loop(spec: LoopSpec) -> dict:
     # the remedies study variants 0-3 at Gamma 100 (variant 3's default), whatever the FMU's default is
     params = {**STUDIED, "variant": spec.base, **dict(spec.params)}
     if spec.ctrl == "reference":
-        ref = L1FuzzyController(L1Params(**params), L1Options(**dict(spec.opts)))
+        ref = L1FuzzyController(L1Params(**{**EXACT_REFERENCE, **params}), L1Options(**dict(spec.opts)))
         kw = {"controller": StepLoop(ref)}
     else:
-        kw = {"controller_fmu": local_fmu(fmu_dir / "L1FuzzyController.fmu"), "controller_params": params}
+        kw = {"controller_fmu": local_fmu(fmu_dir / "L1FuzzyController.fmu"),
+              "controller_params": {**EXACT_FMU_PARAMETERS, **params}}
     sig = run_loop(scenario, local_fmu(fmu_dir / "PneumaticActuator.fmu"), {}, noise=noise, **kw)
     out = loop_metrics(sig, scenario.metric_window())
     if ref is not None:
@@ -143,7 +145,7 @@ NOISE_VA = [("none", 0.0, 0.0), ("v: 1e-4 m/s", 1e-4, 0.0), ("a: 1e-2 m/s^2", 0.
 
 #: controllers of the noise table: the default, beta unfiltered, no beta
 #: the parameters every run here starts from: variant 3 at its Gamma (the FMU default before variant 5)
-STUDIED = {"variant": 3, "Gamma": 100.0}
+STUDIED = {"variant": 3, "Gamma": 100.0}   # with the exact-state gains (EXACT_FMU_PARAMETERS)
 NOISE_CTRLS = [("v3", (("variant", 3),)), ("v3raw", (("variant", 3), ("w_beta", 0.0))), ("v2", (("variant", 2),))]
 
 

@@ -28,7 +28,7 @@ C_MAXES = (6e-9, 1e-8, 1.4e-8)
 FRICTION = (("F_c", 100.0), ("F_s", 150.0), ("v_s", 0.01))
 CHANGE_AT = 7.5
 #: the controllers of the robustness table (cosim.loop.CONTROLLERS keys)
-CONTROLLERS = ("l1", "l1-gamma0", "l1-v3", "l1-linear", "l1-paper", "pid")
+CONTROLLERS = ("l1-v5", "l1-gamma0", "l1-v3", "l1-linear", "l1-paper", "pid")
 TRAJECTORIES = ("0.2pi", "0.4pi")
 
 
@@ -124,7 +124,7 @@ def smooth(r: dict) -> bool:
     return bool(r.get("finite")) and r["du_rms"] <= TARGET_DU_RMS
 
 
-def targets(rows, key: str = "l1", twin: str = "l1-gamma0") -> list[tuple[str, bool, str]]:
+def targets(rows, key: str = "l1-v5", twin: str = "l1-gamma0") -> list[tuple[str, bool, str]]:
     """The targets of an adaptive controller against its fixed twin on these scenarios:
     (target, met?, evidence). 1: on target everywhere; 2: the twin a fair fixed law (at most
     1.5x worse at nominal); 3: 2x better than the twin, or smooth where the twin is not, in at

@@ -27,7 +27,7 @@ from cosim.loop.closed_loop import describe
 from cosim.loop.controllers import l1_variants
 from cosim.loop.paper_values import PAPER_LABELS, PAPER_TABLES, TARGET_MEAN_ABS_E
 from cosim.loop.sensing import SENSINGS
-from cosim.study import bench_sensing, gain_ablation
+from cosim.study import bench_adaptive, bench_sensing, gain_ablation
 from cosim.study import remedies as study_remedies
 from cosim.study import robustness
 from cosim.study.grid import GAIN, GAMMAS, KS, W_FAST, W_SLOW, best_gamma, finish_gamma_figure, run_tracking_grid
@@ -51,8 +51,9 @@ ROBUSTNESS = [
 
 
 def _spec(ctrl, w, F=200.0, params=(), plant=(), noise=0.0, fmu_dir=None, tag="", input_derivatives=True, **kw):
+    # the tracking study of variants 0-5 is on exact states (the section on bench sensing is its own)
     scenario = Scenario(trajectory=trajectory_of(w), perturbation=F != 0.0, F_amp=F or Scenario.F_amp,
-                        input_derivatives=input_derivatives)
+                        input_derivatives=input_derivatives, sensing="exact")
     return StudySpec(ctrl, scenario, params=tuple(sorted(dict(params).items())),
                      plant=tuple(sorted(dict(plant).items())), noise=noise, fmu_dir=str(fmu_dir), tag=tag, **kw)
 
@@ -117,7 +118,7 @@ def run_study(fmu_dir: Path, doc: Path, grid_dir: Path | None, workers: int = 2,
     img.mkdir(parents=True, exist_ok=True)
 
     # 1. Gamma sweep of every variant at its filter gain, both trajectories, with and without F
-    sweep = [_spec("l1", w, F, _l1(v, g), fmu_dir=fmu_dir, tag=f"v{v}")
+    sweep = [_spec("l1-v5", w, F, _l1(v, g), fmu_dir=fmu_dir, tag=f"v{v}")
              for v in sorted(GAIN) for g in GAMMAS for w in (W_SLOW, W_FAST) for F in (200.0, 0.0)]
     refs = [_spec(c, w, F, p, fmu_dir=fmu_dir, tag=t)
             for c, p, t in (("pid", {}, "PID"), ("pi", {}, "PI"), ("spi", {"K": SPI_K}, "limit"))
@@ -143,7 +144,7 @@ def run_study(fmu_dir: Path, doc: Path, grid_dir: Path | None, workers: int = 2,
                         else fmu_store.fmu_path(fmu_store.PID, fmu_dir),
                         {f"controller.{k}": v for k, v in (params or {}).items()})
     tab_specs = [
-        (label("l1"), "l1", {}),
+        (label("l1-v5"), "l1-v5", {}),
         (label("l1-gamma0"), "l1-gamma0", {}),
         (label("l1-v3"), "l1-v3", {}),
         (label("l1-linear"), "l1-linear", {}),
@@ -157,17 +158,17 @@ def run_study(fmu_dir: Path, doc: Path, grid_dir: Path | None, workers: int = 2,
               for w in (W_SLOW, W_FAST) for F in (200.0, 0.0)]
     # 3. the error floor: the force held over 1 ms, integrated with its derivative (the default),
     #    or refreshed every 0.1 ms
-    floor_cases = [("L1 variant 2 (no beta)", "l1", _l1(2, best[2][0])),
-                   ("L1 variant 3 (with beta)", "l1", _l1(3, best[3][0])),
+    floor_cases = [("L1 variant 2 (no beta)", "l1-v5", _l1(2, best[2][0])),
+                   ("L1 variant 3 (with beta)", "l1-v5", _l1(3, best[3][0])),
                    ("l1-linear (with beta)", "l1-linear", {}), ("fast-adaptation limit", "spi", {"K": SPI_K}),
                    ("PID", "pid", {})]
     FLOOR_MODES = (("held", 1, False), ("derivative", 1, True), ("refreshed", 10, False))
     fspecs = [_spec(c, w, 200.0, p, fmu_dir=fmu_dir, tag=f"{lab}|{mode}", f_substeps=n, input_derivatives=ider)
               for lab, c, p in floor_cases for w in (W_SLOW, W_FAST) for mode, n, ider in FLOOR_MODES]
-    # 4. robustness: L1 default versus PID
+    # 4. robustness: L1 variant 5 versus PID
     rspecs = []
     for lab, plant, kw, noise in ROBUSTNESS:
-        for c in ("l1", "pid"):
+        for c in ("l1-v5", "pid"):
             for w in (W_SLOW, W_FAST):
                 rspecs.append(_spec(c, w, kw.get("F_amp", 200.0), {}, plant, noise, fmu_dir=fmu_dir,
                                     tag=f"{lab}|{c}"))
@@ -178,9 +179,9 @@ def run_study(fmu_dir: Path, doc: Path, grid_dir: Path | None, workers: int = 2,
     frows = more[len(tspecs):len(tspecs) + len(fspecs)]
     rbrows = more[len(tspecs) + len(fspecs):len(tspecs) + len(fspecs) + len(rspecs)]
     srows_rob = more[len(tspecs) + len(fspecs) + len(rspecs):]
-    _trace_plot([("L1 default (variant 5)", _spec("l1", W_SLOW, fmu_dir=fmu_dir)),
-                 ("L1 variant 3", _spec("l1", W_SLOW, params={"variant": 3, "Gamma": 100.0}, fmu_dir=fmu_dir)),
-                 ("L1 paper-literal (variant 0)", _spec("l1", W_SLOW, params={"variant": 0, "Gamma": g0},
+    _trace_plot([("L1 variant 5 (the former default)", _spec("l1-v5", W_SLOW, fmu_dir=fmu_dir)),
+                 ("L1 variant 3", _spec("l1-v5", W_SLOW, params={"variant": 3, "Gamma": 100.0}, fmu_dir=fmu_dir)),
+                 ("L1 paper-literal (variant 0)", _spec("l1-v5", W_SLOW, params={"variant": 0, "Gamma": g0},
                                                         fmu_dir=fmu_dir)),
                  ("PID", _spec("pid", W_SLOW, fmu_dir=fmu_dir))], img / "tracking-study-traces.png")
     # 6. the ablation of the gain-adaptive default (cosim/study/gain_ablation.py)
@@ -200,6 +201,17 @@ def run_study(fmu_dir: Path, doc: Path, grid_dir: Path | None, workers: int = 2,
     w("")
     w("## Summary")
     w("")
+    # 9. the default since bench sensing became it (cosim/study/bench_adaptive.py), quoted first
+    adaptive_section, adaptive = bench_adaptive.section(img)
+    ad = adaptive["res"]["bench"]
+    w(f"- **The default** (`l1`, variant 6 on bench sensing: y, p_P, p_N and the reference, no v or a) reads the "
+      "plant's gains from bench signals and sets the observer's model gain from them (section \"The bench-adaptive "
+      f"default (variant 6)\"): nominal {ad['mine'][('nominal', '0.2pi')]['mean_abs_e']:.2e} / "
+      f"{ad['mine'][('nominal', '0.4pi')]['mean_abs_e']:.2e} m against the best fixed law `l1-bench`'s "
+      f"{ad['fixed'][('nominal', '0.2pi')]['mean_abs_e']:.2e} / {ad['fixed'][('nominal', '0.4pi')]['mean_abs_e']:.2e} m; "
+      f"on target in {adaptive['T1']['bench'][0]} / {adaptive['T1']['noisy-bench'][0]} of 24 robustness runs (bench / "
+      "noisy bench; dry friction missed). The sections up to \"What a bench measures\" study variants 0-5 on "
+      "exact states (v and a from the plant), as in the previous releases.")
 
     def row(label_, wp, F=200.0):
         return next(r for r in trows if r["tag"] == label_ and r["w_over_pi"] == wp and r["F_amp"] == F)
@@ -207,14 +219,14 @@ def run_study(fmu_dir: Path, doc: Path, grid_dir: Path | None, workers: int = 2,
     def pair(label_, key="mean_abs_e", fmt=_e):
         return " / ".join(fmt(row(label_, wp)[key]) for wp in (0.2, 0.4))
     lab = {key: name for name, key, _ in tab_specs}
-    d2 = {wp: row(lab["l1"], wp) for wp in (0.2, 0.4)}
+    d2 = {wp: row(lab["l1-v5"], wp) for wp in (0.2, 0.4)}
     met = all(d2[wp]["mean_abs_e"] <= TARGET[wp] and d2[wp]["du_rms"] <= 0.05 for wp in d2)
     w("Numbers are mean |e| at 0.2 pi / 0.4 pi rad/s, perturbation on (paper: 4.19e-4 / 7.22e-4 m).")
     w("")
-    w(f"- **What the default is.** {lab['l1']}: the paper's L1 structure (predictor, piecewise-constant sigma_hat, "
+    w(f"- **Variant 5, the exact-state default of the previous release** ({lab['l1-v5']}): the paper's L1 structure (predictor, piecewise-constant sigma_hat, "
       "low-pass filter) with Omega_hat made a real estimate of the plant's input gain, the loop gain normalised by "
-      f"it (docs/model.md section 2.7): {pair(lab['l1'])} m, du_rms "
-      f"{pair(lab['l1'], 'du_rms', lambda x: f'{x:.4f}')} V (tracking target **{'met' if met else 'not met'}** on "
+      f"it (docs/model.md section 2.7): {pair(lab['l1-v5'])} m, du_rms "
+      f"{pair(lab['l1-v5'], 'du_rms', lambda x: f'{x:.4f}')} V (tracking target **{'met' if met else 'not met'}** on "
       f"the nominal plant). Its fixed twin (Omega_rate = 0, every estimate at its start value, Omega_hat at the nominal "
       f"gain): {pair(lab['l1-gamma0'])} m. Where adaptation matters is off nominal: section \"Scenarios where "
       "adaptation should matter\" and \"The targets of the gain-adaptive controller\".")
@@ -229,7 +241,7 @@ def run_study(fmu_dir: Path, doc: Path, grid_dir: Path | None, workers: int = 2,
       f"{pair(lab['l1-paper'])} m, du_rms {pair(lab['l1-paper'], 'du_rms', lambda x: f'{x:.2f}')} V "
       f"({'smooth' if best[0][1] else 'no Gamma of the sweep gives du_rms <= 0.05 V'}).")
     pid_lab = lab["pid"]
-    w(f"- **PID** (the paper's baseline): {pair(pid_lab)} m; the default is "
+    w(f"- **PID** (the paper's baseline): {pair(pid_lab)} m; variant 5 is "
       f"{row(pid_lab, 0.2)['mean_abs_e'] / d2[0.2]['mean_abs_e']:.0f}x / "
       f"{row(pid_lab, 0.4)['mean_abs_e'] / d2[0.4]['mean_abs_e']:.0f}x better on the nominal plant (the paper "
       "measured about 8x on its bench).")
@@ -336,7 +348,7 @@ def run_study(fmu_dir: Path, doc: Path, grid_dir: Path | None, workers: int = 2,
             w(f"| {lab} | {wp:g} pi | {_e(r1['held']['mean_abs_e'])} | {_e(r1['derivative']['mean_abs_e'])} | "
               f"{_e(r1['refreshed']['mean_abs_e'])} |")
     w("")
-    w("5. **The sample-mean acceleration** (variant 3, the default): the mean of a over the last step is known "
+    w("5. **The sample-mean acceleration** (variant 3, a former default): the mean of a over the last step is known "
       "exactly, (v_k - v_{k-1})/h; its excess over the trapezoid (a_{k-1} + a_k)/2 of the samples is half the jump, "
       "beta_k. The law uses a_k + beta_k in s and d. This is a measurement correction ahead of an unchanged L1 law "
       "(predictor, adaptive laws, filter): it makes the sampled s represent the plant's s over the step.")
@@ -378,15 +390,15 @@ def run_study(fmu_dir: Path, doc: Path, grid_dir: Path | None, workers: int = 2,
             if (img / f"tracking-study-grid-variant{v}.png").exists():
                 w(f"![grid variant {v}](tracking-study-grid-variant{v}.png)")
                 w("")
-    w("## Robustness: L1 default versus PID (perturbation on unless said otherwise)")
+    w("## Robustness: L1 variant 5 versus PID (exact states, perturbation on unless said otherwise)")
     w("")
     w("| case | L1 0.2 pi | PID 0.2 pi | L1 0.4 pi | PID 0.4 pi | L1 max abs(u) / du_rms (0.4 pi) |")
     w("|---|---|---|---|---|---|")
     for lab, _, _, _ in ROBUSTNESS:
         def rb(c, wp):
             return next(r for r in rbrows if r["tag"] == f"{lab}|{c}" and r["w_over_pi"] == wp)
-        l4 = rb("l1", 0.4)
-        w(f"| {lab} | {_e(rb('l1', 0.2)['mean_abs_e'])} | {_e(rb('pid', 0.2)['mean_abs_e'])} | "
+        l4 = rb("l1-v5", 0.4)
+        w(f"| {lab} | {_e(rb('l1-v5', 0.2)['mean_abs_e'])} | {_e(rb('pid', 0.2)['mean_abs_e'])} | "
           f"{_e(l4['mean_abs_e'])} | {_e(rb('pid', 0.4)['mean_abs_e'])} | {l4['max_abs_u']:.2f} / {l4['du_rms']:.4f} |")
     w("")
     w("Mass and C_max are plant parameters changed with the controller left at its defaults. Sensor noise: white, "
@@ -409,7 +421,7 @@ def run_study(fmu_dir: Path, doc: Path, grid_dir: Path | None, workers: int = 2,
     w("On target (smooth and within the paper's numbers), of " + str(next(iter(ok.values()))[1]) + " runs each: "
       + ", ".join(f"`{k}` {n}" for k, (n, _) in ok.items()) + ".")
     w("")
-    for key, twin in (("l1", "l1-gamma0"), ("l1-v3", "l1-linear")):
+    for key, twin in (("l1-v5", "l1-gamma0"), ("l1-v3", "l1-linear")):
         if key in ok and twin in ok:
             ratios = {c.name: robustness.ratio(srows_rob, twin, key, c.name) for c in robustness.cases()}
             w(f"`{key}` against its fixed twin `{twin}` (mean |e| of the twin / of `{key}`, geometric mean over the "
@@ -417,22 +429,22 @@ def run_study(fmu_dir: Path, doc: Path, grid_dir: Path | None, workers: int = 2,
             w("")
     w("## The targets of the gain-adaptive controller")
     w("")
-    w(f"The default, {labels['l1']}, against its fixed twin `l1-gamma0` (the same FMU with Omega_rate = 0: Omega_hat "
+    w(f"Variant 5 (the exact-state default of the previous release), {labels['l1-v5']}, against its fixed twin `l1-gamma0` (the same FMU with Omega_rate = 0: Omega_hat "
       "stays at the nominal gain Omega_n, so the twin is the best fixed law of that structure on the nominal "
       "plant):")
     w("")
     w("| target | met | evidence |")
     w("|---|---|---|")
-    verdicts = robustness.targets(srows_rob, "l1", "l1-gamma0")
+    verdicts = robustness.targets(srows_rob, "l1-v5", "l1-gamma0")
     for target, ok_, evidence in verdicts:
         w(f"| {target} | {'yes' if ok_ else '**no**'} | {evidence} |")
     w("")
     counts_all = robustness.counts(srows_rob, robustness_controllers(fmu_dir))
     best_key = max(counts_all, key=lambda k: counts_all[k][0])
     if all(v for _, v, _ in verdicts):
-        w("All targets are met: the gain-adaptive controller is the shipped default.")
+        w("All targets are met by the exact-state gain-adaptive controller.")
     else:
-        w(f"Not every target is met (above); the shipped default is the controller with the most runs on target, "
+        w(f"Not every target is met (above); the exact-state controller with the most runs on target is "
           f"`{best_key}` ({counts_all[best_key][0]} of {counts_all[best_key][1]}); no variant meets the missed "
           "target" + ("" if not any(counts_all[k][0] == counts_all[k][1] for k in counts_all) else
                       " (but one controller is on target everywhere: see the counts above)") + ".")
@@ -442,7 +454,7 @@ def run_study(fmu_dir: Path, doc: Path, grid_dir: Path | None, workers: int = 2,
     L.extend(gain_ablation.report(gain))
     # 8. what a bench measures: every controller under the three sensings (cosim/study/bench_sensing.py)
     bench_section, bench_rows = bench_sensing.section()
-    L += ["", bench_section]
+    L += ["", bench_section, "", adaptive_section]
     text = "\n".join(L) + "\n"
     doc.write_text(text)
     if readme is not None:
