@@ -77,7 +77,13 @@ def cmd_build(args) -> int:
     from cosim.fmu import store as fmu_store
     if args.out is not None:
         print("note: build --out is deprecated; use --fmu-dir", file=sys.stderr)
+    from cosim import compiler
     from cosim.recording import check_writable
+    if compiler.find_compiler() is None:           # before anything is written or noted
+        folder, origin = fmu_store.locate(args.fmu_dir or args.out)
+        raise CosimError(compiler.no_compiler_message() + (f"; the other commands run the FMUs packaged with this "
+                                                           f"installation ({folder}) without one"
+                                                           if origin == "package" else ""))
     out = check_writable(fmu_store.build_dir(args.fmu_dir or args.out))    # before compiling; never the package
     for fmu in fmu_build.build_all(out, sanitize=args.sanitize):
         print(f"built {fmu.path}  (GUID {fmu.guid})")

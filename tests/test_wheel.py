@@ -211,4 +211,6 @@ def test_the_wheel_runs_without_a_c_compiler(tmp_path):
     assert _fmu_files(work / "toolchain") == FMU_NAMES + [f"fmi3/{n}" for n in FMU_NAMES]
     assert (work / "toolchain" / "PIDController.fmu").read_bytes() == (package_fmus / "PIDController.fmu").read_bytes()
     # cosim build needs a compiler: it says so, and never touches the packaged FMUs
-    assert "no C compiler found" in cosim("build", expect=1).stderr
+    build = cosim("build", expect=1).stderr
+    assert build.startswith("cosim build: error: no C compiler found") and f"packaged with this installation ({package_fmus})" in build
+    assert not (tmp_path / "cache" / "l1-pneumatic-cosim").exists()
