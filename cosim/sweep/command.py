@@ -288,8 +288,8 @@ controller), for one --controller:
   cannot be written is an error before anything runs.
   Each finished run is appended to DIR/sweep.partial.csv at once: after Ctrl-C (or a failure),
   the same command with --resume runs only the runs not finished (matched by their parameters).
-    python -m cosim sweep --controller l1 --grid controller.K_pc=5:20:4 \\
-        --grid plant.M=8.5,17,25.5 --out out/sweep-kpc-mass
+    python -m cosim sweep --controller l1 --grid controller.k_vel=600:1200:3 \\
+        --grid plant.M=8.5,17,25.5 --out out/sweep-kvel-mass
     python -m cosim sweep --controller pid --random plant.C_max=7e-9:1.3e-8 \\
         --random plant.M=8.5:25.5 --samples 100 --seed 1 --perturbation both
 
