@@ -15,6 +15,15 @@ from fmpy import calloc, free
 
 STATUS = ["OK", "Warning", "Discard", "Error", "Fatal", "Pending"]
 
+#: the L1 FMU's exact-state parameters (its defaults before variant 6 on bench sensing became the
+#: default; cosim.loop.controllers.EXACT_GAINS with sensing = 0): what a test of an exact-state law
+#: (v and a as inputs) sets explicitly, FMU parameter names
+EXACT_L1 = {"sensing": 0, "lambda": 2.5, "K_pc": 15.0, "Omega_n": 28.0, "obs_k": 0.0, "obs_c": 0.0}
+#: the same as L1Params fields (lambda -> lam)
+EXACT_L1_PARAMS = {"lam" if k == "lambda" else k: v for k, v in EXACT_L1.items()}
+#: the former default controller: variant 5 on exact sensing
+EXACT_V5 = {"variant": 5, **EXACT_L1}
+
 
 @functools.lru_cache(maxsize=None)
 def unpacked(path: str):

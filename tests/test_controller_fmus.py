@@ -7,7 +7,7 @@ import pytest
 
 from controller import L1FuzzyController, L1Params, PIDController, PIDParams, PI_PARAMS
 from controller.l1_fuzzy import L1_INPUTS
-from fmu_util import Instance, call_status
+from fmu_util import EXACT_L1, EXACT_L1_PARAMS, Instance, call_status
 from recordings import record_closed_loop, replay
 
 H = 1e-3
@@ -18,14 +18,15 @@ DIAGNOSTICS = ("s", "s_hat", "s_tilde", "d", "eta", "Omega_hat", "theta_norm")
 
 @pytest.fixture(scope="module")
 def recorded(plant_fmu, l1_fmu):
-    """Controller inputs recorded from a plant + L1 (paper-literal law) closed loop, perturbation on."""
-    return record_closed_loop(plant_fmu, l1_fmu, N_SAMPLES, {"Gamma": 1e4, "variant": 0})
+    """Controller inputs recorded from a plant + L1 (paper-literal law, exact sensing) closed loop,
+    perturbation on. The laws here are laws of the exact v and a: every L1 run sets EXACT_L1."""
+    return record_closed_loop(plant_fmu, l1_fmu, N_SAMPLES, {**EXACT_L1, "Gamma": 1e4, "variant": 0})
 
 
 @pytest.mark.parametrize("gamma", [1e3, 1e4, 1e6])
 def test_l1_fmu_matches_reference(l1_fmu, recorded, gamma):
-    u_fmu, diag = replay(l1_fmu, recorded, {"Gamma": gamma, "variant": 0}, DIAGNOSTICS)
-    ref = L1FuzzyController(L1Params(Gamma=gamma, variant=0)).run(recorded)
+    u_fmu, diag = replay(l1_fmu, recorded, {**EXACT_L1, "Gamma": gamma, "variant": 0}, DIAGNOSTICS)
+    ref = L1FuzzyController(L1Params(**EXACT_L1_PARAMS, Gamma=gamma, variant=0)).run(recorded)
     assert np.ptp(ref["u"]) > 0.5  # a realistic, moving control signal
     assert np.max(np.abs(u_fmu - ref["u"])) <= 1e-9
     for i, name in enumerate(DIAGNOSTICS):
@@ -34,13 +35,14 @@ def test_l1_fmu_matches_reference(l1_fmu, recorded, gamma):
 
 def test_l1_fmu_matches_reference_with_other_parameters(l1_fmu, recorded):
     """Every parameter is wired: move each away from its default at once."""
-    fmu_names = {"variant": 0, "lambda": 3.0, "alpha": 8.0, "K": 30.0, "Gamma": 5e4, "Omega_min": 0.02, "Omega_max": 10.0,
+    fmu_names = {**EXACT_L1, "variant": 0, "lambda": 3.0, "alpha": 8.0, "K": 30.0, "Gamma": 5e4, "Omega_min": 0.02, "Omega_max": 10.0,
                  "Omega_0": 0.5, "theta_max": 5.0, "theta_0": 0.1, "u_max": 4.0,
                  "c_u_1": -3.0, "c_u_2": 0.5, "c_u_3": 3.0, "w_u": 0.8, "c_p_1": 3.0, "c_p_2": 5.0, "c_p_3": 6.5,
                  "w_p": 0.7, "c_d_1": -0.05, "c_d_2": 0.01, "c_d_3": 0.05, "w_d": 0.02}
-    params = L1Params(variant=0, lam=3.0, alpha=8.0, K=30.0, Gamma=5e4, Omega_min=0.02, Omega_max=10.0, Omega_0=0.5,
-                      theta_max=5.0, theta_0=0.1, u_max=4.0, c_u=(-3.0, 0.5, 3.0), w_u=0.8, c_p=(3.0, 5.0, 6.5),
-                      w_p=0.7, c_d=(-0.05, 0.01, 0.05), w_d=0.02)
+    params = L1Params(**{**EXACT_L1_PARAMS, **dict(
+        variant=0, lam=3.0, alpha=8.0, K=30.0, Gamma=5e4, Omega_min=0.02, Omega_max=10.0, Omega_0=0.5,
+        theta_max=5.0, theta_0=0.1, u_max=4.0, c_u=(-3.0, 0.5, 3.0), w_u=0.8, c_p=(3.0, 5.0, 6.5),
+        w_p=0.7, c_d=(-0.05, 0.01, 0.05), w_d=0.02)})
     u_fmu, _ = replay(l1_fmu, recorded, fmu_names)
     ref = L1FuzzyController(params).run(recorded)
     assert np.max(np.abs(u_fmu - ref["u"])) <= 1e-9
@@ -57,7 +59,7 @@ def test_pid_fmu_matches_reference(pid_fmu, recorded, params):
 
 def test_l1_projection_under_adversarial_inputs(l1_fmu):
     rng = np.random.default_rng(3)
-    inst = Instance(l1_fmu).initialize(Gamma=1e8, variant=0)
+    inst = Instance(l1_fmu).initialize(**EXACT_L1, Gamma=1e8, variant=0)
     theta_names = [f"theta_{j}" for j in range(1, 28)]
     for k in range(3000):
         scale = 10.0 ** rng.uniform(-3, 6)
@@ -85,8 +87,8 @@ def test_one_step_of_three_samples_equals_three_steps(l1_fmu, variant):
     variant 3: its beta is defined per communication step, so three communication points with
     repeated v and a carry other information than one; tests/test_variants.py covers it.)"""
     inputs = {"y_ref": 0.01, "y_ref_d": 0.02, "y": 0.0, "v": 0.001, "a": 0.1, "p_P": 5.3e5, "p_N": 5.2e5}
-    a = Instance(l1_fmu).initialize(variant=variant)
-    b = Instance(l1_fmu).initialize(variant=variant)
+    a = Instance(l1_fmu).initialize(**EXACT_L1, variant=variant)
+    b = Instance(l1_fmu).initialize(**EXACT_L1, variant=variant)
     a.set(**inputs)
     b.set(**inputs)
     a.slave.doStep(0.0, 3e-3)
@@ -97,7 +99,7 @@ def test_one_step_of_three_samples_equals_three_steps(l1_fmu, variant):
 
 
 def test_l1_state_round_trip_is_bit_exact(l1_fmu, recorded):
-    inst = Instance(l1_fmu).initialize(Gamma=1e5, variant=0)
+    inst = Instance(l1_fmu).initialize(**EXACT_L1, Gamma=1e5, variant=0)
 
     def drive(k0, n):
         out = []

@@ -11,6 +11,7 @@ from scipy import signal
 
 from controller import (L1_INPUTS, PI_PARAMS, L1FuzzyController, L1Params, PIDController,
                         PIDParams, SPIController, fuzzy_basis, g_l1_norm, reference_system)
+from fmu_util import EXACT_L1_PARAMS
 
 CU, CP, CD = (-2.0, 0.0, 2.0), (2.0, 4.0, 6.0), (-0.04, 0.0, 0.04)
 WU, WP, WD = 0.5, 0.5, 0.01
@@ -95,7 +96,7 @@ def test_basis_custom_centres_are_used():
 # ---------------------------------------------------------------- L1 law
 
 def test_initial_diagnostics_and_reset():
-    p = L1Params(variant=0, theta_0=0.3, Omega_0=0.5)
+    p = L1Params(**EXACT_L1_PARAMS, variant=0, theta_0=0.3, Omega_0=0.5)
     ctl = L1FuzzyController(p)
 
     def check():
@@ -113,10 +114,12 @@ def test_initial_diagnostics_and_reset():
 
 
 def test_default_parameters():
-    """The values themselves (tests/test_l1_closed_forms.py holds them equal to model.toml)."""
+    """The values themselves (tests/test_l1_closed_forms.py holds them equal to model.toml): the
+    default is variant 6 on bench sensing with the bench gains."""
     p = L1Params()
-    assert (p.lam, p.alpha, p.K, p.Gamma, p.variant) == (2.5, 10.0, 65.0, 1.0, 5)
-    assert (p.K_pc, p.z_D, p.w_beta) == (15.0, 20.0, 30.0)
+    assert (p.lam, p.alpha, p.K, p.Gamma, p.variant) == (12.0, 10.0, 65.0, 1.0, 6)
+    assert (p.K_pc, p.z_D, p.w_beta) == (4.0, 20.0, 30.0)
+    assert (p.sensing, p.obs_w0, p.obs_input, p.obs_k, p.obs_c, p.Omega_n) == (1, 100.0, 0, 1262.0, 8.8, 40.0)
     assert (p.Omega_min, p.Omega_max, p.Omega_0) == (0.01, 20.0, 0.01)
     assert (p.theta_max, p.theta_0, p.u_max, p.Ts) == (20.0, 0.0, 10.0, 1e-3)
     assert (tuple(p.c_u), p.w_u, tuple(p.c_p), p.w_p, tuple(p.c_d), p.w_d) == (
@@ -125,7 +128,7 @@ def test_default_parameters():
 
 def test_two_hand_computed_samples():
     Ts, K, alpha, lam, Gamma = 1e-3, 65.0, 10.0, 2.5, 1e5
-    p = L1Params(variant=0, Gamma=Gamma, theta_0=0.5, Omega_0=1.0)
+    p = L1Params(**EXACT_L1_PARAMS, variant=0, Gamma=Gamma, theta_0=0.5, Omega_0=1.0)
     ctl = L1FuzzyController(p)
 
     # sample 0: e = 0.001, e' = -0.001, e'' = -0.0005, p_bar = 4 bar
@@ -183,7 +186,7 @@ def adversarial_inputs(rng, n):
 @pytest.mark.parametrize("Gamma", [1e4, 1e7, 1e10])
 def test_projection_keeps_every_bound(Gamma):
     rng = np.random.default_rng(int(np.log10(Gamma)))
-    p = L1Params(variant=0, Gamma=Gamma)
+    p = L1Params(**EXACT_L1_PARAMS, variant=0, Gamma=Gamma)
     out = L1FuzzyController(p).run(adversarial_inputs(rng, 3000))
     for name in ("u", "u_next", "Omega_hat", "theta_hat", "s_hat", "eta", "phi"):
         assert np.all(np.isfinite(out[name])), name
@@ -203,7 +206,7 @@ def test_run_equals_update_loop():
                   y_ref_ddd=-0.05 * np.cos(t), y=rng.normal(0, 1e-3, n),
                   v=rng.normal(0, 1e-2, n), a=rng.normal(0, 1e-2, n),
                   p_P=np.full(n, 5e5), p_N=np.full(n, 4e5))
-    p = L1Params(variant=0, Gamma=1e5)
+    p = L1Params(**EXACT_L1_PARAMS, variant=0, Gamma=1e5)
     out = L1FuzzyController(p).run(inputs)
     ctl = L1FuzzyController(p)
     for k in range(n):
@@ -224,7 +227,7 @@ def test_predictor_and_filter_share_eta_minus_omega_u():
                   y_ref_dd=-A * w ** 2 * np.sin(w * t), y_ref_ddd=-A * w ** 3 * np.cos(w * t),
                   y=0.9 * A * np.sin(w * t), v=0.9 * A * w * np.cos(w * t),
                   a=-0.9 * A * w ** 2 * np.sin(w * t), p_P=np.full(n, 5e5), p_N=np.full(n, 4e5))
-    p = L1Params(variant=0, Gamma=1e6)
+    p = L1Params(**EXACT_L1_PARAMS, variant=0, Gamma=1e6)
     out = L1FuzzyController(p).run(inputs)
     free = np.abs(out["u_next"]) < p.u_max                  # samples where u is not clamped
     assert free.sum() > n // 2

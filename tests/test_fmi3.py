@@ -191,13 +191,13 @@ def test_integers_are_int32_and_types_are_checked(fmu_dir):
     variant = vr_array([l1.vr["variant"]])
     i64 = lambda x: (c_int64 * 1)(x)  # noqa: E731
     got = (c_int64 * 1)()
-    assert l1.fmi3GetInt64(c, variant, 1, got, 1) == OK and got[0] == 5   # the start value
+    assert l1.fmi3GetInt64(c, variant, 1, got, 1) == OK and got[0] == 6   # the start value (bench_adaptive)
     assert l1.fmi3SetInt32(c, variant, 1, (c_int32 * 1)(2), 1) == ERROR
     assert "is of type Enumeration, not Int32" in l1.messages()[-1]
-    for bad in (6, -1, 2**40):
+    for bad in (7, -1, 2**40):
         assert l1.fmi3SetInt64(c, variant, 1, i64(bad), 1) == ERROR
-        assert "is not an item of L1Variant" in l1.messages()[-1] and "5 gain_adaptive" in l1.messages()[-1]
-        assert l1.fmi3GetInt64(c, variant, 1, got, 1) == OK and got[0] == 5  # refused: nothing changed
+        assert "is not an item of L1Variant" in l1.messages()[-1] and "6 bench_adaptive" in l1.messages()[-1]
+        assert l1.fmi3GetInt64(c, variant, 1, got, 1) == OK and got[0] == 6  # refused: nothing changed
     lam = vr_array([l1.vr["lambda"]])
     assert l1.fmi3SetInt64(c, lam, 1, i64(2), 1) == ERROR and "is of type Float64, not Enumeration" in l1.messages()[-1]
     assert l1.fmi3SetInt64(c, variant, 1, i64(2), 1) == OK and l1.initialize(c) == OK

@@ -25,6 +25,7 @@ from scipy import linalg, signal
 
 from controller import L1Params, PIDParams
 from cosim.fmu.interface import load_interface
+from fmu_util import EXACT_L1, EXACT_V5
 from recordings import record_closed_loop
 from recordings import replay as replay_inputs
 
@@ -33,6 +34,7 @@ H = 1e-3
 N_SAMPLES = 4000
 DIAGNOSTICS = ("s", "s_hat", "s_tilde", "d", "eta", "Omega_hat", "theta_norm", "sigma_hat", "a_used", "beta")
 THETA = tuple(f"theta_{j}" for j in range(1, 28))
+#: the exact-state parameters (EXACT_L1, which every replay here sets: these are laws of v and a)
 DEFAULTS = dict(lam=2.5, alpha=10.0, K_pc=15.0, z_D=20.0, Omega_0=0.01, theta_0=0.0, w_beta=30.0, u_max=10.0)
 #: a second parameter set for the closed forms, every parameter of the linear law moved
 OTHER_FMU = {"lambda": 3.0, "alpha": 8.0, "K_pc": 12.0, "z_D": 7.0, "Omega_0": 0.5, "theta_0": -0.004, "w_beta": 0.0}
@@ -41,22 +43,23 @@ OTHER = dict(DEFAULTS, lam=3.0, alpha=8.0, K_pc=12.0, z_D=7.0, Omega_0=0.5, thet
 
 @pytest.fixture(scope="module")
 def recorded(plant_fmu, l1_fmu):
-    """Controller inputs from a plant + L1 (default) closed loop on the 0.4 pi trajectory, perturbation on."""
-    return record_closed_loop(plant_fmu, l1_fmu, N_SAMPLES)
+    """Controller inputs from a plant + L1 (variant 5 on exact sensing, the former default) closed
+    loop on the 0.4 pi trajectory, perturbation on."""
+    return record_closed_loop(plant_fmu, l1_fmu, N_SAMPLES, EXACT_V5)
 
 
 @pytest.fixture(scope="module")
 def recorded_by_variant(plant_fmu, l1_fmu, recorded):
     """The same with variants 1 and 2 in the loop (replayed open loop through another variant,
     the integrators of D drift away on the bias that beta removes)."""
-    return {1: record_closed_loop(plant_fmu, l1_fmu, N_SAMPLES, {"variant": 1}),
-            2: record_closed_loop(plant_fmu, l1_fmu, N_SAMPLES, {"variant": 2}), 3: recorded}
+    return {1: record_closed_loop(plant_fmu, l1_fmu, N_SAMPLES, {**EXACT_L1, "variant": 1}),
+            2: record_closed_loop(plant_fmu, l1_fmu, N_SAMPLES, {**EXACT_L1, "variant": 2}), 3: recorded}
 
 
 @pytest.fixture(scope="module")
 def recorded_other(plant_fmu, l1_fmu):
     """The same with the parameters OTHER in the loop (variant 3, Gamma 0)."""
-    return record_closed_loop(plant_fmu, l1_fmu, N_SAMPLES, {"variant": 3, "Gamma": 0.0, **OTHER_FMU})
+    return record_closed_loop(plant_fmu, l1_fmu, N_SAMPLES, {**EXACT_L1, "variant": 3, "Gamma": 0.0, **OTHER_FMU})
 
 
 @pytest.fixture(scope="module")
@@ -70,8 +73,9 @@ def noisy(recorded):
 
 
 def replay(path, inputs, parameters):
-    """u_k (before step k) and the diagnostics after step k, theta_1 ... theta_27 last."""
-    return replay_inputs(path, inputs, parameters, DIAGNOSTICS + THETA)
+    """u_k (before step k) and the diagnostics after step k, theta_1 ... theta_27 last; on exact
+    sensing with the exact-state gains (EXACT_L1) unless `parameters` set them."""
+    return replay_inputs(path, inputs, {**EXACT_L1, **parameters}, DIAGNOSTICS + THETA)
 
 
 def column(diag, name):

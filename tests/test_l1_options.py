@@ -11,6 +11,7 @@ import pytest
 from controller import L1FuzzyController, L1Options, L1Params
 from controller.l1_fuzzy import L1_INPUTS
 from controller.l1_options import proj_ball, proj_scalar
+from fmu_util import EXACT_L1_PARAMS, EXACT_V5
 from recordings import paper_force, record_closed_loop
 
 N_SAMPLES = 1200
@@ -19,7 +20,13 @@ H = 1e-3
 
 @pytest.fixture(scope="module")
 def recorded(plant_fmu, l1_fmu):
-    return record_closed_loop(plant_fmu, l1_fmu, N_SAMPLES, force=lambda t: paper_force(t) + 150.0 * (t > 0.6))
+    """Inputs of the former default's loop (variant 5 on exact sensing): the laws here take v and a."""
+    return record_closed_loop(plant_fmu, l1_fmu, N_SAMPLES, EXACT_V5, force=lambda t: paper_force(t) + 150.0 * (t > 0.6))
+
+
+def exact(**parameters) -> L1Params:
+    """L1Params on exact sensing with the exact-state gains (EXACT_L1_PARAMS), then `parameters`."""
+    return L1Params(**{**EXACT_L1_PARAMS, **parameters})
 
 
 def drive(recorded, params, options=None):
@@ -38,16 +45,16 @@ def drive(recorded, params, options=None):
     (3, {"beta": False, "filter2": False}, 1),        # variant 2 is variant 1 with D = (s + z_D)/s^2
 ])
 def test_switches_give_the_simpler_variant(recorded, variant, options, same_as):
-    u, _, _ = drive(recorded, L1Params(variant=variant, Gamma=1e3), L1Options(**options))
-    want, _, _ = drive(recorded, L1Params(variant=same_as, Gamma=1e3))
-    full, _, _ = drive(recorded, L1Params(variant=variant, Gamma=1e3))
+    u, _, _ = drive(recorded, exact(variant=variant, Gamma=1e3), L1Options(**options))
+    want, _, _ = drive(recorded, exact(variant=same_as, Gamma=1e3))
+    full, _, _ = drive(recorded, exact(variant=variant, Gamma=1e3))
     assert np.array_equal(u, want)
     assert not np.array_equal(u, full)
 
 
 def test_low_pass_beyond_the_sampling_rate_is_no_filter(recorded):
     """e^(-lpf Ts) underflows to 0 for lpf = 1e6 1/s: the filtered error is the error itself."""
-    params = L1Params(variant=0, Gamma=1e4)
+    params = exact(variant=0, Gamma=1e4)
     plain, _, _ = drive(recorded, params)
     fast, _, _ = drive(recorded, params, L1Options(lpf=1e6))
     slow, _, _ = drive(recorded, params, L1Options(lpf=20.0))
@@ -58,7 +65,7 @@ def test_low_pass_beyond_the_sampling_rate_is_no_filter(recorded):
 def test_sub_sampling_with_frozen_estimates_leaves_variant0s_u(recorded):
     """Variant 0's u does not depend on the predictor: with Gamma = 0 (eta and Omega_hat fixed) and u
     held, n_sub Euler steps of Ts/n_sub add up to the one step of Ts, while s_hat changes."""
-    params = L1Params(variant=0, Gamma=0.0, Omega_0=0.5, theta_0=0.1)
+    params = exact(variant=0, Gamma=0.0, Omega_0=0.5, theta_0=0.1)
     u1, s1, c1 = drive(recorded, params)
     u10, s10, c10 = drive(recorded, params, L1Options(n_sub=10))
     assert np.ptp(u1) > 0.1                          # u settles at eta/Omega_hat = 0.2 V
@@ -71,7 +78,7 @@ def test_sub_sampling_with_frozen_estimates_leaves_variant0s_u(recorded):
 def test_projection_in_the_interior_is_the_gradient_law(recorded, projection):
     """Far from the bounds (h < 0) the projection operator passes the gradient through: the law is the
     clamped one up to rounding, and nothing counts as projected."""
-    params = L1Params(variant=3, Gamma=10.0, Omega_0=5.0, Omega_min=0.01, Omega_max=20.0)
+    params = exact(variant=3, Gamma=10.0, Omega_0=5.0, Omega_min=0.01, Omega_max=20.0)
     u, _, clamp = drive(recorded, params)
     up, _, proj = drive(recorded, params, L1Options(projection=projection, eps=0.1))
     assert np.allclose(up, u, rtol=0.0, atol=1e-10)
@@ -82,7 +89,7 @@ def test_projection_in_the_interior_is_the_gradient_law(recorded, projection):
 def test_projection_acts_on_the_bounds(recorded):
     """Omega_hat starts on its lower bound (the default Omega_0 = Omega_min): clamped there, the
     operator acts there too, and the two laws differ."""
-    params = L1Params(variant=3, Gamma=1e5)
+    params = exact(variant=3, Gamma=1e5)
     u, _, clamp = drive(recorded, params)
     up, _, proj = drive(recorded, params, L1Options(projection="smooth"))
     assert clamp.proj_active > 0 and proj.proj_active > 0
@@ -118,7 +125,7 @@ def test_projection_operator_formulas():
 ])
 def test_an_option_the_variant_does_not_use_is_refused(variant, options, names):
     with pytest.raises(ValueError, match=f"variant {variant} does not use the option\\(s\\) {names}$"):
-        L1FuzzyController(L1Params(variant=variant), L1Options(**options))
+        L1FuzzyController(exact(variant=variant), L1Options(**options))
 
 
 @pytest.mark.parametrize("options,message", [
@@ -137,12 +144,12 @@ def test_bad_options_are_refused(options, message):
 def test_variant5_switches(recorded):
     """Variant 5's parts: with Omega_rate = 0 Omega_hat stays at Omega_n, so K = K_pc either way and
     the normalisation changes nothing; the other switches change u; beta off leaves beta as a diagnostic."""
-    frozen = L1Params(Omega_rate=0.0)
+    frozen = exact(variant=5, Omega_rate=0.0)
     base, _, _ = drive(recorded, frozen)
     same, _, _ = drive(recorded, frozen, L1Options(normalise=False))
     assert np.array_equal(base, same)
-    default, _, ref = drive(recorded, L1Params())
+    full, _, ref = drive(recorded, exact(variant=5))
     for opts in ({"normalise": False}, {"pc": False}, {"leakfree": False}, {"beta": False}):
-        u, _, c = drive(recorded, L1Params(), L1Options(**opts))
-        assert np.max(np.abs(u - default)) > 1e-4, opts
+        u, _, c = drive(recorded, exact(variant=5), L1Options(**opts))
+        assert np.max(np.abs(u - full)) > 1e-4, opts
     assert c.beta == ref.beta != 0.0 and c.a_used != ref.a_used

@@ -10,6 +10,9 @@ Three kinds of checks:
     normalised-gradient recursion (Omega_k+1 - b) = (Omega_k - b)(1 - Ts Omega_rate psi^2/(psi_0^2 + psi^2)),
     converges to b, stops at the projection bound and pauses on multi-sample steps;
   * a short closed loop at the light corner of the robustness grid, where the fixed law chatters.
+
+Variant 5 is a law of the exact v and a: every run here is on exact sensing with the exact-state
+gains (fmu_util.EXACT_V5; the master's preset "l1-v5" with Scenario(sensing="exact")).
 """
 from __future__ import annotations
 
@@ -23,7 +26,7 @@ from controller.fuzzy import fuzzy_basis
 from controller.l1_fuzzy import L1_INPUTS
 from cosim.loop import Scenario
 from cosim.study.runs import StudySpec, simulate
-from fmu_util import Instance, call_status
+from fmu_util import EXACT_L1_PARAMS, EXACT_V5, Instance, call_status
 from recordings import paper_force, record_closed_loop
 from recordings import replay as replay_inputs
 
@@ -37,7 +40,7 @@ DIAGNOSTICS = ("s", "s_hat", "s_tilde", "d", "eta", "Omega_hat", "theta_norm", "
 def recorded(plant_fmu, l1_fmu):
     """Controller inputs of a plant + L1 (variant 5) closed loop, perturbation on, with a force
     step at 0.8 s."""
-    return record_closed_loop(plant_fmu, l1_fmu, N_SAMPLES, {"variant": 5, "Omega_rate": 1.0},
+    return record_closed_loop(plant_fmu, l1_fmu, N_SAMPLES, {**EXACT_V5, "Omega_rate": 1.0},
                               force=lambda t: paper_force(t) + 150.0 * (t > 0.8))
 
 
@@ -56,7 +59,7 @@ CASES = [
 
 @pytest.mark.parametrize("fmu_params", CASES)
 def test_variant5_matches_reference(l1_fmu, recorded, fmu_params):
-    fmu = {"variant": 5, **fmu_params}
+    fmu = {**EXACT_V5, **fmu_params}
     names = {"lambda": "lam"}
     ref = L1FuzzyController(L1Params(**{names.get(k, k): v for k, v in fmu.items()})).run(recorded)
     u_fmu, diag = replay(l1_fmu, recorded, fmu)
@@ -75,9 +78,9 @@ def test_variant5_matches_reference(l1_fmu, recorded, fmu_params):
 def test_variant5_multi_sample_steps_match_reference(l1_fmu, recorded):
     """Steps of 1, 2 and 3 samples mixed: the FMU's doStep(h) against do_step(h) of the reference."""
     steps = [1, 1, 1, 1, 1, 2, 1, 1, 1, 1, 1, 3, 1, 1]
-    params = {"variant": 5, "Omega_rate": 5.0}
+    params = {**EXACT_V5, "Omega_rate": 5.0}
     inst = Instance(l1_fmu).initialize(**params)
-    ref = L1FuzzyController(L1Params(variant=5, Omega_rate=5.0))
+    ref = L1FuzzyController(L1Params(**EXACT_L1_PARAMS, variant=5, Omega_rate=5.0))
     k, t, i = 0, 0.0, 0
     while k < N_SAMPLES:
         n = steps[i % len(steps)]
@@ -99,13 +102,13 @@ def test_variant5_parameter_checks(l1_fmu):
     for bad in ({"Omega_lo": 30.0}, {"Omega_hi": 20.0}, {"Omega_lo": 0.0}, {"psi_0": 0.0}, {"N_probe": 7}):
         inst = Instance(l1_fmu)
         inst.slave.setupExperiment(startTime=0.0)
-        inst.set(variant=5, **bad)
+        inst.set(**EXACT_V5, **bad)
         inst.slave.enterInitializationMode()
         assert call_status(inst.slave.exitInitializationMode) == 3, bad
         inst.free()
     for bad in ({"Omega_lo": 30.0}, {"psi_0": 0.0}, {"N_probe": 7}, {"A_probe": -1.0}, {"theta_rate": -1.0}):
         with pytest.raises(ValueError):
-            L1Params(variant=5, **bad)
+            L1Params(**EXACT_L1_PARAMS, variant=5, **bad)
 
 
 # --- closed forms ---------------------------------------------------------------------------------
@@ -133,7 +136,7 @@ def test_gamma_zero_is_the_linear_filter_plus_the_probe(l1_fmu, recorded, A):
     is r_k = (q/Phi)(s_k - q s_k-1) (r_0 = 0): the internal -Omega_hat u feedback is gone, whatever
     Omega_n, and u_k+1 = K_pc (Ts sum_{i<=k} r_i + z_D Ts^2 sum_{i<k} (k - i) r_i) + w_k+1."""
     alpha, K, zD, N = 10.0, 15.0, 20.0, 8
-    u_fmu, diag = replay(l1_fmu, recorded, {"variant": 5, "Omega_rate": 0.0, "w_beta": 0.0, "A_probe": A,
+    u_fmu, diag = replay(l1_fmu, recorded, {**EXACT_V5, "Omega_rate": 0.0, "w_beta": 0.0, "A_probe": A,
                                             "Omega_n": 40.0, "K_pc": K * 28.0 / 40.0, "u_max": 1e4})
     q = math.exp(-alpha * H)
     Phi = (1.0 - q) / alpha
@@ -176,7 +179,7 @@ class ToyPlant:
 
 def toy_loop(l1_fmu, b, n_samples, params, steps=None):
     """Omega_hat after each step, u at each step, the step lengths (samples)."""
-    inst = Instance(l1_fmu).initialize(**{"variant": 5, "lambda": 0.0, "w_beta": 0.0, **params})
+    inst = Instance(l1_fmu).initialize(**{**EXACT_V5, "lambda": 0.0, "w_beta": 0.0, **params})
     plant = ToyPlant(b)
     omegas, us, ns, keff = [], [], [], []
     t, k, i = 0.0, 0, 0
@@ -213,7 +216,7 @@ def test_gain_law_is_the_normalised_gradient_and_converges(l1_fmu):
     assert np.allclose(after, before * factor, rtol=0.0, atol=1e-9 * b)
     assert abs(omega[-1] / b - 1.0) < 1e-2                 # 28 -> 56 in 3 s: the error is e^-4.8 of its start
     assert np.allclose(toy_loop.K_eff, 15.0 * 28.0 / omega, rtol=1e-12)
-    inst = Instance(l1_fmu).initialize(variant=5)
+    inst = Instance(l1_fmu).initialize(**EXACT_V5)
     assert inst.get("K_eff") == [0.0]                      # before the first step
     inst.free()
 
@@ -240,7 +243,7 @@ def test_theta_law_is_the_scaled_gradient(l1_fmu, recorded):
     """theta_k+1 = clamp(theta_k - Ts Omega_rate theta_rate s_tilde_k phi_k, +-theta_max), phi from the
     basis at (u_k, mean pressure, d_k); theta_norm follows."""
     G, rate = 1.0, 40.0
-    inst = Instance(l1_fmu).initialize(variant=5, Omega_rate=G, theta_rate=rate)
+    inst = Instance(l1_fmu).initialize(**EXACT_V5, Omega_rate=G, theta_rate=rate)
     theta = np.zeros(27)
     names = [f"theta_{j}" for j in range(1, 28)]
     for k in range(300):
@@ -259,17 +262,18 @@ def test_theta_law_is_the_scaled_gradient(l1_fmu, recorded):
 # --- in the loop ----------------------------------------------------------------------------------
 
 LIGHT = (("C_max", 1.4e-8), ("M", 8.5))       # input gain about 2.8x nominal: K_pc b Ts = 1.2 unadapted
-SHORT = Scenario(trajectory="0.2pi", stop=6.0, window=(4.0, 6.0))
+SHORT = Scenario(trajectory="0.2pi", stop=6.0, window=(4.0, 6.0), sensing="exact")
 
 
 def short(fmu_dir, plant=(), **params):
-    return simulate(StudySpec("l1", SHORT, params=tuple(sorted(params.items())), plant=plant, fmu_dir=str(fmu_dir)),
+    """A run of the preset l1-v5 (variant 5 with the exact-state gains) on exact sensing."""
+    return simulate(StudySpec("l1-v5", SHORT, params=tuple(sorted(params.items())), plant=plant, fmu_dir=str(fmu_dir)),
                     record=True)
 
 
 def test_light_corner_adaptive_is_smooth_where_its_twin_chatters(fmu_dir):
-    adaptive = short(fmu_dir, LIGHT, variant=5, Omega_rate=1.0)
-    twin = short(fmu_dir, LIGHT, variant=5, Omega_rate=0.0)
+    adaptive = short(fmu_dir, LIGHT, Omega_rate=1.0)
+    twin = short(fmu_dir, LIGHT, Omega_rate=0.0)
     assert adaptive["du_rms"] < 0.05 and adaptive["max_abs_u"] < 10.0 and adaptive["mean_abs_e"] < 4.2e-4
     assert twin["du_rms"] > 1.0                              # the fixed law chatters at +-10 V
 
@@ -279,7 +283,7 @@ def test_light_corner_estimate_is_the_plant_gain(plant_fmu, l1_fmu):
     78 m/s^3/V (docs/model.md section 1.4 scaled by C_max / M), from the nominal 28."""
     from recordings import reference
     plant = Instance(plant_fmu, "plant").initialize(**dict(LIGHT))
-    ctrl = Instance(l1_fmu, "ctrl").initialize(variant=5, Omega_rate=1.0)
+    ctrl = Instance(l1_fmu, "ctrl").initialize(**EXACT_V5, Omega_rate=1.0)
     for k in range(4000):
         t = k * H
         plant.set(F_ext=paper_force(t))
@@ -295,7 +299,7 @@ def test_light_corner_estimate_is_the_plant_gain(plant_fmu, l1_fmu):
 
 
 def test_nominal_adaptive_equals_its_twin(fmu_dir):
-    adaptive, twin = short(fmu_dir, variant=5, Omega_rate=1.0), short(fmu_dir, variant=5, Omega_rate=0.0)
+    adaptive, twin = short(fmu_dir, Omega_rate=1.0), short(fmu_dir, Omega_rate=0.0)
     assert adaptive["du_rms"] < 0.05 and twin["du_rms"] < 0.05
     assert abs(adaptive["mean_abs_e"] / twin["mean_abs_e"] - 1.0) < 0.1
 

@@ -3,7 +3,10 @@ L1Variant of fmu_src/L1FuzzyController/model.toml (what the SSP package binds, t
 refusal of a parameter the variant ignores and the table of docs/model.md section 2.5 read it).
 Here the declaration is held to the FMU and to the Python reference: changing a parameter a
 variant ignores leaves its output identical, bit for bit, over recorded closed-loop inputs;
-changing one it uses changes the output."""
+changing one it uses changes the output. Variants 0-5 are laws of the exact v and a: each runs on
+exact sensing with the exact-state gains (fmu_util.EXACT_L1) over inputs recorded from the former
+default's loop; variant 6 on bench sensing with its defaults, over its own closed loop, long
+enough (3 s) for its gain estimates to leave their warm-up and settle."""
 from __future__ import annotations
 
 import dataclasses
@@ -13,10 +16,14 @@ import pytest
 
 from controller.l1_fuzzy import VARIANT_NAMES, L1FuzzyController, L1Params
 from cosim.loop.controllers import l1_interface, l1_unused_parameters, l1_variants
+from fmu_util import EXACT_L1, EXACT_V5
 from recordings import record_closed_loop
 from recordings import replay as replay_inputs
 
 N = 600
+#: variant 6's recording: its model gain leaves Omega_n after gain_warmup (1 s) and, on the nominal
+#: plant, settles on the velocity branch (k_vel gain_vel above k_hf gain_hf) within 3 s
+N6 = 3000
 VARIANTS = tuple(i.value for i in l1_variants().items)
 #: the parameters that depend on the variant, from the declaration
 SELECTED = sorted(l1_variants().selected)
@@ -24,11 +31,24 @@ SELECTED = sorted(l1_variants().selected)
 
 @pytest.fixture(scope="module")
 def recorded(plant_fmu, l1_fmu):
-    return record_closed_loop(plant_fmu, l1_fmu, N)
+    """The inputs of the former default's loop (variant 5 on exact sensing), for variants 0-5."""
+    return record_closed_loop(plant_fmu, l1_fmu, N, EXACT_V5)
+
+
+@pytest.fixture(scope="module")
+def recorded6(plant_fmu, l1_fmu):
+    """The inputs of the default's loop (variant 6 on bench sensing), for variant 6."""
+    return record_closed_loop(plant_fmu, l1_fmu, N6)
+
+
+@pytest.fixture(scope="module")
+def recordings(recorded, recorded6):
+    return lambda variant: recorded6 if variant == 6 else recorded
 
 
 def _changed(name: str, defaults: dict) -> float:
-    """A clearly different, still valid value of the parameter (bounds and orderings kept)."""
+    """A clearly different, still valid value of the parameter (bounds and orderings kept);
+    defaults: the run's values of the others."""
     value = float(defaults[name])
     if name.startswith("c_"):                    # a centre moves by a fifth of its membership width
         return value + 0.2 * float(defaults["w_" + name.split("_")[1]])
@@ -42,6 +62,8 @@ def _changed(name: str, defaults: dict) -> float:
         return float(defaults["Omega_n"])
     if name == "N_probe":
         return 12
+    if name == "dither_N":                       # an integer (the reference refuses others)
+        return 48
     if name == "Omega_0":                        # far enough from the lower bound the estimate falls to
         return 1.0
     return value * 1.7 if value else 0.3
@@ -49,10 +71,13 @@ def _changed(name: str, defaults: dict) -> float:
 
 def _base(variant: int) -> dict:
     """Each variant where its estimates move: Gamma 1e4 / 1e3 for the gradient laws of 0-3,
-    variant 5 at its own rate with theta_hat learning (so that the fuzzy parameters matter)."""
+    variant 5 at its own rate with theta_hat learning (so that the fuzzy parameters matter), all
+    on exact sensing with the exact-state gains; variant 6 at its defaults (bench sensing)."""
+    if variant == 6:
+        return {"variant": 6}
     if variant == 5:
-        return {"variant": 5, "Omega_rate": 1.0, "theta_rate": 100.0}
-    return {"variant": variant, "Gamma": 1e4 if variant == 0 else 1e3}
+        return {**EXACT_L1, "variant": 5, "Omega_rate": 1.0, "theta_rate": 100.0}
+    return {**EXACT_L1, "variant": variant, "Gamma": 1e4 if variant == 0 else 1e3}
 
 
 @pytest.fixture(scope="module")
@@ -79,24 +104,31 @@ def test_no_preset_sets_a_parameter_its_variant_ignores():
             assert not set(spec.parameters) & ignored, key
 
 
+def test_the_bases_cover_every_variant():
+    assert {_base(v)["variant"] for v in VARIANTS} == set(VARIANTS)
+    assert _base(6).get("sensing", l1_interface().variable("sensing").start) == 1
+
+
 @pytest.mark.parametrize("variant", VARIANTS)
-def test_ignored_parameters_change_nothing_and_used_ones_do(l1_fmu, recorded, defaults, variant):
-    base = _base(variant)
+def test_ignored_parameters_change_nothing_and_used_ones_do(l1_fmu, recordings, defaults, variant):
+    base, recorded = _base(variant), recordings(variant)
     ref, _ = replay_inputs(l1_fmu, recorded, base)
-    unused = l1_unused_parameters(variant)
+    unused = l1_unused_parameters(variant, base)
     assert unused < set(SELECTED)
+    wrong = []
     for name in SELECTED:
-        u, _ = replay_inputs(l1_fmu, recorded, {**base, name: _changed(name, defaults)})
-        if name in unused:
-            assert np.array_equal(u, ref), f"variant {variant} should ignore {name}"
-        else:
-            assert not np.array_equal(u, ref), f"variant {variant} should use {name}"
+        u, _ = replay_inputs(l1_fmu, recorded, {**base, name: _changed(name, {**defaults, **base})})
+        if np.array_equal(u, ref) != (name in unused):
+            wrong.append(f"{name} ({'declared ignored, but changes u' if name in unused else 'declared used, but changes nothing'})")
+    assert not wrong, f"variant {variant}: " + "; ".join(wrong)
 
 
 def test_bench_sensing_uses_omega_n_whatever_the_variant(l1_fmu, recorded, defaults):
-    """Omega_n is variant 5's, and also the bench observer's model gain (also_used_when)."""
+    """Omega_n is variant 5's, and also the bench observer's model gain (also_used_when): on the
+    default bench sensing too."""
     bench = {"variant": 4, "sensing": 1, "obs_input": 0}
-    assert "Omega_n" in l1_unused_parameters(4) and "Omega_n" not in l1_unused_parameters(4, bench)
+    assert "Omega_n" in l1_unused_parameters(4, {"sensing": 0}) and "Omega_n" not in l1_unused_parameters(4, bench)
+    assert "Omega_n" not in l1_unused_parameters(4)
     ref, _ = replay_inputs(l1_fmu, recorded, bench)
     u, _ = replay_inputs(l1_fmu, recorded, {**bench, "Omega_n": _changed("Omega_n", defaults)})
     assert not np.array_equal(u, ref)
@@ -120,13 +152,17 @@ def _reference_params(fmu_values: dict) -> L1Params:
     return L1Params(**out)
 
 
-@pytest.mark.slow       # the Python reference, 6 x 30 closed-loop replays
+@pytest.mark.slow       # the Python reference, 7 x 50 closed-loop replays
 @pytest.mark.parametrize("variant", VARIANTS)
-def test_the_reference_uses_what_the_declaration_says(recorded, defaults, variant):
-    short = {k: v[:200] for k, v in recorded.items()}
+def test_the_reference_uses_what_the_declaration_says(recordings, defaults, variant):
+    n = N6 if variant == 6 else 200                 # variant 6: past its warm-up (module docstring)
+    short = {k: v[:n] for k, v in recordings(variant).items()}
     base = _base(variant)
     ref = L1FuzzyController(_reference_params(base)).run(short)["u"]
-    unused = l1_unused_parameters(variant)
+    unused = l1_unused_parameters(variant, base)
+    wrong = []
     for name in SELECTED:
-        u = L1FuzzyController(_reference_params({**base, name: _changed(name, defaults)})).run(short)["u"]
-        assert np.array_equal(u, ref) == (name in unused), (variant, name)
+        u = L1FuzzyController(_reference_params({**base, name: _changed(name, {**defaults, **base})})).run(short)["u"]
+        if np.array_equal(u, ref) != (name in unused):
+            wrong.append(f"{name} ({'declared ignored, but changes u' if name in unused else 'declared used, but changes nothing'})")
+    assert not wrong, f"variant {variant}: " + "; ".join(wrong)
