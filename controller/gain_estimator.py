@@ -17,7 +17,7 @@ over the sample (dither included), and every filter a first-order section with c
 The first sample sets the filters' previous inputs to its own values (no start-up step). This
 module is written from those equations with Python complex numbers and plain floats; the FMU's C
 code (fmu_src/L1FuzzyController/model.c) is tested against it, and the equations against a
-known plant (tests/test_gain_estimator.py).
+known plant (tests/test_l1_variant6.py).
 """
 from __future__ import annotations
 
