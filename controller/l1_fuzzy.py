@@ -161,6 +161,8 @@ class L1Params:
             raise ValueError("need lockin_tau, vel_tau and model_tau > 0")
         if not (isinstance(self.dither_N, int) and self.dither_N >= 4):
             raise ValueError("dither_N must be an integer >= 4")
+        if self.variant == 6 and self.sensing != 1:
+            raise ValueError("variant 6 needs sensing = 1 (bench)")
 
     def gain_estimator_params(self) -> GainEstimatorParams:
         """Variant 6's estimator parameters (the fields of the same names)."""
@@ -243,7 +245,7 @@ class L1FuzzyController:
         n = int(round(h / p.Ts))
         if p.sensing == 1:
             return self._do_step_bench(n, y_ref, y_ref_d, y_ref_dd, y_ref_ddd, y, p_P, p_N)
-        if p.variant >= 3:
+        if 3 <= p.variant <= 5:
             v, a = float(v), float(a)
             raw = ((v - self._v_prev) / self._h_prev - (self._a_prev + a) / 2.0
                    if self._h_prev > 0.0 else 0.0)

@@ -19,7 +19,7 @@ from typing import Mapping
 
 from cosim.errors import CosimError
 from cosim.fmu import store as fmu_store
-from cosim.loop.controllers import PLANT_MODEL, ControllerSpec, check_used, controller_spec
+from cosim.loop.controllers import L1_MODEL, PLANT_MODEL, ControllerSpec, check_used, controller_spec
 from cosim.loop.scenario import EXTERNAL_SIGNALS, Scenario
 from cosim.loop.sensing import sensing as sensing_of
 from cosim.loop.wiring import CONTROLLER, PLANT, PLANT_OUTPUTS
@@ -234,6 +234,9 @@ def check_set_parameters(spec: ControllerSpec, controller, scenario: Scenario, o
     values = {**controller.defaults(), "sensing": sensing_of(scenario.sensing).controller_mode, **spec.parameters,
               **{ref.split(".", 1)[1]: controller.convert(ref.split(".", 1)[1], v) for ref, v in mine.items()}}
     check_used(spec, mine, values)
+    if spec.model == L1_MODEL and int(float(values.get("variant", -1))) == 6 and int(values["sensing"]) != 1:
+        raise CosimError(f"{spec.key}: variant 6 (bench_adaptive) measures what a bench measures and needs bench "
+                         f"sensing; with --sensing {scenario.sensing} take an exact-state preset, e.g. --controller l1-v5")
 
 
 def _restore(kind, value):

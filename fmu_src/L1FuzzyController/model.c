@@ -362,6 +362,9 @@ FmuStatus model_check_parameters(FmuInstance *inst) {
             "need 0 < Omega_lo <= Omega_n <= Omega_hi (got %g, %g, %g)", V(Omega_lo), V(Omega_n), V(Omega_hi));
     FMU_REQUIRE_PARAMETERS(V(psi_0) > 0.0, "psi_0 = %g must be positive", V(psi_0));
     FMU_REQUIRE_PARAMETERS(V(sensing) == 0.0 || V(sensing) == 1.0, "sensing = %g is not 0 (exact) or 1 (bench)", V(sensing));
+    /* variant 6's estimates set the bench observer's model gain: on exact v and a they would act on nothing */
+    FMU_REQUIRE_PARAMETERS((int)V(variant) != L1Variant_bench_adaptive || V(sensing) == 1.0,
+            "variant 6 (bench_adaptive) needs sensing = 1 (bench): with exact v and a (sensing = 0) take a variant 0-5");
     FMU_REQUIRE_PARAMETERS(V(obs_input) == 0.0 || V(obs_input) == 1.0,
             "obs_input = %g is not 0 (the command u) or 1 (the pressure force)", V(obs_input));
     FMU_REQUIRE_PARAMETERS(V(obs_w0) > 0.0 && V(obs_w0) * V(Ts) < 700.0, "obs_w0 = %g must be positive (and obs_w0 Ts < 700)", V(obs_w0));
@@ -467,7 +470,7 @@ static const LawSample LAW_SAMPLE[L1Variant_COUNT] = L1Variant_TABLE(law);
 /* Whether the variant corrects the sampled acceleration with beta (variants 3-5). */
 static int corrects_acceleration(int variant) {
     return variant == L1Variant_sample_mean_acceleration || variant == L1Variant_linear ||
-           variant == L1Variant_gain_adaptive || variant == L1Variant_bench_adaptive;
+           variant == L1Variant_gain_adaptive;
 }
 
 /* Exact sensing takes v and a as inputs. A master that wires only what a bench has (u, y, the
