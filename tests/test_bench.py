@@ -1,17 +1,26 @@
 """`python -m cosim bench` on a short horizon with one round: the JSON has its keys, the
-figures are positive, the cross-checks pass. No timing assertions (the speed targets are
-judged by the printed benchmark on the real horizon, not by tests)."""
+figures are positive, the cross-checks pass. The benchmark runs the default controller (variant
+6) on the default sensing (bench), with l1-bench beside it; the C and fmpy loops wire bench
+sensing as the master does (no v and a to the controller, the plant's bench sensors). No timing
+assertions (the speed targets are judged by the printed benchmark on the real horizon, not by
+tests)."""
 from __future__ import annotations
 
 import json
 
 import pytest
 
+from cosim.loop import CONTROLLERS, Scenario, closed_loop
+from cosim.loop.sensing import BENCH_SENSORS
+from cosim.master import FMUDescription
 from cosim.tools import bench
 from cosim.cli import main
 
-FIGURES = ("master_s", "master_total_s", "master_python_s", "master_fmi3_s", "master_me_s", "c_loop_s", "fmpy_loop_s")
-RATIOS = ("master_over_c_loop", "fmpy_loop_over_master", "master_me_over_master", "steps_per_s", "real_time_factor")
+FIGURES = ("master_s", "master_total_s", "master_python_s", "master_fmi3_s", "master_me_s", "c_loop_s", "fmpy_loop_s",
+           "master_l1_bench_s", "c_loop_l1_bench_s")
+RATIOS = ("master_over_c_loop", "fmpy_loop_over_master", "master_me_over_master", "steps_per_s", "real_time_factor",
+          "step_us", "l1_bench_step_us", "c_loop_step_us", "c_loop_l1_bench_step_us", "default_over_l1_bench",
+          "c_loop_default_over_l1_bench")
 
 
 @pytest.fixture(scope="module")
@@ -23,15 +32,24 @@ def result(fmu_dir, tmp_path_factory):
     return r
 
 
-def test_figures_and_ratios(result):
+def test_figures_and_ratios(result, l1_fmu):
     assert result["steps"] == 200 and result["repeats"] == 1
     for key in FIGURES + RATIOS:
         assert result[key] > 0, key
-    assert len(result["samples"]["c_loop_s"]) == 3
+    assert len(result["samples"]["c_loop_s"]) == 3 and len(result["samples"]["c_loop_l1_bench_s"]) == 3
     assert result["master_kernel"] in ("c", "python")
+    # the default controller on the default sensing, against l1-bench
+    assert result["controller"] == "l1" and result["baseline"] == "l1-bench"
+    assert result["variant"] == FMUDescription("controller", l1_fmu).defaults()["variant"] == 6
+    assert result["sensing"] == Scenario().sensing == "bench"
+    assert result["step_us"] == pytest.approx(result["master_s"] / result["steps"] * 1e6)
+    assert result["default_over_l1_bench"] == pytest.approx(result["master_s"] / result["master_l1_bench_s"])
+    assert result["c_loop_default_over_l1_bench"] == pytest.approx(result["c_loop_s"] / result["c_loop_l1_bench_s"])
+    assert result["targets"]["default_step_within_1_2x_of_l1_bench"] == (result["default_over_l1_bench"] <= 1.2)
     assert set(result["targets"]) == {"master_over_c_loop_le_3", "fmi3_within_1_2x_of_fmi2", "real_time_factor_ge_100",
                                       "faster_than_omsimulator", "peak_rss_growth_per_run_lt_10mb",
-                                      "model_exchange_within_5x_of_cs", "model_exchange_y_within_1e-7_m_of_cs"}
+                                      "model_exchange_within_5x_of_cs", "model_exchange_y_within_1e-7_m_of_cs",
+                                      "default_step_within_1_2x_of_l1_bench"}
     m = result["memory"]
     assert m["record_array_mb"] > 0 and m["peak_rss_growth_per_run_mb"] >= 0 and m["rss_growth_per_run_mb"] >= 0
 
@@ -50,9 +68,33 @@ def test_cross_checks(result):
     v = result["verification"]
     assert v["c_kernel_identical_to_python"] is True
     assert v["fmpy_loop_identical_to_master"] is True
-    for key in ("c_loop_l1", "c_loop_pid"):
+    for key in ("c_loop_l1", "c_loop_l1_bench", "c_loop_pid"):
         assert v[key]["identical_with_master_signals"] is True, key
     assert 0 <= v["me_y_max_abs_diff_vs_cs"] < 1e-7
+
+
+@pytest.mark.parametrize("key", ["l1", "l1-bench"])
+def test_the_loops_wire_bench_sensing_as_the_master(key, plant_fmu, l1_fmu):
+    """The C and fmpy loops make the master's calls: on bench sensing the controller is given y,
+    p_P and p_N (never v and a, which are read from the plant for the record only), the plant's
+    sensors and the controller's mode are set, and the true position is read after u."""
+    sim = closed_loop(CONTROLLERS[key], Scenario(input_derivatives=False, stop=0.05), plant_fmu, l1_fmu)
+    layout = bench.LoopLayout(sim)
+    assert layout.meas == ["y", "p_P", "p_N"] and "v" in layout.plant_out and "a" in layout.plant_out
+    assert [layout.plant_out[i] for i in layout.meas_index] == layout.meas
+    assert layout.refs == ["y_ref", "y_ref_d", "y_ref_dd", "y_ref_ddd"] and layout.plant_rec == ["y_true"]
+    kinds = {"Real": "real", "Integer": "integer", "Enumeration": "integer"}
+    names = {(role, kinds.get(var.type), var.vr): name for role, d in layout.desc.items()
+             for name, var in d.variables.items()}
+    set_ = {(role, names[role, kind, vr]): (kind, value) for role, kind, vr, value in layout.parameters}
+    assert set_[("plant", "y_resolution")] == ("real", BENCH_SENSORS["y_resolution"])
+    assert set_[("plant", "p_noise_std")] == ("real", BENCH_SENSORS["p_noise_std"])
+    assert set_[("controller", "sensing")] == ("integer", 1)
+    assert len(set_) == len(sim.parameters)
+    # an exact-state run is wired with v and a, nothing read after u
+    exact = bench.LoopLayout(closed_loop(CONTROLLERS["l1-v5"], Scenario(sensing="exact", input_derivatives=False,
+                                                                         stop=0.05), plant_fmu, l1_fmu))
+    assert exact.meas == ["y", "v", "a", "p_P", "p_N"] and exact.plant_rec == []
 
 
 @pytest.mark.slow       # over a second: an end-to-end run
@@ -63,6 +105,7 @@ def test_cli(fmu_dir, tmp_path, capsys):
     assert r["steps"] == 50 and r["omsimulator_skipped"].startswith("disabled")
     out = capsys.readouterr().out
     assert "master / C loop" in out and "wrote" in out
+    assert "cost per step: l1 (variant 6, bench sensing)" in out and "l1-bench" in out
     with pytest.raises(SystemExit):
         main(["bench", "--repeats", "0"])
 

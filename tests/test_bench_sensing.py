@@ -10,7 +10,7 @@ from controller import L1FuzzyController, L1Params, PIDController, PIDParams
 from controller.l1_fuzzy import L1_INPUTS
 from controller.observer import Observer
 from cosim.loop import CONTROLLERS, Scenario, closed_loop
-from cosim.loop.controllers import BENCH_GAINS
+from cosim.loop.controllers import BENCH_GAINS, EXACT_GAINS
 from cosim.loop.sensing import SENSINGS
 from fmu_util import Instance
 from recordings import H, record_closed_loop, replay
@@ -141,10 +141,11 @@ BENCH_L1 = {"sensing": 1, **BENCH_GAINS}   # the l1-bench preset
 
 @pytest.mark.parametrize("params", [
     BENCH_L1,
-    {"sensing": 1},                                       # the default law (variant 5) on the observer
+    {},                                                   # the FMU's defaults: variant 6 on bench sensing
+    {"sensing": 1, "variant": 5, **EXACT_GAINS},          # the former default law (variant 5) on the observer
     {"sensing": 1, "variant": 3, "Gamma": 100.0, "obs_w0": 150.0},
     {"sensing": 1, "variant": 4, "obs_input": 1, "obs_w0": 200.0},
-], ids=["bench-preset", "variant5", "variant3", "pressure-input"])
+], ids=["bench-preset", "default", "variant5", "variant3", "pressure-input"])
 def test_l1_fmu_in_bench_sensing_equals_the_reference(plant_fmu, l1_fmu, params):
     n = 1500
     inputs = record_closed_loop(plant_fmu, l1_fmu, n, params)

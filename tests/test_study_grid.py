@@ -54,6 +54,7 @@ def test_grid_cli_writes_csv_and_plots(fmu_dir, tmp_path, capsys):
     with open(out / "sweep.csv") as f:
         rows = list(csv.DictReader(f))
     assert len(rows) == 12 + 4                       # PID, PI, fast-adaptation limit + the grid
-    assert {r["controller"] for r in rows} == {"pid", "pi", "spi", "l1"}
+    # the grid studies the exact-state laws: variant N as the l1-v5 preset with the exact-state gains
+    assert {r["controller"] for r in rows} == {"pid", "pi", "spi", "l1-v5"}
     assert (out / "sweep_variant3.png").stat().st_size > 10_000
     assert "best Gamma" in capsys.readouterr().out

@@ -10,11 +10,15 @@ import pytest
 from controller import L1FuzzyController, L1Params, SPIController
 from cosim.study import remedies as study_remedies
 from cosim.loop import Scenario, run_closed_loop
+from cosim.loop.closed_loop import sensing_parameters
+from cosim.loop.controllers import EXACT_FMU_PARAMETERS, EXACT_REFERENCE
 from cosim.study.loops import MeasurementNoise, SPILoop, StepLoop, loop_metrics, run_loop, simulate_special
 
 pytestmark = pytest.mark.slow
 
-SIGNALS = (("time", "t"), ("y_ref", "y_ref"), ("y", "y"), ("u", "u"), ("F_ext", "F_ext"), ("p_P", "p_P"),
+#: (the master's result column, run_loop's): run_loop's y is the true position (the master's
+#: y_true; its y is the measured one, which differs on bench sensing)
+SIGNALS = (("time", "t"), ("y_ref", "y_ref"), ("y_true", "y"), ("u", "u"), ("F_ext", "F_ext"), ("p_P", "p_P"),
            ("p_N", "p_N"))
 
 
@@ -24,34 +28,43 @@ def _same(a, b):
 
 
 @pytest.mark.parametrize("controller,scenario", [
-    ("l1", Scenario(stop=1.0, window=(0.5, 1.0))),
-    ("pid", Scenario(trajectory="0.4pi", perturbation=False, stop=0.6, window=(0.3, 0.6))),
+    ("l1", Scenario(stop=1.0, window=(0.5, 1.0))),                        # the default, on bench sensing
+    ("l1-v5", Scenario(stop=1.0, window=(0.5, 1.0), sensing="exact")),    # the former exact-state default
+    ("pid", Scenario(trajectory="0.4pi", perturbation=False, stop=0.6, window=(0.3, 0.6), sensing="exact")),
 ])
 def test_fmu_controller_equals_the_master(plant_fmu, fmu_dir, controller, scenario):
-    """No options: the loop is docs/model.md section 4's protocol, as cosim.master runs it."""
+    """No options: the loop is docs/model.md section 4's protocol, as cosim.master runs it, with
+    the sensing's parameters (the plant's sensors, the controller's mode; a bench-sensing
+    controller ignores the v and a run_loop gives it, which the master leaves unconnected)."""
     from cosim.loop import controller_spec
     spec = controller_spec(controller)
     ctrl_fmu = fmu_dir / f"{spec.model}.fmu"
     ref = run_closed_loop(controller, scenario, fmu_paths={"PneumaticActuator": plant_fmu, spec.model: ctrl_fmu})
-    got = run_loop(scenario, plant_fmu, controller_fmu=ctrl_fmu, controller_params=spec.parameters)
+    sensing = sensing_parameters(scenario.sensing)
+    plant_params = {k.split(".", 1)[1]: v for k, v in sensing.items() if k.startswith("plant.")}
+    ctrl_params = {**{k.split(".", 1)[1]: v for k, v in sensing.items() if k.startswith("controller.")},
+                   **spec.parameters}
+    assert bool(plant_params) == (scenario.sensing == "bench")
+    got = run_loop(scenario, plant_fmu, plant_params, controller_fmu=ctrl_fmu, controller_params=ctrl_params)
     for master_name, name in SIGNALS:
         assert _same(ref.data[master_name], got[name]), name
     assert np.ptp(got["u"]) > 0.1
     assert loop_metrics(got, scenario.metric_window()) == {**ref.metrics, "finite": True}
     # the defaults of the options are no options
-    again = run_loop(scenario, plant_fmu, controller_fmu=ctrl_fmu, controller_params=spec.parameters,
+    again = run_loop(scenario, plant_fmu, plant_params, controller_fmu=ctrl_fmu, controller_params=ctrl_params,
                      f_substeps=1, noise=MeasurementNoise(seed=5))
     assert all(_same(got[n], again[n]) for _, n in SIGNALS)
 
 
-@pytest.mark.parametrize("params", [study_remedies.STUDIED, {}], ids=["variant3-remedies", "default"])
+@pytest.mark.parametrize("params", [study_remedies.STUDIED, {"variant": 5}], ids=["variant3-remedies", "variant5"])
 def test_reference_at_default_options_equals_the_l1_fmu(plant_fmu, l1_fmu, params):
     """The Python path: controller.L1FuzzyController with default options in the loop is the L1 FMU,
-    bit for bit: at variant 3 (the check row of the report's remedies section, which studies variant 3
-    at its Gamma 100) and at the default variant 5 (the reference column of variant 5's ablation)."""
-    scenario = Scenario(stop=1.5, window=(0.5, 1.5))
-    fmu = run_loop(scenario, plant_fmu, controller_fmu=l1_fmu, controller_params=params)
-    ref = L1FuzzyController(L1Params(**params))
+    bit for bit, on exact-state inputs with the exact-state gains (EXACT_FMU_PARAMETERS, as the
+    study runs them): at variant 3 (the check row of the report's remedies section, which studies
+    variant 3 at its Gamma 100) and at variant 5 (the reference column of variant 5's ablation)."""
+    scenario = Scenario(stop=1.5, window=(0.5, 1.5), sensing="exact")
+    fmu = run_loop(scenario, plant_fmu, controller_fmu=l1_fmu, controller_params={**EXACT_FMU_PARAMETERS, **params})
+    ref = L1FuzzyController(L1Params(**{**EXACT_REFERENCE, **params}))
     py = run_loop(scenario, plant_fmu, controller=StepLoop(ref))
     for _, name in SIGNALS:
         assert _same(fmu[name], py[name]), name
@@ -61,8 +74,9 @@ def test_reference_at_default_options_equals_the_l1_fmu(plant_fmu, l1_fmu, param
 def test_remedy_specs_run_the_reference_as_the_fmu(plant_fmu, l1_fmu, fmu_dir):
     """study_remedies (LoopSpec -> metrics) with the reference and with the FMU agree, with noise on v
     and a too; the reference counts its law evaluations (one per sample at n_sub 1)."""
-    scenario = Scenario(stop=1.5, window=(0.5, 1.5))
-    fmu = run_loop(scenario, plant_fmu, controller_fmu=l1_fmu, controller_params=study_remedies.STUDIED)
+    scenario = Scenario(stop=1.5, window=(0.5, 1.5), sensing="exact")
+    fmu = run_loop(scenario, plant_fmu, controller_fmu=l1_fmu,
+                   controller_params={**EXACT_FMU_PARAMETERS, **study_remedies.STUDIED})
     base = study_remedies.LoopSpec(stop=1.5, window=(0.5, 1.5), fmu_dir=str(fmu_dir))
     for spec in (base, replace(base, noise_v=1e-4, noise_a=1e-2, seed=7)):
         p = study_remedies.simulate_loop(spec)
@@ -73,13 +87,18 @@ def test_remedy_specs_run_the_reference_as_the_fmu(plant_fmu, l1_fmu, fmu_dir):
 
 
 def test_noise_is_seeded_and_reaches_the_controller_only(plant_fmu, l1_fmu):
-    scenario = Scenario(stop=0.5, window=(0.2, 0.5))
-    clean = run_loop(scenario, plant_fmu, controller_fmu=l1_fmu)
+    # an exact-state controller (variant 5, the exact-state gains): the noise on v and a reaches it
+    scenario = Scenario(stop=0.5, window=(0.2, 0.5), sensing="exact")
+    exact = {**EXACT_FMU_PARAMETERS, "variant": 5}
+    clean = run_loop(scenario, plant_fmu, controller_fmu=l1_fmu, controller_params=exact)
     noise = MeasurementNoise(y=1e-5, v=1e-4, a=1e-2, seed=3)
-    a = run_loop(scenario, plant_fmu, controller_fmu=l1_fmu, noise=noise)
-    b = run_loop(scenario, plant_fmu, controller_fmu=l1_fmu, noise=noise)
+    a = run_loop(scenario, plant_fmu, controller_fmu=l1_fmu, controller_params=exact, noise=noise)
+    b = run_loop(scenario, plant_fmu, controller_fmu=l1_fmu, controller_params=exact, noise=noise)
     assert all(_same(a[n], b[n]) for _, n in SIGNALS)
     assert not _same(a["u"], clean["u"])
+    v_only = run_loop(scenario, plant_fmu, controller_fmu=l1_fmu, controller_params=exact,
+                      noise=MeasurementNoise(v=1e-4, seed=3))
+    assert not _same(v_only["u"], clean["u"])
     assert _same(a["y_ref"], clean["y_ref"])                   # the error is on the true position
     draws = noise.draws(4)
     rng = np.random.default_rng(3)

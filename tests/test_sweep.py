@@ -110,7 +110,9 @@ def test_grid_and_random_expansion():
 
 
 def _short_specs(fmu_dir, stop=0.6):
-    points = expand([parse_grid("controller.Omega_rate=1e2,1e5"), parse_grid("plant.M=8.5,25.5")])
+    # the default L1 (variant 6 on bench sensing: the plant's sensor noise in every run) with a
+    # parameter of its own swept: the dither's amplitude, which acts from the first sample
+    points = expand([parse_grid("controller.dither_A=0.02,0.1"), parse_grid("plant.M=8.5,25.5")])
     specs, _ = sweep_specs("l1", points, base=Scenario(stop=stop), fmu_dir=fmu_dir)
     pid, _ = sweep_specs("pid", expand([parse_grid("plant.C_max=7e-9,1.3e-8")]), base=Scenario(stop=stop),
                          fmu_dir=fmu_dir)
@@ -129,33 +131,41 @@ def test_master_reset_rerun_is_bit_identical(plant_fmu, l1_fmu):
     def sim(overrides=None, sc=Scenario(stop=0.8)):
         return closed_loop(CONTROLLERS["l1"], sc, plant_fmu, l1_fmu, overrides)
 
+    def full(overrides, sc=Scenario(stop=0.8)):
+        """rerun's parameters are the run's complete set: the sensing's (the plant's bench sensors,
+        the controller's mode) and the overrides, as closed_loop makes them"""
+        return sim(overrides, sc).parameters
+
+    # the default L1 on bench sensing: after fmi2Reset the plant's sensor noise restarts from its seed
     base, other = Scenario(stop=0.8), Scenario(trajectory="0.4pi", perturbation=False, stop=0.5)
-    fresh_a = sim({"controller.Omega_rate": 1e4}).run()
+    fresh_a = sim({"controller.dither_A": 0.1}).run()
     fresh_b = sim({"controller.variant": 0, "plant.M": 8.5}).run()
     fresh_c = sim({}, other).run()
-    s = sim({"controller.Omega_rate": 1e4})
+    s = sim({"controller.dither_A": 0.1})
     with s:
         assert s.is_open
-        runs = [s.run(), s.rerun({"controller.variant": 0, "plant.M": 8.5}),
-                s.rerun({}, other.signals(), stop=other.stop, input_derivatives=other.input_derivative_signals()),
-                s.rerun({"controller.Omega_rate": 1e4}, base.signals(), stop=0.8,
+        runs = [s.run(), s.rerun(full({"controller.variant": 0, "plant.M": 8.5})),
+                s.rerun(full({}, other), other.signals(), stop=other.stop,
+                        input_derivatives=other.input_derivative_signals()),
+                s.rerun(full({"controller.dither_A": 0.1}), base.signals(), stop=0.8,
                         input_derivatives=base.input_derivative_signals())]
         # an FMU error (the plant's integrator gives up) leaves the set usable after fmi2Reset
         with pytest.raises(CosimError, match="fmi2DoStep returned fmi2Error"):
             s.rerun(signals={"F_ext": lambda t: np.where(t >= 0.2, 1e300, 0.0)})
-        runs.append(s.rerun({"controller.variant": 0, "plant.M": 8.5}, base.signals(),
+        runs.append(s.rerun(full({"controller.variant": 0, "plant.M": 8.5}), base.signals(),
                             input_derivatives=base.input_derivative_signals()))
     assert not s.is_open
     for got, want in zip(runs, [fresh_a, fresh_b, fresh_c, fresh_a, fresh_b]):
         assert got.dtype == want.dtype and got.tobytes() == want.tobytes()
+    assert "plant.y_true" in fresh_a.dtype.names            # the bench's sensors were on (y quantised)
     with pytest.raises(CosimError, match="unknown FMU"):
-        s.rerun({"ctrl.Omega_rate": 1.0})
+        s.rerun({"ctrl.dither_A": 1.0})
 
 
 def test_sweep_reuses_instances_and_matches_fresh_runs(fmu_dir, plant_fmu, l1_fmu):
     parallel.clear_cache()
-    specs = [RunSpec(scenario=Scenario(stop=0.6), fmu_dir=str(fmu_dir), params=(("Omega_rate", g),), plant=(("M", m),))
-             for g in (1e2, 1e5) for m in (8.5, 17.0)]
+    specs = [RunSpec(scenario=Scenario(stop=0.6), fmu_dir=str(fmu_dir), params=(("dither_A", g),), plant=(("M", m),))
+             for g in (0.02, 0.1) for m in (8.5, 17.0)]
     bad = RunSpec(scenario=Scenario(stop=0.6), fmu_dir=str(fmu_dir), plant=(("b_crit", 2.0),))      # refused by the plant FMU
     rows = run_grid([specs[0], bad, *specs[1:]], workers=1)
     assert parallel.cached_sets() == 1                       # loaded once, reset between the runs
@@ -163,7 +173,7 @@ def test_sweep_reuses_instances_and_matches_fresh_runs(fmu_dir, plant_fmu, l1_fm
     for spec, row in zip(specs, [rows[0], *rows[2:]]):
         fresh = run_closed_loop("l1", Scenario(stop=0.6), fmu_paths={"PneumaticActuator": plant_fmu,
                                                                       "L1FuzzyController": l1_fmu},
-                                overrides={"controller.Omega_rate": dict(spec.params)["Omega_rate"],
+                                overrides={"controller.dither_A": dict(spec.params)["dither_A"],
                                            "plant.M": dict(spec.plant)["M"]})
         for k, v in fresh.metrics.items():
             assert row[k] == v, k                              # exactly, not approximately
@@ -227,14 +237,14 @@ def test_table_round_trip(tmp_path):
 
 def test_general_sweep_cli(fmu_dir, tmp_path, capsys):
     out = tmp_path / "g"
-    assert cli.main(["sweep", "--controller", "l1", "--grid", "controller.Omega_rate=1e2:1e5:2:log",
+    assert cli.main(["sweep", "--controller", "l1", "--grid", "controller.dither_A=1e-2:1e-1:2:log",
                      "--random", "plant.C_max=7e-9:1.3e-8", "--samples", "2", "--seed", "1", "--trajectory", "0.4pi",
                      "--perturbation", "both", "--set", "plant.M=20", "--stop", "0.5", "--workers", "1",
                      "--no-progress", "--fmu-dir", str(fmu_dir), "--no-build", "--out", str(out)]) == 0
     rows = read_csv_table(out / "sweep.csv")
     assert len(rows) == 2 * 2 * 2
     assert list(rows[0])[:7] == ["run", "sample", "controller", "trajectory", "perturbation", "F_amp",
-                                 "controller.Omega_rate"]
+                                 "controller.dither_A"]
     assert {r["plant.M"] for r in rows} == {20.0} and {r["trajectory"] for r in rows} == {"0.4pi"}
     assert [r["perturbation"] for r in rows[:2]] == [True, False] and rows[1]["F_amp"] == 0.0
     assert rows[0]["plant.C_max"] == rows[4]["plant.C_max"] != rows[2]["plant.C_max"]

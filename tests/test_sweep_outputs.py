@@ -36,12 +36,13 @@ def test_median_line_orders_ints_and_floats_numerically():
 
 def test_summary_title_is_filled_and_the_plot_is_report_ready(fmu_dir, tmp_path):
     defaults = FMUDescription("controller", fmu_dir / "L1FuzzyController.fmu").defaults()
-    label = sweep_label(CONTROLLERS["l1"], defaults, {}, ["controller.Omega_rate", "plant.M"])
-    assert "{" not in label and "variant 5 (" in label and "Omega_rate swept" in label
+    label = sweep_label(CONTROLLERS["l1"], defaults, {}, ["controller.k_vel", "plant.M"])
+    assert "{" not in label and "variant 6 (" in label and "k_vel swept" in label      # the default: variant 6
     fixed = sweep_label(CONTROLLERS["l1"], defaults, {"controller.K_pc": 12.0, "plant.M": 25.0}, [],
                         ((7.5, "plant.M", "34"),))
-    assert fixed.endswith("Omega_rate 1, with controller.K_pc = 12, plant.M = 25, at 7.5 s plant.M = 34"), fixed
-    assert "variant swept (swept)" in sweep_label(CONTROLLERS["l1"], defaults, {}, ["controller.variant"])
+    want = f"k_hf {defaults['k_hf']:g}), with controller.K_pc = 12, plant.M = 25, at 7.5 s plant.M = 34"
+    assert fixed.endswith(want), fixed
+    assert "variant swept (swept;" in sweep_label(CONTROLLERS["l1"], defaults, {}, ["controller.variant"])
     assert "{" not in sweep_label(CONTROLLERS["pid"], {}, {}, [])          # a missing value is "?", no KeyError
     # 200 random values of one parameter (above 60: binned medians, a legend with entries)
     rng = np.random.default_rng(1)
@@ -119,12 +120,16 @@ def test_sweep_table_says_what_every_run_was_and_marks_unhealthy_runs(fmu_dir, t
     assert meta["set"] == {"plant.F_c": 20}
     assert meta["label"] in drawn["title"] and drawn["subtitle"].startswith(f"cosim {project_version()}: 6 s runs")
     assert "at 5.5:plant.M=34" in drawn["subtitle"]
-    assert meta["label"].endswith("Omega_rate 1, with plant.F_c = 20, at 5.5 s plant.M = 34"), meta["label"]
+    k_hf = FMUDescription("controller", fmu_dir / "L1FuzzyController.fmu").defaults()["k_hf"]
+    assert meta["label"].endswith(f"k_hf {k_hf:g}), with plant.F_c = 20, at 5.5 s plant.M = 34"), meta["label"]
     guid = FMUDescription("plant", fmu_dir / "PneumaticActuator.fmu").md.guid
     assert meta["fmus"]["PneumaticActuator"]["guid"] == guid and meta["version"] == project_version()
     # a preset's own parameters are part of what the run was
     assert _sweep(fmu_dir, tmp_path / "lin", "--controller", "l1-linear", "--grid", "plant.M=17", "--stop", "0.3") == 0
-    assert read_csv_table(tmp_path / "lin" / "sweep.csv")[0]["parameters"] == "controller.variant=4;plant.M=17"
+    # (l1-linear: variant 4 with the exact-state gains, cosim.loop.controllers.EXACT_GAINS)
+    assert read_csv_table(tmp_path / "lin" / "sweep.csv")[0]["parameters"] == (
+        "controller.variant=4;controller.lambda=2.5;controller.K_pc=15;controller.Omega_n=28;controller.obs_k=0;"
+        "controller.obs_c=0;plant.M=17")
 
 
 @pytest.fixture

@@ -1,7 +1,9 @@
 """The benchmark: `python -m cosim bench [--out DIR]` -> DIR/bench.json (and a printed table).
 
-One closed loop, plant + L1 controller (docs/model.md section 4: 0.2 pi, perturbation on, 15 s at
-1 ms = 15 000 steps), run by
+One closed loop, plant + the default L1 controller (the preset "l1": variant 6, bench-adaptive)
+on the default sensing (bench: the plant's sensors quantise y to 1 um and add 200 Pa rms to the
+pressures, the controller takes y, p_P, p_N and estimates v and a itself; docs/model.md section 4:
+0.2 pi, perturbation on, 15 s at 1 ms = 15 000 steps), run by
 
   master_s         our master (cosim.master.CoSimulation, its default kernel: the C stepping
                    kernel when it builds), the stepping loop only (RunInfo.wall_time_s);
@@ -22,15 +24,24 @@ One closed loop, plant + L1 controller (docs/model.md section 4: 0.2 pi, perturb
                    build of the vendored sources (omsimulator_source: "pypi" / "vendored").
                    Skipped, with the reason in omsimulator_skipped, when there is neither and
                    no build can be made.
+  master_l1_bench_s, c_loop_l1_bench_s
+                   master_s and c_loop_s of the same loop with l1-bench (variant 4's fixed law
+                   on the same bench sensing): the yardstick of the default's cost per step
+                   (step_us, l1_bench_step_us; target: the default's step within 1.2x of
+                   l1-bench's, what the gain estimator and its dither add).
+
+Model Exchange has no sensor model (its outputs are the states): the Model Exchange run and the
+Co-Simulation run its y is compared with have the plant's sensors off (y exact, no pressure noise),
+the controller as in the benchmark.
 
 All measurements are interleaved round by round in this one process (the C program is a
 child process timing itself), and every figure is the median over the rounds (default 7), so
 the ratios are meaningful on a noisy machine. Before the timings, the peak RSS growth of a run
 and the RSS growth over repeated runs are measured (resource.getrusage, /proc/self/statm,
 tracemalloc). After them, the trajectories are cross-checked: the C kernel against the Python
-kernel and the fmpy loop (bit for bit), the C program against the master (PID exactly; L1 to
-within the last-bit differences of C's and numpy's sin, which the L1 law amplifies), and
-OMSimulator against the master.
+kernel and the fmpy loop (bit for bit), the C program against the master (the default L1,
+l1-bench and PID: the same signal values and calls, bit for bit), and OMSimulator against the
+master.
 """
 from __future__ import annotations
 
@@ -56,7 +67,9 @@ from cosim.errors import CosimError
 from cosim.exchange import ssp as ssp_mod
 from cosim.fmu import store as fmu_files
 from cosim.loop import CONTROLLERS, PLANT, REFERENCE_SIGNALS, Scenario, closed_loop
+from cosim.loop.controllers import l1_unused_parameters
 from cosim.loop.metrics import compute_metrics
+from cosim.loop.sensing import sensing as sensing_of
 from cosim.master import CoSimulation, FMUDescription
 from cosim.master import kernel as ckernel
 from cosim.recording import replace_block
@@ -64,9 +77,11 @@ from cosim.tools import omsimulator as oms
 from cosim.tools import scaling
 
 CONTROLLER = "l1"
+#: the yardstick of the default's cost per step: variant 4's fixed law on the same bench sensing
+BASELINE = "l1-bench"
 DEFAULT_REPEATS = 7
 TARGETS = {"master_over_c_loop_max": 3.0, "real_time_factor_min": 100.0, "rss_growth_per_run_mb_max": 10.0,
-           "me_over_master_max": 5.0, "me_y_diff_max_m": 1e-7}
+           "me_over_master_max": 5.0, "me_y_diff_max_m": 1e-7, "default_over_l1_bench_max": 1.2}
 ME_TOLERANCE = 1e-10      # the master's default for a Model Exchange plant
 
 
@@ -78,27 +93,45 @@ class BenchError(CosimError):
 
 class LoopLayout:
     """The calls of one communication point of the plant + controller loop, as the master's
-    schedule makes them: value references and names, for the C program and the fmpy loop."""
+    schedule makes them: value references and names, for the C program and the fmpy loop.
+
+    plant_out: the plant outputs read before the controller's step (what the master records and
+    what the controller measures); meas: those the controller is given, in the order the master
+    sets them (bench sensing: y, p_P, p_N, never v and a), meas_index their places in plant_out;
+    plant_rec: what the master reads from the plant after setting u, to record only (the true
+    position where the bench's sensor quantises y); parameters: (role, kind, value reference,
+    value) of every parameter the master sets, kind "real" or "integer" (Integer, Enumeration)."""
 
     def __init__(self, sim: CoSimulation):
         batches = [(b.kind, b.role, list(b.names)) for b in sim.schedule()]
         shape = [(k, r) for k, r, _ in batches]
-        if shape != [("set", "plant"), ("get", "plant"), ("set", "controller"), ("get", "controller"),
-                     ("set", "plant")] or batches[0][2] != ["F_ext"] or batches[4][2] != ["u"]:
+        if shape[:5] != [("set", "plant"), ("get", "plant"), ("set", "controller"), ("get", "controller"),
+                         ("set", "plant")] or shape[5:] not in ([], [("get", "plant")]) \
+                or batches[0][2] != ["F_ext"] or batches[4][2] != ["u"]:
             raise BenchError(f"unexpected schedule for the benchmark loop: {[str(b) for b in sim.schedule()]}")
         desc = {role: FMUDescription(role, p) for role, p in sim.fmu_paths.items()}
         self.desc = desc
         self.plant_out = batches[1][2]
         self.ctrl_out = batches[3][2]
+        self.plant_rec = batches[5][2] if len(batches) > 5 else []
         if self.ctrl_out[0] != "u":
             raise BenchError("the controller's first output read must be u")
         sources = {dst: src for src, dst in sim.connections}
         ctrl_in = batches[2][2]
-        self.refs = [n for n in REFERENCE_SIGNALS if sources.get(f"controller.{n}") == n]
-        self.meas = [n for n in self.plant_out if sources.get(f"controller.{n}") == f"plant.{n}"]
-        if sorted(self.refs + self.meas) != sorted(ctrl_in) or self.refs != list(REFERENCE_SIGNALS[:len(self.refs)]) \
-                or self.meas != self.plant_out[:len(self.meas)]:
+        self.refs = [n for n in ctrl_in if sources.get(f"controller.{n}") == n and n in REFERENCE_SIGNALS]
+        self.meas = [n for n in ctrl_in if sources.get(f"controller.{n}") == f"plant.{n}" and n in self.plant_out]
+        if self.refs + self.meas != ctrl_in or self.refs != list(REFERENCE_SIGNALS[:len(self.refs)]):
             raise BenchError(f"unexpected controller inputs for the benchmark loop: {ctrl_in}")
+        self.meas_index = [self.plant_out.index(n) for n in self.meas]
+        self.parameters = []
+        for ref, value in sim.parameters.items():
+            role, name = ref.split(".", 1)
+            var = desc[role].variable(name)
+            if var.type not in ("Real", "Integer", "Enumeration"):
+                raise BenchError(f"the benchmark loops set Real, Integer and Enumeration parameters only, not "
+                                 f"{ref} ({var.type})")
+            self.parameters.append((role, "real" if var.type == "Real" else "integer", var.vr,
+                                    desc[role].convert(name, value)))
 
     def vr(self, role: str, name: str) -> int:
         return self.desc[role].variables[name].vr
@@ -138,7 +171,7 @@ def build_bench_loop(folder: Path | None = None) -> tuple[Path, str]:
 class CLoop:
     """cosim/tools/bench_loop.c, built once, run on the FMUs unzipped into `workdir`."""
 
-    def __init__(self, sim: CoSimulation, layout: LoopLayout, scenario: Scenario, parameters: dict, workdir: Path):
+    def __init__(self, sim: CoSimulation, layout: LoopLayout, scenario: Scenario, workdir: Path):
         from fmpy import extract
         self.exe, self.compiler_output = build_bench_loop()
         self.layout, self.n, self.workdir = layout, sim.n_steps, workdir
@@ -160,17 +193,17 @@ class CLoop:
                  "--plant-out", ",".join(map(str, layout.vrs(PLANT, layout.plant_out))),
                  "--ctrl-ref", ",".join(map(str, layout.vrs("controller", layout.refs))),
                  "--ctrl-meas", ",".join(map(str, layout.vrs("controller", layout.meas))),
+                 "--meas-index", ",".join(map(str, layout.meas_index)),
                  "--ctrl-out", ",".join(map(str, layout.vrs("controller", layout.ctrl_out)))]
-        for name, value in parameters.items():
-            var = layout.desc["controller"].variable(name)
-            if var.type != "Real":
-                raise BenchError(f"bench_loop sets Real parameters only, not {name} ({var.type})")
-            args += ["--param", str(var.vr), repr(float(value))]
+        if layout.plant_rec:
+            args += ["--plant-rec", ",".join(map(str, layout.vrs(PLANT, layout.plant_rec)))]
+        for role, kind, vr, value in layout.parameters:
+            args += ["--set", role, kind, str(vr), repr(float(value)) if kind == "real" else str(int(value))]
         if sim.start != 0.0:
             raise BenchError("bench_loop starts at t = 0")
         self.args = args
         self.columns = ["time", "F_ext", *REFERENCE_SIGNALS, *[f"plant.{n}" for n in layout.plant_out],
-                        *[f"controller.{n}" for n in layout.ctrl_out]]
+                        *[f"controller.{n}" for n in layout.ctrl_out], *[f"plant.{n}" for n in layout.plant_rec]]
 
     def run(self, reps: int, record: bool = False) -> tuple[list[float], np.ndarray | None]:
         """The loop times of `reps` repetitions, and the recorded points if `record`."""
@@ -192,7 +225,7 @@ class CLoop:
 class FmpyLoop:
     """The loop a user would write with fmpy's FMU2Slave: a list per getReal / setReal call."""
 
-    def __init__(self, sim: CoSimulation, layout: LoopLayout, scenario: Scenario, parameters: dict, workdir: Path):
+    def __init__(self, sim: CoSimulation, layout: LoopLayout, scenario: Scenario, workdir: Path):
         from fmpy import extract
         self.layout, self.sim = layout, sim
         self.unzip = {}
@@ -205,8 +238,8 @@ class FmpyLoop:
         self.F = sig["F_ext"](times).tolist()
         self.ref = np.column_stack([sig[n](times) for n in layout.refs]).tolist()
         self.times = times.tolist()
-        self.parameters = parameters
-        self.columns = [f"plant.{n}" for n in layout.plant_out] + [f"controller.{n}" for n in layout.ctrl_out]
+        self.columns = ([f"plant.{n}" for n in layout.plant_out] + [f"controller.{n}" for n in layout.ctrl_out]
+                        + [f"plant.{n}" for n in layout.plant_rec])
 
     def _slave(self, role: str):
         from fmpy.fmi2 import FMU2Slave
@@ -220,30 +253,34 @@ class FmpyLoop:
         L, sim = self.layout, self.sim
         p, c = self._slave(PLANT), self._slave("controller")
         try:
+            slaves = {PLANT: p, "controller": c}
             for s in (p, c):
                 s.setupExperiment(startTime=sim.start, stopTime=sim.stop)
-                if s is c:
-                    for name, value in self.parameters.items():
-                        c.setReal([L.vr("controller", name)], [float(value)])
+            for role, kind, vr, value in L.parameters:
+                if kind == "real":
+                    slaves[role].setReal([vr], [float(value)])
+                else:
+                    slaves[role].setInteger([vr], [int(value)])
+            for s in (p, c):
                 s.enterInitializationMode()
                 s.exitInitializationMode()
             f_vr, u_vr = [L.vr(PLANT, "F_ext")], [L.vr(PLANT, "u")]
-            p_out = L.vrs(PLANT, L.plant_out)
+            p_out, p_rec = L.vrs(PLANT, L.plant_out), L.vrs(PLANT, L.plant_rec)
             c_in = L.vrs("controller", L.refs + L.meas)
             c_out = L.vrs("controller", L.ctrl_out)
-            n_meas, n, h = len(L.meas), sim.n_steps, sim.step
+            meas, n, h = L.meas_index, sim.n_steps, sim.step
             rec = np.empty((n + 1, len(self.columns)))
             t0 = time.perf_counter()
             for k in range(n + 1):
                 t = self.times[k]
                 p.setReal(f_vr, [self.F[k]])
                 y = p.getReal(p_out)
-                c.setReal(c_in, self.ref[k] + y[:n_meas])
+                c.setReal(c_in, self.ref[k] + [y[i] for i in meas])
                 out = c.getReal(c_out)
-                rec[k] = y + out
+                p.setReal(u_vr, [out[0]])
+                rec[k] = y + out + (p.getReal(p_rec) if p_rec else [])
                 if k == n:
                     break
-                p.setReal(u_vr, [out[0]])
                 p.doStep(t, h)
                 c.doStep(t, h)
             loop = time.perf_counter() - t0
@@ -271,11 +308,36 @@ def _quiet_stdout():
         os.close(saved)
 
 
-class OMSimulatorLoop:
-    """cosim.tools.omsimulator.simulate_closed_loop on a prebuilt .ssp; `skipped` says why not."""
+def ssp_bindings(parameters: dict, defaults: dict) -> dict[str, dict[str, object]]:
+    """component -> {name: value} to bind in the .ssp so that it runs the master's loop:
+    parameters ("role.name" -> value: the sensing's, the plant's sensors and the controller's
+    mode, and the preset's), and where the .ssp would bind the paper's value
+    (cosim.exchange.ssp.PAPER_PARAMETERS) over an FMU default that the master keeps, that
+    default (the paper's lambda 2.5 against the bench-tuned 12). defaults: role -> the FMU's
+    parameter defaults."""
+    bind: dict[str, dict[str, object]] = {}
+    for ref, value in parameters.items():
+        role, name = ref.split(".", 1)
+        bind.setdefault(role, {})[name] = value
+    for comp, paper in ssp_mod.PAPER_PARAMETERS.items():
+        mine, fmu = bind.setdefault(comp, {}), defaults.get(comp, {})
+        unused = set()
+        if ssp_mod.COMPONENTS.get(comp) == fmu_files.L1:
+            unused = l1_unused_parameters(int({**fmu, **mine}["variant"]))
+        for name, value in paper.items():
+            if name not in mine and name not in unused and name in fmu and fmu[name] != value:
+                mine[name] = fmu[name]
+    return {comp: values for comp, values in bind.items() if values}
 
-    def __init__(self, fmu_dir: Path, scenario: Scenario, workdir: Path, build: bool, log=print):
+
+class OMSimulatorLoop:
+    """cosim.tools.omsimulator.simulate_closed_loop on a prebuilt .ssp that binds the master's
+    parameters (ssp_bindings); `skipped` says why not."""
+
+    def __init__(self, fmu_dir: Path, scenario: Scenario, workdir: Path, build: bool, log=print,
+                 bindings: dict | None = None):
         self.skipped: str | None = None
+        self.bindings = dict(bindings or {})
         self.version = None
         self.source: str | None = None       # "pypi" or "vendored": which OMSimulator ran
         self.scenario = scenario
@@ -297,7 +359,7 @@ class OMSimulatorLoop:
             with _quiet_stdout():
                 self.version = oms.version()
             self.source = oms.loaded_from[0] if oms.loaded_from else None
-            self.ssp = ssp_mod.build_ssp(fmu_dir, workdir / "ssp")
+            self.ssp = ssp_mod.build_ssp(fmu_dir, workdir / "ssp", parameters=self.bindings)
         except Exception as e:  # noqa: BLE001 - any reason is a reason to skip, reported
             self.skipped = " ".join(str(e).split()) or type(e).__name__
 
@@ -416,33 +478,50 @@ def run_bench(out_dir: str | Path = ".", *, repeats: int = DEFAULT_REPEATS, stop
         raise BenchError("repeats must be at least 1")
     spec = CONTROLLERS[CONTROLLER]
     # every contender makes the same calls: F_ext held over the step (the C loop, the fmpy loop
-    # and OMSimulator pass no input derivatives)
+    # and OMSimulator pass no input derivatives); the default sensing (bench)
     scenario = Scenario(input_derivatives=False, **({"stop": stop} if stop else {}))
     paths = fmu_files.ensure_fmus([fmu_files.PLANT, spec.model, fmu_files.PID], fmu_dir, build=build, log=log)
     folder = paths[fmu_files.PLANT].parent
 
     paths3 = fmu_files.ensure_fmus([fmu_files.PLANT, spec.model], fmu_dir, build=build, log=log, fmi_version=3)
+    # Model Exchange has no sensor model: its run, and the Co-Simulation run its y is compared
+    # with, have the plant's sensors off
+    no_sensors = {f"{PLANT}.{k}": 0.0 for k in sensing_of(scenario.sensing).plant}
 
     def make(key=CONTROLLER):
         s = CONTROLLERS[key]
         return closed_loop(s, scenario, paths[fmu_files.PLANT], paths[s.model])
 
+    def make_baseline():
+        return make(BASELINE)
+
     def make_fmi3():
         return closed_loop(spec, scenario, paths3[fmu_files.PLANT], paths3[spec.model])
 
     def make_me():
-        return closed_loop(spec, scenario, paths[fmu_files.PLANT], paths[spec.model], plant_me_tolerance=ME_TOLERANCE)
+        return closed_loop(spec, scenario, paths[fmu_files.PLANT], paths[spec.model], no_sensors,
+                           plant_me_tolerance=ME_TOLERANCE)
+
+    def make_cs_without_sensors():
+        return closed_loop(spec, scenario, paths[fmu_files.PLANT], paths[spec.model], no_sensors)
 
     sim = make()
     n = sim.n_steps
     layout = LoopLayout(sim)
+    baseline = make_baseline()
+    controller_defaults = layout.desc["controller"].defaults()
+    variant = {**controller_defaults, **spec.parameters}.get("variant")
     with tempfile.TemporaryDirectory(prefix="cosim-bench-") as tmp:
         tmp = Path(tmp)
-        log(f"benchmark: plant + {CONTROLLER} controller, {scenario.stop:g} s = {n} steps, {repeats} interleaved rounds")
+        log(f"benchmark: plant + {CONTROLLER} controller (variant {variant}, {scenario.sensing} sensing; against "
+            f"{BASELINE}), {scenario.stop:g} s = {n} steps, {repeats} interleaved rounds")
         memory = measure_memory(make, max(1, memory_runs))
-        c_loop = CLoop(sim, layout, scenario, dict(spec.parameters), tmp)
-        fmpy_loop = FmpyLoop(sim, layout, scenario, dict(spec.parameters), tmp)
-        oms = OMSimulatorLoop(folder, scenario, tmp, build=omsimulator_build, log=log) if omsimulator else None
+        c_loop = CLoop(sim, layout, scenario, tmp)
+        c_loop_base = CLoop(baseline, LoopLayout(baseline), scenario, tmp / BASELINE)
+        fmpy_loop = FmpyLoop(sim, layout, scenario, tmp)
+        bindings = ssp_bindings(sim.parameters, {role: d.defaults() for role, d in layout.desc.items()})
+        oms = OMSimulatorLoop(folder, scenario, tmp, build=omsimulator_build, log=log,
+                              bindings=bindings) if omsimulator else None
         if oms is None:
             oms_skipped = "disabled (--no-omsimulator)"
         else:
@@ -455,41 +534,54 @@ def run_bench(out_dir: str | Path = ".", *, repeats: int = DEFAULT_REPEATS, stop
         master_run(make, "auto")
         master_run(make, "python")
         master_run(make_me, "auto")
+        master_run(make_baseline, "auto")
         c_loop.run(1)
+        c_loop_base.run(1)
         fmpy_loop.run()
         if not oms_skipped:
             oms.run()
         samples: dict[str, list[float]] = {k: [] for k in (
             "master_s", "master_total_s", "master_python_s", "c_loop_s", "fmpy_loop_s",
-            "omsimulator_s", "omsimulator_setup_s", "master_fmi3_s", "master_me_s")}
+            "omsimulator_s", "omsimulator_setup_s", "master_fmi3_s", "master_me_s",
+            "master_l1_bench_s", "c_loop_l1_bench_s")}
         kernel_used = set()
         for r in range(repeats):
             loop, total, _, used = master_run(make, "auto")
             kernel_used.add(used)
             samples["master_s"].append(loop)
             samples["master_total_s"].append(total)
+            samples["master_l1_bench_s"].append(master_run(make_baseline, "auto")[0])
             samples["master_python_s"].append(master_run(make, "python")[0])
             samples["master_fmi3_s"].append(master_run(make_fmi3, "auto")[0])
             samples["master_me_s"].append(master_run(make_me, "auto")[0])
             samples["c_loop_s"] += c_loop.run(3)[0]
+            samples["c_loop_l1_bench_s"] += c_loop_base.run(3)[0]
             samples["fmpy_loop_s"].append(fmpy_loop.run()[0])
             if not oms_skipped:
                 samples["omsimulator_s"].append(oms.run()[0])
                 samples["omsimulator_setup_s"].append(oms.run(stop=10 * scenario.step)[0])
-            log(f"  round {r + 1}/{repeats}: master {loop * 1e3:.1f} ms, C loop {samples['c_loop_s'][-1] * 1e3:.1f} ms, "
+            log(f"  round {r + 1}/{repeats}: master {loop * 1e3:.1f} ms ({BASELINE} "
+                f"{samples['master_l1_bench_s'][-1] * 1e3:.1f} ms), C loop {samples['c_loop_s'][-1] * 1e3:.1f} ms "
+                f"({BASELINE} {samples['c_loop_l1_bench_s'][-1] * 1e3:.1f} ms), "
                 f"fmpy {samples['fmpy_loop_s'][-1] * 1e3:.0f} ms"
                 + (f", OMSimulator {samples['omsimulator_s'][-1] * 1e3:.0f} ms" if not oms_skipped else ""))
 
-        verification = _verify(make, c_loop, fmpy_loop, oms if not oms_skipped else None, scenario, tmp)
-        verification["me_y_max_abs_diff_vs_cs"] = _max_abs_diff(master_run(make_me, "auto")[2]["plant.y"],
-                                                                master_run(make, "auto")[2]["plant.y"])
+        verification = _verify(make, c_loop, fmpy_loop, oms if not oms_skipped else None, scenario, tmp,
+                               baseline=(make_baseline, c_loop_base))
+        y_me, y_cs = (master_run(f, "auto")[2]["plant.y"] for f in (make_me, make_cs_without_sensors))
+        verification["me_y_max_abs_diff_vs_cs"] = _max_abs_diff(y_me, y_cs)
 
     fig = {k: (_median(v) if v else None) for k, v in samples.items()}
     sim_seconds = scenario.stop - scenario.start
     oms_loop = (fig["omsimulator_s"] - fig["omsimulator_setup_s"]) if not oms_skipped else None
     result = {
-        "benchmark": f"closed loop plant + {CONTROLLER} controller (F_ext held), {scenario.trajectory}, perturbation "
+        "benchmark": f"closed loop plant + {CONTROLLER} controller (variant {variant}) on {scenario.sensing} sensing "
+                     f"(F_ext held), {scenario.trajectory}, perturbation "
                      f"{'on' if scenario.perturbation else 'off'}, {sim_seconds:g} s at {scenario.step:g} s",
+        "controller": CONTROLLER,
+        "variant": variant,
+        "sensing": scenario.sensing,
+        "baseline": BASELINE,
         "steps": n,
         "simulated_s": sim_seconds,
         "repeats": repeats,
@@ -504,6 +596,14 @@ def run_bench(out_dir: str | Path = ".", *, repeats: int = DEFAULT_REPEATS, stop
         "omsimulator_skipped": oms_skipped,
         "omsimulator_version": oms.version if oms is not None and not oms_skipped else None,
         "omsimulator_source": oms.source if oms is not None and not oms_skipped else None,
+        "master_l1_bench_s": fig["master_l1_bench_s"],
+        "c_loop_l1_bench_s": fig["c_loop_l1_bench_s"],
+        "step_us": fig["master_s"] / n * 1e6,
+        "l1_bench_step_us": fig["master_l1_bench_s"] / n * 1e6,
+        "c_loop_step_us": fig["c_loop_s"] / n * 1e6,
+        "c_loop_l1_bench_step_us": fig["c_loop_l1_bench_s"] / n * 1e6,
+        "default_over_l1_bench": fig["master_s"] / fig["master_l1_bench_s"],
+        "c_loop_default_over_l1_bench": fig["c_loop_s"] / fig["c_loop_l1_bench_s"],
         "master_over_c_loop": fig["master_s"] / fig["c_loop_s"],
         "master_fmi3_s": fig["master_fmi3_s"],
         "master_fmi3_over_c_loop": fig["master_fmi3_s"] / fig["c_loop_s"],
@@ -527,10 +627,16 @@ def run_bench(out_dir: str | Path = ".", *, repeats: int = DEFAULT_REPEATS, stop
             "master_python_s": "stepping loop with kernel='python' (the reference)",
             "master_fmi3_s": "master_s with the FMI 3.0 co-simulation pair (fmi3GetFloat64 / fmi3DoStep)",
             "c_loop_s": "stepping loop of cosim/tools/bench_loop.c (3 repetitions per round)",
-            "master_me_s": f"master_s with the plant as Model Exchange, integrated by the master (rel_tol {ME_TOLERANCE:g})",
+            "master_me_s": f"master_s with the plant as Model Exchange, integrated by the master "
+                           f"(rel_tol {ME_TOLERANCE:g}; the plant's sensors off: Model Exchange has none)",
             "fmpy_loop_s": "stepping loop written with fmpy FMU2Slave getReal/setReal lists",
             "omsimulator_s": "the whole simulate_closed_loop() call on a prebuilt .ssp",
             "omsimulator_loop_s": "omsimulator_s minus the median of a 10-step call (its set-up)",
+            "master_l1_bench_s": f"master_s with the controller preset {BASELINE} (variant 4's fixed law, "
+                                 "the same sensing)",
+            "c_loop_l1_bench_s": f"c_loop_s with the controller preset {BASELINE}",
+            "step_us": "master_s per step (us): the default's cost per step; l1_bench_step_us: "
+                       f"{BASELINE}'s; c_loop_*: the same in the C loop",
             "medians": "every figure is the median of its samples, the rounds interleaved in one process",
         },
         "machine": {"python": platform.python_version(), "platform": platform.platform(),
@@ -540,6 +646,7 @@ def run_bench(out_dir: str | Path = ".", *, repeats: int = DEFAULT_REPEATS, stop
         "master_over_c_loop_le_3": result["master_over_c_loop"] <= TARGETS["master_over_c_loop_max"],
         "fmi3_within_1_2x_of_fmi2": result["master_fmi3_over_c_loop"] <= 1.2 * result["master_over_c_loop"],
         "real_time_factor_ge_100": result["real_time_factor"] >= TARGETS["real_time_factor_min"],
+        "default_step_within_1_2x_of_l1_bench": result["default_over_l1_bench"] <= TARGETS["default_over_l1_bench_max"],
         "model_exchange_within_5x_of_cs": result["master_me_over_master"] <= TARGETS["me_over_master_max"],
         "model_exchange_y_within_1e-7_m_of_cs": verification["me_y_max_abs_diff_vs_cs"] <= TARGETS["me_y_diff_max_m"],
         "faster_than_omsimulator": (fig["master_total_s"] < fig["omsimulator_s"] and fig["master_s"] < oms_loop)
@@ -554,8 +661,9 @@ def run_bench(out_dir: str | Path = ".", *, repeats: int = DEFAULT_REPEATS, stop
     return result
 
 
-def _verify(make, c_loop: CLoop, fmpy_loop: FmpyLoop, oms, scenario: Scenario, tmp: Path) -> dict:
-    """Cross-checks of the trajectories (not timed)."""
+def _verify(make, c_loop: CLoop, fmpy_loop: FmpyLoop, oms, scenario: Scenario, tmp: Path, baseline=None) -> dict:
+    """Cross-checks of the trajectories (not timed). baseline: (factory, CLoop) of the yardstick
+    preset, whose C loop is checked against the master too."""
     window = scenario.metric_window()
     _, _, c_res, _ = master_run(make, "c") if _c_kernel_ok() else master_run(make, "python")
     _, _, py_res, _ = master_run(make, "python")
@@ -567,17 +675,20 @@ def _verify(make, c_loop: CLoop, fmpy_loop: FmpyLoop, oms, scenario: Scenario, t
     def master_metrics(r):
         return _metrics(r["time"], r["y_ref"], r["plant.y"], r["controller.u"], r["plant.p_P"], r["plant.p_N"], window)
 
-    # the C program against the master, for L1 (the benchmark) and PID: the same signal values
-    # and the same calls, so the trajectories are identical, bit for bit
+    # the C program against the master, for the default L1 (the benchmark), the baseline and PID:
+    # the same signal values and the same calls, so the trajectories are identical, bit for bit
     def against(loop: CLoop, res: np.ndarray) -> dict:
         cols = [c for c in loop.columns if c in res.dtype.names]
         _, cl = loop.run(1, record=True)
-        return {"identical_with_master_signals": _same(cl, res, cols),
+        return {"identical_with_master_signals": _same(cl, res, cols) and cols == loop.columns,
                 "metrics_identical_with_master_signals": master_metrics(cl) == master_metrics(res)}
 
     out["c_loop_l1"] = against(c_loop, py_res)
+    if baseline is not None:
+        make_baseline, c_loop_base = baseline
+        out[f"c_loop_{BASELINE.replace('-', '_')}"] = against(c_loop_base, master_run(make_baseline, "python")[2])
     pid = make("pid")
-    pid_loop = CLoop(pid, LoopLayout(pid), scenario, dict(CONTROLLERS["pid"].parameters), tmp / "pid")
+    pid_loop = CLoop(pid, LoopLayout(pid), scenario, tmp / "pid")
     out["c_loop_pid"] = against(pid_loop, pid.run())
     m_master = master_metrics(py_res)
     if oms is not None:
@@ -629,6 +740,10 @@ def print_report(r: dict) -> None:
     if r["omsimulator_over_master_total"] is not None:
         print(f"  OMSimulator / master: {r['omsimulator_over_master_total']:.1f} (whole runs), "
               f"{r['omsimulator_loop_over_master']:.1f} (loops)")
+    print(f"  cost per step: {r['controller']} (variant {r['variant']}, {r['sensing']} sensing) {r['step_us']:.2f} us, "
+          f"{r['baseline']} {r['l1_bench_step_us']:.2f} us: {r['default_over_l1_bench']:.2f}x (target <= "
+          f"{TARGETS['default_over_l1_bench_max']:g}); C loop {r['c_loop_step_us']:.2f} us vs "
+          f"{r['c_loop_l1_bench_step_us']:.2f} us: {r['c_loop_default_over_l1_bench']:.2f}x")
     print(f"  {r['steps_per_s']:.0f} steps/s, real-time factor {r['real_time_factor']:.0f} "
           f"({r['real_time_factor_total']:.0f} with set-up; target >= 100); overhead "
           f"{r['master_overhead_per_step_us']:.2f} us/step (Python kernel {r['master_python_overhead_per_step_us']:.2f})")
@@ -639,9 +754,11 @@ def print_report(r: dict) -> None:
           f"tracemalloc peak {m['tracemalloc_peak_per_run_mb']:.2f} MB")
     v = r["verification"]
     cl, cp = v["c_loop_l1"], v["c_loop_pid"]
+    cb = v.get(f"c_loop_{BASELINE.replace('-', '_')}")
     print(f"  check: C kernel == Python kernel: {v['c_kernel_identical_to_python']}, fmpy loop == master: "
           f"{v['fmpy_loop_identical_to_master']}, C loop == master (same signal values): PID "
-          f"{cp['identical_with_master_signals']}, L1 {cl['identical_with_master_signals']}")
+          f"{cp['identical_with_master_signals']}, L1 {cl['identical_with_master_signals']}"
+          + (f", {BASELINE} {cb['identical_with_master_signals']}" if cb else ""))
     if "omsimulator_l1" in v:
         print(f"         OMSimulator: L1 metrics within {v['omsimulator_l1']['metrics_max_rel_diff']:.1e} of the master")
     t = r["targets"]
