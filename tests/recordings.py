@@ -23,15 +23,18 @@ def paper_force(t):
     return float(SIGNALS["F_ext"](np.asarray(t)))
 
 
-def record_closed_loop(plant_fmu, l1_fmu, n, controller_params=None, force=paper_force):
-    """The L1 controller's inputs at each of n samples of a plant + L1 closed loop (docs/model.md section 4 order)."""
-    plant = Instance(plant_fmu, "plant").initialize()
+def record_closed_loop(plant_fmu, l1_fmu, n, controller_params=None, force=paper_force, plant_params=None,
+                       bench=False):
+    """The L1 controller's inputs at each of n samples of a plant + L1 closed loop (docs/model.md section 4 order).
+    bench: the plant's v and a are not connected (recorded as 0, the inputs' start values)."""
+    plant = Instance(plant_fmu, "plant").initialize(**(plant_params or {}))
     ctrl = Instance(l1_fmu, "ctrl").initialize(**(controller_params or {}))
+    measured = ("y", "p_P", "p_N") if bench else ("y", "v", "a", "p_P", "p_N")
     rows = []
     for k in range(n):
         t = k * H
         plant.set(F_ext=force(t))
-        inputs = {**reference(t), **dict(zip(("y", "v", "a", "p_P", "p_N"), plant.get("y", "v", "a", "p_P", "p_N")))}
+        inputs = {**reference(t), "v": 0.0, "a": 0.0, **dict(zip(measured, plant.get(*measured)))}
         ctrl.set(**inputs)
         (u,) = ctrl.get("u")
         plant.set(u=u)

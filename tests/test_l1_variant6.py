@@ -24,7 +24,8 @@ from controller import L1FuzzyController, L1Params
 from controller.gain_estimator import GainEstimator, GainEstimatorParams
 from controller.l1_fuzzy import L1_INPUTS
 from fmu_util import Instance
-from recordings import paper_force, reference
+from cosim.loop.sensing import BENCH_SENSORS
+from recordings import record_closed_loop
 
 H = 1e-3
 N_SAMPLES = 3000
@@ -33,30 +34,9 @@ DIAGNOSTICS = ("s", "d", "Omega_hat", "a_used", "v_est", "a_est", "gain_hf", "ga
 BENCH = {"variant": 6, "sensing": 1, "lambda": 12.0, "K_pc": 4.0, "obs_k": 1262.0, "obs_c": 8.8, "Omega_n": 40.0}
 
 
-def record_bench_loop(plant_fmu, l1_fmu, n, controller_params, plant_params=None):
-    """The L1 controller's inputs at each of n samples of a bench-sensing closed loop (position at
-    1 um resolution, pressure noise), v and a never connected."""
-    plant = Instance(plant_fmu, "plant").initialize(y_resolution=1e-6, p_noise_std=200.0, **(plant_params or {}))
-    ctrl = Instance(l1_fmu, "ctrl").initialize(**controller_params)
-    rows = []
-    for k in range(n):
-        t = k * H
-        plant.set(F_ext=paper_force(t))
-        inputs = {**reference(t), **dict(zip(("y", "p_P", "p_N"), plant.get("y", "p_P", "p_N"))), "v": 0.0, "a": 0.0}
-        ctrl.set(**inputs)
-        (u,) = ctrl.get("u")
-        plant.set(u=u)
-        plant.slave.doStep(t, H)
-        ctrl.slave.doStep(t, H)
-        rows.append(inputs)
-    plant.free()
-    ctrl.free()
-    return {name: np.array([r[name] for r in rows]) for name in rows[0]}
-
-
 @pytest.fixture(scope="module")
 def recorded(plant_fmu, l1_fmu):
-    return record_bench_loop(plant_fmu, l1_fmu, N_SAMPLES, BENCH)
+    return record_closed_loop(plant_fmu, l1_fmu, N_SAMPLES, BENCH, plant_params=BENCH_SENSORS, bench=True)
 
 
 def reference_params(fmu: dict) -> L1Params:

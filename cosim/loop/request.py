@@ -210,6 +210,10 @@ def resolve_request(controller: str = "l1", scenario: Scenario | None = None, *,
         raise CosimError(f"unknown plant interface {plant_interface!r}; choose from {', '.join(PLANT_INTERFACES)}")
     if fmi_version not in FMI_VERSIONS:
         raise CosimError(f"unknown FMI version {fmi_version!r}; choose from {', '.join(map(str, FMI_VERSIONS))}")
+    if plant_interface == "me" and sensing_of(scenario.sensing).plant:
+        raise CosimError(f"--sensing {scenario.sensing} puts a bench's sensors (resolution, noise) on the plant's outputs, "
+                         "which its Model Exchange interface does not model: use the co-simulation plant, or "
+                         "--sensing exact with an exact-state preset (e.g. --controller l1-v5)")
     pairs = _normal_overrides(overrides)
     check_run_size(spec, scenario, record)       # before the build
     paths = dict(fmu_paths) if fmu_paths else fmu_store.ensure_fmus([PLANT_MODEL, spec.model], fmu_dir, build=build,
