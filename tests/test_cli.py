@@ -42,7 +42,7 @@ def test_run_writes_csv_metrics_and_plot(tmp_path, fmu_dir, capsys):
 def test_run_set_parameters(tmp_path, fmu_dir):
     common = ["run", "--controller", "l1", "--stop", "0.5", "--fmu-dir", str(fmu_dir)]
     assert main(common + ["--out", str(tmp_path / "a")]) == 0
-    assert main(common + ["--out", str(tmp_path / "b"), "--set", "controller.Omega_rate=5",
+    assert main(common + ["--out", str(tmp_path / "b"), "--set", "controller.k_vel=500",
                           "--set", "plant.noise_std=1e-6", "--set", "plant.noise_seed=3",
                           "--no-perturbation"]) == 0
     a, b = read_csv(tmp_path / "a" / "result.csv"), read_csv(tmp_path / "b" / "result.csv")
@@ -55,9 +55,14 @@ def test_run_set_parameters(tmp_path, fmu_dir):
     (["--set", "motor.x=1"], "unknown FMU 'motor'"),
     (["--set", "controller.Gamma2=1"], "controller has no parameter 'Gamma2'; valid: lambda, alpha, K, Gamma"),
     (["--set", "plant.noise_seed=0.5"], "plant.noise_seed is Integer"),
-    # a parameter the default (variant 5) ignores: refused, naming the variant and what it uses
+    # a parameter the default (variant 6) ignores: refused, naming the variant and what it uses
     (["--set", "controller.Gamma=1e4"],
+     "controller.Gamma: variant 6 (bench_adaptive) does not use Gamma; it uses k_vel instead"),
+    (["--controller", "l1-v5", "--set", "controller.Gamma=1e4"],
      "controller.Gamma: variant 5 (gain_adaptive) does not use Gamma; it uses Omega_rate instead"),
+    # the default needs bench sensing
+    (["--sensing", "exact"], "l1: variant 6 (bench_adaptive) measures what a bench measures and needs bench sensing; "
+                             "with --sensing exact take an exact-state preset, e.g. --controller l1-v5"),
     (["--controller", "l1-linear", "--set", "controller.theta_rate=3"],
      "controller.theta_rate: variant 4 (linear) does not use theta_rate; the parameters it uses are in docs/model.md"),
     (["--set", "controller.variant=7"], "controller.variant = '7' is not an item: choose from 0 (paper_literal)"),
@@ -104,9 +109,14 @@ def test_paper_tables_and_figures(tmp_path, fmu_dir, capsys):
     assert main(["paper", "--stop", "5.5", "--out", str(out), "--fmu-dir", str(fmu_dir)]) == 0
     tables = (out / "tables.md").read_text()
     assert "Table 1." in tables and "Table 2." in tables and "[5 s, 5.5 s]" in tables
-    rows = ("| L1 default: variant 5 (input-gain estimate normalising the loop gain), Omega_rate 1 |",
-            "| L1 default with Omega_rate = 0: variant 5, every estimate fixed at its start (its fixed twin) |",
-            "| L1 variant 3 (the former default: in effect a fixed linear law on s, + beta), Gamma 100 |",
+    rows = ("| L1 default: variant 6 (linear law, its model gain adapted from bench signals; dither 0.05 V, k_vel 900, "
+            "k_hf 0.38) |",
+            "| l1-bench: fixed linear law (variant 4, lambda 12, K_pc 4, z_D 20) on the observer (obs_w0 100, input gain "
+            "Omega_n 40, stiffness obs_k 1262); adaptive parts off |",
+            "| L1 variant 5 (the former exact-state default: input-gain estimate normalising the loop gain), Omega_rate 1, "
+            "lambda 2.5, K_pc 15 |",
+            "| L1 variant 5 with Omega_rate = 0: every estimate fixed at its start (its fixed twin) |",
+            "| L1 variant 3 (a former default: in effect a fixed linear law on s, + beta), Gamma 100 |",
             "| l1-linear: fixed linear twin (variant 4, K_pc 15, z_D 20, beta) |",
             "| paper-literal L1 law (variant 0, K 65), Gamma 3162.28 (its best) (unhealthy) |",   # it chatters
             "| paper-literal L1 law (variant 0, K 65), Gamma 100 (variant 3's) (unhealthy) |",
@@ -122,15 +132,19 @@ def test_paper_tables_and_figures(tmp_path, fmu_dir, capsys):
         assert (out / f"{name}.png").read_bytes()[:8] == PNG, name
     metrics = read_json(out / "metrics.json")
     assert set(metrics) == {"0.2pi", "0.4pi"} and set(metrics["0.4pi"]) == {
-        "l1", "l1-gamma0", "l1-v3", "l1-linear", "l1-paper", "l1-paper-fmu-gamma", "pid", "pi"}
+        "l1", "l1-bench", "l1-v5", "l1-gamma0", "l1-v3", "l1-linear", "l1-paper", "l1-paper-fmu-gamma", "pid", "pi"}
     assert METRIC_KEYS <= set(metrics["0.2pi"]["l1"])
+    # the default, l1-bench and the PIDs on the run's sensing (bench by default), the exact-state presets on exact
+    assert {k: v["sensing"] for k, v in metrics["0.4pi"].items()} == {
+        **dict.fromkeys(("l1", "l1-bench", "pid", "pi"), "bench"),
+        **dict.fromkeys(("l1-v5", "l1-gamma0", "l1-v3", "l1-linear", "l1-paper", "l1-paper-fmu-gamma"), "exact")}
     assert tables.count("Unhealthy runs") == 2 and tables.count("chattering (du_rms") == 4
     assert " (unhealthy)" not in tables.replace("paper-literal L1 law (variant 0, K 65), Gamma 3162.28 (its best) "
                                                 "(unhealthy)", "").replace(
         "paper-literal L1 law (variant 0, K 65), Gamma 100 (variant 3's) (unhealthy)", "")
     captured = capsys.readouterr()
     assert "Table 1." in captured.out
-    assert "warning: 4 of 16 runs unhealthy" in captured.err
+    assert "warning: 4 of 20 runs unhealthy" in captured.err
 
 @pytest.mark.slow       # compiles the FMUs
 def test_build_on_first_use_and_when_stale(tmp_path, monkeypatch, capsys):

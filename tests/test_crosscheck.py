@@ -4,6 +4,7 @@ reproducing its _ref.csv; for the FMI 2.0 tree and the FMI 3.0 one."""
 from __future__ import annotations
 
 import re
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -119,12 +120,15 @@ def test_fmpy_resimulation_reproduces_the_reference(out, fmi_version, model):
 def test_inputs_are_the_closed_loop_and_the_replay_follows_it(out, fmu_paths):
     """The open-loop replay of the recorded inputs retraces the closed loop for the outputs
     without direct feedthrough (fmpy's steps (k+1) h - k h and its interpolation differ from the
-    loop's in the last bits only)."""
-    def loop(key, model):
-        return closed_loop(controller_spec(key), Scenario(trajectory="0.4pi", stop=cc.STOP, input_derivatives=False),
-                           fmu_paths[cc.PLANT],
-                           fmu_paths[model]).run()
-    l1_loop, pid_loop = loop("l1", cc.L1), loop("pid", cc.PID)
+    loop's in the last bits only). The replay runs each FMU at its defaults, so each loop is in
+    its controller's default sensing: the L1 loop in bench sensing (the default), the PID loop
+    (and with it the plant's inputs) in exact sensing."""
+    def loop(key, model, sensing):
+        sc = Scenario(trajectory="0.4pi", stop=cc.STOP, input_derivatives=False, sensing=sensing)
+        assert cc.loop_scenario(fmu_paths[model]) == replace(cc.SCENARIO, sensing=sensing)
+        return closed_loop(controller_spec(key), sc, fmu_paths[cc.PLANT], fmu_paths[model]).run()
+    l1_loop, pid_loop = loop("l1", cc.L1, "bench"), loop("pid", cc.PID, "exact")
+    assert np.any(l1_loop["plant.y"] != l1_loop["plant.y_true"])      # the bench's y: 1 um steps
     l1_in = read_csv(str(_files(out, cc.L1)["_in.csv"]))
     for name in ("y_ref", "y_ref_ddd", "y", "a", "p_N"):
         src = name if name.startswith("y_ref") else f"plant.{name}"

@@ -2,9 +2,13 @@
 held against cosim.master and ecos.
 
 fmpy's container steps every nested FMU, then copies the connections (Jacobi, see
-cosim/exchange/container.py). So: the L1 loop without the perturbation is the master's bit for
-bit; with it, it is ecos's (another Jacobi master) bit for bit; the PID loop differs from the
-master by a first-order amount in the step (6.1e-5 m at 1 ms, 3.0e-5 m at 0.5 ms).
+cosim/exchange/container.py). The loop is in bench sensing by default, as on the master (the
+plant's sensors bound, v and a not connected). So: the L1 loop is the master's bit for bit,
+without the perturbation and, as a (the plant's output with feedthrough) is not connected, with
+it, and so ecos's (another Jacobi master); the PID loop in exact sensing differs from the master
+by a first-order amount in the step (6.1e-5 m at 1 ms, 3.0e-5 m at 0.5 ms). The L1 FMU's
+default, variant 6, needs bench sensing and the container binds no Enumeration (the variant):
+an exact-state L1 container is refused with one line.
 """
 from __future__ import annotations
 
@@ -25,11 +29,11 @@ def loop_paths(fmu_dir, controller):
     return {store.PLANT: fmu_dir / f"{store.PLANT}.fmu", model: fmu_dir / f"{model}.fmu"}, model
 
 
-def build(fmu_dir, tmp_path, controller, step=1e-3):
+def build(fmu_dir, tmp_path, controller, step=1e-3, sensing=None):
     paths, model = loop_paths(fmu_dir, controller)
     params = {"controller.Ts": step} if step != 1e-3 else None
-    return container.build_container(paths[store.PLANT], paths[model], tmp_path / f"c{step}", controller,
-                                     parameters=params, step=step), paths
+    return container.build_container(paths[store.PLANT], paths[model], tmp_path / f"c{step}{sensing or ''}",
+                                     controller, parameters=params, step=step, sensing=sensing), paths
 
 
 @pytest.mark.parametrize("controller", ["l1", "pid"])
@@ -48,6 +52,31 @@ def test_container_is_a_valid_fmu_with_the_loops_interface(controller, fmu_dir, 
     assert f"resources/{store.PLANT}/binaries/linux64/{store.PLANT}.so" in names
 
 
+@pytest.mark.parametrize("controller", ["l1", "pid"])
+def test_container_follows_the_sensing(controller, fmu_dir, tmp_path):
+    """Bench sensing (the default): the plant's sensors and the controller's sensing = 1 bound,
+    v and a not connected inside; exact sensing: v (and a) connected, no sensors bound."""
+    import json
+    from fmpy import read_model_description
+    paths, model = loop_paths(fmu_dir, controller)
+    vr = {v.name: v.valueReference for v in read_model_description(str(paths[model])).modelVariables}
+    measured = ("y", "v", "a", "p_P", "p_N") if controller == "l1" else ("y", "v")
+    estimated = ("v", "a") if controller == "l1" else ("v",)
+    for sensing, bench in ((None, True), ("exact", False))[:2 if controller == "pid" else 1]:
+        fmu, _ = build(fmu_dir, tmp_path, controller, sensing=sensing)
+        starts = {v.name: v.start for v in read_model_description(str(fmu)).modelVariables
+                  if v.causality == "parameter"}
+        config = json.loads(zipfile.ZipFile(fmu).read("resources/container.json"))
+        fed = {r for c in config["connections"] if c["dstComponent"] == 1 for r in c["dstValueReferences"]}
+        if bench:
+            assert float(starts["plant.y_resolution"]) == 1e-6 and float(starts["plant.p_noise_std"]) == 200.0
+            assert int(starts["controller.sensing"]) == 1
+            assert fed == {vr[n] for n in measured if n not in estimated}
+        else:
+            assert "plant.y_resolution" not in starts and int(starts["controller.sensing"]) == 0
+            assert fed == {vr[n] for n in measured}
+
+
 def test_l1_container_without_perturbation_is_the_master_bit_for_bit(fmu_dir, tmp_path):
     fmu, paths = build(fmu_dir, tmp_path, "l1")
     sc = Scenario(trajectory="0.4pi", perturbation=False, stop=3.0, input_derivatives=False)
@@ -57,24 +86,30 @@ def test_l1_container_without_perturbation_is_the_master_bit_for_bit(fmu_dir, tm
         np.testing.assert_array_equal(got[name], ref[name], err_msg=name)
 
 
-def test_l1_container_with_perturbation_is_ecos_bit_for_bit(fmu_dir, tmp_path):
-    if (reason := importers.availability("ecos")):
-        pytest.skip(reason)
+def test_l1_container_with_perturbation_is_the_master_and_ecos_bit_for_bit(fmu_dir, tmp_path):
+    """The default, bench sensing: nothing with feedthrough is connected (a is not), so the
+    Jacobi container is the ordered master also with the perturbation, and ecos."""
     fmu, paths = build(fmu_dir, tmp_path, "l1")
     sc = Scenario(trajectory="0.4pi", stop=3.0, input_derivatives=False)
+    assert sc.sensing == "bench"
     got = container.simulate(fmu, sc)
-    eco = importers.run("ecos", "l1", sc, paths[store.PLANT], paths[store.L1])
     ref = run_closed_loop("l1", sc, fmu_paths=paths).data
+    for name in ("y", "u", "v", "p_P", "p_N"):
+        np.testing.assert_array_equal(got[name], ref[name], err_msg=name)
+    assert np.max(np.abs(got["a"] - ref["a"])) > 1e-3           # a is read with F_ext a point late
+    if (reason := importers.availability("ecos")):
+        pytest.skip(reason)
+    eco = importers.run("ecos", "l1", sc, paths[store.PLANT], paths[store.L1])
     np.testing.assert_array_equal(got["y"], eco["plant.y"])
-    assert np.max(np.abs(got["y"] - ref["y"])) > 1e-6           # and not the ordered master's
+    np.testing.assert_array_equal(got["a"], eco["plant.a"])
 
 
 @pytest.mark.slow       # over a second: an end-to-end run
 def test_pid_container_delay_is_first_order_in_the_step(fmu_dir, tmp_path):
     diffs = []
     for h in (1e-3, 5e-4):
-        fmu, paths = build(fmu_dir, tmp_path, "pid", step=h)
-        sc = Scenario(trajectory="0.4pi", stop=3.0, step=h, input_derivatives=False)
+        fmu, paths = build(fmu_dir, tmp_path, "pid", step=h, sensing="exact")
+        sc = Scenario(trajectory="0.4pi", stop=3.0, step=h, input_derivatives=False, sensing="exact")
         got = container.simulate(fmu, sc)
         ref = run_closed_loop("pid", sc, overrides={"controller.Ts": h}, fmu_paths=paths).data
         diffs.append(float(np.max(np.abs(got["y"] - ref["y"]))))
@@ -90,6 +125,13 @@ def test_bad_input_is_a_clear_error(fmu_dir, tmp_path):
         container.build_container(paths[store.PLANT], paths[model], tmp_path, "pid")
     with pytest.raises(container.ContainerError, match="not an FMI 2.0"):
         container.build_container(paths[store.PLANT], fmu_dir / "fmi3" / f"{model}.fmu", tmp_path, "l1")
+    # the default L1, variant 6, needs bench sensing (as on the master), and the variant cannot be bound
+    with pytest.raises(container.CosimError, match="variant 6 .* needs bench sensing"):
+        container.build_container(paths[store.PLANT], paths[model], tmp_path, "l1", sensing="exact")
+    with pytest.raises(container.ContainerError, match="'controller.variant' is an Enumeration"):
+        container.build_container(paths[store.PLANT], paths[model], tmp_path, "l1", parameters={"controller.variant": 4})
+    with pytest.raises(container.CosimError, match="does not use K"):
+        container.build_container(paths[store.PLANT], paths[model], tmp_path, "l1", parameters={"controller.K": 30.0})
     assert not list(tmp_path.glob("*.fmu"))
 
 

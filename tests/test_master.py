@@ -1,11 +1,14 @@
 """The co-simulation master (cosim.master, cosim.loop) against independent loops.
 
 * an independent loop written here with plain fmpy FMU2Slave calls (no cosim code): the
-  master's trajectories must be identical, bit for bit;
+  master's trajectories must be identical, bit for bit
+  (exact sensing: the plant's exact y, v, a, the PID, the L1 variants 0 and 5 on their
+  exact-state gains; bench sensing: the default controller, variant 6, the plant's 1 um position
+  and noisy pressures, v and a never connected);
 * the Python references (plant.PlantReference + controller/) stepped with the same 1 ms
   protocol: mean |e| within 1 % (PID) and 5 % (L1), on the full 15 s runs over [5, 15] s
-  (the scipy plant takes about 5 s for 15 000 steps); the L1 controller both with docs/model.md's
-  law (variant 0) and with the FMU's default variant;
+  (the scipy plant takes about 5 s for 15 000 steps; it has no sensors, so exact sensing); the L1
+  controller both with docs/model.md's law (variant 0) and with the former default, variant 5;
 * the evaluation order: causality of the PID (u_k from the measurements at t_k) and of the L1
   controller (u_k is its state), the order derived from the ModelStructure, and an algebraic
   loop that is reported with its variables;
@@ -29,9 +32,14 @@ from cosim.master import AlgebraicLoopError, CoSimulation, CosimError, evaluatio
 from cosim.recording import read_csv
 from cosim.loop import (CONTROLLERS, Scenario, closed_loop, default_connections, run_closed_loop,
                              tidy)
+from fmu_util import EXACT_L1_PARAMS, EXACT_V5
 
 A, H = 0.05, 1e-3
 L1_MEAS = ["y", "v", "a", "p_P", "p_N"]
+#: the plant's sensors in bench sensing (cosim.loop.sensing.BENCH_SENSORS, written out)
+BENCH_SENSORS = {"y_resolution": 1e-6, "p_noise_std": 200.0}
+#: the exact-state scenario (the plant's exact y, v, a reach the controller)
+EXACT = Scenario(sensing="exact")
 
 
 # --------------------------------------------------------------------------- independent loops
@@ -52,13 +60,19 @@ def force(t):
     return 200 * z, 200 * (1 - z * z) * 5 * wF * np.cos(wF * t)
 
 
-def fmpy_loop(plant_fmu, ctrl_fmu, ctrl, w, n, params=None, derivatives=True):
+def fmpy_loop(plant_fmu, ctrl_fmu, ctrl, w, n, params=None, derivatives=True, bench=False):
     """The closed loop with fmpy's plain wrappers, in the order of docs/model.md section 4, with
-    dF_ext/dt passed to the plant after F_ext (fmi2SetRealInputDerivatives)."""
+    dF_ext/dt passed to the plant after F_ext (fmi2SetRealInputDerivatives). bench: the plant
+    with the bench's sensors, the controller's sensing = 1 (the L1 FMU's default, not the
+    PID's), v and a not set (their start values)."""
     p, pv = _load(plant_fmu, "plant")
     c, cv = _load(ctrl_fmu, "ctrl")
     for name, value in (params or {}).items():
         (c.setInteger if isinstance(value, int) else c.setReal)([cv[name]], [value])
+    if bench:
+        p.setReal([pv[name] for name in BENCH_SENSORS], list(BENCH_SENSORS.values()))
+        c.setInteger([cv["sensing"]], [1])
+    meas = [m for m in L1_MEAS if not (bench and m in ("v", "a"))]
     for s in (p, c):
         s.setupExperiment(startTime=0.0)
         s.enterInitializationMode()
@@ -71,12 +85,14 @@ def fmpy_loop(plant_fmu, ctrl_fmu, ctrl, w, n, params=None, derivatives=True):
         if derivatives:
             p.setRealInputDerivatives([pv["F_ext"]], [1], [dF])
         y, v, a, pP, pN = p.getReal([pv[m] for m in L1_MEAS])
+        got = dict(zip(L1_MEAS, (y, v, a, pP, pN)))
         yr = [A * np.sin(w * t), A * w * np.cos(w * t), -A * w * w * np.sin(w * t), -A * w ** 3 * np.cos(w * t)]
         if ctrl == "l1":
-            c.setReal([cv[m] for m in ["y_ref", "y_ref_d", "y_ref_dd", "y_ref_ddd"] + L1_MEAS],
-                      yr + [y, v, a, pP, pN])
+            c.setReal([cv[m] for m in ["y_ref", "y_ref_d", "y_ref_dd", "y_ref_ddd"] + meas],
+                      yr + [got[m] for m in meas])
         else:
-            c.setReal([cv[m] for m in ["y_ref", "y_ref_d", "y", "v"]], yr[:2] + [y, v])
+            pid_meas = [m for m in ("y", "v") if m in meas]
+            c.setReal([cv[m] for m in ["y_ref", "y_ref_d"] + pid_meas], yr[:2] + [got[m] for m in pid_meas])
         u = c.getReal([cv["u"]])[0]
         out["y"][k], out["u"][k], out["p_P"][k], out["a"][k] = y, u, pP, a
         if k == n:
@@ -92,12 +108,13 @@ def fmpy_loop(plant_fmu, ctrl_fmu, ctrl, w, n, params=None, derivatives=True):
 
 def reference_loop(ctrl, w, n, variant=0, Gamma=None, derivatives=True):
     """The same protocol with the Python references of plant/ and controller/ (F_ext linear
-    over each step, as the FMU integrates it with its input derivative)."""
+    over each step, as the FMU integrates it with its input derivative), in exact sensing (the
+    reference plant has no sensors): the L1 law on its exact-state gains (EXACT_L1_PARAMS)."""
     from controller import PI_PARAMS, L1FuzzyController, L1Params, PIDController, PIDParams
     from plant import PlantReference
 
     p = PlantReference()
-    l1_params = L1Params(variant=variant) if Gamma is None else L1Params(variant=variant, Gamma=Gamma)
+    l1_params = L1Params(variant=variant, **EXACT_L1_PARAMS, **({} if Gamma is None else {"Gamma": Gamma}))
     c = (L1FuzzyController(l1_params) if ctrl == "l1"
          else PIDController(PIDParams() if ctrl == "pid" else PI_PARAMS))
     t_all = np.arange(n + 1) * H
@@ -134,35 +151,53 @@ def default_variant(l1_fmu) -> int:
 
 @pytest.fixture(scope="module")
 def runs(fmu_dir):
-    """The master's full 15 s runs at 0.2 pi, perturbation on (l1: the FMU's defaults;
-    l1_v0: the paper-literal law, variant 0, at Gamma 1e4 where it chatters least: at the default Gamma
-    it limit-cycles at +-10 V, which amplifies any difference between two plant implementations.
-    Its runs hold F_ext over each step: with the input derivative its chattering turns the two
-    plants' 1e-10 differences into 9 % of mean |e|; pid and l1 cover the derivative path)."""
-    out = {c: run_closed_loop(c, Scenario(), fmu_paths=_paths(fmu_dir, c)) for c in ("pid", "l1")}
-    out["l1_v0"] = run_closed_loop("l1", Scenario(input_derivatives=False), fmu_paths=_paths(fmu_dir, "l1"),
+    """The master's full 15 s runs at 0.2 pi, perturbation on (l1: the default controller, the
+    FMU's defaults on the default bench sensing; pid, l1_v5 (the former default, variant 5) and
+    l1_v0 in exact sensing on the exact-state gains; l1_v0: the paper-literal law, variant 0, at
+    Gamma 1e4 where it chatters least: at the default Gamma it limit-cycles at +-10 V, which
+    amplifies any difference between two plant implementations. Its runs hold F_ext over each
+    step: with the input derivative its chattering turns the two plants' 1e-10 differences into
+    9 % of mean |e|; pid, l1_v5 and l1 cover the derivative path)."""
+    out = {"l1": run_closed_loop("l1", Scenario(), fmu_paths=_paths(fmu_dir, "l1")),
+           "pid": run_closed_loop("pid", EXACT, fmu_paths=_paths(fmu_dir, "pid")),
+           "l1_v5": run_closed_loop("l1-v5", EXACT, fmu_paths=_paths(fmu_dir, "l1"))}
+    out["l1_v0"] = run_closed_loop("l1-v5", replace(EXACT, input_derivatives=False), fmu_paths=_paths(fmu_dir, "l1"),
                                    overrides={"controller.variant": 0, "controller.Gamma": V0_GAMMA})
     return out
 
 
+#: the controller parameters of each run as the plain fmpy loop sets them (None: the FMU's defaults)
+FMPY_PARAMETERS = {"pid": None, "l1": None, "l1_v5": EXACT_V5, "l1_v0": {**EXACT_V5, "variant": 0, "Gamma": V0_GAMMA}}
+
+
+def test_the_runs_are_the_default_and_the_exact_state_laws(runs, l1_fmu):
+    """What the runs compare: the default controller is variant 6 on bench sensing, the others exact."""
+    assert default_variant(l1_fmu) == 6
+    assert runs["l1"].scenario.sensing == "bench" and Scenario().sensing == "bench"
+    assert {runs[k].scenario.sensing for k in ("pid", "l1_v5", "l1_v0")} == {"exact"}
+
+
 # --------------------------------------------------------------------------- identical trajectories
 
-@pytest.mark.parametrize("run", ["pid", "l1", "l1_v0"])
+@pytest.mark.parametrize("run", ["pid", "l1", "l1_v5", "l1_v0"])
 def test_identical_to_plain_fmpy_loop(runs, plant_fmu, fmu_dir, run):
     ctrl = run[:2] if run.startswith("l1") else run
     ctrl_fmu = fmu_dir / f"{CONTROLLERS[ctrl].model}.fmu"
     v0 = run == "l1_v0"
-    ref = fmpy_loop(plant_fmu, ctrl_fmu, ctrl, 0.2 * np.pi, 15000, {"variant": 0, "Gamma": V0_GAMMA} if v0 else None,
-                    derivatives=not v0)
+    ref = fmpy_loop(plant_fmu, ctrl_fmu, ctrl, 0.2 * np.pi, 15000, FMPY_PARAMETERS[run], derivatives=not v0,
+                    bench=run == "l1")
     d = runs[run].data
     assert d.shape == (15001,)
     for k in ("y", "u", "p_P", "a"):
         np.testing.assert_array_equal(d[k], ref[k], err_msg=k)
 
 
-def test_identical_pi_at_04pi_short(fmu_dir, plant_fmu, pid_fmu):
-    res = run_closed_loop("pi", Scenario(trajectory="0.4pi", stop=2.0), fmu_paths=_paths(fmu_dir, "pi"))
-    ref = fmpy_loop(plant_fmu, pid_fmu, "pi", 0.4 * np.pi, 2000, {"Kp": 250.0, "Ki": 50.0, "Kd": 0.0})
+@pytest.mark.parametrize("sensing", ["exact", "bench"])
+def test_identical_pi_at_04pi_short(fmu_dir, plant_fmu, pid_fmu, sensing):
+    res = run_closed_loop("pi", Scenario(trajectory="0.4pi", stop=2.0, sensing=sensing),
+                          fmu_paths=_paths(fmu_dir, "pi"))
+    ref = fmpy_loop(plant_fmu, pid_fmu, "pi", 0.4 * np.pi, 2000, {"Kp": 250.0, "Ki": 50.0, "Kd": 0.0},
+                    bench=sensing == "bench")
     np.testing.assert_array_equal(res.data["y"], ref["y"])
     np.testing.assert_array_equal(res.data["u"], ref["u"])
 
@@ -170,23 +205,30 @@ def test_identical_pi_at_04pi_short(fmu_dir, plant_fmu, pid_fmu):
 def test_time_grid_and_columns(runs):
     d = runs["l1"].data
     assert np.array_equal(d["time"], np.arange(15001) * H)
-    np.testing.assert_array_equal(d["e"], d["y_ref"] - d["y"])
-    for name in ("time", "y_ref", "y", "e", "u", "F_ext", "p_P", "p_N", "s", "s_hat", "Omega_hat", "theta_norm"):
+    # bench sensing: e on the plant's position, y the measured one (quantised to 1 um)
+    np.testing.assert_array_equal(d["e"], d["y_ref"] - d["y_true"])
+    np.testing.assert_array_equal(d["y"], 1e-6 * np.rint(d["y_true"] / 1e-6))
+    assert np.any(d["y"] != d["y_true"])
+    for name in ("time", "y_ref", "y", "y_true", "e", "u", "F_ext", "p_P", "p_N", "s", "s_hat", "Omega_hat",
+                 "theta_norm", "v_est", "a_est", "gain_hf", "gain_vel"):
         assert name in d.dtype.names
+    exact = runs["l1_v5"].data          # exact sensing: the measured position is the plant's
+    np.testing.assert_array_equal(exact["e"], exact["y_ref"] - exact["y"])
+    np.testing.assert_array_equal(exact["y_true"], exact["y"])
     assert "I" in runs["pid"].data.dtype.names
     assert runs["l1"].info.steps == 15000 and runs["l1"].info.wall_time_s > 0
 
 
 # --------------------------------------------------------------------------- Python references
 
-# measured: PID 2e-13, L1 default 9e-11 (the two plant integrators differ at their tolerance),
-# L1 variant 0 6e-4 (its chattering amplifies that difference)
+# measured: PID 2e-13, L1 variant 5 9e-11 (the two plant integrators differ at their tolerance),
+# L1 variant 0 6e-4 (its chattering amplifies that difference); exact sensing (the reference
+# plant has no sensors; the default, variant 6 on bench sensing, against its Python reference:
+# test_l1_output_is_its_state and tests/test_l1_variant6.py)
 @pytest.mark.slow       # the scipy reference loop takes about 5 s per run
-@pytest.mark.parametrize("run,rtol", [("pid", 1e-10), ("l1_v0", 3e-3), ("l1", 1e-8)])
-def test_against_python_references(runs, l1_fmu, run, rtol):
-    variant = 0 if run == "l1_v0" else default_variant(l1_fmu)
-    if run == "l1" and variant == 0:
-        pytest.skip("the FMU's default is variant 0: covered by l1_v0")
+@pytest.mark.parametrize("run,rtol", [("pid", 1e-10), ("l1_v0", 3e-3), ("l1_v5", 1e-8)])
+def test_against_python_references(runs, run, rtol):
+    variant = 0 if run == "l1_v0" else 5
     t, e, _ = reference_loop(run[:2] if run.startswith("l1") else run, 0.2 * np.pi, 15000, variant,
                              V0_GAMMA if run == "l1_v0" else None, derivatives=run != "l1_v0")
     m = (t >= 5 - 1e-9) & (t <= 15 + 1e-9)
@@ -202,7 +244,7 @@ def _pos(batches, kind, role, name):
 
 
 def test_order_from_model_structure(fmu_dir, plant_fmu, pid_fmu, l1_fmu):
-    sc = Scenario(stop=0.01)
+    sc = Scenario(stop=0.01, sensing="exact")      # v and a connected
     pid = closed_loop(CONTROLLERS["pid"], sc, plant_fmu, pid_fmu).schedule()
     # F_ext before a (feedthrough); y, v before the PID's u (feedthrough); u then to the plant
     assert _pos(pid, "set", "plant", "F_ext") < _pos(pid, "get", "plant", "y")
@@ -216,6 +258,14 @@ def test_order_from_model_structure(fmu_dir, plant_fmu, pid_fmu, l1_fmu):
     # wire only the inputs that exist
     assert {d for _, d in default_connections(["y_ref", "y_ref_d", "y", "v"]) if d.startswith("controller")} == {
         "controller.y_ref", "controller.y_ref_d", "controller.y", "controller.v"}
+    # the default, bench sensing: v and a never reach the controllers (they estimate them)
+    for spec, fmu in ((CONTROLLERS["l1"], l1_fmu), (CONTROLLERS["pid"], pid_fmu)):
+        bench = closed_loop(spec, Scenario(stop=0.01), plant_fmu, fmu).schedule()
+        inputs = {n for b in bench if b.kind == "set" and b.role == "controller" for n in b.names}
+        assert not inputs & {"v", "a"} and {"y", "y_ref"} <= inputs, inputs
+    bench = closed_loop(CONTROLLERS["l1"], Scenario(stop=0.01), plant_fmu, l1_fmu).schedule()
+    assert _pos(bench, "get", "plant", "y") < _pos(bench, "set", "controller", "y")
+    assert _pos(bench, "get", "controller", "u") < _pos(bench, "set", "plant", "u")
 
 
 def test_pid_is_causal(runs):
@@ -228,15 +278,21 @@ def test_pid_is_causal(runs):
     assert np.max(np.abs(d["u"][1:] - late)) > 1e-6
 
 
-@pytest.mark.parametrize("run", ["l1_v0", "l1"])
+@pytest.mark.parametrize("run", ["l1_v0", "l1_v5", "l1"])
 def test_l1_output_is_its_state(runs, l1_fmu, run):
     """Replaying the recorded inputs through the Python L1 law: the FMU's u at t_k is the state
-    u_k (from the inputs up to t_{k-1}); its locals read at t_k are those of update k-1."""
+    u_k (from the inputs up to t_{k-1}); its locals read at t_k are those of update k-1 (l1: the
+    default, variant 6 on bench sensing, which ignores the recorded exact v and a; l1_v0, l1_v5:
+    the exact-state laws on their gains)."""
     from controller import L1_INPUTS, L1FuzzyController, L1Params
 
-    variant = 0 if run == "l1_v0" else default_variant(l1_fmu)
     d = runs[run].data[:3001]
-    params = L1Params(variant=0, Gamma=V0_GAMMA) if run == "l1_v0" else L1Params(variant=variant)
+    if run == "l1":
+        assert default_variant(l1_fmu) == 6
+        params = L1Params()                 # the reference's defaults are the FMU's
+    else:
+        params = L1Params(variant=0 if run == "l1_v0" else 5, **EXACT_L1_PARAMS,
+                          **({"Gamma": V0_GAMMA} if run == "l1_v0" else {}))
     ref = L1FuzzyController(params).run({n: d[n] for n in L1_INPUTS})
     np.testing.assert_allclose(d["u"], ref["u"], rtol=0, atol=1e-9)
     for name in ("s", "s_hat", "Omega_hat", "theta_norm"):
@@ -270,7 +326,7 @@ def test_evaluation_order_on_a_chain():
 # --------------------------------------------------------------------------- recording, errors
 
 def test_records_locals_inputs_and_progress(tmp_path, plant_fmu, pid_fmu):
-    sc = Scenario(stop=0.5)
+    sc = Scenario(stop=0.5, sensing="exact")
     sim = closed_loop(CONTROLLERS["pid"], sc, plant_fmu, pid_fmu, record=["plant.q_P", "controller.y", "plant.y_true"])
     calls = []
     raw = sim.run(progress=lambda k, n: calls.append((k, n)), chunk=100, csv=tmp_path / "raw.csv")
@@ -278,7 +334,7 @@ def test_records_locals_inputs_and_progress(tmp_path, plant_fmu, pid_fmu):
     back = read_csv(tmp_path / "raw.csv")
     assert back.dtype.names == raw.dtype.names and np.array_equal(back["plant.q_P"], raw["plant.q_P"])
     np.testing.assert_array_equal(raw["controller.y"], raw["plant.y"])   # an input reads back its source
-    np.testing.assert_array_equal(raw["plant.y_true"], raw["plant.y"])   # no noise by default
+    np.testing.assert_array_equal(raw["plant.y_true"], raw["plant.y"])   # no noise in exact sensing
     assert np.any(raw["plant.q_P"] != 0)
     assert calls[-1] == (500, 500) and len(calls) == 6
     data = tidy(raw, CONTROLLERS["pid"], ["plant.q_P"])

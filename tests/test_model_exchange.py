@@ -13,7 +13,9 @@
   stepper in C follows the co-simulation plant to 1e-7 m over the 15 s loop and agrees with
   fmpy's CVode, an independent integrator, to 1e-7 m; reruns give the same bits; bad input
   derivatives and an unmeetable tolerance stop the run with one line; without a C compiler
-  "auto" falls back to CVode with a warning.
+  "auto" falls back to CVode with a warning. The ME plant has no bench sensors (a quantised or
+  noisy y is no function of the state), so these loops run in exact sensing, the L1 one with the
+  former default, variant 5 on its exact-state gains (the preset l1-v5).
 """
 from __future__ import annotations
 
@@ -445,24 +447,24 @@ def test_an_illegal_state_declaration_is_refused(tmp_path, old, new, message):
 # --- the master's integration of the Model Exchange plant ------------------------------------------
 
 def _me_loop(fmu_dir, version, stop, derivatives=True, integrator="auto", rel_tol=1e-10, max_steps=100_000,
-             key="l1"):
+             key="l1-v5"):
     from cosim.loop import CONTROLLERS, PLANT, Scenario, closed_loop
     from cosim.master import ModelExchange
     folder = fmu_dir if version == 2 else fmu_dir / "fmi3"
     spec = CONTROLLERS[key]
-    sim = closed_loop(spec, Scenario(stop=stop, input_derivatives=derivatives), folder / "PneumaticActuator.fmu",
-                      folder / f"{spec.model}.fmu", plant_me_tolerance=rel_tol)
+    sim = closed_loop(spec, Scenario(stop=stop, input_derivatives=derivatives, sensing="exact"),
+                      folder / "PneumaticActuator.fmu", folder / f"{spec.model}.fmu", plant_me_tolerance=rel_tol)
     sim.model_exchange[PLANT] = ModelExchange(rel_tol, integrator, max_steps)
     return sim
 
 
-def _cs_loop(fmu_dir, version, stop, derivatives=True, key="l1"):
+def _cs_loop(fmu_dir, version, stop, derivatives=True, key="l1-v5"):
     from cosim.loop import CONTROLLERS, Scenario, closed_loop
     folder = fmu_dir if version == 2 else fmu_dir / "fmi3"
     spec = CONTROLLERS[key]
     # the FMI 2.0 co-simulation plant: the one that takes input derivatives
-    return closed_loop(spec, Scenario(stop=stop, input_derivatives=derivatives), fmu_dir / "PneumaticActuator.fmu",
-                       folder / f"{spec.model}.fmu")
+    return closed_loop(spec, Scenario(stop=stop, input_derivatives=derivatives, sensing="exact"),
+                       fmu_dir / "PneumaticActuator.fmu", folder / f"{spec.model}.fmu")
 
 
 @pytest.mark.parametrize("derivatives", [False, True], ids=["held", "dF_ext"])

@@ -120,12 +120,18 @@ def test_replay_refuses_what_it_cannot_repeat(tmp_path, fmu_dir, capsys):
 
 
 def test_figures_and_tables_say_how_they_were_made(tmp_path, fmu_dir):
-    req = resolve_request("l1", Scenario(events=((1.0, "plant.M", 30.0),)), overrides={"plant.M": "25"},
-                          fmu_dir=fmu_dir, build=False, fmi_version=2, plant_interface="me", me_tolerance=1e-9)
-    assert req.settings() == ["plant.M=25", "at 1 s plant.M=30", "plant ME (rtol 1e-09)"]
+    # the Model Exchange plant has no bench sensors: exact sensing, with an exact-state preset
+    req = resolve_request("l1-v5", Scenario(events=((1.0, "plant.M", 30.0),), sensing="exact"),
+                          overrides={"plant.M": "25"}, fmu_dir=fmu_dir, build=False, fmi_version=2,
+                          plant_interface="me", me_tolerance=1e-9)
+    assert req.settings() == ["sensing=exact", "plant.M=25", "at 1 s plant.M=30", "plant ME (rtol 1e-09)"]
     assert "plant.M=25" in req.subtitle() and project_version() in req.subtitle()
     header = " ".join(req.header())
     assert all(f.guid in header for f in req.fmus) and "Model Exchange" in header
+    # the default sensing, bench, is no setting to name
+    req = resolve_request("l1", Scenario(events=((1.0, "plant.M", 30.0),)), overrides={"plant.M": "25"},
+                          fmu_dir=fmu_dir, build=False, fmi_version=2)
+    assert req.settings() == ["plant.M=25", "at 1 s plant.M=30"] and req.scenario.sensing == "bench"
 
 
 # --- health --------------------------------------------------------------------------------
@@ -304,9 +310,11 @@ def test_a_run_reads_each_model_description_once(fmu_dir, monkeypatch):
     read, real = [], instance.read_model_description
     monkeypatch.setattr(instance, "read_model_description", lambda path, *a, **k: read.append(Path(path).name)
                         or real(path, *a, **k))
-    for options in ({}, {"plant_interface": "me", "fmi_version": 3}):
+    # the Model Exchange plant has no bench sensors: exact sensing, with an exact-state preset
+    for controller, sensing, options in (("l1", "bench", {}),
+                                         ("l1-v5", "exact", {"plant_interface": "me", "fmi_version": 3})):
         read.clear()
-        run_closed_loop("l1", Scenario(stop=0.05), fmu_dir=fmu_dir, build=False, **options)
+        run_closed_loop(controller, Scenario(stop=0.05, sensing=sensing), fmu_dir=fmu_dir, build=False, **options)
         assert sorted(read) == ["L1FuzzyController.fmu", "PneumaticActuator.fmu"], (options, read)
 
 

@@ -1,6 +1,10 @@
 """The SSP 1.0 package of the closed loop (cosim/exchange/ssp.py): schema, fmpy's SSP reader, and the
 same system run in OMSimulator (cosim/tools/omsimulator.py) against fmpy loops.
 
+The default package is the master's default loop: the L1 FMU's default (variant 6) on bench
+sensing, the plant's sensors bound (y at 1 um, the pressures with 200 Pa rms noise), the exchange
+u, y, p_P, p_N and F_ext (v and a unconnected: the controller estimates them).
+
 OMSimulator vs fmpy: OMSimulator's fixed-step master accumulates its time, t_(k+1) = t_k + h in
 floating point, and passes each FMU h_k = t_(k+1) - t_k, which differs from h = 1e-3 in the last
 bits; cosim.master passes t_k = k h and h itself. The plant's error-controlled integrator takes
@@ -12,7 +16,10 @@ the controller steps), same values. Against cosim.master the loop stays within 1
 for the first 2 s; then the L1 law at K = 65, which chatters, amplifies the last-bit difference
 to visible size (u apart by volts at single samples), while the statistics of the run (the
 docs/model.md section 4 metrics over [5, 15] s) agree: mean |e|, std e and du_rms to 1 %, the extremes max |e|
-and max |u| (single samples) to 10 %.
+and max |u| (single samples) to 10 % (measured with the former default, variant 5 on exact
+sensing). The default, on bench sensing, takes y at 1 um: the plant's last-bit differences
+(measured 3e-14 m/s in v, 7e-9 Pa in the pressures, which it does not use) never reach the
+controller, and y and u are the master's bit for bit over the 15 s.
 """
 from __future__ import annotations
 
@@ -74,17 +81,37 @@ def test_fmpy_reads_the_system(ssp_file):
                                                        "controller": "resources/L1FuzzyController.fmu"}
     got = {((c.startElement or "") + "." + c.startConnector).lstrip("."): (c.endElement + "." + c.endConnector)
            for c in system.connections}
+    # bench sensing, the default: the controller gets y, p_P, p_N (it estimates v and a)
     expected = {"y_ref": "controller.y_ref", "y_ref_d": "controller.y_ref_d", "y_ref_dd": "controller.y_ref_dd",
                 "y_ref_ddd": "controller.y_ref_ddd", "F_ext": "plant.F_ext", "plant.y": "controller.y",
-                "plant.v": "controller.v", "plant.a": "controller.a", "plant.p_P": "controller.p_P",
-                "plant.p_N": "controller.p_N", "controller.u": "plant.u"}
-    assert got == expected and len(system.connections) == 11
-    # fmpy resolves every input connector to its source
-    pairs = get_connections(system)
-    assert len(pairs) == 11
+                "plant.p_P": "controller.p_P", "plant.p_N": "controller.p_N", "controller.u": "plant.u"}
+    assert got == expected and len(system.connections) == 9
+    assert set(ssp.CONNECTIONS) == {(k, v) for k, v in expected.items()}
+    # fmpy resolves every connected input connector to its source; an unconnected one (v, a)
+    # it gives the source of the input before it (fmpy 0.3's get_connections keeps its loop
+    # variable): plant.y, which the controller in bench sensing ignores
+    pairs = {(f"{a.parent.name}.{a.name}", f"{b.parent.name}.{b.name}") for a, b in get_connections(system)}
+    ssd = {(src if "." in src else f"loop.{src}", dst) for src, dst in expected.items()}
+    assert ssd <= pairs and {dst for _, dst in pairs - ssd} <= {"controller.v", "controller.a"}
+
+
+def test_exact_sensing_connects_v_and_a(fmu_dir, tmp_path):
+    path = ssp.build_ssp(fmu_dir, tmp_path, sensing="exact")
+    system = read_ssd(str(path), validate=True).system
+    got = {((c.startElement or "") + "." + c.startConnector).lstrip("."): (c.endElement + "." + c.endConnector)
+           for c in system.connections}
+    assert got["plant.v"] == "controller.v" and got["plant.a"] == "controller.a" and len(got) == 11
+    bound = ssp.bound_parameters(path)
+    assert bound["controller"]["sensing"] == "0"
+    assert float(bound["plant"]["y_resolution"]) == 0.0 and float(bound["plant"]["p_noise_std"]) == 0.0
+    assert float(bound["controller"]["lambda"]) == 2.5            # the paper's, the exact-state law's
+    # a controller bound to exact sensing in a bench package is wired as exact, as on the master
+    over = ssp.build_ssp(fmu_dir, tmp_path / "over", parameters={"controller": {"sensing": 0}})
+    assert len(read_ssd(str(over)).system.connections) == 11
 
 
 def test_connectors_are_the_fmus_inputs_and_outputs_and_every_input_is_fed(ssp_file, fmu_dir):
+    """Every input is fed but the controller's v and a, which bench sensing ignores."""
     system = read_ssd(str(ssp_file)).system
     targets = [f"{c.endElement}.{c.endConnector}" for c in system.connections]
     assert len(targets) == len(set(targets))
@@ -93,28 +120,41 @@ def test_connectors_are_the_fmus_inputs_and_outputs_and_every_input_is_fed(ssp_f
         io = [(v.name, v.causality) for v in md.modelVariables if v.causality in ("input", "output")]
         assert [(c.name, c.kind) for c in comp.connectors] == io
         for name, kind in io:
-            if kind == "input":
+            if kind == "input" and not (comp.name == "controller" and name in ("v", "a")):
                 assert f"{comp.name}.{name}" in targets, f"{comp.name}.{name} is not connected"
+    assert not {"controller.v", "controller.a"} & set(targets)
 
 
 def test_parameter_bindings_carry_the_paper_values_and_the_plant_defaults(ssp_file, fmu_dir):
     bound = ssp.bound_parameters(ssp_file)
     ctrl = {k: float(v) for k, v in bound["controller"].items()}
-    assert {k: ctrl[k] for k in ("lambda", "alpha", "theta_max", "theta_0", "u_max", "Ts")} == {
-        "lambda": 2.5, "alpha": 10.0, "theta_max": 20.0, "theta_0": 0.0, "u_max": 10.0, "Ts": 1e-3}
-    # the default variant ignores K (the paper's 65) and the paper's Omega bounds: not bound as if they mattered
-    assert int(ctrl["variant"]) == 5 and not {"K", "Omega_min", "Omega_max", "Omega_0"} & set(ctrl)
     md_c = read_model_description(str(fmu_dir / "L1FuzzyController.fmu"))
-    params = {v.name for v in md_c.modelVariables if v.causality == "parameter"}
-    assert set(ctrl) == params - l1_unused_parameters(int(ctrl["variant"]))
-    # variant 5's rate is bound at its default; Gamma, the rate of variants 0-3, is not bound
-    rate_default = next(float(v.start) for v in md_c.modelVariables if v.name == "Omega_rate")
-    assert ctrl["Omega_rate"] == rate_default and "Gamma" not in ctrl
+    c_defaults = {v.name: v.start for v in md_c.modelVariables if v.causality == "parameter"}
+    # the paper's values the default variant uses; its bench-tuned gains (lambda 12, not the
+    # paper's 2.5 of the exact-state law) are the FMU's, as on the master
+    assert {k: ctrl[k] for k in ("alpha", "theta_0", "u_max", "Ts")} == {
+        "alpha": 10.0, "theta_0": 0.0, "u_max": 10.0, "Ts": 1e-3}
+    assert {k: ctrl[k] for k in ("lambda", "K_pc", "Omega_n", "obs_k", "obs_c", "obs_w0")} == {
+        "lambda": 12.0, "K_pc": 4.0, "Omega_n": 40.0, "obs_k": 1262.0, "obs_c": 8.8, "obs_w0": 100.0}
+    assert all(ctrl[k] == float(c_defaults[k]) for k in ("lambda", "K_pc", "Omega_n", "obs_k", "obs_c"))
+    # the default, variant 6 on bench sensing, ignores K (the paper's 65), theta_max and the
+    # paper's Omega bounds: not bound as if they mattered
+    assert int(ctrl["variant"]) == 6 and int(ctrl["sensing"]) == 1
+    assert not {"K", "Omega_min", "Omega_max", "theta_max"} & set(ctrl)
+    params = set(c_defaults)
+    assert set(ctrl) == params - l1_unused_parameters(int(ctrl["variant"]), {"sensing": 1})
+    # variant 6's estimator is bound at its defaults; Gamma (variants 0-3) and Omega_rate
+    # (variant 5) are not bound
+    for name in ("k_vel", "k_hf", "dither_A", "Omega_lo", "Omega_hi"):
+        assert ctrl[name] == float(c_defaults[name]), name
+    assert not {"Gamma", "Omega_rate"} & set(ctrl)
     md_p = read_model_description(str(fmu_dir / "PneumaticActuator.fmu"))
     defaults = {v.name: v.start for v in md_p.modelVariables if v.causality == "parameter"}
     assert set(bound["plant"]) == set(defaults)
+    sensors = {"y_resolution": 1e-6, "p_noise_std": 200.0}        # bench sensing: the plant's sensors
     for name, value in bound["plant"].items():
-        assert float(value) == float(defaults[name]), name
+        assert float(value) == float(sensors.get(name, defaults[name])), name
+    assert all(float(defaults[name]) == 0.0 for name in sensors)
     assert float(bound["plant"]["M"]) == 17.0 and float(bound["plant"]["C_max"]) == 1e-8
 
 
@@ -124,12 +164,18 @@ def test_parameters_can_be_overridden_and_unknown_ones_are_refused(fmu_dir, tmp_
     assert float(bound["controller"]["K_pc"]) == 10.0 and bound["plant"]["noise_seed"] == "7"
     with pytest.raises(ssp.SSPError, match="no parameter 'Kappa'"):
         ssp.build_ssp(fmu_dir, tmp_path, parameters={"controller": {"Kappa": 1.0}})
-    with pytest.raises(ssp.SSPError, match="variant 5 does not use K$"):
+    with pytest.raises(ssp.SSPError, match="variant 6 does not use K$"):
         ssp.build_ssp(fmu_dir, tmp_path, parameters={"controller": {"K": 30.0}})
-    # the paper-literal law: K and the Omega bounds (the paper's) bound, the filter gain of variants 1-5 not
+    with pytest.raises(ssp.SSPError, match="variant 6 does not use Omega_rate$"):
+        ssp.build_ssp(fmu_dir, tmp_path, parameters={"controller": {"Omega_rate": 1e3}})
+    # the paper-literal law: K and the Omega bounds (the paper's) bound, the filter gain of variants 1-5 not;
+    # Omega_n only in bench sensing, where the observer uses it
     paper = ssp.bound_parameters(ssp.build_ssp(fmu_dir, tmp_path / "v0", parameters={"controller": {"variant": 0}}))
     assert float(paper["controller"]["K"]) == 65.0 and "K_pc" not in paper["controller"]
-    assert float(paper["controller"]["Omega_max"]) == 20.0 and "Omega_n" not in paper["controller"]
+    assert float(paper["controller"]["Omega_max"]) == 20.0 and float(paper["controller"]["Omega_n"]) == 40.0
+    exact = ssp.bound_parameters(ssp.build_ssp(fmu_dir, tmp_path / "v0x", parameters={"controller": {"variant": 0}},
+                                               sensing="exact"))
+    assert float(exact["controller"]["K"]) == 65.0 and not {"K_pc", "Omega_n"} & set(exact["controller"])
 
 
 def test_cli_writes_the_ssp(fmu_dir, tmp_path):
@@ -156,6 +202,8 @@ def fmpy_loop(ssp_file, fmu_dir, stop: float, oms_time: bool, **signal_args) -> 
     parameters from the .ssp's bindings. oms_time: communication points as OMSimulator computes
     them (t_(k+1) = t_k + h accumulated, step t_(k+1) - t_k) instead of t_k = k h, step h."""
     bound = ssp.bound_parameters(ssp_file)
+    fed = {c.endConnector for c in read_ssd(str(ssp_file)).system.connections
+           if c.startElement == "plant" and c.endElement == "controller"}     # bench: no v and a
     n = int(round(stop / H))
     times = np.arange(n + 1) * H
     sig = {k: f(times) for k, f in ssp.external_signals(**signal_args).items()}
@@ -171,7 +219,8 @@ def fmpy_loop(ssp_file, fmu_dir, stop: float, oms_time: bool, **signal_args) -> 
         for k in range(n + 1):
             plant.set(F_ext=sig["F_ext"][k])
             meas = plant.get(*ssp.MEASUREMENTS)
-            ctrl.set(**{s: sig[s][k] for s in ssp.EXTERNAL_INPUTS[:4]}, **dict(zip(ssp.MEASUREMENTS, meas)))
+            ctrl.set(**{s: sig[s][k] for s in ssp.EXTERNAL_INPUTS[:4]},
+                     **{m: x for m, x in zip(ssp.MEASUREMENTS, meas) if m in fed})
             (u,) = ctrl.get("u")
             plant.set(u=u)
             out[k] = (*meas, u)
@@ -233,7 +282,8 @@ def test_omsimulator_agrees_with_the_master(oms_result, ssp_file, fmu_dir):
     result, _ = oms_result
     sim = CoSimulation(fmus={r: fmu_dir / f"{m}.fmu" for r, m in ssp.COMPONENTS.items()},
                        connections=list(ssp.CONNECTIONS), signals=ssp.external_signals(),
-                       parameters=ssp.master_parameters(ssp_file), step=H, stop=15.0)
+                       parameters=ssp.master_parameters(ssp_file), step=H, stop=15.0,
+                       record=["plant.v", "plant.a"])      # not connected in bench sensing
     master = sim.run()
     t = result["time"]
     # the first steps are identical; then the step sizes' last bits part them
@@ -244,6 +294,9 @@ def test_omsimulator_agrees_with_the_master(oms_result, ssp_file, fmu_dir):
         a, b = result[name][early], master[name][early]
         scale = max(1.0, float(np.max(np.abs(b)))) if name != "plant.y" else 0.05
         assert np.max(np.abs(a - b)) <= 1e-9 * scale, name
+    # bench sensing: the controller's inputs are the master's, so are its u and the measured y
+    for name in ("plant.y", "controller.u"):
+        np.testing.assert_array_equal(result[name], master[name], err_msg=name)
     m_oms = _metrics(result["y_ref"], result["plant.y"], result["controller.u"], t)
     m_master = _metrics(master["y_ref"], master["plant.y"], master["controller.u"], master["time"])
     print({k: (float(m_oms[k]), float(m_master[k])) for k in m_oms})
@@ -255,17 +308,17 @@ def test_omsimulator_agrees_with_the_master(oms_result, ssp_file, fmu_dir):
 
 @needs_omsimulator
 def test_omsimulator_applies_the_parameter_bindings(fmu_dir, tmp_path):
-    # K_pc = 10 and a softer adaptation: a loop visibly different from the default one
-    params = {"controller": {"K_pc": 10.0, "Omega_rate": 1e3}}
+    # K_pc = 10 and no dither: a loop visibly different from the default one
+    params = {"controller": {"K_pc": 10.0, "dither_A": 0.0}}
     path = ssp.build_ssp(fmu_dir, tmp_path, parameters=params)
     result = omsimulator.simulate_closed_loop(path, stop=0.5)
     ref = fmpy_loop(path, fmu_dir, 0.5, oms_time=True)
     np.testing.assert_array_equal(result["controller.u"], ref[:, 5])
     default = omsimulator.simulate_closed_loop(fmu_dir=fmu_dir, stop=0.5)
     assert np.max(np.abs(default["controller.u"] - result["controller.u"])) > 1e-3
-    # parameters= sets values on top of the bindings: the default .ssp with K_pc = 10, Omega_rate = 1e3
+    # parameters= sets values on top of the bindings: the default .ssp with K_pc = 10, dither_A = 0
     again = omsimulator.simulate_closed_loop(fmu_dir=fmu_dir, stop=0.5,
-                                             parameters={"controller.K_pc": 10.0, "controller.Omega_rate": 1e3})
+                                             parameters={"controller.K_pc": 10.0, "controller.dither_A": 0.0})
     np.testing.assert_array_equal(again["controller.u"], result["controller.u"])
 
 

@@ -11,16 +11,18 @@ not with code of this project. The container's interface:
              F_ext (-> plant)
     outputs  y (plant.y), u (controller.u), and v, a, p_P, p_N (the plant's other outputs)
 
-and inside it the connections of cosim.loop.default_connections. Its fixed internal step is
-the loop's 1 ms: a host steps it at 1 ms (or a multiple).
+and inside it the connections of cosim.loop.default_connections in the loop's sensing, as on
+the master: by default bench sensing (the plant's sensors and the controller's `sensing` = 1
+bound, v and a not connected: the controller estimates them; exact: v and a connected). Its
+fixed internal step is the loop's 1 ms: a host steps it at 1 ms (or a multiple).
 
 Step semantics (measured in tests/test_interop_container.py, explained in docs/toolchains.md,
 "Step semantics"): inside fmi2DoStep the container steps every component, then
 copies the connections, so it is a Jacobi master: an output with direct feedthrough reaches its
 consumer with the inputs of the previous point (the PID's u: one step of delay; the plant's a
 from F_ext). Against cosim.master (ordered) the L1 loop without the perturbation is equal up to
-rounding, the others differ by a first-order amount in the step, like libcosim and ecos
-(cosim/exchange/importers.py).
+rounding, and in bench sensing with it too (a is not connected); the others differ by a
+first-order amount in the step, like libcosim and ecos (cosim/exchange/importers.py).
 """
 from __future__ import annotations
 
@@ -34,6 +36,7 @@ from cosim.errors import CosimError
 from cosim.fmu import store as fmu_store
 from cosim.loop import (CONTROLLER, EXTERNAL_SIGNALS, PLANT, PLANT_OUTPUTS, Scenario, controller_spec,
                         default_connections)
+from cosim.loop.closed_loop import sensing_parameters
 
 NAMES = {"l1": "L1PneumaticLoop", "pid": "PIDPneumaticLoop"}
 #: container output -> the component variable it shows
@@ -56,10 +59,13 @@ def _require_fmpy_container():
 
 
 def build_container(plant_fmu, controller_fmu, out: str | Path, controller: str = "l1",
-                    parameters: Mapping[str, object] | None = None, step: float = STEP) -> Path:
+                    parameters: Mapping[str, object] | None = None, step: float = STEP,
+                    sensing: str | None = None) -> Path:
     """Writes out/<name>.fmu, the loop plant + controller as one FMI 2.0 co-simulation FMU, and
     returns its path. parameters: "plant.x" / "controller.x" -> value, bound in the container as
-    the nested FMUs' start values (on top of the controller preset's)."""
+    the nested FMUs' start values (on top of the sensing's and the controller preset's).
+    sensing: cosim.loop.sensing's name (default: the Scenario's, bench); a controller whose
+    `sensing` ends up 1 gets no v and a, as on the master."""
     _require_fmpy_container()
     import attrs
     from fmpy import read_model_description
@@ -96,7 +102,12 @@ def build_container(plant_fmu, controller_fmu, out: str | Path, controller: str 
     md.modelVariables.append(ModelVariable(type="Real", variability="continuous", causality="independent",
                                            name="time", description="simulation time"))
     mappings = {}
-    wiring = default_connections(variables[CONTROLLER])
+    sensing_name = Scenario().sensing if sensing is None else sensing
+    bound = {**sensing_parameters(sensing_name),
+             **{f"{CONTROLLER}.{k}": v for k, v in spec.parameters.items()}, **(parameters or {})}
+    ctrl_sensing = variables[CONTROLLER].get("sensing")
+    mode = bound.get(f"{CONTROLLER}.sensing", ctrl_sensing.start if ctrl_sensing is not None else 0)
+    wiring = default_connections(variables[CONTROLLER], bench_sensing=int(float(mode)) == 1)
     externals = [(src, dst) for src, dst in wiring if src in EXTERNAL_SIGNALS]
     for signal in EXTERNAL_SIGNALS:
         targets = [dst for src, dst in externals if src == signal]
@@ -115,15 +126,23 @@ def build_container(plant_fmu, controller_fmu, out: str | Path, controller: str 
         md.outputs.append(Unknown(variable=var))         # no dependencies listed: on every input
         md.initialUnknowns.append(Unknown(variable=var))
         mappings[var] = [(components[role], src)]
-    for ref, value in {**{f"{CONTROLLER}.{k}": v for k, v in spec.parameters.items()}, **(parameters or {})}.items():
+    for ref, value in bound.items():
         role, _, inner = ref.partition(".")
         if role not in variables or inner not in variables[role] or variables[role][inner].causality != "parameter":
             raise ContainerError(f"{ref!r} names no parameter of the plant or the controller")
         src = variables[role][inner]
+        if src.type == "Enumeration":     # it would need its type definition in the container's description
+            raise ContainerError(f"{ref!r} is an Enumeration, which the container cannot bind (fmpy's container "
+                                 "writes no type definition for it): the FMU's default runs")
         var = ModelVariable(type=src.type, variability=src.variability, causality="parameter", initial="exact",
                             name=ref, start=str(value), description=src.description)
         md.modelVariables.append(var)
         mappings[var] = [(components[role], src)]
+    # what the master refuses before a run (a parameter the L1 variant ignores, variant 6 off bench sensing)
+    from cosim.loop.request import check_set_parameters
+    from cosim.master import FMUDescription
+    check_set_parameters(spec, FMUDescription(CONTROLLER, paths[CONTROLLER]), Scenario(sensing=sensing_name),
+                         [(ref, v) for ref, v in (parameters or {}).items()])
     # fmpy 0.3.32 writes a connection's type as the component variable's ("Real" for FMI 2.0),
     # which its container binary rejects ("unknown variant `Real`, expected one of `Float32`,
     # `Float64`, ..."): the connectors are passed as Float64 views of the variables

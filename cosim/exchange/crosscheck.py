@@ -41,7 +41,13 @@ the 1 ms communication points, so each FMU sees in open loop what it saw in the 
     PIDController       the reference and the measurements from the plant + PID loop
 
 (for the FMI 3.0 tree, the loops of the FMI 3.0 FMUs) with y_r = 50 sin(0.4 pi t) mm (a whole
-period in 5 s) and the perturbation on. The horizon is 4 s, not 15: at 1 ms and full
+period in 5 s) and the perturbation on. The reference is simulated with every parameter at its
+default (the cross-check files set none), so each loop runs its controller in the sensing its
+FMU defaults to: the L1 loop in the scenario's, bench sensing (the L1 FMU's default: y at 1 um
+and noisy pressures from the plant's sensors, v and a not connected; its _in.csv still carries
+the plant's v and a, which it ignores), the PID loop in exact sensing (the PID FMU's default:
+it takes the plant's exact y and v), so the plant replays without its sensors too. The
+horizon is 4 s, not 15: at 1 ms and full
 precision the L1 controller's 9 inputs need ~190 bytes a row and the rules cap a CSV at 1 MB.
 Inputs are given at every communication point; the rules' linear interpolation in between is
 never needed. (fmpy's replay is not bit-identical to the loop: its
@@ -60,7 +66,7 @@ import json
 import math
 import shutil
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Mapping, Sequence
 
@@ -74,6 +80,7 @@ except ModuleNotFoundError:  # Python 3.10
 from cosim.errors import CosimError
 from cosim.fmu import store as fmu_store
 from cosim.loop import PLANT_OUTPUTS, Scenario, closed_loop, controller_spec
+from cosim.loop.sensing import SENSINGS
 
 FMI_TYPE = "cs"
 #: FMI version (2, 3) -> (the tree's FMI_Version folder, its Platform folder)
@@ -104,8 +111,10 @@ class Case:
 CASES = {
     PLANT: Case(PLANT, PID, ("u", "F_ext"), ("y", "v", "a", "p_P", "p_N"),
                 "valve command u and perturbation force F_ext recorded from the plant + PID loop"),
+    # the default variant 6's signals: its law (u, s, d), its model gain and the two gains it is
+    # read from, the observer's estimates (s_hat, s_tilde, eta, theta_norm are 0 in variant 6)
     L1: Case(L1, L1, ("y_ref", "y_ref_d", "y_ref_dd", "y_ref_ddd", *MEASUREMENTS),
-             ("u", "s", "s_hat", "s_tilde", "d", "eta", "Omega_hat", "theta_norm"),
+             ("u", "s", "d", "Omega_hat", "gain_hf", "gain_vel", "v_est", "a_est"),
              "reference (and its derivatives) and measurements recorded from the plant + L1 loop"),
     PID: Case(PID, PID, ("y_ref", "y_ref_d", "y", "v"), ("u", "I"),
               "reference, its derivative and measurements recorded from the plant + PID loop"),
@@ -156,10 +165,25 @@ SCENARIO = Scenario(trajectory="0.4pi", start=START, stop=STOP, step=STEP, input
 LOOPS = {L1: "l1", PID: "pid"}
 
 
+def loop_scenario(fmu: Path, scenario: Scenario = SCENARIO) -> Scenario:
+    """The scenario of the loop a controller's inputs are recorded from: its sensing the one
+    whose controller mode is the FMU's default `sensing` (the reference runs the FMU at its
+    defaults): the scenario's own if it has that mode, else exact (mode 0) or bench (mode 1)."""
+    from fmpy import read_model_description
+    start = next((v.start for v in read_model_description(str(fmu), validate=False).modelVariables
+                  if v.name == "sensing" and v.causality == "parameter"), 0)
+    mode = int(float(start))
+    if SENSINGS[scenario.sensing].controller_mode == mode:
+        return scenario
+    return replace(scenario, sensing=next(name for name, s in SENSINGS.items() if s.controller_mode == mode))
+
+
 def record_inputs(fmu_paths: Mapping[str, Path], scenario: Scenario = SCENARIO) -> dict[str, np.ndarray]:
     """model -> structured array ("time", then the model's inputs) recorded from the loops
-    plant + L1 and plant + PID (cosim.loop.closed_loop)."""
-    loops = {model: closed_loop(controller_spec(key), scenario, fmu_paths[PLANT], fmu_paths[model]).run()
+    plant + L1 and plant + PID (cosim.loop.closed_loop), each in the sensing of its
+    controller's defaults (loop_scenario)."""
+    loops = {model: closed_loop(controller_spec(key), loop_scenario(fmu_paths[model], scenario), fmu_paths[PLANT],
+                                fmu_paths[model]).run()
              for model, key in LOOPS.items()}
     out = {}
     for model, case in CASES.items():
@@ -277,7 +301,8 @@ Exported by {TOOL} {tool_version()} (C source compiled with gcc, FMI {version} c
 {case.description[0].upper() + case.description[1:]}: the closed loop of docs/model.md section 4
 (the FMI {version} FMUs) simulated with the project's fixed-step master (cosim.master, on fmpy), 1 ms
 communication step, reference y_r = {scenario.amplitude:g} sin({scenario.trajectory} t) m with its exact derivatives, perturbation
-F_ext = {scenario.force_amplitude:g} tanh(5 sin(2 pi {scenario.f_F:g} t)) N. One row per communication point, so the FMU sees in
+F_ext = {scenario.force_amplitude:g} tanh(5 sin(2 pi {scenario.f_F:g} t)) N, {SENSINGS[scenario.sensing].label}
+(the controller's default sensing). One row per communication point, so the FMU sees in
 open loop the values it saw in the loop (no interpolation between the rows is needed).
 Inputs: {", ".join(case.inputs)}. {in_size} bytes.
 
@@ -335,7 +360,8 @@ def write_crosscheck(out: str | Path, fmu_paths: Mapping[str, Path], log=print, 
     recorded = record_inputs(fmu_paths)
     summaries = []
     for model, case in CASES.items():
-        summary = write_case(out, fmu_paths[model], recorded[model], case, fmi_version=fmi_version)
+        summary = write_case(out, fmu_paths[model], recorded[model], case,
+                             scenario=loop_scenario(fmu_paths[case.loop]), fmi_version=fmi_version)
         result, problems = verify_case(out, model, fmi_version)
         res = result_folder(out, model, fmi_version)
         if res.exists():

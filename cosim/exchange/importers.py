@@ -21,9 +21,18 @@ feedthrough (y, v, p_P, p_N, the L1 u, which is its filter state) are the same i
 So the loop's difference from the master is first order in the step, and zero for the L1
 loop without the perturbation (F_ext = 0: nothing with feedthrough changes).
 
+Sensing. The loop is the scenario's sensing, as on the master (cosim.loop.closed_loop): the
+sensing's plant sensors and controller `sensing` under the preset's and the run's parameters,
+and a controller in bench sensing (the default) gets no v and a (default_connections). Then the
+L1 loop has no output with feedthrough on its path (a, the plant's only one, is not connected)
+and is the master's up to rounding also with the perturbation; the PID's u still feeds through
+from y.
+
 FMI 3.0: ecos imports the FMI 3.0 pair; libcosimpy 0.0.6 does not (its FMI Library reads FMI
 1.0 and 2.0; `add_local_slave` of an FMI 3.0 FMU ends the process with a segmentation fault),
-so FMI3_SUPPORT says which importer takes which version.
+so FMI3_SUPPORT says which importer takes which version. Neither sets an Enumeration variable
+(libcosim's FMI Library ignores them, ecos has no property for them): the L1 FMU runs its default
+variant there, and a preset that sets `variant` is an ImporterError.
 """
 from __future__ import annotations
 
@@ -36,6 +45,8 @@ import numpy as np
 
 from cosim.errors import CosimError
 from cosim.loop import CONTROLLER, PLANT, PLANT_OUTPUTS, Scenario, controller_spec, default_connections
+from cosim.loop.closed_loop import sensing_parameters
+from cosim.loop.request import check_set_parameters
 from cosim.master import FMUDescription
 
 IMPORTERS = ("libcosim", "ecos")
@@ -96,17 +107,31 @@ class LoopSetup:
             raise CosimError(f"{role} has no variable {name!r}") from None
 
 
-def loop_setup(controller: str, plant_fmu, controller_fmu, overrides: Mapping[str, object] | None = None) -> LoopSetup:
+def loop_setup(controller: str, plant_fmu, controller_fmu, overrides: Mapping[str, object] | None = None,
+               sensing: str | None = None) -> LoopSetup:
+    """The loop plant + `controller` preset in `sensing` (default: the Scenario's), as on the
+    master: the sensing's parameters, the preset's, then overrides ("role.name" -> value); a
+    controller whose `sensing` ends up 1 (bench) gets no v and a. What the master refuses before
+    a run (a parameter the L1 variant ignores, variant 6 off bench sensing) is a CosimError here
+    too: the importers would not say it (ecos runs on past the FMU's error, libcosim aborts the
+    process)."""
     spec = controller_spec(controller)
+    sensing = Scenario().sensing if sensing is None else sensing
     fmus = {PLANT: Path(plant_fmu), CONTROLLER: Path(controller_fmu)}
     desc = {role: FMUDescription(role, path) for role, path in fmus.items()}
-    setup = LoopSetup(fmus, desc, parameters={PLANT: {}, CONTROLLER: dict(spec.parameters)})
+    setup = LoopSetup(fmus, desc, parameters={PLANT: {}, CONTROLLER: {}})
+    chosen = sensing_parameters(sensing)
+    given = {**chosen, **{f"{CONTROLLER}.{k}": v for k, v in spec.parameters.items()}}
     for ref, value in (overrides or {}).items():
         role, _, name = ref.partition(".")
         if role not in setup.parameters or not name:
             raise CosimError(f"override {ref!r} is not role.name with role plant or controller")
+        given[ref] = value
+    for ref, value in given.items():
+        role, _, name = ref.partition(".")
         setup.parameters[role][name] = value
-    for src, dst in default_connections(desc[CONTROLLER].inputs):
+    mode = setup.parameters[CONTROLLER].get("sensing", desc[CONTROLLER].defaults().get("sensing", 0))
+    for src, dst in default_connections(desc[CONTROLLER].inputs, bench_sensing=int(mode) == 1):
         d_role, _, d_name = dst.partition(".")
         if "." in src:
             s_role, _, s_name = src.partition(".")
@@ -116,6 +141,7 @@ def loop_setup(controller: str, plant_fmu, controller_fmu, overrides: Mapping[st
     for role, params in setup.parameters.items():
         for name in params:
             setup.variable(role, name)        # an unknown name is an error here, not in the importer
+    check_set_parameters(spec, desc[CONTROLLER], Scenario(sensing=sensing), list((overrides or {}).items()))
     return setup
 
 
@@ -167,6 +193,9 @@ def run_libcosim(setup: LoopSetup, scenario: Scenario) -> np.ndarray:
     for role, params in setup.parameters.items():
         for name, value in params.items():
             var = setup.variable(role, name)
+            if var.type not in setters:   # libcosim's FMI Library ignores Enumeration variables
+                raise ImporterError(f"libcosim cannot set {role}.{name}: it ignores {var.type} variables "
+                                    "(only the FMU's default can run)")
             setter, cast = setters[var.type]
             ok(setter(index[role], var.vr, cast(value)), f"initial value {role}.{name}")
     signals = scenario.sampled()
@@ -218,7 +247,11 @@ def run_ecos(setup: LoopSetup, scenario: Scenario) -> np.ndarray:
         setters = {"Real": (sim.set_real, float), "Integer": (sim.set_integer, int), "Boolean": (sim.set_bool, bool)}
         for role, params in setup.parameters.items():
             for name, value in params.items():
-                setter, cast = setters[setup.variable(role, name).type]
+                vtype = setup.variable(role, name).type
+                if vtype not in setters:   # ecos has no property for an Enumeration variable
+                    raise ImporterError(f"ecos cannot set {role}.{name}: it has no property for {vtype} variables "
+                                        "(only the FMU's default can run)")
+                setter, cast = setters[vtype]
                 call(f"set {role}.{name}", setter, f"{role}::{name}", cast(value))
         signals = scenario.sampled()
         external = [(signals[sig], f"{role}::{name}") for sig, role, name in setup.external]
@@ -245,7 +278,7 @@ RUNNERS = {"libcosim": run_libcosim, "ecos": run_ecos}
 
 def run(importer: str, controller: str, scenario: Scenario, plant_fmu, controller_fmu,
         overrides: Mapping[str, object] | None = None) -> np.ndarray:
-    """The loop plant + `controller` preset in `importer`, columns "time", the external signals,
-    then RECORD ("plant.y", ..., "controller.u")."""
+    """The loop plant + `controller` preset in `importer` (in the scenario's sensing), columns
+    "time", the external signals, then RECORD ("plant.y", ..., "controller.u")."""
     require(importer)
-    return RUNNERS[importer](loop_setup(controller, plant_fmu, controller_fmu, overrides), scenario)
+    return RUNNERS[importer](loop_setup(controller, plant_fmu, controller_fmu, overrides, scenario.sensing), scenario)

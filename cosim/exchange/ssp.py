@@ -11,11 +11,17 @@ The .ssp is a zip with
 
 The system "loop" has one input connector per external signal (y_ref, y_ref_d, y_ref_dd,
 y_ref_ddd, F_ext: a tool feeds them, e.g. OMSimulator with oms_setReal between steps, see
-cosim/tools/omsimulator.py), the 11 connections of the loop (external -> inputs, plant outputs ->
-controller inputs, controller.u -> plant.u) and, on each component, one ParameterBinding with an
-inline ssv:ParameterSet holding every parameter of the FMU: the FMU's default (its start value
-in modelDescription.xml) unless the paper gives the value (PAPER_PARAMETERS; docs/model.md section 2
-table). Values are written with repr() so that they read back bit-exactly. No units are written
+cosim/tools/omsimulator.py), the connections of the loop in the scenario's sensing (external ->
+inputs, plant outputs -> controller inputs, controller.u -> plant.u: 9 in bench sensing, the
+default, where the controller estimates v and a and gets y, p_P, p_N only; 11 in exact sensing)
+and, on each component, one ParameterBinding with an inline ssv:ParameterSet holding every
+parameter of the FMU: the FMU's default (its start value in modelDescription.xml) unless the
+sensing sets it (the plant's sensors, the controller's `sensing`; cosim.loop.sensing) or the
+paper gives the value (PAPER_PARAMETERS; docs/model.md section 2 table). In bench sensing the
+gains tuned for it (cosim.loop.controllers.BENCH_GAINS: lambda 12, not the paper's 2.5, which
+belongs to the exact-state law) stay the FMU's. So the default package is the master's default
+loop, Scenario() with the controller preset "l1". Values are written with repr() so that they
+read back bit-exactly. No units are written
 (the connectors carry ssc:Real only): the FMUs define the units, and the connections join
 variables of identical units, so no tool has a conversion to make.
 
@@ -38,8 +44,10 @@ from fmpy import read_model_description
 from cosim.errors import CosimError
 from cosim.fmu import store as fmu_store
 from cosim.loop import EXTERNAL_SIGNALS, PLANT_OUTPUTS, REFERENCE_SIGNALS, Scenario, default_connections
-from cosim.loop.controllers import l1_unused_parameters
+from cosim.loop.closed_loop import sensing_parameters as _sensing_parameters
+from cosim.loop.controllers import BENCH_GAINS, l1_unused_parameters
 from cosim.loop.paper_values import PAPER_L1_PARAMETERS
+from cosim.loop.sensing import sensing as sensing_of
 
 SSD_VERSION = "1.0"
 NS = {
@@ -53,20 +61,47 @@ SSP_NAME = "L1PneumaticLoop"          # the SSD's name and the .ssp file name
 SYSTEM_NAME = "loop"                  # the top-level system
 COMPONENTS = {"plant": fmu_store.PLANT, "controller": fmu_store.L1}   # name -> model
 
-#: the scenario the package's DefaultExperiment and step describe (the paper's, 0.2 pi)
+#: the scenario the package's DefaultExperiment, step and sensing describe (the paper's, 0.2 pi;
+#: the default sensing, bench)
 SCENARIO = Scenario()
 STEP = SCENARIO.step
 START, STOP = SCENARIO.start, SCENARIO.stop
+SENSING = SCENARIO.sensing
 
 EXTERNAL_INPUTS = EXTERNAL_SIGNALS
 MEASUREMENTS = PLANT_OUTPUTS
-# (source, target): "element.connector" or a system connector name (an external input)
-CONNECTIONS: tuple[tuple[str, str], ...] = tuple(default_connections((*REFERENCE_SIGNALS, *PLANT_OUTPUTS)))
 
-# The values of the paper (docs/model.md section 2) that the SSP binds whatever the FMU's
-# defaults are. Gamma is not legible in the paper: the FMU default is bound. The plant's
-# parameters are the FMU's defaults.
-PAPER_PARAMETERS: dict[str, dict[str, float]] = {"controller": PAPER_L1_PARAMETERS, "plant": {}}
+
+def connections(bench: bool) -> tuple[tuple[str, str], ...]:
+    """(source, target) of the loop: "element.connector" or a system connector name (an
+    external input); bench: the controller in bench sensing (no v and a)."""
+    return tuple(default_connections((*REFERENCE_SIGNALS, *PLANT_OUTPUTS), bench_sensing=bench))
+
+
+def sensing_parameters(name: str = SENSING) -> dict[str, dict[str, object]]:
+    """component -> {parameter: value} that sensing `name` binds (the plant's sensors, the
+    controller's `sensing`)."""
+    out: dict[str, dict[str, object]] = {"plant": {}, "controller": {}}
+    for ref, value in _sensing_parameters(name).items():
+        comp, _, param = ref.partition(".")
+        out[comp][param] = value
+    return out
+
+
+def paper_parameters(name: str = SENSING) -> dict[str, dict[str, float]]:
+    """The values of the paper (docs/model.md section 2) that the SSP binds whatever the FMU's
+    defaults are, under sensing `name`: in bench sensing without the gains tuned for it
+    (BENCH_GAINS; the paper's lambda 2.5 is the exact-state law's). Gamma is not legible in the
+    paper: the FMU default is bound. The plant's parameters are the FMU's defaults."""
+    bench = sensing_of(name).controller_mode == 1
+    return {"controller": {k: v for k, v in PAPER_L1_PARAMETERS.items() if not (bench and k in BENCH_GAINS)},
+            "plant": {}}
+
+
+#: the connections of the default package (bench sensing: 9, v and a unconnected)
+CONNECTIONS: tuple[tuple[str, str], ...] = connections(sensing_of(SENSING).controller_mode == 1)
+#: the paper's values the default package binds
+PAPER_PARAMETERS: dict[str, dict[str, float]] = paper_parameters(SENSING)
 
 
 class SSPError(CosimError, ValueError):
@@ -126,10 +161,11 @@ def _split(ref: str) -> tuple[str | None, str]:
 
 
 def render_ssd(fmus: Mapping[str, str | Path], parameters: Mapping[str, Mapping[str, object]] | None = None,
-               step: float = STEP, start: float = START, stop: float = STOP) -> str:
+               step: float = STEP, start: float = START, stop: float = STOP, sensing: str = SENSING) -> str:
     """The SystemStructure.ssd text. fmus: component name -> FMU path (for the connectors and the
-    parameter defaults); parameters: component name -> {parameter: value} on top of
-    PAPER_PARAMETERS."""
+    parameter defaults); parameters: component name -> {parameter: value} on top of the
+    sensing's parameters and the paper's (paper_parameters). The connections are those of the
+    controller's bound `sensing` (1: no v and a), as on the master."""
     from lxml import etree
 
     ssd, ssc, ssv = (f"{{{NS[p]}}}" for p in ("ssd", "ssc", "ssv"))
@@ -146,6 +182,8 @@ def render_ssd(fmus: Mapping[str, str | Path], parameters: Mapping[str, Mapping[
         etree.SubElement(c, ssc + "Real")
 
     elements = etree.SubElement(system, ssd + "Elements")
+    chosen, paper = sensing_parameters(sensing), paper_parameters(sensing)
+    bench = sensing_of(sensing).controller_mode == 1
     for comp, path in fmus.items():
         md = read_model_description(str(path))
         el = etree.SubElement(elements, ssd + "Component", name=comp, type="application/x-fmu-sharedlibrary",
@@ -155,10 +193,12 @@ def render_ssd(fmus: Mapping[str, str | Path], parameters: Mapping[str, Mapping[
             c = etree.SubElement(cc, ssd + "Connector", name=name, kind=kind)
             etree.SubElement(c, ssc + "Real")
         given = dict((parameters or {}).get(comp, {}))
-        overrides = {**PAPER_PARAMETERS.get(comp, {}), **given}
+        overrides = {**chosen.get(comp, {}), **paper.get(comp, {}), **given}
         values = component_parameters(path, overrides)
+        if "sensing" in values and comp == "controller":
+            bench = int(values["sensing"][1]) == 1
         if md.modelName == fmu_store.L1:   # bind only what the variant uses, never K for variant 3
-            unused = l1_unused_parameters(int(values["variant"][1]))
+            unused = l1_unused_parameters(int(values["variant"][1]), {"sensing": int(values["sensing"][1])})
             ignored = sorted(unused & set(given))
             if ignored:
                 raise SSPError(f"{comp}: variant {values['variant'][1]} does not use {', '.join(ignored)}")
@@ -173,7 +213,7 @@ def render_ssd(fmus: Mapping[str, str | Path], parameters: Mapping[str, Mapping[
             etree.SubElement(p, ssv + vtype, value=_value_text(value, vtype))
 
     links = etree.SubElement(system, ssd + "Connections")
-    for src, dst in CONNECTIONS:
+    for src, dst in connections(bench):
         (se, sc), (de, dc) = _split(src), _split(dst)
         attrs = {"startConnector": sc, "endConnector": dc}
         if se is not None:
@@ -224,12 +264,13 @@ def validate_ssd(text: str | bytes) -> None:
 
 
 def build_ssp(fmu_dir: str | Path, out_dir: str | Path,
-              parameters: Mapping[str, Mapping[str, object]] | None = None) -> Path:
+              parameters: Mapping[str, Mapping[str, object]] | None = None, sensing: str = SENSING) -> Path:
     """Writes out_dir/L1PneumaticLoop.ssp from the FMUs in fmu_dir and returns its path.
     parameters: component ("plant", "controller") -> {parameter: value} to bind instead of the
-    defaults. The SSD is validated against the SSP 1.0 schema before it is written."""
+    defaults; sensing: the loop's (cosim.loop.sensing; default bench). The SSD is validated
+    against the SSP 1.0 schema before it is written."""
     paths = fmu_paths(fmu_dir)
-    text = render_ssd(paths, parameters)
+    text = render_ssd(paths, parameters, sensing=sensing)
     validate_ssd(text)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
