@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from cosim.loop import Scenario
-from cosim.loop.controllers import l1_interface, l1_variants
+from cosim.loop.controllers import EXACT_GAINS, l1_interface, l1_variants
 from cosim.study.runs import SPI_K, StudySpec, run_specs
 from cosim.sweep.report import FIGURE_DPI, plot_summary, write_table
 
@@ -26,7 +26,8 @@ def _gains() -> dict[int, tuple[str, float]]:
     iface = l1_interface()
     sweep = [i for i in l1_variants().items if "Gamma" in i.uses or i.name == "linear"]
     gain = lambda item: "K" if "K" in item.uses else "K_pc"
-    return {i.value: (gain(i), float(iface.variable(gain(i)).start)) for i in sweep}
+    # the exact-state value where the FMU's default is the bench one (K_pc 15, not 4)
+    return {i.value: (gain(i), float(EXACT_GAINS.get(gain(i), iface.variable(gain(i)).start))) for i in sweep}
 
 
 #: variant -> (its filter gain, the gain's value in the study)

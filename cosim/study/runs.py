@@ -10,6 +10,7 @@ from dataclasses import dataclass
 
 from cosim.fmu import store as fmu_store
 from cosim.loop import controller_spec
+from cosim.loop.sensing import sensing as sensing_of
 from cosim.study.loops import simulate_special
 from cosim.sweep import runs as sweep_runs
 from cosim.sweep.runs import RunSpec, SweepError
@@ -56,7 +57,9 @@ def simulate(spec: RunSpec, record: bool = False) -> dict:
         kw["spi_params"] = {"K": SPI_K, **params}
     else:
         cspec = controller_spec(spec.controller)
-        kw.update(controller_fmu=spec.fmu_path(cspec.model), controller_params={**cspec.parameters, **params})
+        # the study's own loop sets the controller FMU directly: the scenario's sensing mode too
+        mode = {"sensing": sensing_of(scenario.sensing).controller_mode} if cspec.model == fmu_store.L1 else {}
+        kw.update(controller_fmu=spec.fmu_path(cspec.model), controller_params={**mode, **cspec.parameters, **params})
     sig = simulate_special(scenario, spec.fmu_path(fmu_store.PLANT), spec.plant_parameters(),
                            f_substeps=spec.f_substeps, **kw)
     out = sweep_runs.loop_metrics(sig, scenario)
