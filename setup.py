@@ -3,8 +3,8 @@ carries the built FMUs.
 
 - build_py copies the packages as usual, then, for a wheel, builds the six FMUs (the three models in
   FMI 2.0 and 3.0; linux64, and win64 where x86_64-w64-mingw32-gcc is installed; sources inside)
-  into the package's fmus/ folder with its manifest.json (cosim.fmu.store.build_packaged: the FMU
-  folder's layout, where cosim.fmu.store.packaged_fmu_dir finds them). The build imports the
+  into the package's fmus/ folder with its manifest.json (l1_pneumatic_cosim.fmu.store.build_packaged: the FMU
+  folder's layout, where l1_pneumatic_cosim.fmu.store.packaged_fmu_dir finds them). The build imports the
   package from the build folder, so the FMUs are made from exactly the C sources the wheel ships,
   and their documentation/ from the repository's docs/model.md and LICENSE, as `cosim build`'s.
   It needs a C compiler; without one the wheel build stops with "no C compiler found".
@@ -28,7 +28,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from setuptools import setup
+from setuptools import find_packages, setup
 from setuptools.command.build_py import build_py
 
 try:
@@ -37,7 +37,11 @@ except ImportError:          # setuptools < 70.1
     from wheel.bdist_wheel import bdist_wheel
 
 #: the import package that carries the FMUs (its fmus/ folder) and the one with the C sources
-PACKAGE, SOURCES_PACKAGE = "cosim", "fmu_src"
+PACKAGE, SOURCES_PACKAGE = "l1_pneumatic_cosim", "l1_pneumatic_cosim/fmu_src"
+#: the import packages and the repository folders they are made from (setuptools package-dir);
+#: the subpackages of each folder come along under its name
+PACKAGE_DIRS = {"l1_pneumatic_cosim": "cosim", "l1_pneumatic_cosim.plant": "plant", "l1_pneumatic_cosim.controller": "controller",
+                "l1_pneumatic_cosim.fmu_src": "fmu_src"}
 FMUS = "fmus"
 MANIFEST = "manifest.json"
 ROOT = Path(__file__).resolve().parent
@@ -50,7 +54,7 @@ def _wants_fmus() -> bool:
 
 
 class BuildPyWithFMUs(build_py):
-    """build_py, then the FMUs into <build_lib>/cosim/fmus/ (not for an editable install)."""
+    """build_py, then the FMUs into <build_lib>/l1_pneumatic_cosim/fmus/ (not for an editable install)."""
 
     def run(self):
         super().run()
@@ -65,7 +69,7 @@ class BuildPyWithFMUs(build_py):
                 f"from {PACKAGE}.fmu import store; "
                 "store.build_packaged(sys.argv[2], version=sys.argv[3], log=print)")
         print(f"building the FMUs into {out}", flush=True)
-        # the FMUs' documentation/ renders docs/model.md and LICENSE, which cosim.fmu.documentation
+        # the FMUs' documentation/ renders docs/model.md and LICENSE, which l1_pneumatic_cosim.fmu.documentation
         # finds beside the package folder: there for the build only, never in the wheel
         borrowed = [lib / rel for rel in DOCUMENTATION if (ROOT / rel).is_file() and not (lib / rel).exists()]
         try:
@@ -119,4 +123,13 @@ class BdistWheelWithFMUs(bdist_wheel):
         return impl, abi, plat
 
 
-setup(cmdclass={"build_py": BuildPyWithFMUs, "bdist_wheel": BdistWheelWithFMUs})
+def packages() -> list[str]:
+    """Every import package: each of PACKAGE_DIRS and the packages in its folder."""
+    found = []
+    for name, folder in PACKAGE_DIRS.items():
+        found += [name] + [f"{name}.{sub}" for sub in find_packages(folder)]
+    return found
+
+
+setup(packages=packages(), package_dir=PACKAGE_DIRS,
+      cmdclass={"build_py": BuildPyWithFMUs, "bdist_wheel": BdistWheelWithFMUs})

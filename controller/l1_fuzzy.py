@@ -57,8 +57,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controller.gain_estimator import GainEstimator, GainEstimatorParams
-from controller.observer import Observer
+from l1_pneumatic_cosim.controller.gain_estimator import GainEstimator, GainEstimatorParams
+from l1_pneumatic_cosim.controller.observer import Observer
 
 from .fuzzy import N_RULES, fuzzy_basis
 from .l1_options import L1Options, proj_ball, proj_scalar

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controller.observer import Observer
+from l1_pneumatic_cosim.controller.observer import Observer
 
 PID_INPUTS = ("y_ref", "y_ref_d", "y", "v")
 

@@ -1,3 +1,3 @@
-from cosim.cli import main
+from l1_pneumatic_cosim.cli import main
 
 raise SystemExit(main())

@@ -1,7 +1,7 @@
 """Argument types and the options every command shares, for the command line's parsers.
 
-The subcommands' parsers live with their code (cosim.report.run, cosim.sweep.command, ...);
-cosim.cli assembles them and passes these shared option groups in as argparse parents.
+The subcommands' parsers live with their code (l1_pneumatic_cosim.report.run, l1_pneumatic_cosim.sweep.command, ...);
+l1_pneumatic_cosim.cli assembles them and passes these shared option groups in as argparse parents.
 """
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The command line: python -m cosim <command> (also installed as `cosim`).
+"""The command line: python -m l1_pneumatic_cosim <command> (also installed as `cosim`).
 
 Each command's parser and code live with its package; this module lists the commands and
 imports only the one that runs, so that `cosim --help` loads no FMU, plotting or study code.
@@ -9,8 +9,8 @@ import argparse
 import os
 import sys
 
-from cosim.argtypes import fmu_options, interface_options, parameter_options
-from cosim.errors import CosimError
+from l1_pneumatic_cosim.argtypes import fmu_options, interface_options, parameter_options
+from l1_pneumatic_cosim.errors import CosimError
 
 DESCRIPTION = """\
 Co-simulation of an electropneumatic actuator and its L1 fuzzy adaptive (or PID) position
@@ -32,22 +32,22 @@ EXIT_ERROR, EXIT_INTERRUPTED = 1, 130
 #: (tests/test_cli.py checks it against the module's own).
 COMMANDS = {
     "build": (None, (), "compile the FMUs from fmu_src/ into the FMU folder"),
-    "run": ("cosim.report.run", ("fmus", "params", "interfaces"), "run one closed loop (plant + controller FMUs)"),
-    "paper": ("cosim.report.paper", ("fmus", "params", "interfaces"),
+    "run": ("l1_pneumatic_cosim.report.run", ("fmus", "params", "interfaces"), "run one closed loop (plant + controller FMUs)"),
+    "paper": ("l1_pneumatic_cosim.report.paper", ("fmus", "params", "interfaces"),
               "the paper's experiments: Tables 1-2 and Figs. 3-10"),
-    "sweep": ("cosim.sweep.command", ("fmus", "params", "interfaces"),
+    "sweep": ("l1_pneumatic_cosim.sweep.command", ("fmus", "params", "interfaces"),
               "parameter sweeps / Monte Carlo runs (CSV, Parquet, plots), local pool or Dask"),
-    "study": ("cosim.study.tracking", ("fmus",), "run the tracking study: tracking-study.md and its figures (--docs: into docs/)"),
-    "validate": ("cosim.fmu.validate", ("fmus",), "check built FMUs for FMI 2.0 / 3.0 conformance and portability"),
-    "ssp": ("cosim.exchange.ssp", ("fmus",), "package the plant + L1 closed loop as an SSP 1.0 file (L1PneumaticLoop.ssp)"),
-    "container": ("cosim.exchange.container", ("fmus",),
+    "study": ("l1_pneumatic_cosim.study.tracking", ("fmus",), "run the tracking study: tracking-study.md and its figures (--docs: into docs/)"),
+    "validate": ("l1_pneumatic_cosim.fmu.validate", ("fmus",), "check built FMUs for FMI 2.0 / 3.0 conformance and portability"),
+    "ssp": ("l1_pneumatic_cosim.exchange.ssp", ("fmus",), "package the plant + L1 closed loop as an SSP 1.0 file (L1PneumaticLoop.ssp)"),
+    "container": ("l1_pneumatic_cosim.exchange.container", ("fmus",),
                   "the closed loop (plant + controller) as one FMI 2.0 FMU, built with fmpy's container"),
-    "crosscheck": ("cosim.exchange.crosscheck", ("fmus",),
+    "crosscheck": ("l1_pneumatic_cosim.exchange.crosscheck", ("fmus",),
                    "FMI cross-check files (_in.csv, _ref.csv, _ref.opt) for the FMUs"),
-    "diagram": ("cosim.report.diagram", None, "draw the closed loop's block diagram (PNG, docs/closed-loop.png)"),
-    "fmus": ("cosim.fmu.export", ("fmus",), "list the FMUs the commands use; --copy-to DIR copies them for another tool"),
-    "bench": ("cosim.tools.bench", ("fmus",), "benchmark the master against a C loop, fmpy and OMSimulator"),
-    "omsimulator-build": ("cosim.tools.omsimulator", None,
+    "diagram": ("l1_pneumatic_cosim.report.diagram", None, "draw the closed loop's block diagram (PNG, docs/closed-loop.png)"),
+    "fmus": ("l1_pneumatic_cosim.fmu.export", ("fmus",), "list the FMUs the commands use; --copy-to DIR copies them for another tool"),
+    "bench": ("l1_pneumatic_cosim.tools.bench", ("fmus",), "benchmark the master against a C loop, fmpy and OMSimulator"),
+    "omsimulator-build": ("l1_pneumatic_cosim.tools.omsimulator", None,
                           "build OMSimulator from the vendored source into the cache (for the SSP tests)"),
 }
 
@@ -67,18 +67,18 @@ class _Version(argparse.Action):
         super().__init__(option_strings, dest, nargs=0, default=default, help=help)
 
     def __call__(self, parser, namespace, values, option_string=None):
-        from cosim.recording import project_version
+        from l1_pneumatic_cosim.recording import project_version
         print(f"cosim {project_version()}")
         parser.exit(0)
 
 
 def cmd_build(args) -> int:
-    from cosim.fmu import build as fmu_build
-    from cosim.fmu import store as fmu_store
+    from l1_pneumatic_cosim.fmu import build as fmu_build
+    from l1_pneumatic_cosim.fmu import store as fmu_store
     if args.out is not None:
         print("note: build --out is deprecated; use --fmu-dir", file=sys.stderr)
-    from cosim import compiler
-    from cosim.recording import check_writable
+    from l1_pneumatic_cosim import compiler
+    from l1_pneumatic_cosim.recording import check_writable
     if compiler.find_compiler() is None:           # before anything is written or noted
         folder, origin = fmu_store.locate(args.fmu_dir or args.out)
         raise CosimError(compiler.no_compiler_message() + (f"; the other commands run the FMUs packaged with this "

@@ -26,7 +26,7 @@ import tempfile
 from pathlib import Path
 from typing import Iterable, Sequence
 
-from cosim.errors import CosimError
+from l1_pneumatic_cosim.errors import CosimError
 
 BASE_FLAGS = ("-std=c99", "-O2", "-ffp-contract=off", "-Wall", "-Wextra")
 SHARED_FLAGS = ("-fPIC", "-shared")
@@ -146,7 +146,7 @@ def cached_build(source: Path, folder: Path, *, suffix: str = ".so", shared: boo
                  extra: Sequence[str] = (), libs: Sequence[str] = (), cc: str | None = None,
                  sources: Sequence[Path] = (), headers: Sequence[Path] = ()) -> tuple[Path, str]:
     """The build of one C file (and `sources` compiled along) in a cache folder (e.g.
-    cosim.cache.cache_dir("kernel", ...)), compiled if missing: (path, the compiler's messages of
+    l1_pneumatic_cosim.cache.cache_dir("kernel", ...)), compiled if missing: (path, the compiler's messages of
     a fresh build, "" when cached).
 
     The file is named by a hash of the sources, the `headers` they include, the compiler, the

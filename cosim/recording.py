@@ -15,7 +15,7 @@ from typing import Mapping
 
 import numpy as np
 
-from cosim.errors import CosimError
+from l1_pneumatic_cosim.errors import CosimError
 
 DISTRIBUTION = "l1-pneumatic-cosim"
 

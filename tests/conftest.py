@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from cosim.fmu import build
+from l1_pneumatic_cosim.fmu import build
 
 
 @pytest.fixture(scope="session")

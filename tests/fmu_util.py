@@ -16,7 +16,7 @@ from fmpy import calloc, free
 STATUS = ["OK", "Warning", "Discard", "Error", "Fatal", "Pending"]
 
 #: the L1 FMU's exact-state parameters (its defaults before variant 6 on bench sensing became the
-#: default; cosim.loop.controllers.EXACT_GAINS with sensing = 0): what a test of an exact-state law
+#: default; l1_pneumatic_cosim.loop.controllers.EXACT_GAINS with sensing = 0): what a test of an exact-state law
 #: (v and a as inputs) sets explicitly, FMU parameter names
 EXACT_L1 = {"sensing": 0, "lambda": 2.5, "K_pc": 15.0, "Omega_n": 28.0, "obs_k": 0.0, "obs_c": 0.0}
 #: the same as L1Params fields (lambda -> lam)

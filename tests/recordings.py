@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from controller.l1_fuzzy import L1_INPUTS
-from cosim.loop import REFERENCE_SIGNALS, Scenario
+from l1_pneumatic_cosim.controller.l1_fuzzy import L1_INPUTS
+from l1_pneumatic_cosim.loop import REFERENCE_SIGNALS, Scenario
 from fmu_util import Instance
 
 H = 1e-3

@@ -1,4 +1,4 @@
-"""`python -m cosim bench` on a short horizon with one round: the JSON has its keys, the
+"""`python -m l1_pneumatic_cosim bench` on a short horizon with one round: the JSON has its keys, the
 figures are positive, the cross-checks pass. The benchmark runs the default controller (variant
 6) on the default sensing (bench), with l1-bench beside it; the C and fmpy loops wire bench
 sensing as the master does (no v and a to the controller, the plant's bench sensors). No timing
@@ -10,11 +10,11 @@ import json
 
 import pytest
 
-from cosim.loop import CONTROLLERS, Scenario, closed_loop
-from cosim.loop.sensing import BENCH_SENSORS
-from cosim.master import FMUDescription
-from cosim.tools import bench
-from cosim.cli import main
+from l1_pneumatic_cosim.loop import CONTROLLERS, Scenario, closed_loop
+from l1_pneumatic_cosim.loop.sensing import BENCH_SENSORS
+from l1_pneumatic_cosim.master import FMUDescription
+from l1_pneumatic_cosim.tools import bench
+from l1_pneumatic_cosim.cli import main
 
 FIGURES = ("master_s", "master_total_s", "master_python_s", "master_fmi3_s", "master_me_s", "c_loop_s", "fmpy_loop_s",
            "master_l1_bench_s", "c_loop_l1_bench_s")

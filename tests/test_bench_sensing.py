@@ -6,12 +6,12 @@ import math
 import numpy as np
 import pytest
 
-from controller import L1FuzzyController, L1Params, PIDController, PIDParams
-from controller.l1_fuzzy import L1_INPUTS
-from controller.observer import Observer
-from cosim.loop import CONTROLLERS, Scenario, closed_loop
-from cosim.loop.controllers import BENCH_GAINS, EXACT_GAINS
-from cosim.loop.sensing import SENSINGS
+from l1_pneumatic_cosim.controller import L1FuzzyController, L1Params, PIDController, PIDParams
+from l1_pneumatic_cosim.controller.l1_fuzzy import L1_INPUTS
+from l1_pneumatic_cosim.controller.observer import Observer
+from l1_pneumatic_cosim.loop import CONTROLLERS, Scenario, closed_loop
+from l1_pneumatic_cosim.loop.controllers import BENCH_GAINS, EXACT_GAINS
+from l1_pneumatic_cosim.loop.sensing import SENSINGS
 from fmu_util import Instance
 from recordings import H, record_closed_loop, replay
 
@@ -207,7 +207,7 @@ def test_a_bench_sensing_controller_gets_no_v_and_a(plant_fmu, l1_fmu, pid_fmu, 
 
 
 def test_the_bench_preset_tracks_on_the_true_position_from_bench_sensors(fmu_dir):
-    from cosim import run_closed_loop
+    from l1_pneumatic_cosim import run_closed_loop
     r = run_closed_loop("l1-bench", Scenario(trajectory="0.4pi", stop=6.0, window=(3.0, 6.0), sensing="bench"),
                         fmu_dir=fmu_dir)
     assert not np.array_equal(r.data["y"], r.data["y_true"])
@@ -220,7 +220,7 @@ def test_the_bench_preset_tracks_on_the_true_position_from_bench_sensors(fmu_dir
 
 def _corner_run(fmu_dir, overrides):
     """l1-bench from bench sensors at the grid's high-gain corner (C_max / M 2.8x nominal)."""
-    from cosim import run_closed_loop
+    from l1_pneumatic_cosim import run_closed_loop
     r = run_closed_loop("l1-bench", Scenario(trajectory="0.2pi", stop=4.0, window=(2.0, 4.0), sensing="bench"),
                         overrides={"plant.M": 8.5, "plant.C_max": 1.4e-8, **overrides}, fmu_dir=fmu_dir)
     u, t = r.data["u"], r.data["time"]
@@ -238,7 +238,7 @@ def test_the_bench_observer_must_not_understate_the_plant_gain(fmu_dir):
 
 
 def test_badness_is_the_larger_ratio_to_target_and_infinite_when_saturated():
-    from cosim.study.bench_sensing import badness
+    from l1_pneumatic_cosim.study.bench_sensing import badness
     m = {"finite": True, "mean_abs_e": 2.1e-4, "du_rms_all": 0.01, "sat_after_1s": 0.0}
     assert badness(m, "0.2pi") == pytest.approx(0.5)
     assert badness({**m, "du_rms_all": 0.1}, "0.2pi") == pytest.approx(2.0)
@@ -250,7 +250,7 @@ def test_best_fixed_takes_the_best_worst_case_over_the_grid_under_every_sensing(
     """best_fixed ranks every combination by its worst run over the nominal plant and the grid
     under each of its sensings (a synthetic loop: the error is |K_pc - 4| + |obs_w0 - 100|/100,
     a noisy-bench penalty for obs_w0 130)."""
-    from cosim.study import bench_sensing as bs
+    from l1_pneumatic_cosim.study import bench_sensing as bs
     seen = set()
 
     def fake_runs(controller, sensing, overrides=None, grid_only=False):
@@ -270,7 +270,7 @@ def test_best_fixed_takes_the_best_worst_case_over_the_grid_under_every_sensing(
 
 
 def test_study_sensing_reaches_the_robustness_runs():
-    from cosim.study import robustness
+    from l1_pneumatic_cosim.study import robustness
     specs = robustness.specs(("l1-bench",), sensing="noisy-bench")
     assert specs and {s.scenario.sensing for s in specs} == {"noisy-bench"}
     assert {s.scenario.sensing for s in robustness.specs(("l1",))} == {"exact"}

@@ -9,10 +9,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim.fmu import store as fmu_files
-from cosim.cli import main
-from cosim.loop.metrics import compute_metrics
-from cosim.recording import read_csv, read_json
+from l1_pneumatic_cosim.fmu import store as fmu_files
+from l1_pneumatic_cosim.cli import main
+from l1_pneumatic_cosim.loop.metrics import compute_metrics
+from l1_pneumatic_cosim.recording import read_csv, read_json
 
 ROOT = Path(__file__).resolve().parent.parent
 METRIC_KEYS = {"mean_abs_e", "min_e", "max_e", "std_e", "max_abs_u", "du_rms", "p_min", "p_max",
@@ -95,7 +95,7 @@ def test_bad_choices_are_one_line_errors_with_exit_code_1(args, capsys):
 @pytest.mark.slow       # over a second: an end-to-end run
 def test_entry_point_prints_no_traceback(tmp_path, fmu_dir):
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    proc = subprocess.run([sys.executable, "-m", "cosim", "run", "--controller", "pid", "--stop", "0.3",
+    proc = subprocess.run([sys.executable, "-m", "l1_pneumatic_cosim", "run", "--controller", "pid", "--stop", "0.3",
                            "--step", "0.0015", "--fmu-dir", str(fmu_dir), "--out", str(tmp_path)],
                           capture_output=True, text=True, env=env, cwd=tmp_path, timeout=120)
     assert proc.returncode == 1
@@ -228,7 +228,7 @@ def test_the_commands_of_the_controller_issue(tmp_path, fmu_dir, capsys):
     (["--grid", "g"], "ambiguous option: --grid"),    # the grid's folder is --grid-dir; --grid is sweep's axis
 ])
 def test_study_refuses_bad_options_before_any_run(tmp_path, fmu_dir, monkeypatch, capsys, args, msg):
-    from cosim.study import tracking
+    from l1_pneumatic_cosim.study import tracking
     monkeypatch.chdir(tmp_path)
     (tmp_path / "FILE").write_text("")
     (tmp_path / "NOBLOCK").write_text("no block\n")
@@ -244,9 +244,9 @@ def test_study_refuses_bad_options_before_any_run(tmp_path, fmu_dir, monkeypatch
 
 
 def test_the_study_marker_names_the_command_that_writes_the_docs_it_cites():
-    from cosim.study.tracking import ROBUSTNESS_BEGIN
+    from l1_pneumatic_cosim.study.tracking import ROBUSTNESS_BEGIN
     readme = (Path(__file__).resolve().parent.parent / "README.md").read_text()
-    assert ROBUSTNESS_BEGIN in readme and "`python -m cosim study --docs --readme README.md`" in ROBUSTNESS_BEGIN
+    assert ROBUSTNESS_BEGIN in readme and "`python -m l1_pneumatic_cosim study --docs --readme README.md`" in ROBUSTNESS_BEGIN
 
 
 @pytest.mark.parametrize("argv,msg", [
@@ -255,8 +255,8 @@ def test_the_study_marker_names_the_command_that_writes_the_docs_it_cites():
     (["bench", "--out", "new", "--readme", "NOBLOCK", "--no-omsimulator"], "has no block <!-- bench"),
 ])
 def test_build_and_bench_check_their_outputs_before_the_work(tmp_path, monkeypatch, capsys, argv, msg):
-    from cosim.fmu import build as fmu_build
-    from cosim.tools import bench
+    from l1_pneumatic_cosim.fmu import build as fmu_build
+    from l1_pneumatic_cosim.tools import bench
     monkeypatch.chdir(tmp_path)
     (tmp_path / "FILE").write_text("")
     (tmp_path / "NOBLOCK").write_text("no block\n")
@@ -269,7 +269,7 @@ def test_build_and_bench_check_their_outputs_before_the_work(tmp_path, monkeypat
 
 
 def test_an_os_error_is_one_plain_line(tmp_path, fmu_dir, capsys, monkeypatch):
-    from cosim.exchange import ssp
+    from l1_pneumatic_cosim.exchange import ssp
     taken = tmp_path / "F"
 
     def build_ssp(*args, **kwargs):       # an OSError deep in a command's work
@@ -282,7 +282,7 @@ def test_an_os_error_is_one_plain_line(tmp_path, fmu_dir, capsys, monkeypatch):
 
 
 def test_the_study_writes_its_report_and_figures_all_at_once(tmp_path, fmu_dir, monkeypatch, capsys):
-    from cosim.study import tracking
+    from l1_pneumatic_cosim.study import tracking
     monkeypatch.chdir(tmp_path)
 
     def study(fmu, doc, grid, workers=2, readme=None, fail=False, **options):

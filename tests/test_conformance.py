@@ -19,8 +19,8 @@ import pytest
 from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
-from cosim.fmu import validate
-from cosim.fmu import build as fmu_build
+from l1_pneumatic_cosim.fmu import validate
+from l1_pneumatic_cosim.fmu import build as fmu_build
 from fmu_util import SANITIZED, Instance, RawFMU, RawFMU3, call_status, vr_array
 
 MODELS = ["PneumaticActuator", "L1FuzzyController", "PIDController"]
@@ -145,7 +145,7 @@ def test_log_categories_cover_every_message(fmu):
 def test_generation_date_is_reproducible(tmp_path, fmu_dir):
     """generationDateAndTime comes from the sources, not the clock: two builds are byte-identical
     in their modelDescription.xml."""
-    from cosim.fmu import build
+    from l1_pneumatic_cosim.fmu import build
     a = build.build_fmu("PIDController", tmp_path / "a", win64=False)
     b = build.build_fmu("PIDController", tmp_path / "b", win64=False)
     read = lambda p: zipfile.ZipFile(p).read("modelDescription.xml")  # noqa: E731
@@ -335,7 +335,7 @@ def test_source_fmu_compiled_by_fmpy_gives_the_same_trajectory(fmu, tmp_path):
 @release_only
 @pytest.mark.slow       # the full validation
 def test_cli_validate_prints_a_report(fmu_dir):
-    proc = subprocess.run([sys.executable, "-m", "cosim", "validate", "--no-compile",
+    proc = subprocess.run([sys.executable, "-m", "l1_pneumatic_cosim", "validate", "--no-compile",
                            str(fmu_dir / "PIDController.fmu")], capture_output=True, text=True,
                           cwd=Path(__file__).resolve().parent.parent)
     assert "PASS  fmpy validate_fmu" in proc.stdout

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from controller import L1FuzzyController, L1Params, PIDController, PIDParams, PI_PARAMS
-from controller.l1_fuzzy import L1_INPUTS
+from l1_pneumatic_cosim.controller import L1FuzzyController, L1Params, PIDController, PIDParams, PI_PARAMS
+from l1_pneumatic_cosim.controller.l1_fuzzy import L1_INPUTS
 from fmu_util import EXACT_L1, EXACT_L1_PARAMS, Instance, call_status
 from recordings import record_closed_loop, replay
 

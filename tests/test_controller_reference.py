@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from controller import (L1_INPUTS, PI_PARAMS, L1FuzzyController, L1Params, PIDController,
+from l1_pneumatic_cosim.controller import (L1_INPUTS, PI_PARAMS, L1FuzzyController, L1Params, PIDController,
                         PIDParams, SPIController, fuzzy_basis, g_l1_norm, reference_system)
 from fmu_util import EXACT_L1_PARAMS
 

@@ -11,9 +11,9 @@ import pytest
 from fmpy import read_model_description, simulate_fmu
 from fmpy.util import read_csv
 
-from cosim.exchange import crosscheck as cc
-from cosim.fmu.build import version_dir
-from cosim.loop import Scenario, closed_loop, controller_spec
+from l1_pneumatic_cosim.exchange import crosscheck as cc
+from l1_pneumatic_cosim.fmu.build import version_dir
+from l1_pneumatic_cosim.loop import Scenario, closed_loop, controller_spec
 
 MODELS = (cc.PLANT, cc.L1, cc.PID)
 VERSIONS = (2, 3)
@@ -191,7 +191,7 @@ def test_write_crosscheck_refuses_fmus_of_the_other_version(fmu_dir, tmp_path):
 @pytest.mark.slow       # over a second: an end-to-end run
 def test_cli(fmu_dir, tmp_path):
     import json
-    from cosim.cli import main
+    from l1_pneumatic_cosim.cli import main
     assert main(["crosscheck", "--out", str(tmp_path), "--fmu-dir", str(fmu_dir), "--no-build"]) == 0
     summary = json.loads((tmp_path / "crosscheck-summary.json").read_text())
     assert [(s["fmi_version"], s["model"]) for s in summary] == [(TREES[v][0], m) for v, m in CASES]
@@ -201,7 +201,7 @@ def test_cli(fmu_dir, tmp_path):
 
 @pytest.mark.slow       # over a second: an end-to-end run
 def test_cli_one_version(fmu_dir, tmp_path):
-    from cosim.cli import main
+    from l1_pneumatic_cosim.cli import main
     assert main(["crosscheck", "--out", str(tmp_path), "--fmi", "3", "--fmu-dir", str(fmu_dir), "--no-build"]) == 0
     assert sorted(p.name for p in (tmp_path / "fmus").iterdir()) == ["3.0"]
     assert sorted(p.name for p in (tmp_path / "results").iterdir()) == ["3.0"]

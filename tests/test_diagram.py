@@ -1,4 +1,4 @@
-"""`python -m cosim diagram` draws the closed loop's block diagram that the README shows
+"""`python -m l1_pneumatic_cosim diagram` draws the closed loop's block diagram that the README shows
 (docs/closed-loop.png): the command writes it, at 150 dpi, the committed one is the command's in
 size, and the diagram names every signal of the loop."""
 from __future__ import annotations
@@ -8,8 +8,8 @@ from pathlib import Path
 
 from PIL import Image
 
-from cosim.cli import main
-from cosim.report import diagram
+from l1_pneumatic_cosim.cli import main
+from l1_pneumatic_cosim.report import diagram
 
 ROOT = Path(__file__).resolve().parent.parent
 COMMITTED = ROOT / diagram.DEFAULT_OUT
@@ -22,7 +22,7 @@ def test_the_command_writes_the_diagram(tmp_path, capsys):
     with Image.open(out) as im, Image.open(COMMITTED) as committed:
         assert min(im.info["dpi"]) >= 149.9
         assert im.size == committed.size == (diagram.WIDTH_IN * diagram.DPI, diagram.HEIGHT_IN * diagram.DPI), \
-            "docs/closed-loop.png is stale: run `python -m cosim diagram --out docs/closed-loop.png`"
+            "docs/closed-loop.png is stale: run `python -m l1_pneumatic_cosim diagram --out docs/closed-loop.png`"
     assert [p.name for p in out.parent.iterdir()] == ["closed-loop.png"]      # no temporary file left
 
 

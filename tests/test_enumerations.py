@@ -11,8 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from cosim.fmu.build import FMU_SRC
-from cosim.fmu.interface import InterfaceError, load_interface, render_header, render_table
+from l1_pneumatic_cosim.fmu.build import FMU_SRC
+from l1_pneumatic_cosim.fmu.interface import InterfaceError, load_interface, render_header, render_table
 from fmu_util import RawFMU, vr_array
 
 L1_DIR = FMU_SRC / "L1FuzzyController"

@@ -1,8 +1,8 @@
 """ssp, container and crosscheck find a bad --out before they build or run anything, and leave
-nothing half-written (cosim.recording.StagedFolder)."""
+nothing half-written (l1_pneumatic_cosim.recording.StagedFolder)."""
 import pytest
 
-from cosim import cli
+from l1_pneumatic_cosim import cli
 
 
 @pytest.mark.parametrize("command", [["ssp"], ["container"], ["crosscheck"]])

@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
-from cosim.study import tracking
-from cosim.study.grid import finish_gamma_figure
+from l1_pneumatic_cosim.study import tracking
+from l1_pneumatic_cosim.study.grid import finish_gamma_figure
 
 
 def _dpi(path: Path) -> float:
@@ -36,7 +36,7 @@ def test_the_study_trace_figure_is_150_dpi(tmp_path, monkeypatch):
 
 
 def test_the_run_figure_is_150_dpi(tmp_path):
-    from cosim.report.plots import plot_run
+    from l1_pneumatic_cosim.report.plots import plot_run
     t = np.linspace(0, 1, 50)
     data = np.zeros(t.size, dtype=[(n, float) for n in ("time", "y_ref", "y", "e", "u")])
     data["time"] = t

@@ -15,7 +15,7 @@ import pytest
 from fmpy import read_model_description, simulate_fmu
 from fmpy.validation import validate_fmu
 
-from cosim.fmu import build, validate
+from l1_pneumatic_cosim.fmu import build, validate
 from fmu_util import SANITIZED, RawFMU, RawFMU3, vr_array
 
 OK, DISCARD, ERROR = 0, 2, 3
@@ -149,7 +149,7 @@ def test_fmi3_equals_fmi2_step_for_step(fmu_dir, model, parameters):
 
 
 def test_fmpy_simulates_fmi3_co_simulation_like_fmi2(fmu_dir, model):
-    from cosim.fmu.validate import excitation as signal
+    from l1_pneumatic_cosim.fmu.validate import excitation as signal
     from fmpy import extract
     folder = extract(str(fmu_dir / f"{model}.fmu"))
     inputs = signal(__import__("pathlib").Path(folder), 0.3)

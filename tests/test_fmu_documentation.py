@@ -12,9 +12,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim.fmu import build as fmu_build
-from cosim.fmu import documentation, model_doc, validate
-from cosim.fmu.interface import load_interface
+from l1_pneumatic_cosim.fmu import build as fmu_build
+from l1_pneumatic_cosim.fmu import documentation, model_doc, validate
+from l1_pneumatic_cosim.fmu.interface import load_interface
 
 MODELS = ["PneumaticActuator", "L1FuzzyController", "PIDController"]
 XHTML = "{http://www.w3.org/1999/xhtml}"

@@ -2,7 +2,7 @@
 plain ctypes master that, like OMSimulator or fmpy's simulate_fmu(set_input_derivatives=True),
 gives fmi2SetRealInputDerivatives to every continuous Real input the plant declares, checked
 against an independent computation: scipy integrating the Python reference's right-hand side
-(plant.model.rhs) over the whole run with the inputs as functions of continuous time.
+(l1_pneumatic_cosim.plant.model.rhs) over the whole run with the inputs as functions of continuous time.
 
 The inputs are polynomials of the degree of the derivative order given, so the FMU's Taylor
 polynomial over each step is the input itself and the only differences left are the two
@@ -21,11 +21,11 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from cosim import compiler
-from cosim.fmu import build
-from cosim.tools import omsimulator
+from l1_pneumatic_cosim import compiler
+from l1_pneumatic_cosim.fmu import build
+from l1_pneumatic_cosim.tools import omsimulator
 from fmu_util import RawFMU, vr_array
-from plant import PlantParams, initial_state, rhs
+from l1_pneumatic_cosim.plant import PlantParams, initial_state, rhs
 
 H = 1e-3
 T_END = 0.8
@@ -176,7 +176,7 @@ def omsimulator_ramp_run(ramp: Path, plant_path: Path, extrapolate: bool, folder
 
 @pytest.mark.slow
 @pytest.mark.skipif(omsimulator.find_installation() is None,
-                    reason=f"OMSimulator is not built in {omsimulator.cache_dir()} (`python -m cosim omsimulator-build`)")
+                    reason=f"OMSimulator is not built in {omsimulator.cache_dir()} (`python -m l1_pneumatic_cosim omsimulator-build`)")
 def test_omsimulator_input_extrapolation_drives_u_through_its_derivative(ramp_fmu, plant_fmu, raw_plant, tmp_path):
     """OMSimulator passes the ramp's derivative to plant.u at every step (fmi2SetRealInputDerivatives
     after fmi2SetReal): the run goes on to the end and equals the ctypes master with du/dt; with the

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import pytest
 
-from cosim import compiler
+from l1_pneumatic_cosim import compiler
 
 HERE = Path(__file__).resolve().parent
 COMMON = HERE.parent / "fmu_src" / "common"

@@ -15,9 +15,9 @@ except ModuleNotFoundError:  # Python 3.10
 import pytest
 from fmpy import read_model_description
 
-from cosim import compiler
-from cosim.fmu import build
-from cosim.fmu.interface import (InterfaceError, Variable, interface_guid, load_interface, render_header,
+from l1_pneumatic_cosim import compiler
+from l1_pneumatic_cosim.fmu import build
+from l1_pneumatic_cosim.fmu.interface import (InterfaceError, Variable, interface_guid, load_interface, render_header,
                              render_model_description, render_table)
 
 MODELS = build.model_names()

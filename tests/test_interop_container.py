@@ -1,5 +1,5 @@
 """`cosim container`: the closed loop as one FMU (fmpy's container), simulated with fmpy and
-held against cosim.master and ecos.
+held against l1_pneumatic_cosim.master and ecos.
 
 fmpy's container steps every nested FMU, then copies the connections (Jacobi, see
 cosim/exchange/container.py). The loop is in bench sensing by default, as on the master (the
@@ -18,10 +18,10 @@ import numpy as np
 import pytest
 from fmpy.validation import validate_fmu
 
-from cosim import cli
-from cosim.exchange import container, importers
-from cosim.fmu import store
-from cosim.loop import Scenario, run_closed_loop
+from l1_pneumatic_cosim import cli
+from l1_pneumatic_cosim.exchange import container, importers
+from l1_pneumatic_cosim.fmu import store
+from l1_pneumatic_cosim.loop import Scenario, run_closed_loop
 
 
 def loop_paths(fmu_dir, controller):

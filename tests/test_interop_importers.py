@@ -1,4 +1,4 @@
-"""The closed loop in libcosim (libcosimpy) and ecos (ecospy) against cosim.master.
+"""The closed loop in libcosim (libcosimpy) and ecos (ecospy) against l1_pneumatic_cosim.master.
 
 What the importers' step semantics allow (cosim/exchange/importers.py): both are Jacobi, so
 they differ from the ordered master only through outputs with direct feedthrough (the PID's u,
@@ -23,9 +23,9 @@ import sys
 import numpy as np
 import pytest
 
-from cosim.exchange import importers
-from cosim.fmu import store
-from cosim.loop import Scenario, run_closed_loop
+from l1_pneumatic_cosim.exchange import importers
+from l1_pneumatic_cosim.fmu import store
+from l1_pneumatic_cosim.loop import Scenario, run_closed_loop
 
 #: outputs without direct feedthrough: what a Jacobi and an ordered master compute alike
 STATE_OUTPUTS = ("plant.y", "plant.v", "plant.p_P", "plant.p_N")

@@ -14,8 +14,8 @@ from pathlib import Path
 import pytest
 from fmpy import read_model_description
 
-from cosim.fmu import store
-from cosim.tools import omsimulator
+from l1_pneumatic_cosim.fmu import store
+from l1_pneumatic_cosim.tools import omsimulator
 
 
 # --- which OMSimulator runs: the pip package when importable, else the vendored build ----------
@@ -93,8 +93,8 @@ def test_load_capi_falls_back_to_the_vendored_build_or_says_what_to_do(stand_ins
 
 
 def test_bench_runs_the_pip_package_when_importable(stand_ins, monkeypatch, fmu_dir, tmp_path):
-    from cosim.loop import Scenario
-    from cosim.tools import bench
+    from l1_pneumatic_cosim.loop import Scenario
+    from l1_pneumatic_cosim.tools import bench
     pip, _ = stand_ins
     monkeypatch.syspath_prepend(str(pip))
     monkeypatch.setenv(omsimulator.CACHE_ENV_VAR, str(tmp_path / "empty-cache"))   # no vendored build needed
@@ -103,8 +103,8 @@ def test_bench_runs_the_pip_package_when_importable(stand_ins, monkeypatch, fmu_
 
 
 def test_bench_falls_back_to_the_vendored_build_or_says_why(stand_ins, monkeypatch, fmu_dir, tmp_path):
-    from cosim.loop import Scenario
-    from cosim.tools import bench
+    from l1_pneumatic_cosim.loop import Scenario
+    from l1_pneumatic_cosim.tools import bench
     loop = bench.OMSimulatorLoop(fmu_dir, Scenario(stop=0.01), tmp_path / "a", build=False, log=lambda m: None)
     assert loop.skipped is None and (loop.version, loop.source) == ("vendored-stand-in", "vendored")
     monkeypatch.setattr(omsimulator, "_capi", None)
@@ -124,7 +124,7 @@ def test_the_pid_fmi3_dependencies_are_value_references(fmu_dir):
 
 @pytest.mark.slow
 @pytest.mark.skipif(omsimulator.source() is None, reason="no OMSimulator: pip install omsimulator, or "
-                    "`python -m cosim omsimulator-build` from the vendored sources")
+                    "`python -m l1_pneumatic_cosim omsimulator-build` from the vendored sources")
 def test_omsimulator_misreads_the_fmi3_pid_dependencies(fmu_dir):
     """Fails once an OMSimulator reads FMI 3.0 dependencies right: then update the README."""
     capi = omsimulator.load_capi()
@@ -142,8 +142,8 @@ def test_omsimulator_misreads_the_fmi3_pid_dependencies(fmu_dir):
 
 def test_ssp_fmi3_packages_the_fmi3_pair_and_validates(fmu_dir, tmp_path):
     import zipfile
-    from cosim import cli
-    from cosim.exchange import ssp
+    from l1_pneumatic_cosim import cli
+    from l1_pneumatic_cosim.exchange import ssp
     from fmpy.ssp.ssd import read_ssd
     assert cli.main(["ssp", "--fmi", "3", "--out", str(tmp_path), "--fmu-dir", str(fmu_dir), "--no-build"]) == 0
     path = tmp_path / f"{ssp.SSP_NAME}.ssp"
@@ -165,8 +165,8 @@ def test_omsimulator_imports_and_runs_the_fmi3_ssp(fmu_dir, tmp_path):
     it, bit for bit as the FMI 2.0 package (the same C model; tests/test_omsimulator_interfaces.py
     checks the FMI 3.0 run against an fmpy FMU3Slave loop)."""
     import numpy as np
-    from cosim import cli
-    from cosim.exchange import ssp
+    from l1_pneumatic_cosim import cli
+    from l1_pneumatic_cosim.exchange import ssp
     for version in ("2", "3"):
         assert cli.main(["ssp", "--fmi", version, "--out", str(tmp_path / version), "--fmu-dir", str(fmu_dir),
                          "--no-build"]) == 0

@@ -21,11 +21,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import cosim.master.cosimulation as master
-from cosim.master import kernel as ckernel
-from cosim.master import CoSimulation, CosimError, KernelWarning
-from cosim.loop import CONTROLLERS, Scenario, closed_loop
-from cosim.tools import bench
+import l1_pneumatic_cosim.master.cosimulation as master
+from l1_pneumatic_cosim.master import kernel as ckernel
+from l1_pneumatic_cosim.master import CoSimulation, CosimError, KernelWarning
+from l1_pneumatic_cosim.loop import CONTROLLERS, Scenario, closed_loop
+from l1_pneumatic_cosim.tools import bench
 
 GET = CFUNCTYPE(c_int, c_void_p, POINTER(c_uint), c_size_t, POINTER(c_double))
 SET = CFUNCTYPE(c_int, c_void_p, POINTER(c_uint), c_size_t, POINTER(c_double))

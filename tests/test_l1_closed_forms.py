@@ -23,8 +23,8 @@ import numpy as np
 import pytest
 from scipy import linalg, signal
 
-from controller import L1Params, PIDParams
-from cosim.fmu.interface import load_interface
+from l1_pneumatic_cosim.controller import L1Params, PIDParams
+from l1_pneumatic_cosim.fmu.interface import load_interface
 from fmu_util import EXACT_L1, EXACT_V5
 from recordings import record_closed_loop
 from recordings import replay as replay_inputs

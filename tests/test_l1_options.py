@@ -8,9 +8,9 @@ import math
 import numpy as np
 import pytest
 
-from controller import L1FuzzyController, L1Options, L1Params
-from controller.l1_fuzzy import L1_INPUTS
-from controller.l1_options import proj_ball, proj_scalar
+from l1_pneumatic_cosim.controller import L1FuzzyController, L1Options, L1Params
+from l1_pneumatic_cosim.controller.l1_fuzzy import L1_INPUTS
+from l1_pneumatic_cosim.controller.l1_options import proj_ball, proj_scalar
 from fmu_util import EXACT_L1_PARAMS, EXACT_V5
 from recordings import paper_force, record_closed_loop
 

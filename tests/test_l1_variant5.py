@@ -21,11 +21,11 @@ import math
 import numpy as np
 import pytest
 
-from controller import L1FuzzyController, L1Params
-from controller.fuzzy import fuzzy_basis
-from controller.l1_fuzzy import L1_INPUTS
-from cosim.loop import Scenario
-from cosim.study.runs import StudySpec, simulate
+from l1_pneumatic_cosim.controller import L1FuzzyController, L1Params
+from l1_pneumatic_cosim.controller.fuzzy import fuzzy_basis
+from l1_pneumatic_cosim.controller.l1_fuzzy import L1_INPUTS
+from l1_pneumatic_cosim.loop import Scenario
+from l1_pneumatic_cosim.study.runs import StudySpec, simulate
 from fmu_util import EXACT_L1_PARAMS, EXACT_V5, Instance, call_status
 from recordings import paper_force, record_closed_loop
 from recordings import replay as replay_inputs

@@ -20,11 +20,11 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from controller import L1FuzzyController, L1Params
-from controller.gain_estimator import GainEstimator, GainEstimatorParams
-from controller.l1_fuzzy import L1_INPUTS
+from l1_pneumatic_cosim.controller import L1FuzzyController, L1Params
+from l1_pneumatic_cosim.controller.gain_estimator import GainEstimator, GainEstimatorParams
+from l1_pneumatic_cosim.controller.l1_fuzzy import L1_INPUTS
 from fmu_util import Instance
-from cosim.loop.sensing import BENCH_SENSORS
+from l1_pneumatic_cosim.loop.sensing import BENCH_SENSORS
 from recordings import record_closed_loop
 
 H = 1e-3

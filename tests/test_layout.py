@@ -9,36 +9,40 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 COSIM = ROOT / "cosim"
+#: repository folder -> its import package (setup.py's PACKAGE_DIRS, reversed)
+PACKAGE_OF_FOLDER = {"cosim": "l1_pneumatic_cosim", "plant": "l1_pneumatic_cosim.plant", "controller": "l1_pneumatic_cosim.controller",
+                     "fmu_src": "l1_pneumatic_cosim.fmu_src"}
+SUBPACKAGES = ("l1_pneumatic_cosim.controller", "l1_pneumatic_cosim.plant", "l1_pneumatic_cosim.fmu_src")
 
 #: packages bottom up; a module may import its own package and lower layers only
 LAYERS = [
-    {"cosim.errors"},
-    {"cosim.cache", "cosim.recording", "cosim.argtypes"},
-    {"cosim.compiler"},
-    {"cosim.fmu"},
-    {"cosim.master"},
-    {"cosim.loop"},
-    {"cosim.report", "cosim.sweep", "cosim.exchange"},
-    {"cosim.study", "cosim.tools"},
-    {"cosim.cli"},
-    {"cosim.__main__", "cosim"},
+    {"l1_pneumatic_cosim.errors"},
+    {"l1_pneumatic_cosim.cache", "l1_pneumatic_cosim.recording", "l1_pneumatic_cosim.argtypes"},
+    {"l1_pneumatic_cosim.compiler"},
+    {"l1_pneumatic_cosim.fmu"},
+    {"l1_pneumatic_cosim.master"},
+    {"l1_pneumatic_cosim.loop"},
+    {"l1_pneumatic_cosim.report", "l1_pneumatic_cosim.sweep", "l1_pneumatic_cosim.exchange"},
+    {"l1_pneumatic_cosim.study", "l1_pneumatic_cosim.tools"},
+    {"l1_pneumatic_cosim.cli"},
+    {"l1_pneumatic_cosim.__main__", "l1_pneumatic_cosim"},
 ]
-RESEARCH = ("cosim.study", "cosim.tools")
+RESEARCH = ("l1_pneumatic_cosim.study", "l1_pneumatic_cosim.tools")
 
 
 def module_name(path: Path) -> str:
     parts = list(path.relative_to(ROOT).with_suffix("").parts)
     if parts[-1] == "__init__":
         parts.pop()
-    return ".".join(parts)
+    return ".".join([PACKAGE_OF_FOLDER.get(parts[0], parts[0]), *parts[1:]])
 
 
-MODULES = {".".join(p.relative_to(ROOT).with_suffix("").parts).removesuffix(".__init__") for p in COSIM.rglob("*.py")}
+MODULES = {module_name(p) for folder in PACKAGE_OF_FOLDER for p in (ROOT / folder).rglob("*.py")}
 
 
 def imports_of(path: Path) -> set[str]:
     """The cosim modules (and controller.* / plant.*) a source file imports, anywhere in it:
-    `from cosim.sweep import parallel` imports the module cosim.sweep.parallel."""
+    `from l1_pneumatic_cosim.sweep import parallel` imports the module l1_pneumatic_cosim.sweep.parallel."""
     name = module_name(path) if path.is_relative_to(ROOT) else path.stem
     package = name if path.name == "__init__.py" else name.rpartition(".")[0]
     found = set()
@@ -54,19 +58,19 @@ def imports_of(path: Path) -> set[str]:
                 mod = node.module or ""
             submodules = {f"{mod}.{a.name}" for a in node.names} & MODULES
             found.update(submodules or {mod})
-    return {m for m in found if m.split(".")[0] in ("cosim", "controller", "plant")}
+    return {m for m in found if m.split(".")[0] == "l1_pneumatic_cosim"}
 
 
 def graph() -> dict[str, set[str]]:
     modules = {module_name(p): p for p in COSIM.rglob("*.py")}
-    return {name: {m for m in imports_of(p) if m in modules or m.startswith(("controller", "plant"))}
+    return {name: {m for m in imports_of(p) if m in modules or m.startswith(SUBPACKAGES)}
             for name, p in modules.items()}
 
 
 def package_of(module: str) -> str:
     for layer in LAYERS:
         for pkg in sorted(layer, key=len, reverse=True):
-            if pkg == "cosim" and module != "cosim":
+            if pkg == "l1_pneumatic_cosim" and module != "l1_pneumatic_cosim":
                 continue
             if module == pkg or module.startswith(pkg + "."):
                 return pkg
@@ -87,7 +91,7 @@ def test_imports_point_down_the_layers():
     for src, targets in graph().items():
         a = package_of(src)
         for dst in targets:
-            if not dst.startswith("cosim"):
+            if dst.startswith(SUBPACKAGES):
                 continue
             b = package_of(dst)
             if b != a and layer_of(b) >= layer_of(a):
@@ -117,20 +121,20 @@ def test_no_import_cycle():
 
 def test_research_and_tools_are_imported_by_the_cli_only():
     wrong = [f"{src} -> {dst}" for src, targets in graph().items() for dst in targets
-             if dst.startswith(RESEARCH) and not src.startswith(RESEARCH) and src not in ("cosim.cli",)]
+             if dst.startswith(RESEARCH) and not src.startswith(RESEARCH) and src not in ("l1_pneumatic_cosim.cli",)]
     assert not wrong, "\n".join(wrong)
     experimental = [f"{p}" for p in [*ROOT.joinpath("controller").rglob("*.py"), *ROOT.joinpath("plant").rglob("*.py")]
-                    if "experimental" in p.read_text() or "cosim" in imports_of(p)]
+                    if "experimental" in p.read_text() or "l1_pneumatic_cosim" in imports_of(p)]
     assert not experimental, experimental
 
 
 def test_the_public_api():
-    import cosim
-    from cosim import CoSimulation, CosimError, Scenario, build_fmus, run_closed_loop  # noqa: F401
-    assert set(cosim.__all__) >= {"Scenario", "run_closed_loop", "build_fmus", "CoSimulation", "CosimError"}
+    import l1_pneumatic_cosim
+    from l1_pneumatic_cosim import CoSimulation, CosimError, Scenario, build_fmus, run_closed_loop  # noqa: F401
+    assert set(l1_pneumatic_cosim.__all__) >= {"Scenario", "run_closed_loop", "build_fmus", "CoSimulation", "CosimError"}
 
 
 def test_the_graph_sees_imports_inside_functions(tmp_path):
     src = tmp_path / "m.py"
-    src.write_text("def f():\n    from cosim.study import tracking\n    from cosim.loop import Scenario\n")
-    assert imports_of(src) == {"cosim.study.tracking", "cosim.loop"}
+    src.write_text("def f():\n    from l1_pneumatic_cosim.study import tracking\n    from l1_pneumatic_cosim.loop import Scenario\n")
+    assert imports_of(src) == {"l1_pneumatic_cosim.study.tracking", "l1_pneumatic_cosim.loop"}

@@ -1,4 +1,4 @@
-"""The co-simulation master (cosim.master, cosim.loop) against independent loops.
+"""The co-simulation master (l1_pneumatic_cosim.master, l1_pneumatic_cosim.loop) against independent loops.
 
 * an independent loop written here with plain fmpy FMU2Slave calls (no cosim code): the
   master's trajectories must be identical, bit for bit
@@ -28,15 +28,15 @@ import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 
-from cosim.master import AlgebraicLoopError, CoSimulation, CosimError, evaluation_order
-from cosim.recording import read_csv
-from cosim.loop import (CONTROLLERS, Scenario, closed_loop, default_connections, run_closed_loop,
+from l1_pneumatic_cosim.master import AlgebraicLoopError, CoSimulation, CosimError, evaluation_order
+from l1_pneumatic_cosim.recording import read_csv
+from l1_pneumatic_cosim.loop import (CONTROLLERS, Scenario, closed_loop, default_connections, run_closed_loop,
                              tidy)
 from fmu_util import EXACT_L1_PARAMS, EXACT_V5
 
 A, H = 0.05, 1e-3
 L1_MEAS = ["y", "v", "a", "p_P", "p_N"]
-#: the plant's sensors in bench sensing (cosim.loop.sensing.BENCH_SENSORS, written out)
+#: the plant's sensors in bench sensing (l1_pneumatic_cosim.loop.sensing.BENCH_SENSORS, written out)
 BENCH_SENSORS = {"y_resolution": 1e-6, "p_noise_std": 200.0}
 #: the exact-state scenario (the plant's exact y, v, a reach the controller)
 EXACT = Scenario(sensing="exact")
@@ -110,8 +110,8 @@ def reference_loop(ctrl, w, n, variant=0, Gamma=None, derivatives=True):
     """The same protocol with the Python references of plant/ and controller/ (F_ext linear
     over each step, as the FMU integrates it with its input derivative), in exact sensing (the
     reference plant has no sensors): the L1 law on its exact-state gains (EXACT_L1_PARAMS)."""
-    from controller import PI_PARAMS, L1FuzzyController, L1Params, PIDController, PIDParams
-    from plant import PlantReference
+    from l1_pneumatic_cosim.controller import PI_PARAMS, L1FuzzyController, L1Params, PIDController, PIDParams
+    from l1_pneumatic_cosim.plant import PlantReference
 
     p = PlantReference()
     l1_params = L1Params(variant=variant, **EXACT_L1_PARAMS, **({} if Gamma is None else {"Gamma": Gamma}))
@@ -284,7 +284,7 @@ def test_l1_output_is_its_state(runs, l1_fmu, run):
     u_k (from the inputs up to t_{k-1}); its locals read at t_k are those of update k-1 (l1: the
     default, variant 6 on bench sensing, which ignores the recorded exact v and a; l1_v0, l1_v5:
     the exact-state laws on their gains)."""
-    from controller import L1_INPUTS, L1FuzzyController, L1Params
+    from l1_pneumatic_cosim.controller import L1_INPUTS, L1FuzzyController, L1Params
 
     d = runs[run].data[:3001]
     if run == "l1":

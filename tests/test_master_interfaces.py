@@ -12,8 +12,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from cosim.cli import main
-from cosim.loop import CONTROLLERS, Scenario, closed_loop
+from l1_pneumatic_cosim.cli import main
+from l1_pneumatic_cosim.loop import CONTROLLERS, Scenario, closed_loop
 
 HELD = Scenario(stop=2.0, input_derivatives=False)     # FMI 3.0 co-simulation has no input derivatives
 EXACT = Scenario(sensing="exact")                       # the Model Exchange plant has no bench sensors
@@ -88,7 +88,7 @@ def test_cli_interfaces(fmu_dir, tmp_path, capsys):
 def test_the_help_names_the_model_exchange_integrator_that_runs(fmu_dir):
     """--plant-interface me runs the C Dormand-Prince stepper where the kernel builds; the help
     texts say so (they said CVode, the fallback)."""
-    from cosim.argtypes import interface_options
+    from l1_pneumatic_cosim.argtypes import interface_options
     spec, plant, ctrl = _pair(fmu_dir, "pid", 2)
     sim = closed_loop(spec, replace(EXACT, stop=0.05), plant, ctrl, plant_me_tolerance=1e-10)
     sim.open()

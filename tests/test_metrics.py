@@ -6,8 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from cosim.loop.metrics import KEYS, compute_metrics, window_mask
-from cosim.recording import read_csv, read_json, write_csv, write_json
+from l1_pneumatic_cosim.loop.metrics import KEYS, compute_metrics, window_mask
+from l1_pneumatic_cosim.recording import read_csv, read_json, write_csv, write_json
 
 
 def test_metrics_by_hand():

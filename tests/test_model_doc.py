@@ -8,13 +8,13 @@ from pathlib import Path
 
 import pytest
 
-from cosim.fmu import model_doc
-from cosim.fmu.interface import load_interface
+from l1_pneumatic_cosim.fmu import model_doc
+from l1_pneumatic_cosim.fmu.interface import load_interface
 
 ROOT = Path(__file__).resolve().parents[1]
 DOC = ROOT / "docs" / "model.md"
 MODELS = sorted(p.parent for p in (ROOT / "fmu_src").glob("*/model.toml"))
-REGENERATE = "run `python -m cosim.fmu.model_doc` and commit docs/model.md"
+REGENERATE = "run `python -m l1_pneumatic_cosim.fmu.model_doc` and commit docs/model.md"
 
 
 @pytest.fixture(scope="module")

@@ -9,7 +9,7 @@
 - the Model Exchange calls keep to the rules of the core: no noise, state vectors of the right
   size and finite, derivatives outside the physical range discarded, states settable by value
   in Continuous-Time Mode;
-- the master's integration of the ME plant (cosim.master.model_exchange): its Dormand-Prince
+- the master's integration of the ME plant (l1_pneumatic_cosim.master.model_exchange): its Dormand-Prince
   stepper in C follows the co-simulation plant to 1e-7 m over the 15 s loop and agrees with
   fmpy's CVode, an independent integrator, to 1e-7 m; reruns give the same bits; bad input
   derivatives and an unmeetable tolerance stop the run with one line; without a C compiler
@@ -29,7 +29,7 @@ from fmpy import simulate_fmu
 from fmpy.fmi2 import fmi2EventInfo
 
 from fmu_util import RawFMU, RawFMU3, held_input_events, vr_array
-from plant.model import simulate as reference_simulate
+from l1_pneumatic_cosim.plant.model import simulate as reference_simulate
 
 OK, DISCARD, ERROR = 0, 2, 3
 STATES = ["y_true", "v", "p_P_true", "p_N_true"]
@@ -134,7 +134,7 @@ def held_inputs():
     """The smooth signals sampled every HOLD s and held in between, as fmpy input events: a table
     with repeated time stamps at the switches. fmpy then stops CVode at every switch and
     restarts it, so the FMU sees exactly the piecewise-constant inputs that the Python reference
-    (plant.model.simulate: the inputs of t_k held over [t_k, t_k+1]) integrates. (A table of
+    (l1_pneumatic_cosim.plant.model.simulate: the inputs of t_k held over [t_k, t_k+1]) integrates. (A table of
     smooth samples without the repeated stamps is interpolated by fmpy only at its output
     points, and CVode, which steps past them, sees the new value late: that error is fmpy's, of
     some 1e-5 m here, and says nothing about the FMU.)"""
@@ -399,7 +399,7 @@ def test_event_mode_and_time(fmu_dir, version):
 
 def _copy_with(tmp_path, old, new):
     import shutil
-    from cosim.fmu import build
+    from l1_pneumatic_cosim.fmu import build
     dst = tmp_path / "fmu_src"
     shutil.copytree(build.FMU_SRC, dst)
     toml = dst / "PneumaticActuator" / "model.toml"
@@ -410,8 +410,8 @@ def _copy_with(tmp_path, old, new):
 
 
 def test_the_state_tables_come_from_model_toml():
-    from cosim.fmu import build
-    from cosim.fmu.interface import load_interface, render_header, render_table
+    from l1_pneumatic_cosim.fmu import build
+    from l1_pneumatic_cosim.fmu.interface import load_interface, render_header, render_table
     iface = load_interface(build.FMU_SRC / "PneumaticActuator")
     assert iface.states == STATES and iface.derivatives == DERIVATIVES and iface.directional_derivatives
     header, table = render_header(iface, "{x}", 2), render_table(iface)
@@ -439,7 +439,7 @@ def test_the_state_tables_come_from_model_toml():
     ("directional_derivatives = true", 'directional_derivatives = "yes"', "must be true or false"),
 ])
 def test_an_illegal_state_declaration_is_refused(tmp_path, old, new, message):
-    from cosim.fmu.interface import InterfaceError, load_interface
+    from l1_pneumatic_cosim.fmu.interface import InterfaceError, load_interface
     with pytest.raises(InterfaceError, match=message):
         load_interface(_copy_with(tmp_path, old, new))
 
@@ -448,8 +448,8 @@ def test_an_illegal_state_declaration_is_refused(tmp_path, old, new, message):
 
 def _me_loop(fmu_dir, version, stop, derivatives=True, integrator="auto", rel_tol=1e-10, max_steps=100_000,
              key="l1-v5"):
-    from cosim.loop import CONTROLLERS, PLANT, Scenario, closed_loop
-    from cosim.master import ModelExchange
+    from l1_pneumatic_cosim.loop import CONTROLLERS, PLANT, Scenario, closed_loop
+    from l1_pneumatic_cosim.master import ModelExchange
     folder = fmu_dir if version == 2 else fmu_dir / "fmi3"
     spec = CONTROLLERS[key]
     sim = closed_loop(spec, Scenario(stop=stop, input_derivatives=derivatives, sensing="exact"),
@@ -459,7 +459,7 @@ def _me_loop(fmu_dir, version, stop, derivatives=True, integrator="auto", rel_to
 
 
 def _cs_loop(fmu_dir, version, stop, derivatives=True, key="l1-v5"):
-    from cosim.loop import CONTROLLERS, Scenario, closed_loop
+    from l1_pneumatic_cosim.loop import CONTROLLERS, Scenario, closed_loop
     folder = fmu_dir if version == 2 else fmu_dir / "fmi3"
     spec = CONTROLLERS[key]
     # the FMI 2.0 co-simulation plant: the one that takes input derivatives
@@ -517,7 +517,7 @@ def test_master_model_exchange_refuses_bad_input_derivatives(fmu_dir, version):
 
 @pytest.mark.parametrize("kernel", ["c", "python"])
 def test_master_model_exchange_tolerance_it_cannot_meet_is_one_line(fmu_dir, kernel):
-    from cosim.master import CosimError
+    from l1_pneumatic_cosim.master import CosimError
     sim = _me_loop(fmu_dir, 2, 0.01, rel_tol=1e-17, max_steps=3)
     sim.kernel = kernel
     with pytest.raises(CosimError) as e:
@@ -529,8 +529,8 @@ def test_master_model_exchange_tolerance_it_cannot_meet_is_one_line(fmu_dir, ker
 
 def test_master_model_exchange_without_a_compiler_falls_back_to_cvode(fmu_dir, monkeypatch, tmp_path):
     import warnings
-    from cosim.master import CosimError, KernelWarning
-    from cosim.master import kernel as ckernel
+    from l1_pneumatic_cosim.master import CosimError, KernelWarning
+    from l1_pneumatic_cosim.master import kernel as ckernel
     monkeypatch.setenv("CC", str(tmp_path / "no-such-cc"))
     monkeypatch.setenv(ckernel.ENV_VAR, str(tmp_path / "kernel"))
     monkeypatch.setattr(ckernel, "_library", None)

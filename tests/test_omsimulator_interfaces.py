@@ -27,17 +27,17 @@ import pytest
 from fmpy import extract, read_model_description, simulate_fmu
 from fmpy.fmi3 import FMU3Slave
 
-from cosim.exchange import ssp
-from cosim.tools import omsimulator
+from l1_pneumatic_cosim.exchange import ssp
+from l1_pneumatic_cosim.tools import omsimulator
 from fmu_util import held_input_events
-from plant.model import simulate as reference_simulate
+from l1_pneumatic_cosim.plant.model import simulate as reference_simulate
 
 H = 1e-3
 OMS_SC, OMS_CVODE = 2, 3  # oms_system_sc, oms_solver_sc_cvode (include/OMSimulator/Types.h)
 
 pytestmark = [pytest.mark.slow, pytest.mark.skipif(
     omsimulator.source() is None,
-    reason=f"OMSimulator is not built in {omsimulator.cache_dir()} (run `python -m cosim omsimulator-build`)")]
+    reason=f"OMSimulator is not built in {omsimulator.cache_dir()} (run `python -m l1_pneumatic_cosim omsimulator-build`)")]
 
 
 # --- FMI 3.0 co-simulation ---------------------------------------------------------------------------

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from fmpy.validation import validate_fmu
 
-import plant
+from l1_pneumatic_cosim import plant
 from fmu_util import Instance, call_status
 
 H = 1e-3

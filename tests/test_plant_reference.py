@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-from plant import (TUNABLE, PlantParams, PlantReference, acceleration, end_stop_force, flow_function,
+from l1_pneumatic_cosim.plant import (TUNABLE, PlantParams, PlantReference, acceleration, end_stop_force, flow_function,
                    friction_force, initial_state, orifice_flow, rest_pressure, rhs, simulate, valve_flows)
 
 PAR = PlantParams()
@@ -18,7 +18,7 @@ GAIN = PAR.rho0 * math.sqrt(PAR.T0 / PAR.T)     # rho0*sqrt(T0/T) of the ISO 635
 
 
 def f_ref(x, b=PAR.b_crit, xl=PAR.x_lam):
-    """docs/model.md f(x), written independently of plant.valve."""
+    """docs/model.md f(x), written independently of l1_pneumatic_cosim.plant.valve."""
     if x <= b:
         return 1.0
     if x <= xl:

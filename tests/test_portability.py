@@ -11,8 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from cosim import compiler
-from cosim.fmu import build as fmu_build
+from l1_pneumatic_cosim import compiler
+from l1_pneumatic_cosim.fmu import build as fmu_build
 from fmu_util import SANITIZED
 
 elffile = pytest.importorskip("elftools.elf.elffile")

@@ -2,7 +2,7 @@
 docs/design.md) name (in code blocks, inline code and generated-block markers), and every one the
 package's own messages tell a user to type, is one the command line accepts: the command exists,
 every option it uses is one of that command's, and a line without placeholders parses whole; the
-modules of `python -m cosim.<module>` exist. The README's and docs/usage.md's command tables list
+modules of `python -m l1_pneumatic_cosim.<module>` exist. The README's and docs/usage.md's command tables list
 every command."""
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from cosim.cli import COMMANDS, make_parser
+from l1_pneumatic_cosim.cli import COMMANDS, make_parser
 
 from test_readme import DOCUMENTS, ROOT
 
@@ -23,14 +23,14 @@ USAGE = (ROOT / "docs" / "usage.md").read_text()
 
 
 def readme_commands(text: str) -> list[str]:
-    """The text of each `python -m cosim ...` / `cosim ...` command: inline code spans (also
+    """The text of each `python -m l1_pneumatic_cosim ...` / `cosim ...` command: inline code spans (also
     those inside HTML comments) and the lines of fenced shell blocks (continuations joined)."""
     found = []
     for block in re.findall(r"```(?:sh|bash)\n(.*?)\n```", text, flags=re.S):
         found += [ln.strip() for ln in block.replace("\\\n", " ").splitlines()
-                  if ln.strip().startswith("python -m cosim")]
+                  if ln.strip().startswith("python -m l1_pneumatic_cosim")]
     without_blocks = re.sub(r"```.*?```", "", text, flags=re.S)
-    found += re.findall(r"`((?:python -m )?cosim(?:\.[\w.]+)? [^`]*)`", without_blocks)
+    found += re.findall(r"`((?:python -m l1_pneumatic_)?cosim(?:\.[\w.]+)? [^`]*)`", without_blocks)
     return found
 
 
@@ -55,11 +55,11 @@ def test_the_command_tables_list_every_command(text):
 
 
 def source_commands() -> list[str]:
-    """The `python -m cosim ...` commands quoted in the package's sources (messages, help,
+    """The `python -m l1_pneumatic_cosim ...` commands quoted in the package's sources (messages, help,
     docstrings); an f-string's {field} becomes the placeholder DIR."""
     found = []
     for path in sorted((ROOT / "cosim").rglob("*.py")):
-        for cmd in re.findall(r"`(python -m cosim [^`]*)`", path.read_text()):
+        for cmd in re.findall(r"`(python -m l1_pneumatic_cosim [^`]*)`", path.read_text()):
             found.append(re.sub(r"\{[^}]*\}", "DIR", cmd))
     return found
 
@@ -67,8 +67,8 @@ def source_commands() -> list[str]:
 @pytest.mark.parametrize("line", sorted(set(COMMAND_LINES)) + sorted(set(source_commands()) - set(COMMAND_LINES)))
 def test_every_readme_command_is_accepted(line):
     words = shlex.split(line.split(" | ")[0].split(" && ")[0], comments=True)
-    words = words[3:] if words[:3] == ["python", "-m", "cosim"] else words[1:] if words[0] == "cosim" else words
-    if words[:2] == ["python", "-m"]:                 # python -m cosim.<module>: a module of the package
+    words = words[3:] if words[:3] == ["python", "-m", "l1_pneumatic_cosim"] else words[1:] if words[0] == "cosim" else words
+    if words[:2] == ["python", "-m"]:                 # python -m l1_pneumatic_cosim.<module>: a module of the package
         assert importlib.util.find_spec(words[2]) is not None, line
         return
     if not words or _placeholder(words[0]) or words[0] in ("--help", "--version"):

@@ -11,11 +11,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim.argtypes import parameter_options
-from cosim.cli import main
-from cosim.recording import read_json
-from cosim.sweep import read_csv_table
-from cosim.sweep.command import HELP as SWEEP_HELP
+from l1_pneumatic_cosim.argtypes import parameter_options
+from l1_pneumatic_cosim.cli import main
+from l1_pneumatic_cosim.recording import read_json
+from l1_pneumatic_cosim.sweep import read_csv_table
+from l1_pneumatic_cosim.sweep.command import HELP as SWEEP_HELP
 
 from test_readme import DOCUMENTS, ROOT
 
@@ -30,9 +30,9 @@ def marked_blocks(text: str) -> list[tuple[str, str]]:
 
 
 def command_lines(code: str) -> list[list[str]]:
-    """The `python -m cosim ...` lines of a shell block (continuations joined, comments dropped)."""
+    """The `python -m l1_pneumatic_cosim ...` lines of a shell block (continuations joined, comments dropped)."""
     lines = code.replace("\\\n", " ").splitlines()
-    words = [shlex.split(line, comments=True) for line in lines if line.strip().startswith("python -m cosim ")]
+    words = [shlex.split(line, comments=True) for line in lines if line.strip().startswith("python -m l1_pneumatic_cosim ")]
     return [w[3:] for w in words]
 
 

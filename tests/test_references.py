@@ -7,8 +7,8 @@ on prose):
 - a path that starts with one of the repository's top-level folders (`cosim/loop/scenario.py`,
   fmu_src/common/, tests/test_layout.py) or is a top-level file (README.md, pyproject.toml), with
   or without backticks, ending in a file name or a folder;
-- a dotted name that starts with a package of the repository (cosim.master.kernel,
-  plant.model.rhs): the longest prefix that is a module must exist, and what follows it must be
+- a dotted name that starts with a package of the repository (l1_pneumatic_cosim.master.kernel,
+  l1_pneumatic_cosim.plant.model.rhs): the longest prefix that is a module must exist, and what follows it must be
   one name defined at the top level of that module (what follows that name, the attribute of
   a class, is not checked). `plant` and `controller` are also the master's role names
   (`plant.M` is the plant FMU's parameter M), so a dotted name starting with them counts only
@@ -35,7 +35,8 @@ GENERATED = ("out/", "build/", "dist/")  # written by the commands, never commit
 
 PATH = re.compile(r"(?<![\w./~-])((?:%s)/[\w./-]*)" % "|".join(re.escape(t) for t in TOP_FOLDERS))
 TOP_FILE = re.compile(r"(?<![\w./-])(%s)(?![\w/-])" % "|".join(re.escape(t) for t in TOP_FILES))
-DOTTED = re.compile(r"(?<![\w./-])((?:%s)(?:\.[A-Za-z_]\w*)+)" % "|".join(PACKAGES))
+IMPORT_PACKAGE = "l1_pneumatic_cosim"  # the one import package; its subpackages are the folders above
+DOTTED = re.compile(r"(?<![\w./-])((?:%s)(?:\.[A-Za-z_]\w*)+)" % IMPORT_PACKAGE)
 URL = re.compile(r"\w+://\S+")
 PLACEHOLDER = re.compile(r"[<>{}*]|\.\.\.|\bDIR\b|\bX\b|\bN\b")
 
@@ -99,8 +100,17 @@ def references(text: str) -> set[str]:
     return found
 
 
+def _folder(dotted: list[str]) -> Path:
+    """The repository path of a dotted module name (setup.py's PACKAGE_DIRS)."""
+    if dotted[:1] != [IMPORT_PACKAGE]:
+        return ROOT.joinpath(*dotted)
+    if len(dotted) > 1 and dotted[1] in ("plant", "controller", "fmu_src"):
+        return ROOT.joinpath(*dotted[1:])
+    return ROOT.joinpath("cosim", *dotted[1:])
+
+
 def _module_file(dotted: list[str]) -> Path | None:
-    base = ROOT.joinpath(*dotted)
+    base = _folder(dotted)
     for candidate in (base.with_suffix(".py"), base / "__init__.py"):
         if candidate.is_file():
             return candidate
@@ -144,7 +154,7 @@ def exists(ref: str) -> bool:
     for n in range(len(parts), 0, -1):
         module = _module_file(parts[:n])
         if module is None:
-            if (ROOT.joinpath(*parts[:n])).is_dir() and n == len(parts):
+            if _folder(parts[:n]).is_dir() and n == len(parts):
                 return True                            # a package folder without __init__.py
             continue
         rest = parts[n:]
@@ -164,13 +174,13 @@ def test_every_named_path_and_module_exists(path):
 
 
 def test_the_extractor_finds_what_it_should_and_skips_what_it_should():
-    text = """See `cosim/loop/scenario.py` and fmu_src/common/, cosim.master.kernel.Failure and
-    plant.model.rhs; not https://github.com/x/cosim/y.py, out/paper/tables.md, cosim/<name>.py,
+    text = """See `cosim/loop/scenario.py` and fmu_src/common/, l1_pneumatic_cosim.master.kernel.Failure and
+    l1_pneumatic_cosim.plant.model.rhs; not https://github.com/x/cosim/y.py, out/paper/tables.md, cosim/<name>.py,
     docs/*.md, model.c, nor the parameters plant.M and controller.Gamma. README.md and
     pyproject.toml are files."""
-    assert references(text) == {"cosim/loop/scenario.py", "fmu_src/common/", "cosim.master.kernel.Failure",
-                                "plant.model.rhs", "README.md", "pyproject.toml"}
-    assert exists("cosim/loop/scenario.py") and exists("fmu_src/common/") and exists("plant.model.rhs")
+    assert references(text) == {"cosim/loop/scenario.py", "fmu_src/common/", "l1_pneumatic_cosim.master.kernel.Failure",
+                                "l1_pneumatic_cosim.plant.model.rhs", "README.md", "pyproject.toml"}
+    assert exists("cosim/loop/scenario.py") and exists("fmu_src/common/") and exists("l1_pneumatic_cosim.plant.model.rhs")
     assert not exists("cosim/loop/no_such_module.py")
-    assert not exists("cosim.kernel.Failure")          # the module moved to cosim.master.kernel
-    assert not exists("plant.model.no_such_function")
+    assert not exists("l1_pneumatic_cosim.kernel.Failure")          # the module moved to l1_pneumatic_cosim.master.kernel
+    assert not exists("l1_pneumatic_cosim.plant.model.no_such_function")

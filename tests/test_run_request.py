@@ -14,11 +14,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim.cli import COMMANDS, main, make_parser
-from cosim.loop.metrics import CHATTER_DU_RMS, SATURATION_LIMIT, health, health_note
-from cosim.loop.request import check_size, request_from_dict, resolve_request, scenario_from_dict
-from cosim.loop.scenario import Scenario
-from cosim.recording import StagedFolder, project_version, read_json
+from l1_pneumatic_cosim.cli import COMMANDS, main, make_parser
+from l1_pneumatic_cosim.loop.metrics import CHATTER_DU_RMS, SATURATION_LIMIT, health, health_note
+from l1_pneumatic_cosim.loop.request import check_size, request_from_dict, resolve_request, scenario_from_dict
+from l1_pneumatic_cosim.loop.scenario import Scenario
+from l1_pneumatic_cosim.recording import StagedFolder, project_version, read_json
 
 ROOT = Path(__file__).resolve().parent.parent
 ENV = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
@@ -54,7 +54,7 @@ def test_run_records_its_request_and_replay_repeats_it_bit_for_bit(tmp_path, fmu
 def test_a_runs_label_names_every_override_and_event(tmp_path, fmu_dir, capsys, monkeypatch):
     """metrics.json's label, the terminal's first line and run.png's title and subtitle say what
     --set and --at changed (a plant parameter too)."""
-    from cosim.report import plots
+    from l1_pneumatic_cosim.report import plots
     drawn = {}
     real = plots.plot_run
     monkeypatch.setattr(plots, "plot_run", lambda data, path, title="", subtitle="":
@@ -258,7 +258,7 @@ def test_the_same_parameter_at_two_times_is_fine(tmp_path, fmu_dir):
 
 # --- the command line loads what it uses ---------------------------------------------------
 
-HEAVY = ("fmpy", "matplotlib", "numpy", "scipy", "lxml", "cosim.study", "cosim.master", "dask")
+HEAVY = ("fmpy", "matplotlib", "numpy", "scipy", "lxml", "l1_pneumatic_cosim.study", "l1_pneumatic_cosim.master", "dask")
 
 
 def _loaded(code: str) -> set[str]:
@@ -268,45 +268,45 @@ def _loaded(code: str) -> set[str]:
 
 
 def test_importing_cosim_and_its_cli_loads_nothing_heavy():
-    loaded = _loaded("import cosim, cosim.cli; cosim.cli.make_parser(['--help'])")
+    loaded = _loaded("import l1_pneumatic_cosim, l1_pneumatic_cosim.cli; l1_pneumatic_cosim.cli.make_parser(['--help'])")
     assert not {m for m in loaded if m.split(".")[0] in HEAVY or m.startswith(HEAVY)}
 
 
 def test_a_commands_parser_loads_no_fmpy_plotting_or_study():
-    loaded = _loaded("import cosim.cli; cosim.cli.make_parser(['run']).parse_args(['run', '--stop', '1'])")
-    assert not {m for m in loaded if m.startswith(("fmpy", "matplotlib", "cosim.study", "cosim.master"))}
+    loaded = _loaded("import l1_pneumatic_cosim.cli; l1_pneumatic_cosim.cli.make_parser(['run']).parse_args(['run', '--stop', '1'])")
+    assert not {m for m in loaded if m.startswith(("fmpy", "matplotlib", "l1_pneumatic_cosim.study", "l1_pneumatic_cosim.master"))}
 
 
 def test_cosim_loads_its_public_names_on_use():
-    import cosim
-    assert cosim.__version__ == project_version() != "unknown"
-    from cosim import RunResult, Scenario as S, run_closed_loop   # noqa: F401
-    assert S is Scenario and set(cosim.__all__) <= set(dir(cosim))
+    import l1_pneumatic_cosim
+    assert l1_pneumatic_cosim.__version__ == project_version() != "unknown"
+    from l1_pneumatic_cosim import RunResult, Scenario as S, run_closed_loop   # noqa: F401
+    assert S is Scenario and set(l1_pneumatic_cosim.__all__) <= set(dir(l1_pneumatic_cosim))
     with pytest.raises(AttributeError):
-        cosim.no_such_name
+        l1_pneumatic_cosim.no_such_name
 
 
 def test_the_top_level_help_lists_each_command_as_its_module_does(capsys):
     sub = next(a for a in make_parser(every_command=True)._actions if a.dest == "command")
     helps = {c.dest: c.help for c in sub._choices_actions}
     assert helps == {name: text for name, (_, _, text) in COMMANDS.items()}
-    proc = subprocess.run([sys.executable, "-m", "cosim", "--version"], capture_output=True, text=True, env=ENV)
+    proc = subprocess.run([sys.executable, "-m", "l1_pneumatic_cosim", "--version"], capture_output=True, text=True, env=ENV)
     assert proc.returncode == 0 and proc.stdout == f"cosim {project_version()}\n"
 
 
 def test_usage_errors_follow_the_error_policy():
-    proc = subprocess.run([sys.executable, "-m", "cosim", "run", "--stop", "x"], capture_output=True, text=True,
+    proc = subprocess.run([sys.executable, "-m", "l1_pneumatic_cosim", "run", "--stop", "x"], capture_output=True, text=True,
                           env=ENV, timeout=60)
     assert proc.returncode == 1 and proc.stderr.count("\n") == 1
     assert proc.stderr.startswith("cosim run: error: argument --stop: not a number: 'x'")
-    proc = subprocess.run([sys.executable, "-m", "cosim"], capture_output=True, text=True, env=ENV, timeout=60)
+    proc = subprocess.run([sys.executable, "-m", "l1_pneumatic_cosim"], capture_output=True, text=True, env=ENV, timeout=60)
     assert proc.returncode == 1 and proc.stderr.count("\n") == 1 and "COMMAND" in proc.stderr
 
 
 def test_a_run_reads_each_model_description_once(fmu_dir, monkeypatch):
     """The request reads them; the master and its instances take them from it."""
-    import cosim.master.instance as instance
-    from cosim.loop import run_closed_loop
+    import l1_pneumatic_cosim.master.instance as instance
+    from l1_pneumatic_cosim.loop import run_closed_loop
     read, real = [], instance.read_model_description
     monkeypatch.setattr(instance, "read_model_description", lambda path, *a, **k: read.append(Path(path).name)
                         or real(path, *a, **k))
@@ -319,8 +319,8 @@ def test_a_run_reads_each_model_description_once(fmu_dir, monkeypatch):
 
 
 def test_the_api_docstrings_name_every_column_metric_and_health_key():
-    from cosim.loop import CONTROLLERS, RESULT_COLUMNS, RunResult, run_closed_loop
-    from cosim.loop.metrics import HEALTH_KEYS, KEYS
+    from l1_pneumatic_cosim.loop import CONTROLLERS, RESULT_COLUMNS, RunResult, run_closed_loop
+    from l1_pneumatic_cosim.loop.metrics import HEALTH_KEYS, KEYS
     doc = " ".join(RunResult.__doc__.split())
     names = [*RESULT_COLUMNS, *CONTROLLERS["l1"].diagnostics, *CONTROLLERS["pid"].diagnostics, *KEYS, *HEALTH_KEYS]
     missing = [n for n in names if not re.search(rf"(?<![\w.]){re.escape(n)}\b", doc)]
@@ -335,7 +335,7 @@ def test_the_api_docstrings_name_every_column_metric_and_health_key():
 
 def test_paper_checks_its_events_on_its_own_stop_time(tmp_path, monkeypatch):
     """--at 15.5 with --stop 16 is on the run's grid (the default stop, 15 s, would refuse it)."""
-    from cosim.report import paper
+    from l1_pneumatic_cosim.report import paper
     seen = {}
     monkeypatch.setattr(paper, "run_paper", lambda out, **k: seen.update(k) or {"results": {}, "files": []})
     (tmp_path / "p").mkdir()

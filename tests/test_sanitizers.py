@@ -11,7 +11,7 @@
   the sanitized ones (no Python in those processes, so leaks are exact).
 
 The shared integrator's driver runs its tests in an ASan + UBSan build too (tests/test_integrator.py).
-Every C file here is compiled by cosim.compiler, with the flags of the FMU builds.
+Every C file here is compiled by l1_pneumatic_cosim.compiler, with the flags of the FMU builds.
 """
 from __future__ import annotations
 
@@ -25,8 +25,8 @@ from pathlib import Path
 import pytest
 from fmpy import read_model_description
 
-from cosim import compiler
-from cosim.fmu import build
+from l1_pneumatic_cosim import compiler
+from l1_pneumatic_cosim.fmu import build
 from fmu_util import SANITIZED
 
 HERE = Path(__file__).resolve().parent

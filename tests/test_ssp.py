@@ -7,12 +7,12 @@ u, y, p_P, p_N and F_ext (v and a unconnected: the controller estimates them).
 
 OMSimulator vs fmpy: OMSimulator's fixed-step master accumulates its time, t_(k+1) = t_k + h in
 floating point, and passes each FMU h_k = t_(k+1) - t_k, which differs from h = 1e-3 in the last
-bits; cosim.master passes t_k = k h and h itself. The plant's error-controlled integrator takes
+bits; l1_pneumatic_cosim.master passes t_k = k h and h itself. The plant's error-controlled integrator takes
 slightly different internal steps for h_k, so the trajectories part at the 1e-21 m level from
 the 9th step on. An fmpy loop that does OMSimulator's time arithmetic reproduces OMSimulator's
 trajectory bit for bit over the whole 15 s (test_omsimulator_is_bit_identical_...): same
 parameters from the bindings, same evaluation order (F_ext before a is read, measurements before
-the controller steps), same values. Against cosim.master the loop stays within 1e-9 (relative)
+the controller steps), same values. Against l1_pneumatic_cosim.master the loop stays within 1e-9 (relative)
 for the first 2 s; then the L1 law at K = 65, which chatters, amplifies the last-bit difference
 to visible size (u apart by volts at single samples), while the statistics of the run (the
 docs/model.md section 4 metrics over [5, 15] s) agree: mean |e|, std e and du_rms to 1 %, the extremes max |e|
@@ -30,9 +30,9 @@ import pytest
 from fmpy import read_model_description
 from fmpy.ssp.ssd import get_connections, read_ssd
 
-from cosim.loop.controllers import l1_unused_parameters
-from cosim.tools import omsimulator
-from cosim.exchange import ssp
+from l1_pneumatic_cosim.loop.controllers import l1_unused_parameters
+from l1_pneumatic_cosim.tools import omsimulator
+from l1_pneumatic_cosim.exchange import ssp
 from fmu_util import Instance
 
 H = 1e-3
@@ -179,7 +179,7 @@ def test_parameters_can_be_overridden_and_unknown_ones_are_refused(fmu_dir, tmp_
 
 
 def test_cli_writes_the_ssp(fmu_dir, tmp_path):
-    from cosim.cli import main
+    from l1_pneumatic_cosim.cli import main
     assert main(["ssp", "--out", str(tmp_path), "--fmu-dir", str(fmu_dir), "--no-build"]) == 0
     read_ssd(str(tmp_path / "L1PneumaticLoop.ssp"), validate=True)
 
@@ -189,7 +189,7 @@ def test_cli_writes_the_ssp(fmu_dir, tmp_path):
 _not_built = pytest.mark.skipif(
     omsimulator.source() is None,
     reason=f"no OMSimulator: pip package not importable, not built in {omsimulator.cache_dir()} "
-           "(run `python -m cosim omsimulator-build`, about 5 min on 2 cores)")
+           "(run `python -m l1_pneumatic_cosim omsimulator-build`, about 5 min on 2 cores)")
 
 
 def needs_omsimulator(test):
@@ -277,7 +277,7 @@ def _metrics(y_ref, y, u, t):
 
 @needs_omsimulator
 def test_omsimulator_agrees_with_the_master(oms_result, ssp_file, fmu_dir):
-    from cosim.master import CoSimulation
+    from l1_pneumatic_cosim.master import CoSimulation
 
     result, _ = oms_result
     sim = CoSimulation(fmus={r: fmu_dir / f"{m}.fmu" for r, m in ssp.COMPONENTS.items()},

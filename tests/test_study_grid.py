@@ -1,5 +1,5 @@
-"""The tracking study's runs (cosim.study.runs: the master's runs plus the yardstick and the
-force sub-steps) and its Gamma x K grid (cosim.study.grid), against the sweep machinery."""
+"""The tracking study's runs (l1_pneumatic_cosim.study.runs: the master's runs plus the yardstick and the
+force sub-steps) and its Gamma x K grid (l1_pneumatic_cosim.study.grid), against the sweep machinery."""
 from __future__ import annotations
 
 import csv
@@ -8,10 +8,10 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from cosim import cli
-from cosim.loop import Scenario
-from cosim.study.grid import best_gamma, grid_specs
-from cosim.study.runs import StudySpec, run_specs, simulate
+from l1_pneumatic_cosim import cli
+from l1_pneumatic_cosim.loop import Scenario
+from l1_pneumatic_cosim.study.grid import best_gamma, grid_specs
+from l1_pneumatic_cosim.study.runs import StudySpec, run_specs, simulate
 
 pytestmark = pytest.mark.slow
 

@@ -1,5 +1,5 @@
-"""cosim.study.loops: the one closed loop of the tracking study beside the master (FMU or Python
-controller, f_substeps, measurement noise), against cosim.master and against itself."""
+"""l1_pneumatic_cosim.study.loops: the one closed loop of the tracking study beside the master (FMU or Python
+controller, f_substeps, measurement noise), against l1_pneumatic_cosim.master and against itself."""
 from __future__ import annotations
 
 from dataclasses import replace
@@ -7,12 +7,12 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from controller import L1FuzzyController, L1Params, SPIController
-from cosim.study import remedies as study_remedies
-from cosim.loop import Scenario, run_closed_loop
-from cosim.loop.closed_loop import sensing_parameters
-from cosim.loop.controllers import EXACT_FMU_PARAMETERS, EXACT_REFERENCE
-from cosim.study.loops import MeasurementNoise, SPILoop, StepLoop, loop_metrics, run_loop, simulate_special
+from l1_pneumatic_cosim.controller import L1FuzzyController, L1Params, SPIController
+from l1_pneumatic_cosim.study import remedies as study_remedies
+from l1_pneumatic_cosim.loop import Scenario, run_closed_loop
+from l1_pneumatic_cosim.loop.closed_loop import sensing_parameters
+from l1_pneumatic_cosim.loop.controllers import EXACT_FMU_PARAMETERS, EXACT_REFERENCE
+from l1_pneumatic_cosim.study.loops import MeasurementNoise, SPILoop, StepLoop, loop_metrics, run_loop, simulate_special
 
 pytestmark = pytest.mark.slow
 
@@ -33,10 +33,10 @@ def _same(a, b):
     ("pid", Scenario(trajectory="0.4pi", perturbation=False, stop=0.6, window=(0.3, 0.6), sensing="exact")),
 ])
 def test_fmu_controller_equals_the_master(plant_fmu, fmu_dir, controller, scenario):
-    """No options: the loop is docs/model.md section 4's protocol, as cosim.master runs it, with
+    """No options: the loop is docs/model.md section 4's protocol, as l1_pneumatic_cosim.master runs it, with
     the sensing's parameters (the plant's sensors, the controller's mode; a bench-sensing
     controller ignores the v and a run_loop gives it, which the master leaves unconnected)."""
-    from cosim.loop import controller_spec
+    from l1_pneumatic_cosim.loop import controller_spec
     spec = controller_spec(controller)
     ctrl_fmu = fmu_dir / f"{spec.model}.fmu"
     ref = run_closed_loop(controller, scenario, fmu_paths={"PneumaticActuator": plant_fmu, spec.model: ctrl_fmu})

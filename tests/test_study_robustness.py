@@ -1,4 +1,4 @@
-"""The robustness scenarios of the study (cosim.study.robustness): the runs they make and the
+"""The robustness scenarios of the study (l1_pneumatic_cosim.study.robustness): the runs they make and the
 way the table judges them."""
 from __future__ import annotations
 
@@ -6,8 +6,8 @@ from dataclasses import replace
 
 import pytest
 
-from cosim.study import robustness
-from cosim.study.runs import simulate
+from l1_pneumatic_cosim.study import robustness
+from l1_pneumatic_cosim.study.runs import simulate
 
 
 def test_the_scenarios_are_the_issue_s():
@@ -35,7 +35,7 @@ def test_on_target_and_ratio():
 
 
 def test_the_table_marks_unhealthy_runs():
-    """As paper and sweep do, from the run health every row carries (cosim.loop.metrics.health)."""
+    """As paper and sweep do, from the run health every row carries (l1_pneumatic_cosim.loop.metrics.health)."""
     good = {"finite": True, "mean_abs_e": 4e-4, "max_abs_u": 2.0, "du_rms": 0.01, "healthy": True, "health_issue": None}
     bad = {**good, "du_rms": 1.5, "max_abs_u": 10.0, "healthy": False, "health_issue": "saturated; chattering"}
     rows = [{**(bad if k == "b" and t == "0.4pi" else good), "tag": f"{c.name}|{k}", "trajectory": t}

@@ -1,4 +1,4 @@
-"""cosim.sweep: one closed-loop run, the grid on the process pool, the Gamma choice, the CLI."""
+"""l1_pneumatic_cosim.sweep: one closed-loop run, the grid on the process pool, the Gamma choice, the CLI."""
 from __future__ import annotations
 
 import math
@@ -6,9 +6,9 @@ import math
 import numpy as np
 import pytest
 
-from cosim import cli
-from cosim.loop import Scenario
-from cosim.sweep import RunSpec, run_grid, simulate
+from l1_pneumatic_cosim import cli
+from l1_pneumatic_cosim.loop import Scenario
+from l1_pneumatic_cosim.sweep import RunSpec, run_grid, simulate
 
 
 def test_simulate_metrics_follow_the_model_doc(fmu_dir):
@@ -29,11 +29,11 @@ def test_simulate_metrics_follow_the_model_doc(fmu_dir):
 
 from dataclasses import replace  # noqa: E402
 
-from cosim.sweep import parallel  # noqa: E402
-from cosim.master import CosimError  # noqa: E402
-from cosim.loop import CONTROLLERS, closed_loop, run_closed_loop  # noqa: E402
-from cosim.sweep.report import RUN_FIELDS  # noqa: E402
-from cosim.sweep import (RESULT_FIELDS, SweepError, expand, parse_grid, parse_random,  # noqa: E402
+from l1_pneumatic_cosim.sweep import parallel  # noqa: E402
+from l1_pneumatic_cosim.master import CosimError  # noqa: E402
+from l1_pneumatic_cosim.loop import CONTROLLERS, closed_loop, run_closed_loop  # noqa: E402
+from l1_pneumatic_cosim.sweep.report import RUN_FIELDS  # noqa: E402
+from l1_pneumatic_cosim.sweep import (RESULT_FIELDS, SweepError, expand, parse_grid, parse_random,  # noqa: E402
                          read_csv_table, sweep_specs, table_fields, write_table)
 
 

@@ -9,15 +9,15 @@ import warnings
 import numpy as np
 import pytest
 
-from cosim import cli
-from cosim.loop import CONTROLLERS, Scenario, run_closed_loop
-from cosim.loop.metrics import HEALTH_COLUMNS, health, health_columns, health_issue
-from cosim.master import FMUDescription
-from cosim.recording import project_version
-from cosim.sweep import read_csv_table
-from cosim.sweep import runs as sweep_runs
-from cosim.sweep.command import sweep_label
-from cosim.sweep.report import median_line, plot_summary
+from l1_pneumatic_cosim import cli
+from l1_pneumatic_cosim.loop import CONTROLLERS, Scenario, run_closed_loop
+from l1_pneumatic_cosim.loop.metrics import HEALTH_COLUMNS, health, health_columns, health_issue
+from l1_pneumatic_cosim.master import FMUDescription
+from l1_pneumatic_cosim.recording import project_version
+from l1_pneumatic_cosim.sweep import read_csv_table
+from l1_pneumatic_cosim.sweep import runs as sweep_runs
+from l1_pneumatic_cosim.sweep.command import sweep_label
+from l1_pneumatic_cosim.sweep.report import median_line, plot_summary
 
 
 def test_median_line_orders_ints_and_floats_numerically():
@@ -93,7 +93,7 @@ def _sweep(fmu_dir, out, *argv):
 
 
 def test_sweep_table_says_what_every_run_was_and_marks_unhealthy_runs(fmu_dir, tmp_path, capsys, monkeypatch):
-    from cosim.sweep import command
+    from l1_pneumatic_cosim.sweep import command
     drawn, real = {}, command.plot_summary
     monkeypatch.setattr(command, "plot_summary", lambda *a, **k: drawn.update(k) or real(*a, **k))
     out = tmp_path / "h"
@@ -114,7 +114,7 @@ def test_sweep_table_says_what_every_run_was_and_marks_unhealthy_runs(fmu_dir, t
     shared = json.loads((out / "sweep.json").read_text())       # written with or without pyarrow
     assert shared["at"] == ["5.5:plant.M=34"] and shared["set"] == {"plant.F_c": 20}
     pq = pytest.importorskip("pyarrow.parquet")
-    meta = json.loads(pq.read_schema(out / "sweep.parquet").metadata[b"cosim.sweep"])
+    meta = json.loads(pq.read_schema(out / "sweep.parquet").metadata[b"l1_pneumatic_cosim.sweep"])
     assert meta == shared
     assert meta["at"] == ["5.5:plant.M=34"] and meta["fmi_version"] == 2 and meta["plant_interface"] == "cs"
     assert meta["set"] == {"plant.F_c": 20}
@@ -126,7 +126,7 @@ def test_sweep_table_says_what_every_run_was_and_marks_unhealthy_runs(fmu_dir, t
     assert meta["fmus"]["PneumaticActuator"]["guid"] == guid and meta["version"] == project_version()
     # a preset's own parameters are part of what the run was
     assert _sweep(fmu_dir, tmp_path / "lin", "--controller", "l1-linear", "--grid", "plant.M=17", "--stop", "0.3") == 0
-    # (l1-linear: variant 4 with the exact-state gains, cosim.loop.controllers.EXACT_GAINS)
+    # (l1-linear: variant 4 with the exact-state gains, l1_pneumatic_cosim.loop.controllers.EXACT_GAINS)
     assert read_csv_table(tmp_path / "lin" / "sweep.csv")[0]["parameters"] == (
         "controller.variant=4;controller.lambda=2.5;controller.K_pc=15;controller.Omega_n=28;controller.obs_k=0;"
         "controller.obs_c=0;plant.M=17")

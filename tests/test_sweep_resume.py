@@ -17,11 +17,11 @@ from pathlib import Path
 
 import pytest
 
-from cosim import cli
-from cosim.sweep import read_csv_table
-from cosim.sweep import runs as sweep_runs
-from cosim.sweep.command import TEST_HOLD_ENV
-from cosim.sweep.store import JOURNAL, read_finished
+from l1_pneumatic_cosim import cli
+from l1_pneumatic_cosim.sweep import read_csv_table
+from l1_pneumatic_cosim.sweep import runs as sweep_runs
+from l1_pneumatic_cosim.sweep.command import TEST_HOLD_ENV
+from l1_pneumatic_cosim.sweep.store import JOURNAL, read_finished
 
 ARGS = ["--controller", "pid", "--grid", "plant.M=8.5,17,25.5", "--grid", "plant.C_max=7e-9,1.3e-8",
         "--perturbation", "both", "--trajectory", "0.4pi", "--stop", "0.5"]     # 12 runs
@@ -143,7 +143,7 @@ def test_ctrl_c_on_a_pool_keeps_the_finished_runs(fmu_dir, tmp_path):
             "--no-progress", "--fmu-dir", str(fmu_dir), "--no-build", "--out", str(out)]
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parent.parent)}
     env.pop(TEST_HOLD_ENV, None)
-    p = subprocess.Popen([sys.executable, "-m", "cosim", *args], start_new_session=True, text=True,
+    p = subprocess.Popen([sys.executable, "-m", "l1_pneumatic_cosim", *args], start_new_session=True, text=True,
                          env={**env, TEST_HOLD_ENV: f"{HELD_AT}:{held}"},
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     journal = out / JOURNAL
@@ -163,7 +163,7 @@ def test_ctrl_c_on_a_pool_keeps_the_finished_runs(fmu_dir, tmp_path):
     assert len(read_csv_table(journal)) == HELD_AT       # every finished run kept, none half-written
     assert err.strip().splitlines()[-1].startswith(f"cosim sweep: interrupted: {HELD_AT} of 60 runs kept in ")
     assert "Traceback" not in err
-    done = subprocess.run([sys.executable, "-m", "cosim", *args, "--resume"], env=env, text=True,
+    done = subprocess.run([sys.executable, "-m", "l1_pneumatic_cosim", *args, "--resume"], env=env, text=True,
                           capture_output=True, timeout=300)
     assert done.returncode == 0, done.stderr
     assert f"{HELD_AT} already done, {60 - HELD_AT} to run" in done.stderr
@@ -174,7 +174,7 @@ def test_ctrl_c_on_a_pool_keeps_the_finished_runs(fmu_dir, tmp_path):
 def test_pool_processes_leave_ctrl_c_to_the_parent():
     """What keeps a worker's traceback out of an interrupted sweep, wherever the signal finds
     the worker (mid-run or waiting between two runs): SIGINT is ignored in the pool's processes."""
-    from cosim.sweep.parallel import map_runs
+    from l1_pneumatic_cosim.sweep.parallel import map_runs
     assert map_runs(signal.getsignal, [signal.SIGINT] * 4, workers=2, chunksize=1) == [signal.SIG_IGN] * 4
 
 
@@ -205,8 +205,8 @@ def held_simulate(spec, record=False):
 
 
 def _dask_specs(fmu_dir):
-    from cosim.loop import Scenario
-    from cosim.sweep import expand, parse_grid, sweep_specs
+    from l1_pneumatic_cosim.loop import Scenario
+    from l1_pneumatic_cosim.sweep import expand, parse_grid, sweep_specs
     specs, _ = sweep_specs("pid", expand([parse_grid("plant.M=8:26:8")]), base=Scenario(stop=0.3),
                            fmu_dir=fmu_dir)
     return specs                                          # 16 runs
@@ -272,7 +272,7 @@ def test_dask_lost_worker_runs_are_retried_once_each(fmu_dir, scheduler, tmp_pat
 @pytest.mark.slow
 def test_dask_cluster_without_workers_is_reported_in_time(fmu_dir, scheduler, tmp_path):
     """The only worker finishes one run, holds the next, and is killed when the first arrives."""
-    from cosim.sweep.parallel import ClusterLost
+    from l1_pneumatic_cosim.sweep.parallel import ClusterLost
     address, workers = scheduler
     workers += _start_workers(address, 1, hold=f"1:{tmp_path}")
     _wait_for_workers(address, 1)

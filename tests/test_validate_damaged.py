@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from cosim.fmu import validate
+from l1_pneumatic_cosim.fmu import validate
 
 PLANT = "PneumaticActuator"
 
@@ -103,7 +103,7 @@ def test_the_runtime_checks_of_both_versions_pass_and_catch_a_wrong_token(fmu_di
     """check_runtime, one function over both FMI versions: all its checks pass with the token of
     the description, and instantiation fails (the checks stop there) with another."""
     from fmpy import read_model_description
-    from cosim.fmu import build as fmu_build
+    from l1_pneumatic_cosim.fmu import build as fmu_build
 
     fmu = fmu_build.version_dir(fmu_dir, version) / f"{PLANT}.fmu"
     zipfile.ZipFile(fmu).extractall(tmp_path)

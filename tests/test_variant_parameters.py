@@ -14,8 +14,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from controller.l1_fuzzy import VARIANT_NAMES, L1FuzzyController, L1Params
-from cosim.loop.controllers import l1_interface, l1_unused_parameters, l1_variants
+from l1_pneumatic_cosim.controller.l1_fuzzy import VARIANT_NAMES, L1FuzzyController, L1Params
+from l1_pneumatic_cosim.loop.controllers import l1_interface, l1_unused_parameters, l1_variants
 from fmu_util import EXACT_L1, EXACT_V5
 from recordings import record_closed_loop
 from recordings import replay as replay_inputs
@@ -82,7 +82,7 @@ def _base(variant: int) -> dict:
 
 @pytest.fixture(scope="module")
 def defaults(l1_fmu):
-    from cosim.master import FMUDescription
+    from l1_pneumatic_cosim.master import FMUDescription
     return FMUDescription("controller", l1_fmu).defaults()
 
 
@@ -94,7 +94,7 @@ def test_the_reference_names_the_declared_variants():
 
 
 def test_no_preset_sets_a_parameter_its_variant_ignores():
-    from cosim.loop.controllers import CONTROLLERS, L1_MODEL
+    from l1_pneumatic_cosim.loop.controllers import CONTROLLERS, L1_MODEL
     for key, spec in CONTROLLERS.items():
         if spec.model == L1_MODEL:
             values = {"variant": l1_interface().variable("variant").start, **spec.parameters}

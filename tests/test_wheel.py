@@ -16,8 +16,8 @@ from pathlib import Path
 import pytest
 from setuptools import build_meta
 
-from cosim.cli import main
-from cosim.fmu import store
+from l1_pneumatic_cosim.cli import main
+from l1_pneumatic_cosim.fmu import store
 
 ROOT = Path(__file__).resolve().parent.parent
 FMU_NAMES = sorted(f"{m}.fmu" for m in store.MODELS)
@@ -177,13 +177,13 @@ def test_the_wheel_runs_without_a_c_compiler(tmp_path):
     work.mkdir()
 
     def cosim(*args, expect=0):
-        proc = subprocess.run([str(python), "-m", "cosim", *args], cwd=work, env=env, capture_output=True,
+        proc = subprocess.run([str(python), "-m", "l1_pneumatic_cosim", *args], cwd=work, env=env, capture_output=True,
                               text=True, timeout=600)
         assert proc.returncode == expect, f"cosim {' '.join(args)}:\n{proc.stdout}\n{proc.stderr}"
         return proc
 
-    probe = subprocess.run([str(python), "-c", "import cosim, sys; from cosim import compiler; from cosim.fmu import store; "
-                            "print(cosim.__file__); print(compiler.find_compiler()); print(store.PACKAGED_DIR)"],
+    probe = subprocess.run([str(python), "-c", "import l1_pneumatic_cosim, sys; from l1_pneumatic_cosim import compiler; from l1_pneumatic_cosim.fmu import store; "
+                            "print(l1_pneumatic_cosim.__file__); print(compiler.find_compiler()); print(store.PACKAGED_DIR)"],
                            cwd=work, env=env, capture_output=True, text=True, check=True).stdout.split("\n")
     assert Path(probe[0]).is_relative_to(env_dir) and probe[1] == "None"       # the wheel's copy; no compiler
     package_fmus = Path(probe[2])

@@ -1,6 +1,6 @@
 """The closed loop as one FMU: plant and controller inside an FMI 2.0 co-simulation container.
 
-    python -m cosim container --out DIR [--controller l1|pid]   ->  DIR/L1PneumaticLoop.fmu
+    python -m l1_pneumatic_cosim container --out DIR [--controller l1|pid]   ->  DIR/L1PneumaticLoop.fmu
                                                                       (PIDPneumaticLoop.fmu)
 
 Built with fmpy's container (fmpy.container_fmu, FMPy >= 0.3.26: a prebuilt FMI 2.0 / 3.0
@@ -11,7 +11,7 @@ not with code of this project. The container's interface:
              F_ext (-> plant)
     outputs  y (plant.y), u (controller.u), and v, a, p_P, p_N (the plant's other outputs)
 
-and inside it the connections of cosim.loop.default_connections in the loop's sensing, as on
+and inside it the connections of l1_pneumatic_cosim.loop.default_connections in the loop's sensing, as on
 the master: by default bench sensing (the plant's sensors and the controller's `sensing` = 1
 bound, v and a not connected: the controller estimates them; exact: v and a connected). Its
 fixed internal step is the loop's 1 ms: a host steps it at 1 ms (or a multiple).
@@ -20,7 +20,7 @@ Step semantics (measured in tests/test_interop_container.py, explained in docs/t
 "Step semantics"): inside fmi2DoStep the container steps every component, then
 copies the connections, so it is a Jacobi master: an output with direct feedthrough reaches its
 consumer with the inputs of the previous point (the PID's u: one step of delay; the plant's a
-from F_ext). Against cosim.master (ordered) the L1 loop without the perturbation is equal up to
+from F_ext). Against l1_pneumatic_cosim.master (ordered) the L1 loop without the perturbation is equal up to
 rounding, and in bench sensing with it too (a is not connected); the others differ by a
 first-order amount in the step, like libcosim and ecos (cosim/exchange/importers.py).
 """
@@ -32,11 +32,11 @@ import zipfile
 from pathlib import Path
 from typing import Mapping
 
-from cosim.errors import CosimError
-from cosim.fmu import store as fmu_store
-from cosim.loop import (CONTROLLER, EXTERNAL_SIGNALS, PLANT, PLANT_OUTPUTS, Scenario, controller_spec,
+from l1_pneumatic_cosim.errors import CosimError
+from l1_pneumatic_cosim.fmu import store as fmu_store
+from l1_pneumatic_cosim.loop import (CONTROLLER, EXTERNAL_SIGNALS, PLANT, PLANT_OUTPUTS, Scenario, controller_spec,
                         default_connections)
-from cosim.loop.closed_loop import sensing_parameters
+from l1_pneumatic_cosim.loop.closed_loop import sensing_parameters
 
 NAMES = {"l1": "L1PneumaticLoop", "pid": "PIDPneumaticLoop"}
 #: container output -> the component variable it shows
@@ -64,7 +64,7 @@ def build_container(plant_fmu, controller_fmu, out: str | Path, controller: str 
     """Writes out/<name>.fmu, the loop plant + controller as one FMI 2.0 co-simulation FMU, and
     returns its path. parameters: "plant.x" / "controller.x" -> value, bound in the container as
     the nested FMUs' start values (on top of the sensing's and the controller preset's).
-    sensing: cosim.loop.sensing's name (default: the Scenario's, bench); a controller whose
+    sensing: l1_pneumatic_cosim.loop.sensing's name (default: the Scenario's, bench); a controller whose
     `sensing` ends up 1 gets no v and a, as on the master."""
     _require_fmpy_container()
     import attrs
@@ -139,8 +139,8 @@ def build_container(plant_fmu, controller_fmu, out: str | Path, controller: str 
         md.modelVariables.append(var)
         mappings[var] = [(components[role], src)]
     # what the master refuses before a run (a parameter the L1 variant ignores, variant 6 off bench sensing)
-    from cosim.loop.request import check_set_parameters
-    from cosim.master import FMUDescription
+    from l1_pneumatic_cosim.loop.request import check_set_parameters
+    from l1_pneumatic_cosim.master import FMUDescription
     check_set_parameters(spec, FMUDescription(CONTROLLER, paths[CONTROLLER]), Scenario(sensing=sensing_name),
                          [(ref, v) for ref, v in (parameters or {}).items()])
     # fmpy 0.3.32 writes a connection's type as the component variable's ("Real" for FMI 2.0),
@@ -214,7 +214,7 @@ def simulate(container: str | Path, scenario: Scenario):
 
 def cmd_container(args) -> int:
     spec = controller_spec(args.controller)
-    from cosim.recording import StagedFolder
+    from l1_pneumatic_cosim.recording import StagedFolder
 
     with StagedFolder(args.out) as stage:    # a bad --out is found before the FMUs are built
         paths = fmu_store.ensure_fmus([fmu_store.PLANT, spec.model], args.fmu_dir, build=not args.no_build,

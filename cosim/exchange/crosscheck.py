@@ -1,6 +1,6 @@
 """FMI cross-check files for the three FMUs (the modelica/fmi-cross-check rules, version 4.1).
 
-    python -m cosim crosscheck --out DIR [--fmi 2|3]
+    python -m l1_pneumatic_cosim crosscheck --out DIR [--fmi 2|3]
 
 writes, for each FMU and each FMI version (both unless --fmi says which), the exporter's
 folder of the rules' section 9.1.5
@@ -33,7 +33,7 @@ CSV conventions (the rules' appendix B): comma separated, first line the quoted 
 numbers (Python repr: shortest text that reads back to the same double), times increasing, no
 comments, each file below 1 MB.
 
-The input signals are recorded from the closed loops of docs/model.md section 4 (cosim.master), at
+The input signals are recorded from the closed loops of docs/model.md section 4 (l1_pneumatic_cosim.master), at
 the 1 ms communication points, so each FMU sees in open loop what it saw in the loop:
 
     PneumaticActuator   u, F_ext from the plant + PID loop (a smooth command)
@@ -77,10 +77,10 @@ try:
 except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
-from cosim.errors import CosimError
-from cosim.fmu import store as fmu_store
-from cosim.loop import PLANT_OUTPUTS, Scenario, closed_loop, controller_spec
-from cosim.loop.sensing import SENSINGS
+from l1_pneumatic_cosim.errors import CosimError
+from l1_pneumatic_cosim.fmu import store as fmu_store
+from l1_pneumatic_cosim.loop import PLANT_OUTPUTS, Scenario, closed_loop, controller_spec
+from l1_pneumatic_cosim.loop.sensing import SENSINGS
 
 FMI_TYPE = "cs"
 #: FMI version (2, 3) -> (the tree's FMI_Version folder, its Platform folder)
@@ -159,7 +159,7 @@ def result_folder(out: str | Path, model: str, fmi_version: int = 2) -> Path:
 
 # --- the closed loops the inputs come from -------------------------------------------------------
 
-#: the loops the input signals are recorded from (cosim.loop's scenario and wiring); F_ext is
+#: the loops the input signals are recorded from (l1_pneumatic_cosim.loop's scenario and wiring); F_ext is
 #: held over each step, as an importer replaying _in.csv holds it
 SCENARIO = Scenario(trajectory="0.4pi", start=START, stop=STOP, step=STEP, input_derivatives=False)
 LOOPS = {L1: "l1", PID: "pid"}
@@ -180,7 +180,7 @@ def loop_scenario(fmu: Path, scenario: Scenario = SCENARIO) -> Scenario:
 
 def record_inputs(fmu_paths: Mapping[str, Path], scenario: Scenario = SCENARIO) -> dict[str, np.ndarray]:
     """model -> structured array ("time", then the model's inputs) recorded from the loops
-    plant + L1 and plant + PID (cosim.loop.closed_loop), each in the sensing of its
+    plant + L1 and plant + PID (l1_pneumatic_cosim.loop.closed_loop), each in the sensing of its
     controller's defaults (loop_scenario)."""
     loops = {model: closed_loop(controller_spec(key), loop_scenario(fmu_paths[model], scenario), fmu_paths[PLANT],
                                 fmu_paths[model]).run()
@@ -299,7 +299,7 @@ Exported by {TOOL} {tool_version()} (C source compiled with gcc, FMI {version} c
 ## Inputs (`{case.model}_in.csv`)
 
 {case.description[0].upper() + case.description[1:]}: the closed loop of docs/model.md section 4
-(the FMI {version} FMUs) simulated with the project's fixed-step master (cosim.master, on fmpy), 1 ms
+(the FMI {version} FMUs) simulated with the project's fixed-step master (l1_pneumatic_cosim.master, on fmpy), 1 ms
 communication step, reference y_r = {scenario.amplitude:g} sin({scenario.trajectory} t) m with its exact derivatives, perturbation
 F_ext = {scenario.force_amplitude:g} tanh(5 sin(2 pi {scenario.f_F:g} t)) N, {SENSINGS[scenario.sensing].label}
 (the controller's default sensing). One row per communication point, so the FMU sees in
@@ -397,7 +397,7 @@ def _check_versions(fmu_paths: Mapping[str, Path], fmi_version: int) -> None:
 # --- command line -------------------------------------------------------------------------------
 
 def cmd_crosscheck(args) -> int:
-    from cosim.recording import StagedFolder
+    from l1_pneumatic_cosim.recording import StagedFolder
 
     summaries = []
     with StagedFolder(args.out) as stage:    # a bad --out is found before the FMUs are built

@@ -1,7 +1,7 @@
 """The closed loop in two other co-simulation masters: libcosim (libcosimpy, the Open Simulation
 Platform's master) and ecos (ecospy). Each gets the project's FMUs, the loop's connections
-(cosim.loop.default_connections) and the scenario's external signals, and returns the loop
-sampled at the communication points, to be held against cosim.master's result.
+(l1_pneumatic_cosim.loop.default_connections) and the scenario's external signals, and returns the loop
+sampled at the communication points, to be held against l1_pneumatic_cosim.master's result.
 
 External signals. Neither importer evaluates Python functions or has a signal-source FMU, so
 they are fed the way their APIs allow, step by step: libcosim through an override manipulator
@@ -9,8 +9,8 @@ they are fed the way their APIs allow, step by step: libcosim through an overrid
 ecos through `set_real` on the inputs before each `step()`. Both take every input as held over
 the step (neither sets input derivatives): the master's twin is Scenario(input_derivatives=False).
 
-Step semantics (what separates them from cosim.master, measured in tests/test_interop_importers.py
-and in docs/toolchains.md, "Step semantics"): cosim.master is ordered (Gauss-Seidel) in
+Step semantics (what separates them from l1_pneumatic_cosim.master, measured in tests/test_interop_importers.py
+and in docs/toolchains.md, "Step semantics"): l1_pneumatic_cosim.master is ordered (Gauss-Seidel) in
 the order the ModelStructure dependencies imply: at t_k it sets F_ext(t_k), reads the plant
 outputs, sets the controller inputs, reads u(t_k), sets the plant's u, then steps both. libcosim
 and ecos are Jacobi: both FMUs step, then the connections carry the outputs read after the
@@ -21,7 +21,7 @@ feedthrough (y, v, p_P, p_N, the L1 u, which is its filter state) are the same i
 So the loop's difference from the master is first order in the step, and zero for the L1
 loop without the perturbation (F_ext = 0: nothing with feedthrough changes).
 
-Sensing. The loop is the scenario's sensing, as on the master (cosim.loop.closed_loop): the
+Sensing. The loop is the scenario's sensing, as on the master (l1_pneumatic_cosim.loop.closed_loop): the
 sensing's plant sensors and controller `sensing` under the preset's and the run's parameters,
 and a controller in bench sensing (the default) gets no v and a (default_connections). Then the
 L1 loop has no output with feedthrough on its path (a, the plant's only one, is not connected)
@@ -43,11 +43,11 @@ from typing import Mapping
 
 import numpy as np
 
-from cosim.errors import CosimError
-from cosim.loop import CONTROLLER, PLANT, PLANT_OUTPUTS, Scenario, controller_spec, default_connections
-from cosim.loop.closed_loop import sensing_parameters
-from cosim.loop.request import check_set_parameters
-from cosim.master import FMUDescription
+from l1_pneumatic_cosim.errors import CosimError
+from l1_pneumatic_cosim.loop import CONTROLLER, PLANT, PLANT_OUTPUTS, Scenario, controller_spec, default_connections
+from l1_pneumatic_cosim.loop.closed_loop import sensing_parameters
+from l1_pneumatic_cosim.loop.request import check_set_parameters
+from l1_pneumatic_cosim.master import FMUDescription
 
 IMPORTERS = ("libcosim", "ecos")
 #: the Python package that brings each importer

@@ -1,6 +1,6 @@
 """The closed loop of docs/model.md section 4 (plant + L1 fuzzy controller) as an SSP 1.0 package.
 
-    python -m cosim ssp --out DIR        ->  DIR/L1PneumaticLoop.ssp
+    python -m l1_pneumatic_cosim ssp --out DIR        ->  DIR/L1PneumaticLoop.ssp
 
 The .ssp is a zip with
 
@@ -16,9 +16,9 @@ inputs, plant outputs -> controller inputs, controller.u -> plant.u: 9 in bench 
 default, where the controller estimates v and a and gets y, p_P, p_N only; 11 in exact sensing)
 and, on each component, one ParameterBinding with an inline ssv:ParameterSet holding every
 parameter of the FMU: the FMU's default (its start value in modelDescription.xml) unless the
-sensing sets it (the plant's sensors, the controller's `sensing`; cosim.loop.sensing) or the
+sensing sets it (the plant's sensors, the controller's `sensing`; l1_pneumatic_cosim.loop.sensing) or the
 paper gives the value (PAPER_PARAMETERS; docs/model.md section 2 table). In bench sensing the
-gains tuned for it (cosim.loop.controllers.BENCH_GAINS: lambda 12, not the paper's 2.5, which
+gains tuned for it (l1_pneumatic_cosim.loop.controllers.BENCH_GAINS: lambda 12, not the paper's 2.5, which
 belongs to the exact-state law) stay the FMU's. So the default package is the master's default
 loop, Scenario() with the controller preset "l1". Values are written with repr() so that they
 read back bit-exactly. No units are written
@@ -30,7 +30,7 @@ org.openmodelica annotations: on the system OMSimulator's fixed-step master at 1
 reads its master and step size from there), on DefaultExperiment its result-file settings
 (without them OMSimulator warns about "deprecated content"); other tools ignore both.
 
-The signals and the wiring are cosim.loop's (Scenario.signals, default_connections).
+The signals and the wiring are l1_pneumatic_cosim.loop's (Scenario.signals, default_connections).
 """
 from __future__ import annotations
 
@@ -41,13 +41,13 @@ from typing import Callable, Mapping
 import numpy as np
 from fmpy import read_model_description
 
-from cosim.errors import CosimError
-from cosim.fmu import store as fmu_store
-from cosim.loop import EXTERNAL_SIGNALS, PLANT_OUTPUTS, REFERENCE_SIGNALS, Scenario, default_connections
-from cosim.loop.closed_loop import sensing_parameters as _sensing_parameters
-from cosim.loop.controllers import BENCH_GAINS, l1_unused_parameters
-from cosim.loop.paper_values import PAPER_L1_PARAMETERS
-from cosim.loop.sensing import sensing as sensing_of
+from l1_pneumatic_cosim.errors import CosimError
+from l1_pneumatic_cosim.fmu import store as fmu_store
+from l1_pneumatic_cosim.loop import EXTERNAL_SIGNALS, PLANT_OUTPUTS, REFERENCE_SIGNALS, Scenario, default_connections
+from l1_pneumatic_cosim.loop.closed_loop import sensing_parameters as _sensing_parameters
+from l1_pneumatic_cosim.loop.controllers import BENCH_GAINS, l1_unused_parameters
+from l1_pneumatic_cosim.loop.paper_values import PAPER_L1_PARAMETERS
+from l1_pneumatic_cosim.loop.sensing import sensing as sensing_of
 
 SSD_VERSION = "1.0"
 NS = {
@@ -109,7 +109,7 @@ class SSPError(CosimError, ValueError):
 
 
 def external_signals(scenario: Scenario | None = None) -> dict[str, Callable[[np.ndarray], np.ndarray]]:
-    """The system's external inputs as vectorised functions of time (cosim.loop.Scenario.signals)."""
+    """The system's external inputs as vectorised functions of time (l1_pneumatic_cosim.loop.Scenario.signals)."""
     return (scenario or SCENARIO).signals()
 
 
@@ -118,7 +118,7 @@ def fmu_paths(fmu_dir: str | Path) -> dict[str, Path]:
     paths = {name: Path(fmu_dir) / f"{model}.fmu" for name, model in COMPONENTS.items()}
     missing = [str(p) for p in paths.values() if not p.is_file()]
     if missing:
-        raise SSPError(f"FMU not found: {', '.join(missing)} (run `python -m cosim build --fmu-dir {fmu_dir}`)")
+        raise SSPError(f"FMU not found: {', '.join(missing)} (run `python -m l1_pneumatic_cosim build --fmu-dir {fmu_dir}`)")
     return paths
 
 
@@ -234,7 +234,7 @@ def render_ssd(fmus: Mapping[str, str | Path], parameters: Mapping[str, Mapping[
                      relativeTolerance="1e-08")
 
     de = etree.SubElement(root, ssd + "DefaultExperiment", startTime=repr(float(start)), stopTime=repr(float(stop)))
-    # OMSimulator's result-file settings (its default file name; cosim.tools.omsimulator switches it off)
+    # OMSimulator's result-file settings (its default file name; l1_pneumatic_cosim.tools.omsimulator switches it off)
     a = etree.SubElement(etree.SubElement(de, ssd + "Annotations"), ssc + "Annotation", type="org.openmodelica")
     oa = etree.SubElement(a, oms + "Annotations", nsmap={"oms": OMS_NS})
     etree.SubElement(oa, oms + "SimulationInformation", resultFile=f"{SSP_NAME}_res.mat",
@@ -267,7 +267,7 @@ def build_ssp(fmu_dir: str | Path, out_dir: str | Path,
               parameters: Mapping[str, Mapping[str, object]] | None = None, sensing: str = SENSING) -> Path:
     """Writes out_dir/L1PneumaticLoop.ssp from the FMUs in fmu_dir and returns its path.
     parameters: component ("plant", "controller") -> {parameter: value} to bind instead of the
-    defaults; sensing: the loop's (cosim.loop.sensing; default bench). The SSD is validated
+    defaults; sensing: the loop's (l1_pneumatic_cosim.loop.sensing; default bench). The SSD is validated
     against the SSP 1.0 schema before it is written."""
     paths = fmu_paths(fmu_dir)
     text = render_ssd(paths, parameters, sensing=sensing)
@@ -304,7 +304,7 @@ def bound_parameters(ssp: str | Path) -> dict[str, dict[str, str]]:
 
 
 def master_parameters(ssp: str | Path) -> dict[str, str]:
-    """The .ssp's bindings as parameters for cosim.master.CoSimulation ("role.name" -> text)."""
+    """The .ssp's bindings as parameters for l1_pneumatic_cosim.master.CoSimulation ("role.name" -> text)."""
     return {f"{comp}.{name}": value for comp, values in bound_parameters(ssp).items()
             for name, value in values.items()}
 
@@ -314,7 +314,7 @@ def master_parameters(ssp: str | Path) -> dict[str, str]:
 def cmd_ssp(args) -> int:
     import sys
 
-    from cosim.recording import StagedFolder
+    from l1_pneumatic_cosim.recording import StagedFolder
 
     with StagedFolder(args.out) as stage:    # a bad --out is found before the FMUs are built
         paths = fmu_store.ensure_fmus(list(COMPONENTS.values()), args.fmu_dir, build=not args.no_build,

@@ -3,12 +3,12 @@
 Each model folder (one with a model.toml) becomes two FMUs from the same model code:
 
 - FMI 2.0: ``DIR/<name>.fmu`` with ``modelDescription.xml``, ``model.png``, ``documentation/``
-  (cosim.fmu.documentation), ``binaries/linux64/<name>.so``,
+  (l1_pneumatic_cosim.fmu.documentation), ``binaries/linux64/<name>.so``,
   ``binaries/win64/<name>.dll`` and ``sources/`` (the C files of the model, of the FMI 2.0 layer
   ``fmu_src/fmi2/`` and of the version-independent core ``fmu_src/common/``, the headers they
   need including fmi2*.h, and the amalgamation ``all.c`` that modelDescription.xml lists);
 - FMI 3.0: ``DIR/fmi3/<name>.fmu`` with the FMI 3.0 ``modelDescription.xml``
-  (cosim.fmu.description3), ``binaries/x86_64-linux/<name>.so``,
+  (l1_pneumatic_cosim.fmu.description3), ``binaries/x86_64-linux/<name>.so``,
   ``binaries/x86_64-windows/<name>.dll`` and ``sources/`` with the FMI 3.0 layer
   ``fmu_src/fmi3/`` instead of the 2.0 one and ``buildDescription.xml``, and the same
   ``documentation/`` (no icon: FMI 3.0's is optional); the fmi3*.h headers are
@@ -22,7 +22,7 @@ functions of its FMI version (``-fvisibility=hidden`` on Linux; on Windows only 
 the fmi*Functions.h header marks ``__declspec(dllexport)``, with automatic exports switched off).
 Against glibc, the Linux binaries bind libm's functions to their baseline symbol versions
 (glibc_baseline.h, force-included), so they need no glibc newer than 2.17.
-Compilation goes through cosim.compiler, which defines the flags.
+Compilation goes through l1_pneumatic_cosim.compiler, which defines the flags.
 """
 from __future__ import annotations
 
@@ -41,12 +41,13 @@ from typing import Callable, Sequence
 
 import fmpy
 
-from cosim import compiler
-from cosim.errors import CosimError
-from cosim.fmu import description3, documentation
-from cosim.fmu.interface import interface_guid, load_interface, render_header, render_model_description, render_table
+from l1_pneumatic_cosim import compiler
+from l1_pneumatic_cosim import fmu_src as _fmu_src_package   # the C sources' folder, in a checkout or a wheel
+from l1_pneumatic_cosim.errors import CosimError
+from l1_pneumatic_cosim.fmu import description3, documentation
+from l1_pneumatic_cosim.fmu.interface import interface_guid, load_interface, render_header, render_model_description, render_table
 
-FMU_SRC = Path(__file__).resolve().parents[2] / "fmu_src"
+FMU_SRC = Path(_fmu_src_package.__file__).resolve().parent
 FMI_VERSIONS = (2, 3)
 #: the API layer of each FMI version (one C file each; the rest of the FMU is shared)
 LAYER_DIRS = {2: FMU_SRC / "fmi2", 3: FMU_SRC / "fmi3"}
@@ -57,7 +58,7 @@ SHIPPED_HEADERS = {2: ["fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatf
 #: binaries/<platform>/ of each version: (Linux, Windows)
 PLATFORMS = {2: ("linux64", "win64"), 3: ("x86_64-linux", "x86_64-windows")}
 
-# what an FMU binary needs beyond cosim.compiler's shared-library variant: only the fmi2*
+# what an FMU binary needs beyond l1_pneumatic_cosim.compiler's shared-library variant: only the fmi2*
 # functions exported, libgcc inside, every symbol resolved at link time
 LINUX64_EXTRA = ["-fvisibility=hidden"]
 #: pins libm's functions to their baseline symbol versions (a glibc build only; see the header)
@@ -231,7 +232,7 @@ def _no_mingw_note() -> str:
 
 def _write_documentation(root: Path, model_dir: Path, token: str, platforms: list[str], date: str,
                          fmi_version: int, sanitized: bool, cc: str | None) -> None:
-    """documentation/ and model.png (cosim.fmu.documentation). Its usage example runs on the
+    """documentation/ and model.png (l1_pneumatic_cosim.fmu.documentation). Its usage example runs on the
     Linux binary; a sanitizer build's needs libasan preloaded, so the example of a sanitizer
     build runs on a plain build of the same sources beside it."""
     iface = load_interface(model_dir)

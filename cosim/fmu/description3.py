@@ -1,6 +1,6 @@
 """The FMI 3.0 descriptions of a model: ``modelDescription.xml`` and ``sources/buildDescription.xml``.
 
-They are rendered from the same ``model.toml`` (cosim.fmu.interface.ModelInterface) as the
+They are rendered from the same ``model.toml`` (l1_pneumatic_cosim.fmu.interface.ModelInterface) as the
 FMI 2.0 description, so the two versions of an FMU cannot drift apart. What differs from 2.0:
 
 - value references instead of 1-based indices in <ModelStructure> and in ``derivative``;
@@ -23,7 +23,7 @@ import uuid
 
 from lxml import etree
 
-from cosim.fmu.interface import (GENERATION_TOOL, LOG_CATEGORIES, XML_DECLARATION, ModelInterface, Variable,
+from l1_pneumatic_cosim.fmu.interface import (GENERATION_TOOL, LOG_CATEGORIES, XML_DECLARATION, ModelInterface, Variable,
                                  _element, _items, _log_categories, _num, _start, _unit_definitions, _used_types,
                                  dependencies, initial_unknowns, source_files, used_enumerations)
 

@@ -1,6 +1,6 @@
 """What an FMU says about itself: ``documentation/`` and, for FMI 2.0, ``model.png``.
 
-Every FMU built by cosim.fmu.build carries
+Every FMU built by l1_pneumatic_cosim.fmu.build carries
 
     documentation/index.html            the model's section of docs/model.md (equations as
                                         MathML, the variable tables regenerated from model.toml),
@@ -11,7 +11,7 @@ Every FMU built by cosim.fmu.build carries
     documentation/licenses/license.txt  the same text at the entry point FMI 3.0 section 2.5 names
     model.png                           (FMI 2.0) the icon, drawn here with matplotlib
 
-The reference plot and the icon are cached (cosim.cache, kind "documentation") under a hash of
+The reference plot and the icon are cached (l1_pneumatic_cosim.cache, kind "documentation") under a hash of
 what they are made from, so a rebuild that changes nothing costs no simulation. Markdown is
 rendered with Python-Markdown, LaTeX with latex2mathml; both are imported only while building.
 """
@@ -28,10 +28,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
-from cosim.cache import cache_dir
-from cosim.errors import CosimError
-from cosim.fmu import model_doc
-from cosim.fmu.interface import ModelInterface
+from l1_pneumatic_cosim.cache import cache_dir
+from l1_pneumatic_cosim.errors import CosimError
+from l1_pneumatic_cosim.fmu import model_doc
+from l1_pneumatic_cosim import fmu_src as _fmu_src_package   # the C sources' folder, in a checkout or a wheel
+from l1_pneumatic_cosim.fmu.interface import ModelInterface
 
 ROOT = Path(__file__).resolve().parents[2]
 MODEL_DOC = ROOT / "docs" / "model.md"
@@ -255,7 +256,7 @@ def model_markdown(iface: ModelInterface) -> str:
     doc = MODEL_DOC.read_text() if MODEL_DOC.is_file() else ""
     section = model_section(doc, iface.name)
     if section is not None:
-        updated, _ = model_doc.update_text(section, ROOT)
+        updated, _ = model_doc.update_text(section, Path(_fmu_src_package.__file__).resolve().parents[1])
         return updated
     folder = iface.folder
     return "\n".join([f"## {iface.name}", "", "The model's prose documentation (docs/model.md) is not part of this "

@@ -2,7 +2,7 @@
 `--copy-to DIR`, which copies the six FMU files (FMI 2.0 DIR/<name>.fmu, FMI 3.0
 DIR/fmi3/<name>.fmu) to a folder for another tool (an FMI importer, an SSP tool, a toolchain).
 
-The FMUs are those of the FMU folder (cosim.fmu.store: --fmu-dir, $COSIM_FMU_DIR, the FMUs
+The FMUs are those of the FMU folder (l1_pneumatic_cosim.fmu.store: --fmu-dir, $COSIM_FMU_DIR, the FMUs
 packaged with a wheel install, the user cache), built there first where needed unless --no-build;
 from a wheel install they are the packaged ones, so nothing is compiled.
 """
@@ -15,7 +15,7 @@ ORIGIN_TEXT = {"--fmu-dir": "--fmu-dir", "$COSIM_FMU_DIR": "$COSIM_FMU_DIR",
 
 
 def cmd_fmus(args) -> int:
-    from cosim.fmu import store
+    from l1_pneumatic_cosim.fmu import store
     versions = (2, 3) if args.fmi == "all" else (int(args.fmi),)
     folder, origin = store.locate(args.fmu_dir)
     log = lambda m: print(m, file=sys.stderr)  # noqa: E731

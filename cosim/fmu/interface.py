@@ -1,7 +1,7 @@
 """The one source of truth of an FMU's interface.
 
 Each model folder under ``fmu_src/`` holds a ``model.toml`` with its variable table. From it this
-module renders the FMI 2.0 ``modelDescription.xml`` (cosim.fmu.description3 the FMI 3.0 one) and
+module renders the FMI 2.0 ``modelDescription.xml`` (l1_pneumatic_cosim.fmu.description3 the FMI 3.0 one) and
 the C files the version-independent core compiles against (``variables.h`` with the value
 references, the sizes of the ``count = N`` entries and the model's capabilities,
 ``variables.c`` with the table the core checks calls against and, for Model Exchange, the state
@@ -533,7 +533,7 @@ def interface_guid(iface: ModelInterface) -> str:
 
 def render_header(iface: ModelInterface, token: str, fmi_version: int = 2) -> str:
     """variables.h for the FMI `fmi_version` build (token: its GUID / instantiationToken)."""
-    lines = ["/* Generated from model.toml by cosim.fmu.interface: do not edit. */",
+    lines = ["/* Generated from model.toml by l1_pneumatic_cosim.fmu.interface: do not edit. */",
              "#ifndef VARIABLES_H", "#define VARIABLES_H", "",
              f'#define MODEL_IDENTIFIER "{iface.name}"',
              f'#define MODEL_GUID "{token}"  /* the FMI {fmi_version}.0 GUID / instantiationToken */',
@@ -590,7 +590,7 @@ def render_table(iface: ModelInterface) -> str:
         enum = f"&FMU_ENUMERATION_{v.declared_type}" if v.vtype == "Enumeration" else "NULL"
         rows.append(f'    {{"{v.name}", {_C_TYPES[v.vtype]}, {causality[v.causality]}, '
                     f'{variability[v.variability]}, {start}, {lo}, {hi}, {v.max_derivative_order}, {enum}}},')
-    lines = ["/* Generated from model.toml by cosim.fmu.interface: do not edit. */",
+    lines = ["/* Generated from model.toml by l1_pneumatic_cosim.fmu.interface: do not edit. */",
              "#include <float.h>", "#include <stddef.h>", '#include "fmu_core.h"', ""]
     for enum in iface.enumerations.values():  # the items the core accepts for its variables
         items = ", ".join(f"{{{i.value}, {_c_string(i.name)}}}" for i in enum.items)

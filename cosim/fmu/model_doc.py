@@ -4,7 +4,7 @@ docs/model.md documents the model in prose; its tables of parameters, inputs, ou
 diagnostics are rendered from the same model.toml that modelDescription.xml and the C headers
 come from, so they cannot drift from the FMUs. Each table sits between two marker comments:
 
-    <!-- generated from fmu_src/PneumaticActuator/model.toml (parameters) by `python -m cosim.fmu.model_doc`; do not edit -->
+    <!-- generated from fmu_src/PneumaticActuator/model.toml (parameters) by `python -m l1_pneumatic_cosim.fmu.model_doc`; do not edit -->
     ...
     <!-- end of generated table -->
 
@@ -15,7 +15,7 @@ model with an enumeration type whose items say which parameters they use, ``vari
 document a new model, put the two pairs of markers where its tables belong (the body may be
 empty) and run
 
-    python -m cosim.fmu.model_doc [docs/model.md] [--check]
+    python -m l1_pneumatic_cosim.fmu.model_doc [docs/model.md] [--check]
 
 which rewrites the marked blocks in place (``--check``: only report, exit status 1 when a block
 is out of date or a model under fmu_src/ has no tables). tests/test_model_doc.py runs the check.
@@ -29,12 +29,12 @@ from dataclasses import dataclass
 from decimal import Decimal
 from pathlib import Path
 
-from cosim.fmu.interface import ModelInterface, Variable, load_interface
+from l1_pneumatic_cosim.fmu.interface import ModelInterface, Variable, load_interface
 
 #: the repository root (this file is cosim/fmu/model_doc.py); marker paths are relative to it
 ROOT = Path(__file__).resolve().parents[2]
 DOC = Path("docs") / "model.md"
-COMMAND = "python -m cosim.fmu.model_doc"
+COMMAND = "python -m l1_pneumatic_cosim.fmu.model_doc"
 PARAMETERS, OTHERS = "parameters", "inputs, outputs, locals"
 KINDS = (PARAMETERS, OTHERS)
 VARIANTS = "variants of "   # + the enumeration type's name

@@ -13,11 +13,11 @@ The folder is, in this order:
 3. else the user cache folder (~/.cache/l1-pneumatic-cosim/fmus on Linux): a source checkout or an
    editable install has no packaged FMUs and builds them there on first use.
 
-`cosim build` (and cosim.build_fmus) builds into `build_dir()`: 1., else the cache, never into
+`cosim build` (and l1_pneumatic_cosim.build_fmus) builds into `build_dir()`: 1., else the cache, never into
 the package; to run your own build in an installation with packaged FMUs, name its folder with
 --fmu-dir or COSIM_FMU_DIR. `cosim build`, `run`, `paper`, `sweep`, `study`, `validate`, `ssp`,
 `crosscheck`, `bench` and `fmus` all use it. `ensure_fmus` builds an FMU in the folder (1. or 3.)
-with cosim.fmu.build when it is missing or older than its sources in fmu_src/, under a file lock
+with l1_pneumatic_cosim.fmu.build when it is missing or older than its sources in fmu_src/, under a file lock
 so that concurrent runs do not build the same FMU at once. The FMI 2.0 FMUs are
 <folder>/<name>.fmu, the FMI 3.0 ones <folder>/fmi3/<name>.fmu (``fmi_version=3``), in the
 package as in any other folder.
@@ -34,8 +34,8 @@ from typing import Callable, Iterable
 
 from filelock import FileLock
 
-from cosim.cache import cache_dir
-from cosim.errors import CosimError
+from l1_pneumatic_cosim.cache import cache_dir
+from l1_pneumatic_cosim.errors import CosimError
 
 ENV_VAR = "COSIM_FMU_DIR"
 #: where a wheel carries its FMUs (this package's fmus/; absent in a source checkout) and their list
@@ -47,8 +47,8 @@ ORIGINS = ("--fmu-dir", "$" + ENV_VAR, "package", "cache")
 
 
 def _fmu_build():
-    """cosim.fmu.build, imported when first needed: it loads fmpy, naming the FMUs does not."""
-    from cosim.fmu import build
+    """l1_pneumatic_cosim.fmu.build, imported when first needed: it loads fmpy, naming the FMUs does not."""
+    from l1_pneumatic_cosim.fmu import build
     return build
 
 
@@ -154,7 +154,7 @@ def ensure_fmus(names: Iterable[str], fmu_dir: str | os.PathLike | None = None, 
     first where needed.
 
     With build=False nothing is built: a missing FMU is an FMUNotFoundError (a stale one is
-    used as it is). Build failures raise cosim.fmu.build.BuildError.
+    used as it is). Build failures raise l1_pneumatic_cosim.fmu.build.BuildError.
     """
     folder, origin = locate(fmu_dir)
     names = list(dict.fromkeys(names))
@@ -164,7 +164,7 @@ def ensure_fmus(names: Iterable[str], fmu_dir: str | os.PathLike | None = None, 
     if not build:
         for n, p in paths.items():
             if not p.is_file():
-                raise FMUNotFoundError(f"FMU not found: {p} (build it with `python -m cosim build --fmu-dir {folder}`)")
+                raise FMUNotFoundError(f"FMU not found: {p} (build it with `python -m l1_pneumatic_cosim build --fmu-dir {folder}`)")
         return paths
     if not any(needs_build(p, n, fmi_version) for n, p in paths.items()):
         return paths
@@ -195,8 +195,8 @@ def build_packaged(folder: str | os.PathLike, version: str = "", log: Callable[[
     """Builds every model in FMI 2.0 and 3.0 into `folder` (the FMU folder's layout) and writes
     its manifest.json (what the wheel build of setup.py calls; packaged_fmu_dir reads it back):
     each FMU's model, FMI version, path, GUID, platforms and SHA-256, the compiler and `version`.
-    Raises cosim.fmu.build.BuildError (e.g. no C compiler)."""
-    from cosim import compiler
+    Raises l1_pneumatic_cosim.fmu.build.BuildError (e.g. no C compiler)."""
+    from l1_pneumatic_cosim import compiler
     folder = Path(folder)
     built = _fmu_build().build_all(folder, log=log)
     cc = compiler.find_compiler()

@@ -1,4 +1,4 @@
-"""Conformance and portability checks of built FMUs: ``python -m cosim validate [FMU...]``.
+"""Conformance and portability checks of built FMUs: ``python -m l1_pneumatic_cosim validate [FMU...]``.
 
 Runs fmpy's validation (including the model-structure checks that simulate_fmu skips) and the
 checks that tools importing these FMUs rely on: the modelDescription.xml contents, the archive
@@ -23,8 +23,8 @@ from pathlib import Path
 from typing import NamedTuple
 from xml.etree import ElementTree
 
-from cosim.fmu import build as fmu_build
-from cosim.fmu import store as fmu_store
+from l1_pneumatic_cosim.fmu import build as fmu_build
+from l1_pneumatic_cosim.fmu import store as fmu_store
 
 PASS, FAIL, SKIP = "PASS", "FAIL", "SKIP"
 

@@ -1,6 +1,6 @@
 """One closed-loop experiment (docs/model.md section 4) on the master: `closed_loop` wires the
 plant and a controller preset for a Scenario into a CoSimulation, `run_closed_loop` resolves
-the run's request (cosim.loop.request), runs it and returns a tidy result (the columns of
+the run's request (l1_pneumatic_cosim.loop.request), runs it and returns a tidy result (the columns of
 result.csv) with the metrics and the run's health.
 """
 from __future__ import annotations
@@ -10,24 +10,24 @@ from typing import Mapping
 
 import numpy as np
 
-from cosim.loop.controllers import ControllerSpec
-from cosim.loop.metrics import compute_metrics, health
-from cosim.loop.request import RunRequest, recorded_columns, resolve_request
-from cosim.loop.scenario import REFERENCE_SIGNALS, Scenario
-from cosim.loop.sensing import sensing as sensing_of
-from cosim.loop.wiring import CONTROLLER, PLANT, default_connections
+from l1_pneumatic_cosim.loop.controllers import ControllerSpec
+from l1_pneumatic_cosim.loop.metrics import compute_metrics, health
+from l1_pneumatic_cosim.loop.request import RunRequest, recorded_columns, resolve_request
+from l1_pneumatic_cosim.loop.scenario import REFERENCE_SIGNALS, Scenario
+from l1_pneumatic_cosim.loop.sensing import sensing as sensing_of
+from l1_pneumatic_cosim.loop.wiring import CONTROLLER, PLANT, default_connections
 
 
 def closed_loop(spec: ControllerSpec, scenario: Scenario, plant_fmu, controller_fmu,
                 overrides: Mapping[str, object] | None = None, record=(),
                 plant_me_tolerance: float | None = None, descriptions: Mapping[str, object] | None = None):
-    """The co-simulation (cosim.master.CoSimulation) of one experiment. overrides: "plant.x" /
+    """The co-simulation (l1_pneumatic_cosim.master.CoSimulation) of one experiment. overrides: "plant.x" /
     "controller.x" -> value, applied over the sensing's and the controller preset's parameters.
     record: further "role.name" variables to record. plant_me_tolerance: run the plant as Model
-    Exchange at this relative tolerance. descriptions: role -> the cosim.master.FMUDescription of
+    Exchange at this relative tolerance. descriptions: role -> the l1_pneumatic_cosim.master.FMUDescription of
     that FMU if already read (its modelDescription.xml is then not read again). A controller in
     bench sensing gets no v and a."""
-    from cosim.master import CoSimulation, FMUDescription   # loads fmpy: only when a loop is built
+    from l1_pneumatic_cosim.master import CoSimulation, FMUDescription   # loads fmpy: only when a loop is built
     descriptions = dict(descriptions or {})
     ctrl = descriptions.get(CONTROLLER) or FMUDescription(CONTROLLER, controller_fmu)
     parameters = {**sensing_parameters(scenario.sensing),
@@ -96,17 +96,17 @@ class RunResult:
     (m s), v_est (m/s); docs/model.md
     sections 2-3), then the variables asked for with record= under their "role.name".
     metrics: over the samples of `window` (s): mean_abs_e, min_e, max_e, std_e (m), max_abs_u,
-    du_rms (V), p_min, p_max (Pa) (cosim.loop.metrics.compute_metrics).
+    du_rms (V), p_min, p_max (Pa) (l1_pneumatic_cosim.loop.metrics.compute_metrics).
     health: saturation_fraction, du_rms (V), du_alternation, diverged, healthy
-    (cosim.loop.metrics.health). info: the master's RunInfo (wall_time_s, steps, steps_per_s).
+    (l1_pneumatic_cosim.loop.metrics.health). info: the master's RunInfo (wall_time_s, steps, steps_per_s).
     label: what the run is (the controller, then every override and event). request: how the
-    run was made (cosim.loop.request).
+    run was made (l1_pneumatic_cosim.loop.request).
     """
     spec: ControllerSpec
     scenario: Scenario
     data: np.ndarray                 # tidy(), one row per communication point
     metrics: dict[str, float]
-    info: object                     # cosim.master.RunInfo
+    info: object                     # l1_pneumatic_cosim.master.RunInfo
     window: tuple[float, float]
     label: str = ""                  # what this run is: its controller and changes (ControllerSpec.describe)
     request: RunRequest | None = None
@@ -135,7 +135,7 @@ def run_closed_loop(controller: str = "l1", scenario: Scenario | None = None, *,
                     build: bool = True, fmu_paths: Mapping[str, object] | None = None,
                     progress=None, log=None, fmi_version: int = 2, plant_interface: str = "cs",
                     me_tolerance: float = 1e-10) -> RunResult:
-    """One closed-loop experiment of the preset `controller` (a key of cosim.loop.CONTROLLERS)
+    """One closed-loop experiment of the preset `controller` (a key of l1_pneumatic_cosim.loop.CONTROLLERS)
     in `scenario` (default Scenario(): 0.2pi, perturbation on, 15 s at 1 ms).
 
     overrides: {"plant.M": 25.0, "controller.K_pc": 12, ...} for the whole run (values or
@@ -145,7 +145,7 @@ def run_closed_loop(controller: str = "l1", scenario: Scenario | None = None, *,
     first use unless build=False; log receives the build messages. progress(k, n) is called
     as the steps advance. plant_interface "me": the plant runs as Model Exchange, integrated
     by the master at the relative tolerance me_tolerance (Dormand-Prince 5(4) in C, fmpy's
-    CVode without a C compiler: cosim.master.model_exchange; docs/model.md section 4).
+    CVode without a C compiler: l1_pneumatic_cosim.master.model_exchange; docs/model.md section 4).
     Returns a RunResult (its docstring names the data columns, metrics and health keys).
     Raises CosimError for a request that cannot run, or an FMU that fails."""
     request = resolve_request(controller, scenario, overrides=overrides, fmu_dir=fmu_dir, build=build,
@@ -155,7 +155,7 @@ def run_closed_loop(controller: str = "l1", scenario: Scenario | None = None, *,
 
 
 def run_request(request: RunRequest, *, record=(), progress=None) -> RunResult:
-    """Runs a resolved request (cosim.loop.request.resolve_request); see run_closed_loop."""
+    """Runs a resolved request (l1_pneumatic_cosim.loop.request.resolve_request); see run_closed_loop."""
     spec, scenario = request.spec, request.scenario
     plant, ctrl = request.fmu(PLANT), request.fmu(CONTROLLER)
     sim = closed_loop(spec, scenario, plant.path, ctrl.path, request.overrides_dict, record,
@@ -175,7 +175,7 @@ def describe(spec: ControllerSpec, controller_fmu, overrides: Mapping[str, objec
              events=()) -> str:
     """What a run is: the preset's label with its FMU's parameter values (the FMU defaults,
     then the preset's parameters), then the run's overrides and events (ControllerSpec.describe).
-    controller_fmu: the FMU's path or its cosim.master.FMUDescription."""
-    from cosim.master import FMUDescription
+    controller_fmu: the FMU's path or its l1_pneumatic_cosim.master.FMUDescription."""
+    from l1_pneumatic_cosim.master import FMUDescription
     desc = controller_fmu if isinstance(controller_fmu, FMUDescription) else FMUDescription(CONTROLLER, controller_fmu)
     return spec.describe(desc.defaults(), overrides, events)

@@ -9,12 +9,12 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Mapping
 
-from cosim.errors import CosimError
-from cosim.fmu.interface import Enumeration, ModelInterface, load_interface
-from cosim.fmu.store import L1 as L1_MODEL
-from cosim.fmu.store import MODELS
-from cosim.fmu.store import PID as PID_MODEL
-from cosim.fmu.store import PLANT as PLANT_MODEL
+from l1_pneumatic_cosim.errors import CosimError
+from l1_pneumatic_cosim.fmu.interface import Enumeration, ModelInterface, load_interface
+from l1_pneumatic_cosim.fmu.store import L1 as L1_MODEL
+from l1_pneumatic_cosim.fmu.store import MODELS
+from l1_pneumatic_cosim.fmu.store import PID as PID_MODEL
+from l1_pneumatic_cosim.fmu.store import PLANT as PLANT_MODEL
 
 
 @dataclass(frozen=True)
@@ -88,7 +88,7 @@ PAPER_LAW_BEST_GAMMA = 3162.2776601683795
 @lru_cache(maxsize=None)
 def l1_interface() -> ModelInterface:
     """The L1 FMU's interface, read from its model.toml (once)."""
-    import fmu_src                           # the C sources' package (cosim.fmu.build would load fmpy)
+    from l1_pneumatic_cosim import fmu_src                           # the C sources' package (l1_pneumatic_cosim.fmu.build would load fmpy)
     return load_interface(Path(fmu_src.__file__).parent / L1_MODEL)
 
 

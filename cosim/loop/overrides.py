@@ -1,14 +1,14 @@
 """Parameter assignments "role.name=value" (the command line's --set, a sweep's axes).
 
-The text of a value is converted by the FMU that owns the parameter (cosim.master checks the
+The text of a value is converted by the FMU that owns the parameter (l1_pneumatic_cosim.master checks the
 name and the type against its model description), so this module checks only the shape.
 """
 from __future__ import annotations
 
 from typing import Iterable
 
-from cosim.errors import CosimError
-from cosim.loop.wiring import ROLES
+from l1_pneumatic_cosim.errors import CosimError
+from l1_pneumatic_cosim.loop.wiring import ROLES
 
 
 class AssignmentError(CosimError, ValueError):
@@ -56,5 +56,5 @@ def parse_event(item: str, option: str = "--at") -> tuple[float, str, str]:
 
 def parse_events(items: Iterable[str] | None, option: str = "--at") -> tuple[tuple[float, str, str], ...]:
     """The events in the order given (the Scenario that takes them checks their times and
-    refuses a parameter set twice at one time: cosim.loop.scenario.normal_events)."""
+    refuses a parameter set twice at one time: l1_pneumatic_cosim.loop.scenario.normal_events)."""
     return tuple(parse_event(item, option) for item in items or [])

@@ -17,13 +17,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Mapping
 
-from cosim.errors import CosimError
-from cosim.fmu import store as fmu_store
-from cosim.loop.controllers import L1_MODEL, PLANT_MODEL, ControllerSpec, check_used, controller_spec
-from cosim.loop.scenario import EXTERNAL_SIGNALS, Scenario
-from cosim.loop.sensing import sensing as sensing_of
-from cosim.loop.wiring import CONTROLLER, PLANT, PLANT_OUTPUTS
-from cosim.recording import project_version
+from l1_pneumatic_cosim.errors import CosimError
+from l1_pneumatic_cosim.fmu import store as fmu_store
+from l1_pneumatic_cosim.loop.controllers import L1_MODEL, PLANT_MODEL, ControllerSpec, check_used, controller_spec
+from l1_pneumatic_cosim.loop.scenario import EXTERNAL_SIGNALS, Scenario
+from l1_pneumatic_cosim.loop.sensing import sensing as sensing_of
+from l1_pneumatic_cosim.loop.wiring import CONTROLLER, PLANT, PLANT_OUTPUTS
+from l1_pneumatic_cosim.recording import project_version
 
 PLANT_INTERFACES = ("cs", "me")
 FMI_VERSIONS = (2, 3)
@@ -55,7 +55,7 @@ class RunRequest:
     me_tolerance: float = 1e-10
     fmus: tuple[FMURecord, ...] = ()
     version: str = ""
-    #: role -> cosim.master.FMUDescription, read once by resolve_request (not recorded)
+    #: role -> l1_pneumatic_cosim.master.FMUDescription, read once by resolve_request (not recorded)
     descriptions: Mapping[str, object] = field(default_factory=dict, compare=False, repr=False)
 
     @property
@@ -203,7 +203,7 @@ def resolve_request(controller: str = "l1", scenario: Scenario | None = None, *,
     unless build=False); their model descriptions are read here, once. Refuses an unknown
     preset or interface, a duplicate override and a run too large for the memory, before any
     FMU is built or run."""
-    from cosim.master import FMUDescription   # loads fmpy: only when a run is being set up
+    from l1_pneumatic_cosim.master import FMUDescription   # loads fmpy: only when a run is being set up
     spec = controller_spec(controller)
     scenario = scenario or Scenario()
     if plant_interface not in PLANT_INTERFACES:

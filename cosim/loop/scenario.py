@@ -13,9 +13,9 @@ from typing import Callable
 
 import numpy as np
 
-from cosim.errors import CosimError
-from cosim.loop.metrics import WINDOW
-from cosim.loop.sensing import sensing as sensing_of
+from l1_pneumatic_cosim.errors import CosimError
+from l1_pneumatic_cosim.loop.metrics import WINDOW
+from l1_pneumatic_cosim.loop.sensing import sensing as sensing_of
 
 #: trajectory name -> omega / pi (y_ref = A sin(omega t))
 TRAJECTORIES = {"0.2pi": 0.2, "0.4pi": 0.4}
@@ -72,8 +72,8 @@ class Scenario:
     grid start, stop, step (s; the communication points), the metric window (s), whether the
     master passes dF_ext/dt to the plant (input_derivatives), events: (t in s,
     "role.parameter", value) changes of tunable parameters at the point t, before its step
-    (normal_events), and sensing: what the controller measures (cosim.loop.sensing).
-    Every field is recorded in a run's request (cosim.loop.request) and replayed from it."""
+    (normal_events), and sensing: what the controller measures (l1_pneumatic_cosim.loop.sensing).
+    Every field is recorded in a run's request (l1_pneumatic_cosim.loop.request) and replayed from it."""
     trajectory: str = "0.2pi"
     perturbation: bool = True
     amplitude: float = 0.05        # m
@@ -87,7 +87,7 @@ class Scenario:
     input_derivatives: bool = True
     #: parameter changes during the run: (t, "role.parameter", value), at the point t before its step
     events: tuple = ()
-    #: what the controller measures: a key of cosim.loop.sensing.SENSINGS (exact, bench, noisy-bench)
+    #: what the controller measures: a key of l1_pneumatic_cosim.loop.sensing.SENSINGS (exact, bench, noisy-bench)
     sensing: str = "bench"
 
     def __post_init__(self):

@@ -12,7 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Mapping
 
-from cosim.errors import CosimError
+from l1_pneumatic_cosim.errors import CosimError
 
 
 @dataclass(frozen=True)

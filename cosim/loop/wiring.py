@@ -6,8 +6,8 @@ from __future__ import annotations
 
 from typing import Iterable
 
-from cosim.loop.scenario import REFERENCE_SIGNALS
-from cosim.loop.sensing import ESTIMATED
+from l1_pneumatic_cosim.loop.scenario import REFERENCE_SIGNALS
+from l1_pneumatic_cosim.loop.sensing import ESTIMATED
 
 PLANT, CONTROLLER = "plant", "controller"   # the roles
 ROLES = (PLANT, CONTROLLER)

@@ -1,9 +1,9 @@
 """A fixed-step co-simulation master for FMI 2.0 and 3.0 FMUs on top of fmpy.
 
 The FMUs are loaded with fmpy (`read_model_description`, `extract`, `FMU2Slave` / `FMU3Slave`,
-what differs between the versions in cosim.master.fmi_versions); the set-up calls go through
+what differs between the versions in l1_pneumatic_cosim.master.fmi_versions); the set-up calls go through
 fmpy's wrappers, the per-step calls through the FMUs' raw C functions. A Model Exchange FMU is
-integrated by the master between communication points (cosim.master.model_exchange).
+integrated by the master between communication points (l1_pneumatic_cosim.master.model_exchange).
 
     sim = CoSimulation(
         fmus={"plant": "PneumaticActuator.fmu", "controller": "PIDController.fmu"},
@@ -42,15 +42,15 @@ the FMU's own log message.
 
 The stepping loop has two implementations of the same call plan (`kernel`): "python", the
 reference, a loop over prebuilt ctypes calls (2-3 us of overhead per step), and "c", the
-kernel of cosim/master/kernel/stepper.c (compiled on first use, see cosim.master.kernel), which makes the
+kernel of cosim/master/kernel/stepper.c (compiled on first use, see l1_pneumatic_cosim.master.kernel), which makes the
 same FMI calls with the same arguments in C for a chunk of points per call: the trajectories
 are identical bit for bit. "auto" (the default; $COSIM_KERNEL overrides it) uses the C kernel
 when it can be built and falls back to Python with a KernelWarning otherwise (no C compiler,
 e.g. a wheel install on a machine without one); RunInfo.kernel says which loop ran and
 RunInfo.kernel_reason why it was Python (metrics.json: "kernel", "kernel_reason").
 
-The FMUs are loaded and their log messages routed by cosim.master.instance, the evaluation order
-comes from cosim.master.ordering.
+The FMUs are loaded and their log messages routed by l1_pneumatic_cosim.master.instance, the evaluation order
+comes from l1_pneumatic_cosim.master.ordering.
 """
 from __future__ import annotations
 
@@ -66,13 +66,13 @@ from typing import Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
-from cosim.errors import CosimError
-from cosim.master import kernel as ckernel
-from cosim.master.instance import FMUDescription, FMUInstance, RawCall, Variable
-from cosim.master.kernel import KernelWarning
-from cosim.master.model_exchange import MEInstance, ModelExchange
-from cosim.master.ordering import Batch, _split, evaluation_order
-from cosim.recording import write_csv
+from l1_pneumatic_cosim.errors import CosimError
+from l1_pneumatic_cosim.master import kernel as ckernel
+from l1_pneumatic_cosim.master.instance import FMUDescription, FMUInstance, RawCall, Variable
+from l1_pneumatic_cosim.master.kernel import KernelWarning
+from l1_pneumatic_cosim.master.model_exchange import MEInstance, ModelExchange
+from l1_pneumatic_cosim.master.ordering import Batch, _split, evaluation_order
+from l1_pneumatic_cosim.recording import write_csv
 
 TIME_RTOL = 1e-9
 
@@ -117,7 +117,7 @@ class CoSimulation:
                  the column "der(name)"
     model_exchange: role -> a relative tolerance or a ModelExchange (tolerance, integrator): that
                  FMU runs as Model Exchange, integrated by the master between communication
-                 points (cosim.master.model_exchange: Dormand-Prince in C, or fmpy's CVode)
+                 points (l1_pneumatic_cosim.master.model_exchange: Dormand-Prince in C, or fmpy's CVode)
     events:      (t, "role.parameter", value): a tunable parameter set at the communication
                  point t, after that point's outputs are read and inputs set, before its doStep
                  (so the step from t on uses the new value; everything up to t is unchanged)
@@ -647,7 +647,7 @@ class _Plan:
                 progress(min(start + chunk, last, n), n)
 
     def _kernel_calls(self):
-        """The calls and doSteps as the C kernel's arrays (cosim.master.kernel.Call / Step)."""
+        """The calls and doSteps as the C kernel's arrays (l1_pneumatic_cosim.master.kernel.Call / Step)."""
         kinds = {"get": ckernel.CALL_GET_REAL, "set": ckernel.CALL_SET_REAL,
                  "der": ckernel.CALL_SET_REAL_INPUT_DERIVATIVES}
         calls = (ckernel.Call * max(1, len(self.calls)))()

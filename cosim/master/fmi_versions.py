@@ -24,7 +24,7 @@ class Fmi2:
     values_take_length = False
     #: fmi2DoStep's signature (the C kernel's Step.fmi_version)
     step_signature = 2
-    #: the Model Exchange functions of cosim.master.kernel.ModelExchange, by its field names
+    #: the Model Exchange functions of l1_pneumatic_cosim.master.kernel.ModelExchange, by its field names
     me_calls = {"set_time": "fmi2SetTime", "get_states": "fmi2GetContinuousStates",
                 "set_states": "fmi2SetContinuousStates", "get_derivatives": "fmi2GetDerivatives",
                 "get_real": "fmi2GetReal", "set_real": "fmi2SetReal",

@@ -19,8 +19,8 @@ from fmpy import calloc, extract, free, read_model_description
 from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions,
                        fmi2CallbackLoggerTYPE)
 
-from cosim.errors import CosimError
-from cosim.master.fmi_versions import FMI2, Fmi2, adapter
+from l1_pneumatic_cosim.errors import CosimError
+from l1_pneumatic_cosim.master.fmi_versions import FMI2, Fmi2, adapter
 
 STATUS_NAMES = FMI2.status_names
 #: FMI 3.0 type -> the FMI 2.0 type the master treats it as

@@ -2,7 +2,7 @@
 between communication points, so the rest of the master (call plan, Python loop, C kernel) runs
 it like any other FMU.
 
-MEInstance has the interface of cosim.master.FMUInstance. Its raw get/set functions are the
+MEInstance has the interface of l1_pneumatic_cosim.master.FMUInstance. Its raw get/set functions are the
 FMU's own fmi2GetReal / fmi2SetReal (fmi3GetFloat64 / fmi3SetFloat64); its "step" has
 fmi2DoStep's signature (so the C kernel calls it as it calls fmi2DoStep) and integrates the
 continuous states from t_k to t_k + h with the inputs held; "der" stores first-order input
@@ -11,7 +11,7 @@ x(t_k) + x'(t_k) (t - t_k), as the co-simulation plant integrates them. The FMU 
 events (no event indicators, no time events), which is what the plant declares.
 
 Two integrators (ModelExchange.integrator):
-- "dopri5": the C stepper of cosim.master.kernel (me_step.c): Dormand-Prince 5(4) with adaptive
+- "dopri5": the C stepper of l1_pneumatic_cosim.master.kernel (me_step.c): Dormand-Prince 5(4) with adaptive
   steps, the integrator of the co-simulation plant (fmu_src/common/integrator.c), at rel_tol
   with the FMU's nominal values as the absolute floor, calling the FMU's functions from C. A
   one-step method needs no restart where the held inputs jump: its step-size proposal carries
@@ -31,9 +31,9 @@ from pathlib import Path
 
 from fmpy.sundials import CVodeSolver
 
-from cosim.errors import CosimError
-from cosim.master import kernel as ckernel
-from cosim.master.instance import FMUInstance, RawCall
+from l1_pneumatic_cosim.errors import CosimError
+from l1_pneumatic_cosim.master import kernel as ckernel
+from l1_pneumatic_cosim.master.instance import FMUInstance, RawCall
 
 ME_INTEGRATORS = ("auto", "dopri5", "cvode")
 _STEP = CFUNCTYPE(c_int, c_void_p, c_double, c_double, c_int)

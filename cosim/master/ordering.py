@@ -8,7 +8,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Iterable, Mapping, Sequence
 
-from cosim.master.instance import CosimError
+from l1_pneumatic_cosim.master.instance import CosimError
 
 
 class AlgebraicLoopError(CosimError):

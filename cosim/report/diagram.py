@@ -1,4 +1,4 @@
-"""The block diagram of the closed loop (`python -m cosim diagram`, docs/closed-loop.png): the
+"""The block diagram of the closed loop (`python -m l1_pneumatic_cosim diagram`, docs/closed-loop.png): the
 reference generator, the controller FMU with its observer, the plant FMU with its bench sensors,
 the perturbation force, and the signals the master passes between them every 1 ms.
 
@@ -103,7 +103,7 @@ def closed_loop_figure():
 def draw_closed_loop(out: str | Path = DEFAULT_OUT) -> Path:
     """Write the diagram to `out` (PNG, 150 dpi); written under a temporary name, then renamed."""
     out = Path(out)
-    from cosim.recording import check_writable
+    from l1_pneumatic_cosim.recording import check_writable
     check_writable(out.parent)
     tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp.png")
     try:

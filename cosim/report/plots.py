@@ -1,9 +1,9 @@
 """PNG figures of closed-loop results (matplotlib's Agg canvas: no display, no pyplot state).
 
-`data` is a tidy result (cosim.loop.tidy): fields time, y_ref, y, e, u, F_ext, p_P, p_N
+`data` is a tidy result (l1_pneumatic_cosim.loop.tidy): fields time, y_ref, y, e, u, F_ext, p_P, p_N
 and the controller diagnostics. Positions are drawn in mm and pressures in bar, as the paper.
 Every figure has a title (wrapped to fit), an optional subtitle (how the run was made,
-cosim.loop.request.RunRequest.subtitle), a unit on every axis and legends outside the data.
+l1_pneumatic_cosim.loop.request.RunRequest.subtitle), a unit on every axis and legends outside the data.
 """
 from __future__ import annotations
 

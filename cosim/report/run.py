@@ -5,11 +5,11 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from cosim.argtypes import positive_float
-from cosim.errors import CosimError
-from cosim.loop.controllers import CONTROLLERS
-from cosim.loop.scenario import TRAJECTORIES
-from cosim.recording import StagedFolder
+from l1_pneumatic_cosim.argtypes import positive_float
+from l1_pneumatic_cosim.errors import CosimError
+from l1_pneumatic_cosim.loop.controllers import CONTROLLERS
+from l1_pneumatic_cosim.loop.scenario import TRAJECTORIES
+from l1_pneumatic_cosim.recording import StagedFolder
 
 DEFAULT_CONTROLLER, DEFAULT_TRAJECTORY, DEFAULT_STOP, DEFAULT_STEP = "l1", "0.2pi", 15.0, 1e-3
 
@@ -34,8 +34,8 @@ def print_metrics(result) -> None:
 
 
 def warn_if_unhealthy(result, log=None) -> bool:
-    """One line on stderr when the run went badly (cosim.loop.metrics.health); True if it did."""
-    from cosim.loop.metrics import health_note
+    """One line on stderr when the run went badly (l1_pneumatic_cosim.loop.metrics.health); True if it did."""
+    from l1_pneumatic_cosim.loop.metrics import health_note
     note = health_note(result.health)
     if note:
         (log or (lambda m: print(m, file=sys.stderr)))(
@@ -57,8 +57,8 @@ def figure_title(result) -> str:
 
 def _replayed(args):
     """The recorded request of --replay FILE; the options that would change it are refused."""
-    from cosim.loop.request import request_from_dict
-    from cosim.recording import read_json
+    from l1_pneumatic_cosim.loop.request import request_from_dict
+    from l1_pneumatic_cosim.recording import read_json
     given = [name for name, value in (("--controller", args.controller), ("--trajectory", args.trajectory),
                                       ("--stop", args.stop), ("--step", args.step), ("--set", args.set),
                                       ("--at", args.at)) if value]
@@ -82,9 +82,9 @@ def _replayed(args):
 
 
 def _request(args):
-    from cosim.loop.overrides import parse_assignments, parse_events
-    from cosim.loop.request import resolve_request
-    from cosim.loop.scenario import Scenario
+    from l1_pneumatic_cosim.loop.overrides import parse_assignments, parse_events
+    from l1_pneumatic_cosim.loop.request import resolve_request
+    from l1_pneumatic_cosim.loop.scenario import Scenario
     scenario = Scenario(trajectory=args.trajectory or DEFAULT_TRAJECTORY, perturbation=not args.no_perturbation,
                         stop=args.stop or DEFAULT_STOP, step=args.step or DEFAULT_STEP,
                         input_derivatives=not args.no_input_derivatives, events=parse_events(args.at),
@@ -96,9 +96,9 @@ def _request(args):
 
 
 def cmd_run(args) -> int:
-    from cosim.loop.closed_loop import run_request
-    from cosim.recording import write_csv, write_json
-    from cosim.report.plots import plot_run
+    from l1_pneumatic_cosim.loop.closed_loop import run_request
+    from l1_pneumatic_cosim.recording import write_csv, write_json
+    from l1_pneumatic_cosim.report.plots import plot_run
     request = _replayed(args) if args.replay else _request(args)
     out = Path(args.out or f"out/{request.controller}-{request.scenario.trajectory}")
     if not args.replay:

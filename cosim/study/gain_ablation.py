@@ -1,27 +1,27 @@
 """The ablation of variant 5, the L1 FMU's gain-adaptive default (docs/model.md section 2.7), on the
-robustness scenarios of cosim.study.robustness (`python -m cosim.study.gain_ablation FMU_DIR [JSON]`),
+robustness scenarios of l1_pneumatic_cosim.study.robustness (`python -m l1_pneumatic_cosim.study.gain_ablation FMU_DIR [JSON]`),
 for the section "Ablation of the gain-adaptive controller's parts" of docs/tracking-study.md.
 
 Parts the FMU has a parameter for are switched with it (the probe, theta_hat's law, Omega_rate); the
 others (the normalised filter gain, the piecewise-constant law, the leak-free filter input, beta)
 with the options of the Python reference (controller.L1Options) in the loop with the plant FMU
-(cosim.study.loops.run_loop). The reference with default options is the FMU's law.
+(l1_pneumatic_cosim.study.loops.run_loop). The reference with default options is the FMU's law.
 """
 from __future__ import annotations
 
 import math
 from pathlib import Path
 
-from controller import L1FuzzyController, L1Options, L1Params
-from cosim.loop import Scenario
-from cosim.loop.controllers import EXACT_REFERENCE
-from cosim.study import robustness as R
-from cosim.study.loops import StepLoop, loop_metrics, run_loop
-from cosim.study.runs import run_specs
-from cosim.sweep.parallel import local_fmu, map_runs
+from l1_pneumatic_cosim.controller import L1FuzzyController, L1Options, L1Params
+from l1_pneumatic_cosim.loop import Scenario
+from l1_pneumatic_cosim.loop.controllers import EXACT_REFERENCE
+from l1_pneumatic_cosim.study import robustness as R
+from l1_pneumatic_cosim.study.loops import StepLoop, loop_metrics, run_loop
+from l1_pneumatic_cosim.study.runs import run_specs
+from l1_pneumatic_cosim.sweep.parallel import local_fmu, map_runs
 
 
-# --- the study: the robustness table of cosim.study.robustness for variant 5, and its ablation ---------
+# --- the study: the robustness table of l1_pneumatic_cosim.study.robustness for variant 5, and its ablation ---------
 
 #: the FMU variant 5 (docs/model.md section 2.7) and its fixed twin; the presets compared with them
 GAIN_PARAMS = {"variant": 5, "Omega_rate": 1.0}
@@ -68,7 +68,7 @@ def _reference_run(item) -> dict:
 
 
 def run_study(fmu_dir, workers: int = 2) -> dict:
-    """All runs: {"table": rows of cosim.study.robustness for TABLE_COLUMNS and the FMU ablation,
+    """All runs: {"table": rows of l1_pneumatic_cosim.study.robustness for TABLE_COLUMNS and the FMU ablation,
     "reference": {key: rows}} (rows carry tag "case|key" and trajectory)."""
     extra = dict(FMU_COLUMNS)
     extra.update({k: ("l1-v5", {**GAIN_PARAMS, **p}) for k, (_, p) in FMU_ABLATION.items()})

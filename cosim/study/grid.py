@@ -10,10 +10,10 @@ from pathlib import Path
 
 import numpy as np
 
-from cosim.loop import Scenario
-from cosim.loop.controllers import EXACT_GAINS, l1_interface, l1_variants
-from cosim.study.runs import SPI_K, StudySpec, run_specs
-from cosim.sweep.report import FIGURE_DPI, plot_summary, write_table
+from l1_pneumatic_cosim.loop import Scenario
+from l1_pneumatic_cosim.loop.controllers import EXACT_GAINS, l1_interface, l1_variants
+from l1_pneumatic_cosim.study.runs import SPI_K, StudySpec, run_specs
+from l1_pneumatic_cosim.sweep.report import FIGURE_DPI, plot_summary, write_table
 
 W_SLOW, W_FAST = 0.2 * math.pi, 0.4 * math.pi
 

@@ -19,14 +19,14 @@ with two options beyond docs/model.md section 4:
   controller gets (the plant FMU's own noise, plant parameters noise_std / noise_seed, is on the
   measured y only).
 
-Used by cosim.study.runs for the yardstick "spi" and f_substeps > 1 (through `simulate_special`),
-by cosim.study.remedies for the remedies (the reference with options) and the v/a-noise runs, and
-by cosim.study.gain_ablation for variant 5's ablation. Every other closed
-loop (the sweeps, `cosim run`, `cosim paper`) goes through cosim.master. The protocol is docs/model.md
+Used by l1_pneumatic_cosim.study.runs for the yardstick "spi" and f_substeps > 1 (through `simulate_special`),
+by l1_pneumatic_cosim.study.remedies for the remedies (the reference with options) and the v/a-noise runs, and
+by l1_pneumatic_cosim.study.gain_ablation for variant 5's ablation. Every other closed
+loop (the sweeps, `cosim run`, `cosim paper`) goes through l1_pneumatic_cosim.master. The protocol is docs/model.md
 section 4's: at t_k set F_ext(t_k), read the plant, set the controller's inputs, read u_k, set
-the plant's u, step both. The FMUs are loaded with cosim.master.FMUInstance; the error is taken
-on the true position (plant.y_true), as in cosim.sweep.runs, so noise perturbs the controller only;
-`loop_metrics` gives the metrics of cosim.loop.metrics.
+the plant's u, step both. The FMUs are loaded with l1_pneumatic_cosim.master.FMUInstance; the error is taken
+on the true position (plant.y_true), as in l1_pneumatic_cosim.sweep.runs, so noise perturbs the controller only;
+`loop_metrics` gives the metrics of l1_pneumatic_cosim.loop.metrics.
 """
 from __future__ import annotations
 
@@ -36,10 +36,10 @@ from typing import Mapping, Protocol
 
 import numpy as np
 
-from controller import SPIController
-from cosim.loop import PLANT_OUTPUTS, REFERENCE_SIGNALS, Scenario
-from cosim.loop.metrics import compute_metrics, window_mask
-from cosim.master import FMUInstance
+from l1_pneumatic_cosim.controller import SPIController
+from l1_pneumatic_cosim.loop import PLANT_OUTPUTS, REFERENCE_SIGNALS, Scenario
+from l1_pneumatic_cosim.loop.metrics import compute_metrics, window_mask
+from l1_pneumatic_cosim.master import FMUInstance
 
 #: the inputs a Python controller gets at each communication point (controller.L1_INPUTS' order)
 LOOP_INPUTS = (*REFERENCE_SIGNALS, *PLANT_OUTPUTS)
@@ -178,7 +178,7 @@ def run_loop(scenario: Scenario, plant_fmu, plant_params: Mapping | None = None,
 
 
 def loop_metrics(sig: Mapping, window) -> dict:
-    """cosim.loop.metrics.compute_metrics of a run_loop result over `window` (e = y_ref - y_true),
+    """l1_pneumatic_cosim.loop.metrics.compute_metrics of a run_loop result over `window` (e = y_ref - y_true),
     plus finite: every e in the window is finite."""
     e = sig["y_ref"] - sig["y"]
     out = compute_metrics(sig["t"], e, sig["u"], sig["p_P"], sig["p_N"], window)
@@ -188,7 +188,7 @@ def loop_metrics(sig: Mapping, window) -> dict:
 
 def simulate_special(scenario: Scenario, plant_fmu, plant_params: dict, *, spi_params: dict | None = None,
                      controller_fmu=None, controller_params: dict | None = None, f_substeps: int = 1) -> dict:
-    """run_loop for cosim.study.runs: exactly one of spi_params (SPIController gains K, alpha, lambda)
+    """run_loop for l1_pneumatic_cosim.study.runs: exactly one of spi_params (SPIController gains K, alpha, lambda)
     and controller_fmu is given."""
     controller = None
     if spi_params is not None:

@@ -1,15 +1,15 @@
-"""The remedies tried on variants 0-3 and the ablation of variant 3 (the former default), for `python -m cosim study`.
+"""The remedies tried on variants 0-3 and the ablation of variant 3 (the former default), for `python -m l1_pneumatic_cosim study`.
 
 Runs, in the loop with the plant FMU (docs/model.md section 4 order, 1 ms, metrics over [5, 15] s):
   - the Python reference controller/l1_fuzzy.py with its study options (controller.L1Options:
     smooth projection, low-pass filter on the adaptation signal, sub-sampled adaptation with u
     held, and the ablation switches), and
   - the L1 FMU itself (sub-sampling with u also sub-sampled = the FMU at Ts = h/n; Gamma = 0;
-    noise on the measured v and a, which cosim.sweep does not model),
+    noise on the measured v and a, which l1_pneumatic_cosim.sweep does not model),
 and writes the sections "Remedies tried", "What variant 3's performance comes from" and
-"The beta correction" of docs/tracking-study.md. The loop is cosim.study.loops.run_loop (the
+"The beta correction" of docs/tracking-study.md. The loop is l1_pneumatic_cosim.study.loops.run_loop (the
 reference as a Python controller, noise on the measured y, v, a from the loop), with the metrics
-of cosim.sweep.runs; a check row shows that the reference with default options reproduces the
+of l1_pneumatic_cosim.sweep.runs; a check row shows that the reference with default options reproduces the
 FMU's runs.
 """
 from __future__ import annotations
@@ -22,14 +22,14 @@ from pathlib import Path
 
 import numpy as np
 
-from controller import L1FuzzyController, L1Options, L1Params
-from cosim.loop.controllers import EXACT_FMU_PARAMETERS, EXACT_REFERENCE
-from cosim.loop import Scenario, trajectory_of
-from cosim.study.grid import W_FAST, W_SLOW, best_of, run_tracking_grid
-from cosim.study.loops import MeasurementNoise, StepLoop, loop_metrics, run_loop
-from cosim.sweep.parallel import local_fmu, map_runs
+from l1_pneumatic_cosim.controller import L1FuzzyController, L1Options, L1Params
+from l1_pneumatic_cosim.loop.controllers import EXACT_FMU_PARAMETERS, EXACT_REFERENCE
+from l1_pneumatic_cosim.loop import Scenario, trajectory_of
+from l1_pneumatic_cosim.study.grid import W_FAST, W_SLOW, best_of, run_tracking_grid
+from l1_pneumatic_cosim.study.loops import MeasurementNoise, StepLoop, loop_metrics, run_loop
+from l1_pneumatic_cosim.sweep.parallel import local_fmu, map_runs
 
-#: the Gammas over which a remedy on variant 0 gets its best (criterion of cosim.study.grid.best_gamma)
+#: the Gammas over which a remedy on variant 0 gets its best (criterion of l1_pneumatic_cosim.study.grid.best_gamma)
 GAMMAS_V0 = (1e3, 3162.2776601683795, 1e4, 1e5, 1e6)
 
 
@@ -60,8 +60,8 @@ def _scenario(spec: LoopSpec) -> Scenario:
 
 
 def simulate_loop(spec: LoopSpec) -> dict:
-    """Runs one closed loop (cosim.study.loops.run_loop); returns the metrics of docs/model.md section 4
-    (cosim.study.loops.loop_metrics, as cosim.sweep.runs.simulate) plus, for the reference, the
+    """Runs one closed loop (l1_pneumatic_cosim.study.loops.run_loop); returns the metrics of docs/model.md section 4
+    (l1_pneumatic_cosim.study.loops.loop_metrics, as l1_pneumatic_cosim.sweep.runs.simulate) plus, for the reference, the
     fraction of law evaluations at which the clamp or the projection acted."""
     fmu_dir = Path(spec.fmu_dir)
     scenario = _scenario(spec)
@@ -96,7 +96,7 @@ def _row(spec: LoopSpec) -> dict:
 
 
 def run_loops(specs, workers: int = 2) -> list[dict]:
-    """One row per spec, in order, on cosim.sweep.parallel's process pool (at most 2 workers)."""
+    """One row per spec, in order, on l1_pneumatic_cosim.sweep.parallel's process pool (at most 2 workers)."""
     specs = [s if os.path.isabs(s.fmu_dir) else replace(s, fmu_dir=os.path.abspath(s.fmu_dir)) for s in specs]
     return map_runs(_row, specs, workers=min(max(1, workers), 2), desc="remedies")
 
@@ -193,7 +193,7 @@ def build_specs(fmu_dir) -> list[LoopSpec]:
 
 
 def _best(rows_by_g: dict, du_limit: float = 0.05):
-    """cosim.study.grid.best_gamma's criterion on {Gamma: (row 0.2 pi, row 0.4 pi)}."""
+    """l1_pneumatic_cosim.study.grid.best_gamma's criterion on {Gamma: (row 0.2 pi, row 0.4 pi)}."""
     return best_of({g: rs for g, rs in rows_by_g.items() if all(r.get("finite") for r in rs)}, du_limit)
 
 

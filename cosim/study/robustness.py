@@ -9,7 +9,7 @@ Every scenario runs at both trajectories with the perturbation on, metrics over 
     payload 17 -> 34 kg at 7.5 s  plant.M changed during the run (--at 7.5:plant.M=34)
     supply 7 -> 5 bar at 7.5 s    plant.p_s changed during the run (--at 7.5:plant.p_s=5e5)
 
-`specs()` lists the runs of `controllers` (cosim.loop presets) on every scenario, `table()` the
+`specs()` lists the runs of `controllers` (l1_pneumatic_cosim.loop presets) on every scenario, `table()` the
 Markdown of the results: one row per scenario, one column per controller.
 """
 from __future__ import annotations
@@ -19,15 +19,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from cosim.loop import Scenario
-from cosim.loop.paper_values import TARGET_DU_RMS, TARGET_MEAN_ABS_E
-from cosim.study.runs import StudySpec
+from l1_pneumatic_cosim.loop import Scenario
+from l1_pneumatic_cosim.loop.paper_values import TARGET_DU_RMS, TARGET_MEAN_ABS_E
+from l1_pneumatic_cosim.study.runs import StudySpec
 
 MASSES = (8.5, 17.0, 34.0)
 C_MAXES = (6e-9, 1e-8, 1.4e-8)
 FRICTION = (("F_c", 100.0), ("F_s", 150.0), ("v_s", 0.01))
 CHANGE_AT = 7.5
-#: the controllers of the robustness table (cosim.loop.CONTROLLERS keys)
+#: the controllers of the robustness table (l1_pneumatic_cosim.loop.CONTROLLERS keys)
 CONTROLLERS = ("l1-v5", "l1-gamma0", "l1-v3", "l1-linear", "l1-paper", "pid")
 TRAJECTORIES = ("0.2pi", "0.4pi")
 
@@ -54,7 +54,7 @@ def cases() -> list[Case]:
 def specs(controllers=CONTROLLERS, fmu_dir=None, extra: dict | None = None, sensing: str = "exact") -> list[StudySpec]:
     """One run per controller x case x trajectory; extra: controller key -> its parameters
     (for variants under study that are not presets); sensing: what the controllers measure
-    (a key of cosim.loop.sensing.SENSINGS)."""
+    (a key of l1_pneumatic_cosim.loop.sensing.SENSINGS)."""
     out = []
     for key, case, traj in itertools.product(controllers, cases(), TRAJECTORIES):
         preset, params = key, ()
@@ -81,7 +81,7 @@ def _cell(r: dict) -> str:
     if not r.get("finite"):
         return "diverged"
     mark = "" if on_target(r) else " ✗"
-    # an unhealthy run (cosim.loop.metrics.health, the columns of every sweep row) says why
+    # an unhealthy run (l1_pneumatic_cosim.loop.metrics.health, the columns of every sweep row) says why
     unhealthy = f" (unhealthy: {r.get('health_issue')})" if r.get("healthy") is False else ""
     return f"{r['mean_abs_e']:.2e} / {r['max_abs_u']:.1f} / {r['du_rms']:.3f}{mark}{unhealthy}"
 

@@ -1,19 +1,19 @@
 """The runs of the tracking study: StudySpec, a sweep RunSpec that may also be one of the two
-experiments the master does not run (cosim.study.loops): the Python fast-adaptation-limit
+experiments the master does not run (l1_pneumatic_cosim.study.loops): the Python fast-adaptation-limit
 yardstick (controller "spi", controller.SPIController) and F_ext refreshed inside the plant's
 step (f_substeps > 1: a finer hold of the force, to locate the error floor). `simulate` and
-`check` are the study's versions of cosim.sweep.runs's; `run_specs` runs many on the sweep's pool.
+`check` are the study's versions of l1_pneumatic_cosim.sweep.runs's; `run_specs` runs many on the sweep's pool.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-from cosim.fmu import store as fmu_store
-from cosim.loop import controller_spec
-from cosim.loop.sensing import sensing as sensing_of
-from cosim.study.loops import simulate_special
-from cosim.sweep import runs as sweep_runs
-from cosim.sweep.runs import RunSpec, SweepError
+from l1_pneumatic_cosim.fmu import store as fmu_store
+from l1_pneumatic_cosim.loop import controller_spec
+from l1_pneumatic_cosim.loop.sensing import sensing as sensing_of
+from l1_pneumatic_cosim.study.loops import simulate_special
+from l1_pneumatic_cosim.sweep import runs as sweep_runs
+from l1_pneumatic_cosim.sweep.runs import RunSpec, SweepError
 
 #: the fast-adaptation-limit yardstick's gain (smooth up to K ~ 35 at 1 ms on this plant)
 SPI_K = 30.0
@@ -38,7 +38,7 @@ class StudySpec(RunSpec):
 
 
 def check(spec: RunSpec) -> None:
-    """cosim.sweep.runs.check_spec, with the yardstick "spi" (plant parameters only)."""
+    """l1_pneumatic_cosim.sweep.runs.check_spec, with the yardstick "spi" (plant parameters only)."""
     if spec.controller in SPECIAL_CONTROLLERS:
         sweep_runs.check_values("plant", fmu_store.PLANT, spec.fmu_path(fmu_store.PLANT), spec.plant_parameters())
         return
@@ -46,7 +46,7 @@ def check(spec: RunSpec) -> None:
 
 
 def simulate(spec: RunSpec, record: bool = False) -> dict:
-    """cosim.sweep.runs.simulate, or the study's own loop for the two special experiments."""
+    """l1_pneumatic_cosim.sweep.runs.simulate, or the study's own loop for the two special experiments."""
     if not getattr(spec, "special", False):
         return sweep_runs.simulate(spec, record)
     check(spec)
@@ -70,7 +70,7 @@ def simulate(spec: RunSpec, record: bool = False) -> dict:
 
 
 def run_specs(specs, workers: int | None = 2, **kw) -> list[dict]:
-    """cosim.sweep.runs.run_grid with the study's simulate and check."""
+    """l1_pneumatic_cosim.sweep.runs.run_grid with the study's simulate and check."""
     return sweep_runs.run_grid(specs, workers, simulate=simulate, check=check, **kw)
 
 

@@ -1,8 +1,8 @@
-"""`python -m cosim sweep`: many closed loops over grids and random samples of FMU parameters,
+"""`python -m l1_pneumatic_cosim sweep`: many closed loops over grids and random samples of FMU parameters,
 one row of metrics per run (sweep.csv, sweep.parquet with pyarrow, summary.png).
 
-The runs are cosim.sweep.runs's (RunSpec, simulate, run_grid), the axes and their parsing
-cosim.sweep.grid's, the table and plot cosim.sweep.report's; this module is the command.
+The runs are l1_pneumatic_cosim.sweep.runs's (RunSpec, simulate, run_grid), the axes and their parsing
+l1_pneumatic_cosim.sweep.grid's, the table and plot l1_pneumatic_cosim.sweep.report's; this module is the command.
 """
 from __future__ import annotations
 
@@ -14,22 +14,22 @@ import time
 from pathlib import Path
 from typing import Callable
 
-from cosim.argtypes import positive_float, positive_int
-from cosim.errors import CosimError
-from cosim.fmu import store as fmu_store
-from cosim.loop import CONTROLLERS, Scenario, controller_spec
-from cosim.loop.metrics import HEALTH_COLUMNS
-from cosim.loop.request import check_set_parameters
-from cosim.loop.metrics import KEYS as METRIC_KEYS
-from cosim.loop.overrides import parse_assignments, parse_events
-from cosim.loop.request import check_run_size
-from cosim.recording import project_version
-from cosim.sweep.grid import (PERTURBATION_CHOICES, TRAJECTORY_CHOICES, check_parameters, expand, parse_grid,
+from l1_pneumatic_cosim.argtypes import positive_float, positive_int
+from l1_pneumatic_cosim.errors import CosimError
+from l1_pneumatic_cosim.fmu import store as fmu_store
+from l1_pneumatic_cosim.loop import CONTROLLERS, Scenario, controller_spec
+from l1_pneumatic_cosim.loop.metrics import HEALTH_COLUMNS
+from l1_pneumatic_cosim.loop.request import check_set_parameters
+from l1_pneumatic_cosim.loop.metrics import KEYS as METRIC_KEYS
+from l1_pneumatic_cosim.loop.overrides import parse_assignments, parse_events
+from l1_pneumatic_cosim.loop.request import check_run_size
+from l1_pneumatic_cosim.recording import project_version
+from l1_pneumatic_cosim.sweep.grid import (PERTURBATION_CHOICES, TRAJECTORY_CHOICES, check_parameters, expand, parse_grid,
                               parse_random, parse_value, sweep_specs)
-from cosim.sweep.parallel import DASK_TIMEOUT, local_cluster_size
-from cosim.sweep.report import plot_summary, table_fields, write_table
-from cosim.sweep.runs import SweepError, check_spec, description, format_value, run_grid
-from cosim.sweep.store import Journal, match_finished, prepare_out, read_finished, remove_if_empty
+from l1_pneumatic_cosim.sweep.parallel import DASK_TIMEOUT, local_cluster_size
+from l1_pneumatic_cosim.sweep.report import plot_summary, table_fields, write_table
+from l1_pneumatic_cosim.sweep.runs import SweepError, check_spec, description, format_value, run_grid
+from l1_pneumatic_cosim.sweep.store import Journal, match_finished, prepare_out, read_finished, remove_if_empty
 
 
 def _check_axes(grid, random, fixed) -> None:
@@ -279,7 +279,7 @@ controller), for one --controller:
   sample, controller, trajectory,
   perturbation, F_amp, every parameter (as role.name), the metrics of docs/model.md section 4 over
   [5, 15] s (clipped to the run as in `cosim run`) with e = y_ref - plant.y_true,
-  the health of the run as `cosim run` measures it (cosim.loop.metrics.health): healthy,
+  the health of the run as `cosim run` measures it (l1_pneumatic_cosim.loop.metrics.health): healthy,
   health_issue (diverged, saturated, chattering), saturation_fraction, du_alternation, diverged;
   wall_s (the stepping loop), error (a run an FMU stopped has NaN metrics and its message); what the run was: parameters (all set on the FMUs), stop, step, events (--at),
   input_derivatives, fmi_version, plant_interface, run_id.
@@ -288,9 +288,9 @@ controller), for one --controller:
   cannot be written is an error before anything runs.
   Each finished run is appended to DIR/sweep.partial.csv at once: after Ctrl-C (or a failure),
   the same command with --resume runs only the runs not finished (matched by their parameters).
-    python -m cosim sweep --controller l1 --grid controller.k_vel=600:1200:3 \\
+    python -m l1_pneumatic_cosim sweep --controller l1 --grid controller.k_vel=600:1200:3 \\
         --grid plant.M=8.5,17,25.5 --out out/sweep-kvel-mass
-    python -m cosim sweep --controller pid --random plant.C_max=7e-9:1.3e-8 \\
+    python -m l1_pneumatic_cosim sweep --controller pid --random plant.C_max=7e-9:1.3e-8 \\
         --random plant.M=8.5:25.5 --samples 100 --seed 1 --perturbation both
 
 Execution: a local process pool of --workers processes (default: the cores; 1 = in this

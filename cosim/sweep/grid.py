@@ -12,11 +12,11 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
-from cosim.errors import CosimError
-from cosim.fmu import store as fmu_store
-from cosim.loop import Scenario, controller_spec
-from cosim.loop.overrides import AssignmentError, parse_assignment
-from cosim.sweep.runs import RunSpec, SweepError, description
+from l1_pneumatic_cosim.errors import CosimError
+from l1_pneumatic_cosim.fmu import store as fmu_store
+from l1_pneumatic_cosim.loop import Scenario, controller_spec
+from l1_pneumatic_cosim.loop.overrides import AssignmentError, parse_assignment
+from l1_pneumatic_cosim.sweep.runs import RunSpec, SweepError, description
 
 @dataclass(frozen=True)
 class GridAxis:

@@ -37,7 +37,7 @@ from collections import OrderedDict
 from pathlib import Path
 from typing import Callable, Iterable, Sequence
 
-from cosim.errors import CosimError
+from l1_pneumatic_cosim.errors import CosimError
 
 #: instance sets kept per process and thread (a sweep uses one or two: plant + L1, plant + PID)
 MAX_SETS = 4
@@ -243,7 +243,7 @@ def _pool_context():
             method = "spawn"
     ctx = multiprocessing.get_context(method)
     if method == "forkserver":
-        ctx.set_forkserver_preload(["cosim.sweep"])
+        ctx.set_forkserver_preload(["l1_pneumatic_cosim.sweep"])
     return ctx
 
 

@@ -17,8 +17,8 @@ from typing import Iterable, Mapping, Sequence
 
 import numpy as np
 
-from cosim.loop.metrics import HEALTH_COLUMNS
-from cosim.loop.metrics import KEYS as METRIC_KEYS
+from l1_pneumatic_cosim.loop.metrics import HEALTH_COLUMNS
+from l1_pneumatic_cosim.loop.metrics import KEYS as METRIC_KEYS
 
 
 def _umask() -> int:
@@ -79,7 +79,7 @@ def table_fields(rows: Sequence[dict], parameters: Sequence[str]) -> list[str]:
 
 def parquet_table(rows: Sequence[dict], fields: Sequence[str], metadata: Mapping | None = None):
     """The rows as a pyarrow Table (run, sample: int64; all-bool columns: bool; all-number
-    columns: float64; others: string), `metadata` as JSON under the schema key b"cosim.sweep"."""
+    columns: float64; others: string), `metadata` as JSON under the schema key b"l1_pneumatic_cosim.sweep"."""
     import pyarrow as pa
     columns = {}
     for f in fields:
@@ -96,7 +96,7 @@ def parquet_table(rows: Sequence[dict], fields: Sequence[str], metadata: Mapping
             columns[f] = pa.array([None if x is None else str(x) for x in col], type=pa.string())
     table = pa.table(columns)
     if metadata:
-        table = table.replace_schema_metadata({b"cosim.sweep": json.dumps(metadata, default=str).encode()})
+        table = table.replace_schema_metadata({b"l1_pneumatic_cosim.sweep": json.dumps(metadata, default=str).encode()})
     return table
 
 

@@ -1,7 +1,7 @@
 """The runs of a sweep: RunSpec (one closed loop: a controller preset, a Scenario, controller and
 plant parameters, measurement noise), `simulate(spec)`, which checks it against the FMUs and
 runs it through the master into the metrics of docs/model.md section 4, and `run_grid(specs)`,
-which runs many on a local process pool or a Dask cluster (cosim.sweep.parallel), one row each.
+which runs many on a local process pool or a Dask cluster (l1_pneumatic_cosim.sweep.parallel), one row each.
 
 Each worker process keeps its loaded FMU instances and resets them with fmi2Reset between runs
 (bit-identical to fresh instances). Measurement noise (`noise`) is the plant FMU's (noise_std,
@@ -24,14 +24,14 @@ from typing import Callable, Iterable, Sequence
 
 import numpy as np
 
-from cosim.errors import CosimError
-from cosim.fmu import store as fmu_store
-from cosim.loop import CONTROLLERS, PLANT, Scenario, closed_loop, compute_metrics, controller_spec
-from cosim.loop.closed_loop import sensing_parameters
-from cosim.loop.metrics import HEALTH_COLUMNS, health, health_columns
-from cosim.loop.metrics import KEYS as METRIC_KEYS
-from cosim.master import FMUDescription
-from cosim.sweep import parallel
+from l1_pneumatic_cosim.errors import CosimError
+from l1_pneumatic_cosim.fmu import store as fmu_store
+from l1_pneumatic_cosim.loop import CONTROLLERS, PLANT, Scenario, closed_loop, compute_metrics, controller_spec
+from l1_pneumatic_cosim.loop.closed_loop import sensing_parameters
+from l1_pneumatic_cosim.loop.metrics import HEALTH_COLUMNS, health, health_columns
+from l1_pneumatic_cosim.loop.metrics import KEYS as METRIC_KEYS
+from l1_pneumatic_cosim.master import FMUDescription
+from l1_pneumatic_cosim.sweep import parallel
 
 
 class SweepError(CosimError, ValueError):
@@ -40,14 +40,14 @@ class SweepError(CosimError, ValueError):
 
 @dataclass(frozen=True)
 class RunSpec:
-    """One closed-loop run: a controller preset of cosim.loop.CONTROLLERS on a Scenario."""
+    """One closed-loop run: a controller preset of l1_pneumatic_cosim.loop.CONTROLLERS on a Scenario."""
     controller: str = "l1"
     scenario: Scenario = field(default_factory=Scenario)
     params: tuple = ()                # controller parameters, ((name, value), ...)
     plant: tuple = ()                 # plant parameters, ((name, value), ...)
     noise: float = 0.0                # std of the plant's measurement noise on y (plant.noise_std), m
     seed: int = 0                     # its seed (plant.noise_seed)
-    fmu_dir: str | None = None        # None: the FMU folder (cosim.fmu.store)
+    fmu_dir: str | None = None        # None: the FMU folder (l1_pneumatic_cosim.fmu.store)
     tag: str = ""                     # free label carried into the result row
     fmi_version: int = 2              # the FMUs' FMI version (3: F_ext held, no input derivatives)
     plant_interface: str = "cs"       # "me": the plant as Model Exchange, integrated by the master
@@ -70,7 +70,7 @@ class RunSpec:
         return (fmu_store.PLANT, controller_spec(self.controller).model)
 
     def fmu_path(self, model: str) -> Path:
-        """This process's copy of an FMU of fmu_dir (see cosim.sweep.parallel.local_fmu)."""
+        """This process's copy of an FMU of fmu_dir (see l1_pneumatic_cosim.sweep.parallel.local_fmu)."""
         return parallel.local_fmu(fmu_store.fmu_path(model, self.fmu_dir, self.fmi_version))
 
     def resolved_parameters(self) -> dict:
@@ -132,7 +132,7 @@ def loop_metrics(signals: dict, scenario: Scenario) -> dict:
 
 
 def _simulate_master(spec: RunSpec, record: bool) -> dict:
-    """The run through cosim.master, on this process's kept instance set for these FMUs."""
+    """The run through l1_pneumatic_cosim.master, on this process's kept instance set for these FMUs."""
     cspec = controller_spec(spec.controller)
     scenario = spec.scenario
     plant_fmu, ctrl_fmu = spec.fmu_path(fmu_store.PLANT), spec.fmu_path(cspec.model)
@@ -218,7 +218,7 @@ def check_spec(spec: RunSpec) -> None:
 
 def simulate(spec: RunSpec, record: bool = False) -> dict:
     """Runs one closed loop; returns the metrics of docs/model.md section 4 (keys of
-    cosim.loop.metrics, finite, the health columns of cosim.loop.metrics.health_columns (the
+    l1_pneumatic_cosim.loop.metrics, finite, the health columns of l1_pneumatic_cosim.loop.metrics.health_columns (the
     health of `cosim run`), wall_s: the stepping loop) and, if record, the signals t, e, u,
     y, y_ref, F_ext, p_P, p_N. A parameter the FMU does not have is a SweepError."""
     check_spec(spec)
@@ -262,7 +262,7 @@ def run_grid(specs: Iterable[RunSpec], workers: int | None = 2, *, dask=None, pr
     specs = [replace(s, fmu_dir=os.path.abspath(fmu_store.default_fmu_dir(s.fmu_dir))) for s in specs]
     for path in fmu_files_of(specs):
         if not path.is_file():
-            raise SweepError(f"FMU not found: {path} (build it with `python -m cosim build --fmu-dir {path.parent}`)")
+            raise SweepError(f"FMU not found: {path} (build it with `python -m l1_pneumatic_cosim build --fmu-dir {path.parent}`)")
     seen = set()
     for s in specs:               # distinct parameter sets only: the model descriptions are cached
         k = (s.controller, s.params, s.plant, s.noise, s.fmu_dir, s.scenario.events)

@@ -15,8 +15,8 @@ from collections import defaultdict
 from pathlib import Path
 from typing import Sequence
 
-from cosim.sweep.report import atomic_path, parse_cell
-from cosim.sweep.runs import SweepError
+from l1_pneumatic_cosim.sweep.report import atomic_path, parse_cell
+from l1_pneumatic_cosim.sweep.runs import SweepError
 
 JOURNAL = "sweep.partial.csv"
 

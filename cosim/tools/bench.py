@@ -1,24 +1,24 @@
-"""The benchmark: `python -m cosim bench [--out DIR]` -> DIR/bench.json (and a printed table).
+"""The benchmark: `python -m l1_pneumatic_cosim bench [--out DIR]` -> DIR/bench.json (and a printed table).
 
 One closed loop, plant + the default L1 controller (the preset "l1": variant 6, bench-adaptive)
 on the default sensing (bench: the plant's sensors quantise y to 1 um and add 200 Pa rms to the
 pressures, the controller takes y, p_P, p_N and estimates v and a itself; docs/model.md section 4:
 0.2 pi, perturbation on, 15 s at 1 ms = 15 000 steps), run by
 
-  master_s         our master (cosim.master.CoSimulation, its default kernel: the C stepping
+  master_s         our master (l1_pneumatic_cosim.master.CoSimulation, its default kernel: the C stepping
                    kernel when it builds), the stepping loop only (RunInfo.wall_time_s);
                    master_total_s: the whole run() (unzip, load, instantiate, initialise, loop,
                    free); master_python_s: the loop with the pure-Python reference kernel;
   master_me_s      master_s with the plant as Model Exchange, integrated by the master
-                   (cosim.master.model_exchange, rel_tol 1e-10), against master_s: the cost of the
+                   (l1_pneumatic_cosim.master.model_exchange, rel_tol 1e-10), against master_s: the cost of the
                    Model Exchange path (target: within 5x), and its max |y_ME - y_CS|;
   c_loop_s         cosim/tools/bench_loop.c, a minimal C program dlopen-ing the two FMU
                    binaries and making the same fmi2 calls (signals computed in C): the physical
                    limit of this co-simulation on this machine (its stepping loop);
   fmpy_loop_s      the same loop written naively with fmpy's FMU2Slave (getReal / setReal with
                    lists, per call), the baseline a user would write (its stepping loop);
-  omsimulator_s    the same system in OMSimulator (cosim.tools.omsimulator.simulate_closed_loop on
-                   the .ssp of cosim.exchange.ssp): the whole call, as OMSimulator has no separate
+  omsimulator_s    the same system in OMSimulator (l1_pneumatic_cosim.tools.omsimulator.simulate_closed_loop on
+                   the .ssp of l1_pneumatic_cosim.exchange.ssp): the whole call, as OMSimulator has no separate
                    loop timing; omsimulator_loop_s estimates its loop by subtracting the median
                    of a 10-step run. The pip package `omsimulator` when importable, else the
                    build of the vendored sources (omsimulator_source: "pypi" / "vendored").
@@ -61,20 +61,20 @@ from typing import Callable
 
 import numpy as np
 
-from cosim import compiler
-from cosim.argtypes import positive_float, positive_int
-from cosim.errors import CosimError
-from cosim.exchange import ssp as ssp_mod
-from cosim.fmu import store as fmu_files
-from cosim.loop import CONTROLLERS, PLANT, REFERENCE_SIGNALS, Scenario, closed_loop
-from cosim.loop.controllers import l1_unused_parameters
-from cosim.loop.metrics import compute_metrics
-from cosim.loop.sensing import sensing as sensing_of
-from cosim.master import CoSimulation, FMUDescription
-from cosim.master import kernel as ckernel
-from cosim.recording import replace_block
-from cosim.tools import omsimulator as oms
-from cosim.tools import scaling
+from l1_pneumatic_cosim import compiler
+from l1_pneumatic_cosim.argtypes import positive_float, positive_int
+from l1_pneumatic_cosim.errors import CosimError
+from l1_pneumatic_cosim.exchange import ssp as ssp_mod
+from l1_pneumatic_cosim.fmu import store as fmu_files
+from l1_pneumatic_cosim.loop import CONTROLLERS, PLANT, REFERENCE_SIGNALS, Scenario, closed_loop
+from l1_pneumatic_cosim.loop.controllers import l1_unused_parameters
+from l1_pneumatic_cosim.loop.metrics import compute_metrics
+from l1_pneumatic_cosim.loop.sensing import sensing as sensing_of
+from l1_pneumatic_cosim.master import CoSimulation, FMUDescription
+from l1_pneumatic_cosim.master import kernel as ckernel
+from l1_pneumatic_cosim.recording import replace_block
+from l1_pneumatic_cosim.tools import omsimulator as oms
+from l1_pneumatic_cosim.tools import scaling
 
 CONTROLLER = "l1"
 #: the yardstick of the default's cost per step: variant 4's fixed law on the same bench sensing
@@ -160,7 +160,7 @@ BENCH_LOOP_SOURCE = Path(__file__).resolve().with_name("bench_loop.c")
 def build_bench_loop(folder: Path | None = None) -> tuple[Path, str]:
     """The benchmark's C loop (bench_loop.c, an executable using fmpy's FMI 2.0 headers), built
     once into the kernel folder: (path, compiler output of a fresh build). Raises
-    cosim.compiler.CompileError."""
+    l1_pneumatic_cosim.compiler.CompileError."""
     import fmpy
 
     headers = Path(fmpy.__file__).parent / "c-code"
@@ -182,7 +182,7 @@ class CLoop:
             extract(str(d.path), unzipdir=str(unzip))
             lib = unzip / "binaries" / "linux64" / f"{d.md.coSimulation.modelIdentifier}.so"
             args += [flag, str(lib), d.md.guid, (unzip / "resources").as_uri()]
-        # the signals of the scenario, sampled on the master's time grid (cosim.loop.Scenario)
+        # the signals of the scenario, sampled on the master's time grid (l1_pneumatic_cosim.loop.Scenario)
         sampled = scenario.sampled(sim.start + np.arange(sim.n_steps + 1) * sim.step)
         signals_file = workdir / "signals.bin"
         signals_file.parent.mkdir(parents=True, exist_ok=True)
@@ -312,7 +312,7 @@ def ssp_bindings(parameters: dict, defaults: dict) -> dict[str, dict[str, object
     """component -> {name: value} to bind in the .ssp so that it runs the master's loop:
     parameters ("role.name" -> value: the sensing's, the plant's sensors and the controller's
     mode, and the preset's), and where the .ssp would bind the paper's value
-    (cosim.exchange.ssp.PAPER_PARAMETERS) over an FMU default that the master keeps, that
+    (l1_pneumatic_cosim.exchange.ssp.PAPER_PARAMETERS) over an FMU default that the master keeps, that
     default (the paper's lambda 2.5 against the bench-tuned 12). defaults: role -> the FMU's
     parameter defaults."""
     bind: dict[str, dict[str, object]] = {}
@@ -331,7 +331,7 @@ def ssp_bindings(parameters: dict, defaults: dict) -> dict[str, dict[str, object
 
 
 class OMSimulatorLoop:
-    """cosim.tools.omsimulator.simulate_closed_loop on a prebuilt .ssp that binds the master's
+    """l1_pneumatic_cosim.tools.omsimulator.simulate_closed_loop on a prebuilt .ssp that binds the master's
     parameters (ssp_bindings); `skipped` says why not."""
 
     def __init__(self, fmu_dir: Path, scenario: Scenario, workdir: Path, build: bool, log=print,
@@ -345,14 +345,14 @@ class OMSimulatorLoop:
             self.oms = oms
             for name in ("source", "load_capi", "simulate_closed_loop"):
                 if not hasattr(oms, name):
-                    raise BenchError(f"cosim.tools.omsimulator has no {name}() yet")
+                    raise BenchError(f"l1_pneumatic_cosim.tools.omsimulator has no {name}() yet")
             if ssp_mod.COMPONENTS.get("controller") != CONTROLLERS[CONTROLLER].model:
                 raise BenchError(f"the .ssp's controller is {ssp_mod.COMPONENTS.get('controller')}")
             # the pip package when importable, else the vendored build (made here if allowed)
             if oms.source() is None:
                 if not build:
                     raise BenchError(f"no OMSimulator: not pip-installed and no build in {oms.cache_dir()} "
-                                     "(run `python -m cosim omsimulator-build`)")
+                                     "(run `python -m l1_pneumatic_cosim omsimulator-build`)")
                 oms.find_tarball()   # no tarball: skipped with its message
                 log("building OMSimulator from the vendored source (once, a few minutes) ...")
                 oms.build_omsimulator(log=lambda m: print(m, file=sys.stderr))
@@ -766,7 +766,7 @@ def print_report(r: dict) -> None:
 
 
 def cmd_scaling(args) -> int:
-    """--scaling N,...: runs per second of sweeps at 1 and 2 workers (cosim.tools.scaling)."""
+    """--scaling N,...: runs per second of sweeps at 1 and 2 workers (l1_pneumatic_cosim.tools.scaling)."""
     counts = [int(x) for x in args.scaling.split(",")]
     if any(c < 1 for c in counts):
         raise BenchError(f"bad --scaling {args.scaling!r}: run counts must be >= 1")
@@ -785,7 +785,7 @@ def cmd_scaling(args) -> int:
     return 0
 
 
-BENCH_BEGIN = "<!-- bench: generated by `python -m cosim bench --readme docs/usage.md`; do not edit -->"
+BENCH_BEGIN = "<!-- bench: generated by `python -m l1_pneumatic_cosim bench --readme docs/usage.md`; do not edit -->"
 BENCH_END = "<!-- end of bench -->"
 
 
@@ -807,8 +807,8 @@ def readme_table(r: dict) -> str:
     return "\n".join(lines)
 
 
-def cli_help_time(repeats: int = 5, argv=("-m", "cosim", "--help")) -> float:
-    """Median wall time (s) of `python -m cosim --help` in a fresh interpreter (target < 0.3 s;
+def cli_help_time(repeats: int = 5, argv=("-m", "l1_pneumatic_cosim", "--help")) -> float:
+    """Median wall time (s) of `python -m l1_pneumatic_cosim --help` in a fresh interpreter (target < 0.3 s;
     argv=("-c", "pass"): the interpreter's own start, which the target includes)."""
     def once() -> float:
         t0 = time.perf_counter()
@@ -818,7 +818,7 @@ def cli_help_time(repeats: int = 5, argv=("-m", "cosim", "--help")) -> float:
 
 
 def cmd_bench(args) -> int:
-    from cosim.recording import check_block, check_writable
+    from l1_pneumatic_cosim.recording import check_block, check_writable
     if args.readme and not args.scaling:      # before the measurements: a bad --readme or --out loses nothing
         check_block(args.readme, BENCH_BEGIN, BENCH_END)
     check_writable(args.out)

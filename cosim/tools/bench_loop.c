@@ -1,5 +1,5 @@
 /* The closed loop plant + controller written directly in C: the physical limit of the
- * co-simulation for `python -m cosim bench` (cosim/tools/bench.py builds and runs it).
+ * co-simulation for `python -m l1_pneumatic_cosim bench` (cosim/tools/bench.py builds and runs it).
  *
  * It dlopens the two FMU binaries and makes the master's fmi2 calls in the order of docs/model.md
  * section 4 at every communication point t_k = k*h:
@@ -15,7 +15,7 @@
  * plant's v and a are read (PLANT_OUT, as the master records them) but never set on the
  * controller, so MEAS_INDEX skips them; the plant's sensors (y_resolution, p_noise_std) and the
  * controller's `sensing` are parameters (--set).
- * The signals come from the one definition of the loop (cosim.loop.Scenario, sampled by
+ * The signals come from the one definition of the loop (l1_pneumatic_cosim.loop.Scenario, sampled by
  * cosim/tools/bench.py): --signals-file FILE holds N+1 rows of F_ext, y_ref, y_ref_d, y_ref_dd,
  * y_ref_ddd as raw doubles, so the calls are those of the master, value for value.
  * Each point is recorded into a preallocated matrix (t, F_ext, the four references, PLANT_OUT,

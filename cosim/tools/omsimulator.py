@@ -5,7 +5,7 @@ package (`pip install omsimulator`) when it is importable; its build downloads p
 from build.openmodelica.org, so where that host is unreachable it fails ("Failed to resolve
 'build.openmodelica.org'") and the source is the vendored tarball instead
 (shared/vendor/OMSimulator-*-src.tar.xz, OpenModelica/OMSimulator at commit acb56d9d, see the
-README there); `build_omsimulator()` / `python -m cosim omsimulator-build` extracts it and
+README there); `build_omsimulator()` / `python -m l1_pneumatic_cosim omsimulator-build` extracts it and
 builds it with cmake into a cache folder outside the repository:
 
     $COSIM_OMSIMULATOR_DIR  (default ~/.cache/l1-pneumatic-cosim/omsimulator)
@@ -53,10 +53,10 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from cosim.cache import cache_dir as cosim_cache_dir
-from cosim.exchange import ssp as ssp_mod
-from cosim.fmu import store as fmu_files
-from cosim.loop import Scenario
+from l1_pneumatic_cosim.cache import cache_dir as cosim_cache_dir
+from l1_pneumatic_cosim.exchange import ssp as ssp_mod
+from l1_pneumatic_cosim.fmu import store as fmu_files
+from l1_pneumatic_cosim.loop import Scenario
 
 REPO = Path(__file__).resolve().parents[2]
 CACHE_ENV_VAR = "COSIM_OMSIMULATOR_DIR"
@@ -258,14 +258,14 @@ def load_capi(cache: str | Path | None = None):
     """OMSimulator.Capi (the ctypes wrapper of libOMSimulator.so), from the pip package when it
     is installed, else from the cached build of the vendored sources, with the C functions it
     does not wrap (oms_importFile, ...) declared on Capi.obj. Raises OMSimulatorError if there
-    is neither (pip install omsimulator, or python -m cosim omsimulator-build)."""
+    is neither (pip install omsimulator, or python -m l1_pneumatic_cosim omsimulator-build)."""
     global _capi
     if _capi is not None:
         return _capi
     found = source(cache)
     if found is None:
         raise OMSimulatorError(f"no OMSimulator: the pip package is not installed and there is no build in "
-                               f"{(Path(cache) if cache else cache_dir())} (run `python -m cosim omsimulator-build`)")
+                               f"{(Path(cache) if cache else cache_dir())} (run `python -m l1_pneumatic_cosim omsimulator-build`)")
     global loaded_from
     kind, folder = found
     if str(folder) not in sys.path:
@@ -357,10 +357,10 @@ def simulate_closed_loop(ssp_file: str | Path | None = None, *, fmu_dir: str | P
     """Runs the plant + L1 loop of the .ssp in OMSimulator over [0, stop] at `step` and returns
     one row per communication point t_k = k*step: a numpy structured array with "time", the five
     external signals, then the `record` variables ("plant.y", ..., "controller.u" by default:
-    the column names of cosim.master.CoSimulation's result).
+    the column names of l1_pneumatic_cosim.master.CoSimulation's result).
 
-    ssp_file: an .ssp from cosim.exchange.ssp.build_ssp; default: one built in a temporary folder from
-    the FMUs in fmu_dir (default: cosim.fmu.store' FMU folder, built if needed). parameters:
+    ssp_file: an .ssp from l1_pneumatic_cosim.exchange.ssp.build_ssp; default: one built in a temporary folder from
+    the FMUs in fmu_dir (default: l1_pneumatic_cosim.fmu.store' FMU folder, built if needed). parameters:
     "plant.M" / "controller.Gamma" -> value, set after the import on top of the .ssp's bindings.
     messages: if a list, gets OMSimulator's logged warnings and errors.
 

@@ -12,10 +12,10 @@ from typing import Sequence
 
 import numpy as np
 
-from cosim.loop import Scenario
-from cosim.loop.metrics import KEYS as METRIC_KEYS
-from cosim.sweep import parallel
-from cosim.sweep.runs import RunSpec, run_grid
+from l1_pneumatic_cosim.loop import Scenario
+from l1_pneumatic_cosim.loop.metrics import KEYS as METRIC_KEYS
+from l1_pneumatic_cosim.sweep import parallel
+from l1_pneumatic_cosim.sweep.runs import RunSpec, run_grid
 
 
 def scaling_specs(n_runs: int, fmu_dir, stop: float = 15.0) -> list[RunSpec]:

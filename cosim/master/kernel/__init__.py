@@ -1,18 +1,18 @@
-"""The optional C stepping kernel of cosim.master (stepper.c, and me_step.c: the integration of
+"""The optional C stepping kernel of l1_pneumatic_cosim.master (stepper.c, and me_step.c: the integration of
 a Model Exchange FMU with the integrator of fmu_src/common), compiled on first use.
 
-`load()` compiles stepper.c with the system C compiler (cosim.compiler: $CC, else cc / gcc /
+`load()` compiles stepper.c with the system C compiler (l1_pneumatic_cosim.compiler: $CC, else cc / gcc /
 clang) into the kernel folder and loads it with ctypes; the library's name carries a hash of the
 source, the compiler and the flags, so a changed source or compiler gets a fresh build and
 concurrent processes never see a half-written file (each compiles to a temporary name, then
-renames). The folder is cosim.cache.cache_dir("kernel", "COSIM_KERNEL_DIR"): $COSIM_KERNEL_DIR,
+renames). The folder is l1_pneumatic_cosim.cache.cache_dir("kernel", "COSIM_KERNEL_DIR"): $COSIM_KERNEL_DIR,
 else the user cache (~/.cache/l1-pneumatic-cosim/kernel on Linux); if it cannot be written, a
 temporary folder is used.
 
 `load()` raises KernelUnavailable (with the reason: no compiler, e.g. a wheel install on a
 machine without one; a compiler error; a missing source) when the kernel cannot be built; the
 master then falls back to its pure-Python loop with a warning, and records which loop ran and
-why (cosim.master.RunInfo.kernel and kernel_reason; "kernel" and "kernel_reason" in a run's
+why (l1_pneumatic_cosim.master.RunInfo.kernel and kernel_reason; "kernel" and "kernel_reason" in a run's
 metrics.json). Nothing else needs the kernel: every command runs without a C compiler.
 """
 from __future__ import annotations
@@ -21,13 +21,14 @@ import ctypes
 from ctypes import POINTER, Structure, c_char, c_double, c_int, c_long, c_longlong, c_size_t, c_uint, c_void_p
 from pathlib import Path
 
-from cosim import compiler
-from cosim.cache import cache_dir
+from l1_pneumatic_cosim import compiler
+from l1_pneumatic_cosim import fmu_src as _fmu_src_package   # the C sources' folder, in a checkout or a wheel
+from l1_pneumatic_cosim.cache import cache_dir
 
 HERE = Path(__file__).resolve().parent
 STEPPER_SOURCE = HERE / "stepper.c"
 #: the integrator the co-simulation plant uses, shared with the FMUs' sources
-INTEGRATOR_DIR = HERE.parents[2] / "fmu_src" / "common"
+INTEGRATOR_DIR = Path(_fmu_src_package.__file__).resolve().parent / "common"
 ME_SOURCES = (HERE / "me_step.c", INTEGRATOR_DIR / "integrator.c")
 ME_HEADERS = (INTEGRATOR_DIR / "integrator.h",)
 ENV_VAR = "COSIM_KERNEL_DIR"
@@ -64,7 +65,7 @@ class Failure(Structure):
 
 class ModelExchange(Structure):
     """cosim_me of me_step.c: one Model Exchange FMU integrated by the master (the arrays are
-    owned by the Python side, cosim.master.model_exchange)."""
+    owned by the Python side, l1_pneumatic_cosim.master.model_exchange)."""
     _fields_ = [("set_time", c_void_p), ("get_states", c_void_p), ("set_states", c_void_p),
                 ("get_derivatives", c_void_p), ("get_real", c_void_p), ("set_real", c_void_p),
                 ("completed_step", c_void_p), ("component", c_void_p), ("fmi_version", c_int), ("nx", c_int),

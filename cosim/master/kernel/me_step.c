@@ -5,7 +5,7 @@
  * fmi3GetContinuousStateDerivatives), so no Python runs inside a step.
  *
  * cosim_me_do_step has fmi2DoStep's signature, its "component" being a cosim_me: the master's
- * call plan runs it like any co-simulation FMU's doStep (cosim.master.model_exchange). A
+ * call plan runs it like any co-simulation FMU's doStep (l1_pneumatic_cosim.master.model_exchange). A
  * Runge-Kutta method keeps no history but its step-size proposal, so the inputs jumping at the
  * communication points (u is held over each step) need no restart: the proposal carries across
  * steps as inside the co-simulation plant. cosim_me_set_derivatives has
@@ -17,7 +17,7 @@
  * Status: an evaluation the FMU discards (a trial state outside its domain) rejects the trial
  * step, which the integrator retries smaller; an error stops the step with the FMU's status; an
  * integrator failure returns fmi2Error with the reason in `message`. No global state: everything
- * lives in the cosim_me the Python side allocates (layout: cosim.master.kernel.ModelExchange).
+ * lives in the cosim_me the Python side allocates (layout: l1_pneumatic_cosim.master.kernel.ModelExchange).
  */
 #include <math.h>
 #include <stdbool.h>

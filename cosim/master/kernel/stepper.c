@@ -1,7 +1,7 @@
-/* The stepping kernel of cosim.master: executes the master's precomputed call plan for many
+/* The stepping kernel of l1_pneumatic_cosim.master: executes the master's precomputed call plan for many
  * communication points per call, so that no Python runs between the FMI calls.
  *
- * The plan is what cosim.master.cosimulation._Plan builds for its pure-Python loop: for every point k a
+ * The plan is what l1_pneumatic_cosim.master.cosimulation._Plan builds for its pure-Python loop: for every point k a
  * sequence of fmi2GetReal / fmi2SetReal calls (or fmi3GetFloat64 / fmi3SetFloat64, and
  * fmi2SetRealInputDerivatives) on one row of the record matrix (the call's
  * values are the `nvr` doubles at column `column` of row k: GetReal writes them, SetReal reads
@@ -17,7 +17,7 @@
  *
  * A Model Exchange FMU's doStep is cosim_me_do_step of me_step.c, built into the same library.
  *
- * No global state: everything the kernel touches is passed in. Build (cosim.master.kernel.load):
+ * No global state: everything the kernel touches is passed in. Build (l1_pneumatic_cosim.master.kernel.load):
  * cc -std=c99 -O2 -fPIC -shared -Wall -Wextra stepper.c me_step.c fmu_src/common/integrator.c
  * (warning-free).
  */
@@ -43,7 +43,7 @@ enum { CALL_GET_REAL = 0, CALL_SET_REAL = 1, CALL_SET_REAL_INPUT_DERIVATIVES = 2
        CALL_GET_FLOAT64 = 10, CALL_SET_FLOAT64 = 11 };
 
 /* one fmi2GetReal / fmi2SetReal / fmi2SetRealInputDerivatives of a communication point
- * (layout: cosim.master.kernel.Call) */
+ * (layout: l1_pneumatic_cosim.master.kernel.Call) */
 typedef struct {
     void *function;                   /* the FMU's fmi2GetReal, fmi2SetReal or fmi2SetRealInputDerivatives */
     fmi2Component component;
@@ -54,14 +54,14 @@ typedef struct {
     int kind;                         /* CALL_GET_REAL, CALL_SET_REAL or CALL_SET_REAL_INPUT_DERIVATIVES */
 } cosim_call;
 
-/* one FMU's fmi2DoStep or fmi3DoStep (layout: cosim.master.kernel.Step) */
+/* one FMU's fmi2DoStep or fmi3DoStep (layout: l1_pneumatic_cosim.master.kernel.Step) */
 typedef struct {
     void *function;
     fmi2Component component;
     int fmi_version;                  /* 2 or 3 */
 } cosim_step;
 
-/* where a run stopped (layout: cosim.master.kernel.Failure) */
+/* where a run stopped (layout: l1_pneumatic_cosim.master.kernel.Failure) */
 typedef struct {
     long long point;
     long long call;
