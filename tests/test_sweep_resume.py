@@ -143,8 +143,11 @@ def test_ctrl_c_on_a_pool_keeps_the_finished_runs(fmu_dir, tmp_path):
             "--no-progress", "--fmu-dir", str(fmu_dir), "--no-build", "--out", str(out)]
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parent.parent)}
     env.pop(TEST_HOLD_ENV, None)
+    # SIGINT back to its default in the sweep: a test runner started as a background job inherits
+    # it ignored, and an ignored SIGINT would never reach the sweep's Python
     p = subprocess.Popen([sys.executable, "-m", "l1_pneumatic_cosim", *args], start_new_session=True, text=True,
                          env={**env, TEST_HOLD_ENV: f"{HELD_AT}:{held}"},
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     journal = out / JOURNAL
     try:
