@@ -125,18 +125,18 @@ class L1Params:
     S_n: float = 4.5e-3       # bench, obs_input 1: nominal piston area (m^2)
     M_n: float = 17.0         # bench, obs_input 1: nominal moving mass (kg)
     Omega_rate: float = 1.0   # variant 5: 1/s, rate of the normalised gradient law of Omega_hat (0: every estimate fixed)
-    # variant 6: the gain estimator (controller/gain_estimator.py)
-    dither_A: float = 0.05
-    dither_N: int = 64
-    lockin_tau: float = 0.25
-    lockin_hp: float = 30.0
-    vel_lp: float = 10.0
-    vel_hp: float = 0.5
-    vel_tau: float = 4.0
-    k_vel: float = 900.0
-    k_hf: float = 0.38
-    gain_warmup: float = 1.0
-    model_tau: float = 0.3
+    # variant 6: the gain estimator's parameters, their defaults those of controller/gain_estimator.py
+    dither_A: float = GainEstimatorParams.dither_A
+    dither_N: int = GainEstimatorParams.dither_N
+    lockin_tau: float = GainEstimatorParams.lockin_tau
+    lockin_hp: float = GainEstimatorParams.lockin_hp
+    vel_lp: float = GainEstimatorParams.vel_lp
+    vel_hp: float = GainEstimatorParams.vel_hp
+    vel_tau: float = GainEstimatorParams.vel_tau
+    k_vel: float = GainEstimatorParams.k_vel
+    k_hf: float = GainEstimatorParams.k_hf
+    gain_warmup: float = GainEstimatorParams.gain_warmup
+    model_tau: float = GainEstimatorParams.model_tau
 
     def __post_init__(self):
         if not (0.0 < self.Omega_min <= self.Omega_0 <= self.Omega_max):
