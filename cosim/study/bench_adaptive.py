@@ -2,7 +2,7 @@
 the default controller from bench signals against the best fixed law from the same signals
 (`l1-bench`) on the 24 robustness runs under both bench sensings, against the per-plant oracle of
 the observer's gain, the estimate against the plant's true gain over time (figures), its settling
-after the payload and supply jumps, the dry-friction case, the ablation of its parts, and the
+after the payload and supply jumps, the dry-friction case (what each lever does there), the ablation of its parts, and the
 issue's targets T1-T6 met or missed.
 
     python -m l1_pneumatic_cosim.study.bench_adaptive [--out docs/tracking-study.md]
@@ -53,6 +53,19 @@ ABLATION = (
 #: the plants of the ablation's extra columns (bench, 0.2 pi)
 ABLATION_PLANTS = (("M 8.5 kg, C_max 1.4e-8 (high-gain corner)", CORNER),
                    ("M 34 kg, C_max 6e-9 (low-gain corner)", (("C_max", 6e-9), ("M", 34.0))))
+#: dry friction, what each lever does (bench sensing): (what, controller, overrides)
+FRICTION_LEVERS = (
+    ("the default (variant 6)", DEFAULT, {}),
+    ("the default, its model gain held at 30 or above (Omega_lo 30)", DEFAULT, {"controller.Omega_lo": 30.0}),
+    ("`l1-bench` (its model gain fixed at 40)", FIXED, {}),
+    ("`l1-bench` with the fuzzy approximator on: variant 3, Gamma 100", FIXED,
+     {"controller.variant": 3, "controller.Gamma": 100.0}),
+    ("`l1-bench` with the fuzzy approximator on: variant 3, Gamma 1e4", FIXED,
+     {"controller.variant": 3, "controller.Gamma": 1e4}),
+    ("`l1-bench`, slower observer (obs_w0 80)", FIXED, {"controller.obs_w0": 80.0}),
+    ("`l1-bench`, slower observer (obs_w0 60)", FIXED, {"controller.obs_w0": 60.0}),
+    ("`l1-bench`, softer law (K_pc 2, lambda 8)", FIXED, {"controller.K_pc": 2.0, "controller.lambda": 8.0}),
+)
 JUMPS = tuple(c for c in cases() if c.events)
 RECORD = ("controller.gain_hf", "controller.gain_vel", "controller.Omega_hat")
 
@@ -69,6 +82,71 @@ def trace(trajectory: str, sensing: str, plant: tuple = (), events: tuple = (), 
             "u": d["u"]}
 
 
+def stick_events(v, v_stick: float, moving: float = 5.0) -> int:
+    """How many times the piston comes to rest: |v| falls below v_stick after it was above
+    moving x v_stick (the hysteresis keeps a velocity that hovers at v_stick from counting twice)."""
+    count, was_moving = 0, False
+    for x in np.abs(np.asarray(v, dtype=float)):
+        if x > moving * v_stick:
+            was_moving = True
+        elif x < v_stick and was_moving:
+            count, was_moving = count + 1, False
+    return count
+
+
+@functools.lru_cache(maxsize=None)
+def friction_run(controller: str, trajectory: str, overrides: tuple = ()) -> dict:
+    """One dry-friction run (bench sensing): measure()'s metrics, the share of the time the piston is at
+    rest (|v| below the plant's tanh scale v_t) and how often it comes to rest (stick_events)."""
+    m = measure(controller, trajectory, "bench", dict(overrides), plant=FRICTION)
+    params = {f"plant.{k}": v for k, v in FRICTION}
+    params.update(overrides)
+    r = run_closed_loop(controller, Scenario(trajectory=trajectory, sensing="bench"), overrides=params,
+                        record=("plant.v",))
+    v_stick = float(dict(FRICTION).get("v_t", _defaults("plant")["v_t"]))
+    v = r.data["plant.v"]
+    return {**m, "rest_share": float(np.mean(np.abs(v) < v_stick)), "stick_events": stick_events(v, v_stick)}
+
+
+def reversals(trajectory: str) -> int:
+    """How many times the reference y_r = A sin(w t) reverses within the run: the zeros of cos(w t)."""
+    sc = Scenario(trajectory=trajectory)
+    return int(np.floor(sc.omega * sc.stop / np.pi + 0.5))
+
+
+def friction_table() -> tuple[list[str], dict]:
+    """The table of FRICTION_LEVERS and, per row and trajectory, its run (friction_run)."""
+    lines = ["| dry friction, bench sensing | 0.2π: mean abs(e) / du_rms | at rest / comes to rest | "
+             "0.4π: mean abs(e) / du_rms | at rest / comes to rest |", "|---|---|---|---|---|"]
+    runs = {}
+    for what, controller, ov in FRICTION_LEVERS:
+        cells = []
+        for t in TRAJECTORIES:
+            m = runs[(what, t)] = friction_run(controller, t, tuple(sorted(ov.items())))
+            cells += [_cell(m, t), f"{100 * m['rest_share']:.0f} % / {m['stick_events']} times"]
+        lines.append(f"| {what} | " + " | ".join(cells) + " |")
+    return lines, runs
+
+
+def friction_summary(runs: dict) -> str:
+    """What the lever table shows, in numbers: stops per reversal, the fuzzy rows, the smooth rows."""
+    per_rev = {t: [m["stick_events"] / reversals(t) for (_, tt), m in runs.items() if tt == t] for t in TRAJECTORIES}
+    smooth = [(w, t, m) for (w, t), m in runs.items() if m["du_rms_all"] <= TARGET_DU_RMS]
+    both = [w for w, *_ in FRICTION_LEVERS if all(on_target(runs[(w, t)], t) for t in TRAJECTORIES)]
+    worst_smooth = max((m["mean_abs_e"] / TARGET_MEAN_ABS_E[t] for _, t, m in smooth), default=float("nan"))
+    best_smooth = min((m["mean_abs_e"] / TARGET_MEAN_ABS_E[t] for _, t, m in smooth), default=float("nan"))
+    return ("Every law stops the piston "
+            + ", ".join(f"{min(v):.1f}-{max(v):.1f} times per reversal at {t} ({reversals(t)} reversals)"
+                        for t, v in per_rev.items())
+            + f": the more slowly the reference passes through the Stribeck range (v_s = {1e3 * dict(FRICTION)['v_s']:g} "
+            "mm/s), the longer the stick-slip cycle around each reversal. "
+            "The fuzzy approximator (variant 3's 27 rules on u, the mean pressure and d, adapted at Gamma up to 1e4) "
+            "leaves the numbers as they are: it is not credited with friction and stays off. The runs smooth enough "
+            f"(du_rms <= {TARGET_DU_RMS} V) have mean abs(e) {best_smooth:.2f}-{worst_smooth:.2f}x the target, and a "
+            "higher model gain in the default only moves it towards `l1-bench`. On target in both trajectories: "
+            + (", ".join(both) if both else "none of these") + ".")
+
+
 def dither_frequency() -> float:
     """The default's dither frequency (rad/s) from the FMU's defaults."""
     d = _defaults()
@@ -76,10 +154,11 @@ def dither_frequency() -> float:
 
 
 @functools.lru_cache(maxsize=None)
-def _defaults() -> dict:
+def _defaults(role: str = "controller") -> dict:
+    """The FMU's default parameter values: the controller's, or the plant's."""
     from l1_pneumatic_cosim.fmu import store
     from l1_pneumatic_cosim.master import FMUDescription
-    return FMUDescription("controller", store.fmu_path(store.L1)).defaults()
+    return FMUDescription(role, store.fmu_path(store.L1 if role == "controller" else store.PLANT)).defaults()
 
 
 def true_gain(sig: dict, window=(5.0, 15.0)) -> float:
@@ -234,6 +313,7 @@ def section(img_dir: Path) -> tuple[str, dict]:
     jumps = jump_figure(img_dir / FIGURE_JUMPS)
     friction = next(c for c in cases() if c.plant == FRICTION)
     abl = ablation()
+    fr_lines, fr_runs = friction_table()
     T1 = {s: (r["hits"], r["n"]) for s, r in res.items()}
     T2 = {s: (sum(x >= 1.5 for x in r["ratios"].values()), min(r["ratios"].items(), key=lambda kv: kv[1]))
           for s, r in res.items()}
@@ -285,7 +365,11 @@ def section(img_dir: Path) -> tuple[str, dict]:
          "gain drops with it; the Stribeck branch's negative damping (section \"The bench-sensing preset on the "
          "robustness scenarios\") then makes the loop hunt. No part of this controller compensates friction: a "
          "friction model learned online (the fuzzy approximator on the estimated velocity, or an adaptive "
-         "Coulomb/Stribeck term) is not part of this release.", "",
+         "Coulomb/Stribeck term) is not part of this release. What each lever available here does (\"at rest\": "
+         "the share of the run with |v| below the plant's v_t = 1 mm/s; \"comes to rest\": how many times the "
+         "piston stops, where a smooth run stops once per reversal of the reference):", "",
+         *fr_lines, "",
+         friction_summary(fr_runs), "",
          "### Ablation of the default's parts", "",
          *abl, "",
          "### Targets", "",
@@ -304,7 +388,8 @@ def section(img_dir: Path) -> tuple[str, dict]:
          "- T5 (the ablation): the table above; the estimate is credited where freezing it costs accuracy, the "
          "dither where switching it off brings chatter at the high-gain corner; the fuzzy approximator is not in "
          "the default (its ablation on the bench observer is in \"Ablation of the estimator and the gains\": "
-         "variant 3 with its adaptive parts equals l1-bench), and no friction compensation is.",
+         "variant 3 with its adaptive parts equals l1-bench; on dry friction, the table above: Gamma 100 and 1e4 "
+         "change nothing), and no friction compensation is: none that this section measured does the work.",
          "- T6 (cost of a step within 1.2x of `l1-bench`'s): measured by `python -m l1_pneumatic_cosim bench` (docs/usage.md, "
          "Performance).",
          "", END]
