@@ -126,7 +126,7 @@ def test_bad_input_is_a_clear_error(fmu_dir, tmp_path):
     with pytest.raises(container.ContainerError, match="not an FMI 2.0"):
         container.build_container(paths[store.PLANT], fmu_dir / "fmi3" / f"{model}.fmu", tmp_path, "l1")
     # the default L1, variant 6, needs bench sensing (as on the master), and the variant cannot be bound
-    with pytest.raises(container.CosimError, match="variant 6 .* needs bench sensing"):
+    with pytest.raises(container.ContainerError, match="variant 6, needs bench sensing"):
         container.build_container(paths[store.PLANT], paths[model], tmp_path, "l1", sensing="exact")
     with pytest.raises(container.ContainerError, match="'controller.variant' is an Enumeration"):
         container.build_container(paths[store.PLANT], paths[model], tmp_path, "l1", parameters={"controller.variant": 4})
@@ -140,3 +140,14 @@ def test_cli_writes_the_container(fmu_dir, tmp_path, capsys):
                      "--controller", "pid"]) == 0
     assert (tmp_path / "PIDPneumaticLoop.fmu").is_file()
     assert "wrote" in capsys.readouterr().out
+    # --sensing reaches the container: the PID in exact sensing; the L1 (variant 6) refused in one line
+    assert cli.main(["container", "--out", str(tmp_path / "exact"), "--fmu-dir", str(fmu_dir), "--no-build",
+                     "--controller", "pid", "--sensing", "exact"]) == 0
+    from fmpy import read_model_description
+    starts = {v.name: v.start for v in read_model_description(str(tmp_path / "exact" / "PIDPneumaticLoop.fmu")).modelVariables}
+    assert int(starts["controller.sensing"]) == 0 and "plant.y_resolution" not in starts
+    assert cli.main(["container", "--out", str(tmp_path / "l1"), "--fmu-dir", str(fmu_dir), "--no-build",
+                     "--sensing", "exact"]) == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "needs bench sensing" in err
+    assert not (tmp_path / "l1").exists()

@@ -96,7 +96,12 @@ def test_fmpy_reads_the_system(ssp_file):
 
 
 def test_exact_sensing_connects_v_and_a(fmu_dir, tmp_path):
-    path = ssp.build_ssp(fmu_dir, tmp_path, sensing="exact")
+    # the FMU's default law (variant 6) refuses exact sensing: an SSP binding it would fail at
+    # initialisation in every tool, so it is not written
+    with pytest.raises(ssp.SSPError, match="variant 6 .*needs sensing = 1"):
+        ssp.build_ssp(fmu_dir, tmp_path / "refused", sensing="exact")
+    assert not (tmp_path / "refused" / "L1PneumaticLoop.ssp").exists()
+    path = ssp.build_ssp(fmu_dir, tmp_path, ssp.preset_parameters("exact"), sensing="exact")
     system = read_ssd(str(path), validate=True).system
     got = {((c.startElement or "") + "." + c.startConnector).lstrip("."): (c.endElement + "." + c.endConnector)
            for c in system.connections}
@@ -106,7 +111,7 @@ def test_exact_sensing_connects_v_and_a(fmu_dir, tmp_path):
     assert float(bound["plant"]["y_resolution"]) == 0.0 and float(bound["plant"]["p_noise_std"]) == 0.0
     assert float(bound["controller"]["lambda"]) == 2.5            # the paper's, the exact-state law's
     # a controller bound to exact sensing in a bench package is wired as exact, as on the master
-    over = ssp.build_ssp(fmu_dir, tmp_path / "over", parameters={"controller": {"sensing": 0}})
+    over = ssp.build_ssp(fmu_dir, tmp_path / "over", parameters={"controller": {"sensing": 0, "variant": 5}})
     assert len(read_ssd(str(over)).system.connections) == 11
 
 
@@ -180,8 +185,17 @@ def test_parameters_can_be_overridden_and_unknown_ones_are_refused(fmu_dir, tmp_
 
 def test_cli_writes_the_ssp(fmu_dir, tmp_path):
     from l1_pneumatic_cosim.cli import main
+    from l1_pneumatic_cosim.loop.controllers import controller_spec
     assert main(["ssp", "--out", str(tmp_path), "--fmu-dir", str(fmu_dir), "--no-build"]) == 0
     read_ssd(str(tmp_path / "L1PneumaticLoop.ssp"), validate=True)
+    # --sensing exact: v and a connected, and the exact-state preset's law bound in place of variant 6
+    assert main(["ssp", "--out", str(tmp_path / "exact"), "--fmu-dir", str(fmu_dir), "--no-build",
+                 "--sensing", "exact"]) == 0
+    path = tmp_path / "exact" / "L1PneumaticLoop.ssp"
+    assert len(read_ssd(str(path), validate=True).system.connections) == 11
+    bound = ssp.bound_parameters(path)["controller"]
+    preset = controller_spec(ssp.EXACT_PRESET).parameters
+    assert bound["sensing"] == "0" and {k: float(bound[k]) for k in preset} == {k: float(v) for k, v in preset.items()}
 
 
 # --- OMSimulator ------------------------------------------------------------------------------------

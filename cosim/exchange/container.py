@@ -37,6 +37,8 @@ from l1_pneumatic_cosim.fmu import store as fmu_store
 from l1_pneumatic_cosim.loop import (CONTROLLER, EXTERNAL_SIGNALS, PLANT, PLANT_OUTPUTS, Scenario, controller_spec,
                         default_connections)
 from l1_pneumatic_cosim.loop.closed_loop import sensing_parameters
+from l1_pneumatic_cosim.loop.controllers import BENCH_ADAPTIVE_VARIANT
+from l1_pneumatic_cosim.loop.sensing import SENSINGS
 
 NAMES = {"l1": "L1PneumaticLoop", "pid": "PIDPneumaticLoop"}
 #: container output -> the component variable it shows
@@ -107,6 +109,12 @@ def build_container(plant_fmu, controller_fmu, out: str | Path, controller: str 
              **{f"{CONTROLLER}.{k}": v for k, v in spec.parameters.items()}, **(parameters or {})}
     ctrl_sensing = variables[CONTROLLER].get("sensing")
     mode = bound.get(f"{CONTROLLER}.sensing", ctrl_sensing.start if ctrl_sensing is not None else 0)
+    variant = variables[CONTROLLER].get("variant")
+    if variant is not None and int(float(variant.start)) == BENCH_ADAPTIVE_VARIANT and int(float(mode)) != 1:
+        raise ContainerError(f"{controller} in {sensing_name} sensing: the container cannot bind the L1 variant (an "
+                             f"Enumeration) and the FMU's default, variant {BENCH_ADAPTIVE_VARIANT}, needs bench sensing; "
+                             "for the L1 law on exact states use `cosim ssp --sensing exact` or the master "
+                             "(`cosim run --sensing exact --controller l1-v5`)")
     wiring = default_connections(variables[CONTROLLER], bench_sensing=int(float(mode)) == 1)
     externals = [(src, dst) for src, dst in wiring if src in EXTERNAL_SIGNALS]
     for signal in EXTERNAL_SIGNALS:
@@ -219,7 +227,8 @@ def cmd_container(args) -> int:
     with StagedFolder(args.out) as stage:    # a bad --out is found before the FMUs are built
         paths = fmu_store.ensure_fmus([fmu_store.PLANT, spec.model], args.fmu_dir, build=not args.no_build,
                                       log=lambda m: print(m, file=sys.stderr))
-        built = build_container(paths[fmu_store.PLANT], paths[spec.model], stage, args.controller)
+        built = build_container(paths[fmu_store.PLANT], paths[spec.model], stage, args.controller,
+                                sensing=args.sensing)
         path = Path(args.out) / Path(built).relative_to(stage)
     print(f"wrote {path}")
     return 0
@@ -230,4 +239,8 @@ def add_parser(subparsers, parents) -> None:
                               help="the closed loop (plant + controller) as one FMI 2.0 FMU, built with fmpy's container")
     p.add_argument("--out", required=True, help="output folder (writes L1PneumaticLoop.fmu or PIDPneumaticLoop.fmu)")
     p.add_argument("--controller", choices=sorted(NAMES), default="l1", help="the controller inside (default: l1)")
+    p.add_argument("--sensing", choices=tuple(SENSINGS), default=Scenario().sensing,
+                   help=f"what the controller measures (default {Scenario().sensing}; exact: the plant's v and a, for "
+                        "the pid only, since the container cannot bind the L1 variant and its default, variant 6, "
+                        "needs bench sensing)")
     p.set_defaults(func=cmd_container)

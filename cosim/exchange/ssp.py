@@ -45,8 +45,10 @@ from l1_pneumatic_cosim.errors import CosimError
 from l1_pneumatic_cosim.fmu import store as fmu_store
 from l1_pneumatic_cosim.loop import EXTERNAL_SIGNALS, PLANT_OUTPUTS, REFERENCE_SIGNALS, Scenario, default_connections
 from l1_pneumatic_cosim.loop.closed_loop import sensing_parameters as _sensing_parameters
-from l1_pneumatic_cosim.loop.controllers import BENCH_GAINS, l1_unused_parameters
+from l1_pneumatic_cosim.loop.controllers import (BENCH_ADAPTIVE_VARIANT, BENCH_GAINS, controller_spec,
+                                                 l1_unused_parameters)
 from l1_pneumatic_cosim.loop.paper_values import PAPER_L1_PARAMETERS
+from l1_pneumatic_cosim.loop.sensing import SENSINGS
 from l1_pneumatic_cosim.loop.sensing import sensing as sensing_of
 
 SSD_VERSION = "1.0"
@@ -86,6 +88,19 @@ def sensing_parameters(name: str = SENSING) -> dict[str, dict[str, object]]:
         comp, _, param = ref.partition(".")
         out[comp][param] = value
     return out
+
+
+#: the preset whose parameters `ssp --sensing exact` binds: the default variant 6 runs on bench sensing only
+EXACT_PRESET = "l1-v5"
+
+
+def preset_parameters(name: str = SENSING) -> dict[str, dict[str, object]]:
+    """What the command line binds under sensing `name`: in exact sensing the exact-state preset's
+    law (EXACT_PRESET: variant 5 with its gains), since the FMU's default (variant 6) needs bench
+    sensing; in bench sensing nothing (the FMU's default is the loop)."""
+    if sensing_of(name).controller_mode == 1:
+        return {}
+    return {"controller": dict(controller_spec(EXACT_PRESET).parameters)}
 
 
 def paper_parameters(name: str = SENSING) -> dict[str, dict[str, float]]:
@@ -203,6 +218,10 @@ def render_ssd(fmus: Mapping[str, str | Path], parameters: Mapping[str, Mapping[
             if ignored:
                 raise SSPError(f"{comp}: variant {values['variant'][1]} does not use {', '.join(ignored)}")
             values = {name: v for name, v in values.items() if name not in unused}
+            if int(values["variant"][1]) == BENCH_ADAPTIVE_VARIANT and int(values["sensing"][1]) != 1:
+                raise SSPError(f"{comp}: variant {BENCH_ADAPTIVE_VARIANT} (bench_adaptive) needs sensing = 1 "
+                               "(bench), the FMU refuses it otherwise; in exact sensing bind an exact-state variant "
+                               f"0-5 (`ssp --sensing exact` binds the {EXACT_PRESET} preset's)")
         bindings = etree.SubElement(el, ssd + "ParameterBindings")
         binding = etree.SubElement(bindings, ssd + "ParameterBinding")
         pv = etree.SubElement(binding, ssd + "ParameterValues")
@@ -321,7 +340,8 @@ def cmd_ssp(args) -> int:
                                       log=lambda m: print(m, file=sys.stderr), fmi_version=args.fmi)
         # the SSD is the same for both versions (SSP's Real / Integer types, CoSimulation): only the
         # resources differ
-        path = Path(args.out) / build_ssp(next(iter(paths.values())).parent, stage).relative_to(stage)
+        path = Path(args.out) / build_ssp(next(iter(paths.values())).parent, stage, preset_parameters(args.sensing),
+                                          sensing=args.sensing).relative_to(stage)
     print(f"wrote {path}")
     return 0
 
@@ -332,4 +352,8 @@ def add_parser(subparsers, parents) -> None:
     p.add_argument("--out", required=True, help=f"output folder (writes {SSP_NAME}.ssp there)")
     p.add_argument("--fmi", type=int, choices=(2, 3), default=2,
                    help="FMI version of the packaged FMUs (default 2; 3: the FMI 3.0 pair)")
+    p.add_argument("--sensing", choices=tuple(SENSINGS), default=SENSING,
+                   help=f"what the controller measures (default {SENSING}: the FMU's default law on y and the pressures; "
+                        f"exact: the plant's v and a, with the {EXACT_PRESET} preset's law, since the default variant 6 "
+                        "needs bench sensing)")
     p.set_defaults(func=cmd_ssp)

@@ -65,6 +65,8 @@ PI_GAINS = {"Kp": 250.0, "Ki": 50.0, "Kd": 0.0}
 #: mid-stroke, docs/model.md section 1.4) and damping b_v/M in its model, its input gain Omega_n
 #: at 40 m/s^3/V (the start of variant 6's model gain; l1-bench's fixed one). l1-bench is the
 #: fixed linear law of variant 4 with them, the yardstick of the bench-adaptive default.
+#: the L1 variant that measures what a bench measures and runs on bench sensing only (bench_adaptive)
+BENCH_ADAPTIVE_VARIANT = 6
 BENCH_GAINS = {"variant": 4, "lambda": 12.0, "K_pc": 4.0, "obs_w0": 100.0, "obs_k": 1262.0, "obs_c": 8.8,
                "Omega_n": 40.0}
 #: the gains of the exact-state laws (the FMU's defaults before bench sensing became the default:
