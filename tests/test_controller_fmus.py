@@ -117,3 +117,25 @@ def test_l1_state_round_trip_is_bit_exact(l1_fmu, recorded):
     assert drive(500, 500) == first
     inst.slave.setFMUstate(inst.slave.deSerializeFMUstate(blob))
     assert drive(500, 500) == first
+
+
+def _pid_warnings(pid_fmu, y, v_connected: bool, **params) -> list[str]:
+    inst = Instance(pid_fmu, logging_on=True).initialize(**params)
+    for k, yk in enumerate(y):
+        inst.set(y_ref=0.0, y_ref_d=0.0, y=float(yk), **({"v": 0.0125} if v_connected else {}))
+        inst.slave.doStep(k * H, H)
+    warnings = [m for status, _, m in inst.log if status == "Warning"]
+    inst.free()
+    return warnings
+
+
+def test_pid_in_exact_sensing_with_v_never_set_warns_once(pid_fmu):
+    """As the L1 controller (tests/test_l1_variant6.py): in exact sensing a PID whose v was never set
+    while y moves by more than 1 mm says so once, naming `sensing`; nothing with v connected, in bench
+    sensing, or while y stays within 1 mm."""
+    moving = np.linspace(0.0, 0.01, 800)                # 10 mm in 0.8 s
+    unconnected = _pid_warnings(pid_fmu, moving, False, sensing=0)
+    assert len(unconnected) == 1 and "sensing" in unconnected[0] and "v" in unconnected[0]
+    assert _pid_warnings(pid_fmu, moving, True, sensing=0) == []
+    assert _pid_warnings(pid_fmu, moving, False, sensing=1) == []
+    assert _pid_warnings(pid_fmu, np.linspace(0.0, 0.9e-3, 800), False, sensing=0) == []

@@ -391,8 +391,7 @@ FmuStatus model_initialize(FmuInstance *inst) {
     st->n_fresh = 0;
     st->phase = 0;
     memset(&st->est, 0, sizeof st->est);
-    st->y_first = 0.0;
-    st->started = st->warned = 0;
+    memset(&st->watch, 0, sizeof st->watch);
     st->est.c_hp = exp(-V(lockin_hp) * V(Ts));
     st->est.c_lock = exp(-V(Ts) / V(lockin_tau));
     st->est.c_vlp = exp(-V(vel_lp) * V(Ts));
@@ -473,21 +472,13 @@ static int corrects_acceleration(int variant) {
            variant == L1Variant_gain_adaptive;
 }
 
-/* Exact sensing takes v and a as inputs. A master that wires only what a bench has (u, y, the
- * pressures) leaves them at their start values 0 and the loop saturates without a hint: once y has
- * moved by more than 1 mm with v and a still exactly 0, say so, once per run. */
+/* Exact sensing: one warning if v and a stay unset while y moves (wiring_watch.h). */
 static void warn_if_unconnected(FmuInstance *inst) {
-    ModelState *st = &inst->data.model;
-    if (!st->started) {
-        st->y_first = V(y);
-        st->started = 1;
-    }
-    if (!st->warned && V(v) == 0.0 && V(a) == 0.0 && fabs(V(y) - st->y_first) > 1e-3) {
+    const double moved = wiring_watch_step(&inst->data.model.watch, V(y), V(v), V(a));
+    if (moved > 0.0)
         fmu_log(inst, FMU_WARNING, "logStatusWarning",
                 "sensing = 0 (exact) takes the plant's v and a as inputs, but they are still 0 while y has moved by "
-                "%g m: connect v and a, or set sensing = 1 (bench: v and a estimated from y)", fabs(V(y) - st->y_first));
-        st->warned = 1;
-    }
+                "%g m: connect v and a, or set sensing = 1 (bench: v and a estimated from y)", moved);
 }
 
 FmuStatus model_do_step(FmuInstance *inst, double t, double h) {

@@ -4,6 +4,7 @@
 
 #include "variables.h"
 #include "observer.h"
+#include "wiring_watch.h"
 
 /* one rule per theta element: the size comes from `count` in model.toml, so they cannot drift */
 #define N_RULES COUNT_theta
@@ -39,8 +40,7 @@ typedef struct {
     int n_fresh;            /* variant 5: consecutive one-sample communication steps, capped at 4 */
     int phase;              /* variant 5: phase of the probing square wave, 0 .. N_probe - 1 */
     GainEstimator est;      /* variant 6: the gain estimates */
-    double y_first;         /* exact sensing: y at the first step (the unconnected-input warning) */
-    int started, warned;    /* exact sensing: a step was taken; the warning was logged */
+    WiringWatch watch;      /* exact sensing: v and a never set while y moves (one warning) */
     Observer obs;           /* bench sensing: the estimate of y, v, a and the lumped disturbance */
 } ModelState;
 

@@ -2,6 +2,7 @@
  * feedthrough, and conditional integration as anti-windup. Expressions follow the evaluation
  * order of controller/pid.py, the reference the tests compare against. */
 #include <math.h>
+#include <string.h>
 
 /* this model's own generated value references and state first: fmu_core.h needs them */
 #include "variables.h"
@@ -34,6 +35,7 @@ FmuStatus model_check_parameters(FmuInstance *inst) {
 
 FmuStatus model_initialize(FmuInstance *inst) {
     inst->data.model.I = 0.0;
+    memset(&inst->data.model.watch, 0, sizeof inst->data.model.watch);
     if (observer_init(&inst->data.model.obs, V(obs_w0), V(Ts), 3) != 0) {
         fmu_log(inst, FMU_ERROR, "logStatusError", "the observer cannot be set up for obs_w0 = %g, Ts = %g", V(obs_w0), V(Ts));
         return FMU_ERROR;
@@ -52,6 +54,13 @@ FmuStatus model_do_step(FmuInstance *inst, double t, double h) {
     long n;
     (void)t;
     if (fmu_samples_in_step(inst, h, V(Ts), &n) != FMU_OK) return FMU_ERROR;
+    if ((int)V(sensing) != 1) { /* exact sensing: one warning if v stays unset while y moves */
+        const double moved = wiring_watch_step(&inst->data.model.watch, V(y), V(v), 0.0);
+        if (moved > 0.0)
+            fmu_log(inst, FMU_WARNING, "logStatusWarning",
+                    "sensing = 0 (exact) takes the plant's v as an input, but it is still 0 while y has moved by %g m: "
+                    "connect v, or set sensing = 1 (bench: v estimated from y)", moved);
+    }
     for (long k = 0; k < n; k++) {
         double e = V(y_ref) - V(y), raw = raw_control(inst, e), u = clamp_control(inst, raw);
         /* freeze only while pushing further into the limit */
