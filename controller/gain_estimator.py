@@ -9,8 +9,11 @@ over the sample (dither included), and every filter a first-order section with c
 
     lock-in     X = LP_tau(LP_tau(HP(HP(x)) e^(-j theta_k))) for x = y - y_r and x = u,
                 theta_k = 2 pi phase_k / dither_N;  gain_hf = (2 pi / (dither_N Ts))^3 |Y| / |U|
-    velocity    w = HP(LP(LP(x))) for x = (y_k - y_k-1)/Ts and x = u;
-                gain_vel = LP_vel_tau(w_v w_u) / LP_vel_tau(w_u^2)
+    velocity    w = HP(LP(LP(x))) for x = (y_k - y_k-1)/Ts, x = u and x = (dp_k - dp_k-1)/Ts, dp = p_P - p_N
+                in bar; with <a b> = LP_vel_tau(w_a w_b), the least-squares slope on u of w_v on (w_u, w_p):
+                gain_vel = (<v u><p p> - <v p><u p>) / (<u u><p p> - <u p>^2)   (vel_pressure = 1), or
+                gain_vel = <v u> / <u u>   (vel_pressure = 0, or while <u u><p p> - <u p>^2 <= DET_MIN <u u><p p>:
+                on u alone)
     model gain  after gain_warmup: Omega_k+1 = LP_model_tau(clamp(max(k_vel gain_vel, k_hf gain_hf),
                 Omega_lo, Omega_hi)), from Omega_n
 
@@ -23,6 +26,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+
+PA_PER_BAR = 1e5
+#: the two-regressor least squares' singularity guard: its determinant relative to <u u><p p>
+DET_MIN = 1e-9
 
 
 class _HighPass:
@@ -56,7 +63,8 @@ class GainEstimatorParams:
     vel_lp: float = 10.0        # rad/s, the two low-passes of the velocity regression
     vel_hp: float = 0.5         # rad/s, its high-pass
     vel_tau: float = 4.0        # s, its forgetting
-    k_vel: float = 900.0        # 1/s^2, model gain per velocity gain
+    k_vel: float = 720.0        # 1/s^2, model gain per velocity gain
+    vel_pressure: int = 1       # 1: the pressure rate is a second regressor of the velocity gain
     k_hf: float = 0.38          # model gain floor per high-frequency gain
     gain_warmup: float = 1.0    # s
     model_tau: float = 0.3      # s
@@ -79,13 +87,15 @@ class GainEstimator:
         self._lock = [[_LowPass(math.exp(-p.Ts / p.lockin_tau), 0j) for _ in range(2)] for _ in range(2)]
         self._vlp = [[_LowPass(c(p.vel_lp)) for _ in range(2)] for _ in range(2)]
         self._vhp = [_HighPass(c(p.vel_hp)) for _ in range(2)]
-        self._P_vu, self._P_uu = _LowPass(math.exp(-p.Ts / p.vel_tau)), _LowPass(math.exp(-p.Ts / p.vel_tau))
+        self._vlp.append([_LowPass(c(p.vel_lp)) for _ in range(2)])          # the pressure rate's
+        self._vhp.append(_HighPass(c(p.vel_hp)))
+        self._sums = {k: _LowPass(math.exp(-p.Ts / p.vel_tau)) for k in ("vu", "uu", "vp", "up", "pp")}
         self._model = _LowPass(math.exp(-p.Ts / p.model_tau), p.Omega_n)
         self.gain_hf = self.gain_vel = 0.0
         self.Omega = p.Omega_n
         self.n_fresh = 0
         self.phase = 0
-        self._y_prev = None
+        self._y_prev = self._dp_prev = None
 
     def phasor(self) -> complex:
         """e^(-j theta) of the current phase, theta = 2 pi phase / dither_N."""
@@ -97,8 +107,8 @@ class GainEstimator:
         self.phase = (self.phase + 1) % self.p.dither_N
         return self.p.dither_A * math.sin(2.0 * math.pi * self.phase / self.p.dither_N)
 
-    def update(self, y: float, y_ref: float, u: float, phasor: complex) -> float:
-        """Takes one fresh sample; returns the model gain."""
+    def update(self, y: float, y_ref: float, u: float, phasor: complex, dp: float = 0.0) -> float:
+        """Takes one fresh sample (dp: p_P - p_N in Pa); returns the model gain."""
         p = self.p
         mags = []
         for i, x in enumerate((y - y_ref, u)):
@@ -108,12 +118,18 @@ class GainEstimator:
         if p.dither_A > 0.0 and mags[1] > 0.0:
             w = 2.0 * math.pi / (p.dither_N * p.Ts)
             self.gain_hf = ((w * w) * w) * (mags[0] / mags[1])
+        dp = dp / PA_PER_BAR
         v = 0.0 if self._y_prev is None else (y - self._y_prev) / p.Ts
-        wv, wu = (self._vhp[i](self._vlp[i][1](self._vlp[i][0](x))) for i, x in enumerate((v, u)))
-        P_vu, P_uu = self._P_vu(wv * wu), self._P_uu(wu * wu)
-        if P_uu > 0.0:
-            self.gain_vel = P_vu / P_uu
-        self._y_prev = y
+        dp_rate = 0.0 if self._dp_prev is None else (dp - self._dp_prev) / p.Ts
+        signals = (v, u, dp_rate) if p.vel_pressure == 1 else (v, u)
+        w = dict(zip("vup", (self._vhp[i](self._vlp[i][1](self._vlp[i][0](x))) for i, x in enumerate(signals))))
+        S = {k: self._sums[k](w[k[0]] * w[k[1]]) for k in self._sums if set(k) <= set(w)}
+        det = S["uu"] * S["pp"] - S["up"] * S["up"] if p.vel_pressure == 1 else 0.0
+        if p.vel_pressure == 1 and det > DET_MIN * S["uu"] * S["pp"]:
+            self.gain_vel = (S["vu"] * S["pp"] - S["vp"] * S["up"]) / det
+        elif S["uu"] > 0.0:          # on u alone: vel_pressure 0, or pressures that do not move
+            self.gain_vel = S["vu"] / S["uu"]
+        self._y_prev, self._dp_prev = y, dp
         self.n_fresh += 1
         if self.n_fresh * p.Ts > p.gain_warmup:
             target = min(max(max(p.k_vel * self.gain_vel, p.k_hf * self.gain_hf), p.Omega_lo), p.Omega_hi)

@@ -134,6 +134,7 @@ class L1Params:
     vel_hp: float = GainEstimatorParams.vel_hp
     vel_tau: float = GainEstimatorParams.vel_tau
     k_vel: float = GainEstimatorParams.k_vel
+    vel_pressure: int = GainEstimatorParams.vel_pressure
     k_hf: float = GainEstimatorParams.k_hf
     gain_warmup: float = GainEstimatorParams.gain_warmup
     model_tau: float = GainEstimatorParams.model_tau
@@ -269,7 +270,7 @@ class L1FuzzyController:
         if variant == 4:
             self._update_linear(y_ref, y_ref_d, y_ref_dd, y_ref_ddd, y, v, a)
         elif variant == 6:
-            self._update6(y_ref, y_ref_d, y_ref_dd, y_ref_ddd, y, v, a)
+            self._update6(y_ref, y_ref_d, y_ref_dd, y_ref_ddd, y, v, a, p_P, p_N)
         elif variant == 5:
             self._update5(y_ref, y_ref_d, y_ref_dd, y_ref_ddd, y, v, a, p_P, p_N)
         else:
@@ -417,7 +418,7 @@ class L1FuzzyController:
         self.s, self.d, self.a_used = s, d, float(a)
         return self.u
 
-    def _update6(self, y_ref, y_ref_d, y_ref_dd, y_ref_ddd, y, v, a) -> float:
+    def _update6(self, y_ref, y_ref_d, y_ref_dd, y_ref_ddd, y, v, a, p_P, p_N) -> float:
         """Variant 6 (docs/model.md section 2.9), one sample: variant 4's law, a sine dither on u, and
         on a fresh sample the gain estimator, whose model gain the bench observer uses."""
         p, est, u = self.params, self.estimator, self.u
@@ -431,7 +432,7 @@ class L1FuzzyController:
             self._x1, self._x2 = x1, x2
         phasor = est.phasor()
         if self._fresh:
-            self.Omega_hat = est.update(float(y), float(y_ref), u, phasor)
+            self.Omega_hat = est.update(float(y), float(y_ref), u, phasor, float(p_P) - float(p_N))
         self.u = _clamp(raw + est.dither(), -p.u_max, p.u_max)
         self._first = False
         self._s_prev, self._m_prev = s, m

@@ -225,3 +225,55 @@ def test_exact_sensing_with_v_and_a_never_set_warns_once(l1_fmu, plant_fmu):
     assert _drive(l1_fmu, moving, False, sensing=1) == []
     still = {**moving, "y": np.zeros(800)}                  # y does not move: nothing to warn about
     assert _drive(l1_fmu, still, False, **exact) == []
+
+
+# --- the velocity gain against a known plant with its chamber pressures ---------------------------
+
+def pressure_plant(u, F_d, Ts, S=4.5e-3, M=17.0, b_v=150.0, C=9.44e-10, K_q=9.45e-5):
+    """A linear cylinder written from its balances, discretised by scipy with a zero-order hold on
+    (u, F_d): C dp' = K_q u - S v (the valve's flow into the chambers against the piston's
+    displacement), M v' = S dp - b_v v - F_d, y' = v. Returns y, dp and the velocity gain K_q / S
+    that the regression aims at: the velocity a constant u gives once dp has settled, whatever M,
+    b_v, C and F_d are."""
+    A = np.array([[0.0, 1.0, 0.0], [0.0, -b_v / M, S / M], [0.0, -S / C, 0.0]])
+    B = np.array([[0.0, 0.0], [0.0, -1.0 / M], [K_q / C, 0.0]])
+    Ad, Bd, *_ = signal.cont2discrete((A, B, np.eye(3), np.zeros((3, 2))), Ts, method="zoh")
+    x = np.zeros(3)
+    y, dp = np.empty(len(u)), np.empty(len(u))
+    for i in range(len(u)):
+        y[i], dp[i] = x[0], x[2]
+        x = Ad @ x + Bd @ np.array([u[i], F_d[i]])
+    return y, dp, K_q / S
+
+
+@pytest.mark.parametrize("bench", [False, True])
+def test_velocity_gain_is_the_valves_under_a_load_force(bench):
+    """With a perturbation force on the piston the command also carries its rejection, which moves
+    the pressures and not the piston: on u alone the regression is biased; with the pressure rate
+    as a second regressor (vel_pressure = 1, the default) it finds K_q / S. Over one sample the
+    balance of the chambers is exact for the sample means, mean(v) = (K_q/S) u - (C/S) mean(dp'),
+    so the least squares' answer is the plant's gain up to the sensors' noise (bench: y at 1 um,
+    p_P and p_N with 200 Pa rms each). Stated time: within 10 % from 4 s on."""
+    p = GainEstimatorParams()
+    Ts, n = p.Ts, 10000
+    t = np.arange(n) * Ts
+    u = 1.0 * np.sin(2 * np.pi * 0.2 * t) + 0.3 * np.sin(2 * np.pi * 0.7 * t)
+    F_d = 200.0 * np.tanh(5.0 * np.sin(2 * np.pi * 0.15 * t))          # the scenarios' perturbation
+    y, dp, gain = pressure_plant(u, F_d, Ts)
+    rng = np.random.default_rng(3)
+    if bench:
+        y = np.round(y / BENCH_SENSORS["y_resolution"]) * BENCH_SENSORS["y_resolution"]
+        dp = dp + BENCH_SENSORS["p_noise_std"] * np.sqrt(2.0) * rng.standard_normal(n)
+    readings = {}
+    for vel_pressure in (1, 0):
+        est = GainEstimator(GainEstimatorParams(dither_A=0.0, vel_pressure=vel_pressure))
+        trace = np.empty(n)
+        for i in range(n):
+            est.update(y[i], 0.0, u[i], est.phasor(), dp[i])
+            trace[i] = est.gain_vel
+        readings[vel_pressure] = trace
+    late = t >= 4.0
+    assert np.all(np.abs(readings[1][late] / gain - 1.0) <= 0.10)
+    assert abs(readings[1][-1] / gain - 1.0) <= 0.03
+    # the same run on u alone misses by more than the target: the force's rejection is in u
+    assert np.max(np.abs(readings[0][late] / gain - 1.0)) > 0.10

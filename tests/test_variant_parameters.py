@@ -64,6 +64,8 @@ def _changed(name: str, defaults: dict) -> float:
         return 12
     if name == "dither_N":                       # an integer (the reference refuses others)
         return 48
+    if name == "vel_pressure":                   # a switch: the other regressor set
+        return 1 - value
     if name == "Omega_0":                        # far enough from the lower bound the estimate falls to
         return 1.0
     return value * 1.7 if value else 0.3

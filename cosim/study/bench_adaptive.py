@@ -48,6 +48,8 @@ ABLATION = (
     ("floor off (k_hf 0: the velocity gain alone)", {"controller.k_hf": 0.0}),
     ("floor lower (k_hf 0.34)", {"controller.k_hf": 0.34}),
     ("velocity term off (k_vel 0: the floor alone)", {"controller.k_vel": 0.0}),
+    ("velocity regression on u alone (vel_pressure 0: variant 6 as first released, k_vel 900)",
+     {"controller.vel_pressure": 0, "controller.k_vel": 900.0}),
     ("faster lock-in (lockin_tau 0.1 s)", {"controller.lockin_tau": 0.1}),
 )
 #: the plants of the ablation's extra columns (bench, 0.2 pi)

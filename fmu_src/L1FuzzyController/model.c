@@ -14,6 +14,8 @@
 #include "fmu_core.h"
 #include "observer.h"
 
+#define PA_PER_BAR 1e5  /* the fuzzy basis and the velocity regression take pressures in bar */
+
 static double clamp(double x, double lo, double hi) { return fmin(fmax(x, lo), hi); }
 
 static const double TWO_PI = 6.283185307179586;  /* M_PI is not ISO C */
@@ -71,7 +73,7 @@ static double sliding_variable(FmuInstance *inst, double v_meas, double a_meas, 
 /* s, d and the basis phi of sample k from the inputs, with v_meas and a_meas. */
 static void sliding_variables(FmuInstance *inst, double v_meas, double a_meas, double *s_out, double *d_out,
                               double phi[N_RULES]) {
-    double p_bar = (V(p_P) + V(p_N)) / 2.0 / 1e5;
+    double p_bar = (V(p_P) + V(p_N)) / 2.0 / PA_PER_BAR;
     *s_out = sliding_variable(inst, v_meas, a_meas, d_out);
     fuzzy_basis(inst, inst->data.model.u, p_bar, *d_out, phi);
 }
@@ -250,6 +252,10 @@ static void update5(FmuInstance *inst, double v_meas, double a_meas) {
     V(K_eff) = K;
 }
 
+/* variant 6's velocity regression: the least squares' singularity guard (its determinant relative
+ * to the product of the two regressors' energies) */
+#define DET_MIN 1e-9
+
 /* Variant 6's filters: one first-order section each, with c = e^(-w Ts) set at the start. */
 static double low_pass(double *state, double c, double in) {
     *state = c * *state + (1.0 - c) * in;
@@ -290,7 +296,10 @@ static void estimate_gains(FmuInstance *inst, double u, double cos_t, double sin
         const double w = TWO_PI / (V(dither_N) * Ts);
         g->gain_hf = ((w * w) * w) * (mag[0] / mag[1]);
     }
-    /* the velocity gain: regression of the measured velocity on u, both band-passed */
+    /* the velocity gain: regression of the measured velocity on u (and on the pressure rate), all
+     * band-passed */
+    const double dp = (V(p_P) - V(p_N)) / PA_PER_BAR;
+    if (g->n_fresh == 0) g->dp_prev = dp;
     const double vm[2] = {(y - g->y_prev) / Ts, u};
     double vf[2];
     for (int i = 0; i < 2; i++) {
@@ -301,7 +310,26 @@ static void estimate_gains(FmuInstance *inst, double u, double cos_t, double sin
     }
     g->P_vu = low_pass(&g->P_vu, g->c_vel, vf[0] * vf[1]);
     g->P_uu = low_pass(&g->P_uu, g->c_vel, vf[1] * vf[1]);
-    if (g->P_uu > 0.0) g->gain_vel = g->P_vu / g->P_uu;
+    int solved = 0;
+    if ((int)V(vel_pressure) == 1) {
+        double z = low_pass(&g->plp[0], g->c_vlp, (dp - g->dp_prev) / Ts);
+        z = low_pass(&g->plp[1], g->c_vlp, z);
+        if (g->n_fresh == 0) g->php_in = z;
+        const double pf = high_pass(&g->php_in, &g->php_out, g->c_vhp, z);
+        g->P_vp = low_pass(&g->P_vp, g->c_vel, vf[0] * pf);
+        g->P_up = low_pass(&g->P_up, g->c_vel, vf[1] * pf);
+        g->P_pp = low_pass(&g->P_pp, g->c_vel, pf * pf);
+        /* the slope on u of the two-regressor least squares (Cramer's rule), while the sums are
+         * far from singular (a pressure rate with no energy, or one proportional to u, is not) */
+        const double det = g->P_uu * g->P_pp - g->P_up * g->P_up;
+        if (det > DET_MIN * g->P_uu * g->P_pp) {
+            g->gain_vel = (g->P_vu * g->P_pp - g->P_vp * g->P_up) / det;
+            solved = 1;
+        }
+    }
+    /* on u alone: vel_pressure = 0, or pressures that do not move (not connected) */
+    if (!solved && g->P_uu > 0.0) g->gain_vel = g->P_vu / g->P_uu;
+    g->dp_prev = dp;
     g->y_prev = y;
     g->n_fresh++;
     /* the model gain: what the accuracy asks for, never below the chatter floor, within bounds */

@@ -17,7 +17,10 @@ typedef struct {
     double lock[2][2][2];              /* [signal][re, im][section]: the lock-in's low-passes */
     double vlp[2][2];                  /* [signal][section]: the low-passes of the measured velocity and u */
     double vhp_in[2], vhp_out[2];      /* [signal]: their high-pass */
-    double P_vu, P_uu;                 /* the velocity-gain regression's forgetting sums */
+    double plp[2], php_in, php_out;    /* the same band-pass of the pressure rate (vel_pressure = 1) */
+    double P_vu, P_uu;                 /* the velocity-gain regression's forgetting sums ... */
+    double P_vp, P_up, P_pp;           /* ... and those of the pressure-rate regressor */
+    double dp_prev;                    /* p_P - p_N (bar) of the last fresh sample */
     double gain_hf, gain_vel;          /* the two gain estimates (0 until defined) */
     double y_prev;                     /* y of the last fresh sample */
     long n_fresh;                      /* fresh samples since the start */
