@@ -331,7 +331,9 @@ def section(img_dir: Path) -> tuple[str, dict]:
          "the fixed linear law of variant 4 on the observer (the structure of `l1-bench`), and what adapts is the "
          "observer's model gain Omega_hat (docs/model.md section 2.9): a 50 mV sine dither at "
          f"{dither_frequency() / (2 * np.pi):.1f} Hz with lock-in detection reads the plant's high-frequency gain "
-         "gain_hf, a regression of the measured velocity on u reads its velocity gain gain_vel, and Omega_hat = "
+         "gain_hf, a regression of the measured velocity on u and the rate of p_P - p_N reads its velocity gain "
+         "gain_vel (the valve's own: the pressure rate takes out what the rejection of the load force puts into "
+         "u), and Omega_hat = "
          "clamp(max(k_vel gain_vel, k_hf gain_hf), Omega_lo, Omega_hi): the gain the accuracy asks for, never "
          "below the floor under which the loop chatters. Active parts: the observer, the linear law, the dither, "
          "both estimates. Not in it: the fuzzy approximator, the predictor, sigma_hat, Omega_hat as an input "
@@ -391,7 +393,10 @@ def section(img_dir: Path) -> tuple[str, dict]:
          "dither where switching it off brings chatter at the high-gain corner; the fuzzy approximator is not in "
          "the default (its ablation on the bench observer is in \"Ablation of the estimator and the gains\": "
          "variant 3 with its adaptive parts equals l1-bench; on dry friction, the table above: Gamma 100 and 1e4 "
-         "change nothing), and no friction compensation is: none that this section measured does the work.",
+         "change nothing), and no friction compensation is: none that this section measured does the work. The "
+         "pressure rate in the velocity regression (its row: vel_pressure 0 is variant 6 as first released) is not "
+         "credited with accuracy on the nominal plant, where it does not give it; what it does is shown by the "
+         "estimates through the jumps above and by tests/test_l1_variant6.py (the valve's gain under a load force).",
          "- T6 (cost of a step within 1.2x of `l1-bench`'s): measured by `python -m l1_pneumatic_cosim bench` (docs/usage.md, "
          "Performance).",
          "", END]
