@@ -18,8 +18,9 @@ to visible size (u apart by volts at single samples), while the statistics of th
 docs/model.md section 4 metrics over [5, 15] s) agree: mean |e|, std e and du_rms to 1 %, the extremes max |e|
 and max |u| (single samples) to 10 % (measured with the former default, variant 5 on exact
 sensing). The default, on bench sensing, takes y at 1 um: the plant's last-bit differences
-(measured 3e-14 m/s in v, 7e-9 Pa in the pressures, which it does not use) never reach the
-controller, and y and u are the master's bit for bit over the 15 s.
+(measured 3e-14 m/s in v, 7e-9 Pa in the pressures) leave y the master's bit for bit over the
+15 s; u reads the pressures too (the velocity regression's pressure rate), so it follows the
+master's within rounding (1e-12 V measured, 1e-9 V checked).
 """
 from __future__ import annotations
 
@@ -308,9 +309,11 @@ def test_omsimulator_agrees_with_the_master(oms_result, ssp_file, fmu_dir):
         a, b = result[name][early], master[name][early]
         scale = max(1.0, float(np.max(np.abs(b)))) if name != "plant.y" else 0.05
         assert np.max(np.abs(a - b)) <= 1e-9 * scale, name
-    # bench sensing: the controller's inputs are the master's, so are its u and the measured y
-    for name in ("plant.y", "controller.u"):
-        np.testing.assert_array_equal(result[name], master[name], err_msg=name)
+    # bench sensing: the measured y (1 um steps) is the master's, bit for bit; u follows it within
+    # rounding: the default's velocity regression also reads p_P - p_N, whose last bits the two
+    # masters' step sizes part (measured: 1.0e-12 V at most)
+    np.testing.assert_array_equal(result["plant.y"], master["plant.y"], err_msg="plant.y")
+    assert np.max(np.abs(result["controller.u"] - master["controller.u"])) <= 1e-9
     m_oms = _metrics(result["y_ref"], result["plant.y"], result["controller.u"], t)
     m_master = _metrics(master["y_ref"], master["plant.y"], master["controller.u"], master["time"])
     print({k: (float(m_oms[k]), float(m_master[k])) for k in m_oms})
