@@ -300,9 +300,10 @@ static void estimate_gains(FmuInstance *inst, double u, double cos_t, double sin
      * band-passed */
     const double dp = (V(p_P) - V(p_N)) / PA_PER_BAR;
     if (g->n_fresh == 0) g->dp_prev = dp;
-    const double vm[2] = {(y - g->y_prev) / Ts, u};
-    double vf[2];
-    for (int i = 0; i < 2; i++) {
+    const int pressure = (int)V(vel_pressure) == 1, n_signals = pressure ? 3 : 2;
+    const double vm[3] = {(y - g->y_prev) / Ts, u, (dp - g->dp_prev) / Ts};
+    double vf[3];
+    for (int i = 0; i < n_signals; i++) {
         double z = low_pass(&g->vlp[i][0], g->c_vlp, vm[i]);
         z = low_pass(&g->vlp[i][1], g->c_vlp, z);
         if (g->n_fresh == 0) g->vhp_in[i] = z;
@@ -310,25 +311,19 @@ static void estimate_gains(FmuInstance *inst, double u, double cos_t, double sin
     }
     g->P_vu = low_pass(&g->P_vu, g->c_vel, vf[0] * vf[1]);
     g->P_uu = low_pass(&g->P_uu, g->c_vel, vf[1] * vf[1]);
-    int solved = 0;
-    if ((int)V(vel_pressure) == 1) {
-        double z = low_pass(&g->plp[0], g->c_vlp, (dp - g->dp_prev) / Ts);
-        z = low_pass(&g->plp[1], g->c_vlp, z);
-        if (g->n_fresh == 0) g->php_in = z;
-        const double pf = high_pass(&g->php_in, &g->php_out, g->c_vhp, z);
-        g->P_vp = low_pass(&g->P_vp, g->c_vel, vf[0] * pf);
-        g->P_up = low_pass(&g->P_up, g->c_vel, vf[1] * pf);
-        g->P_pp = low_pass(&g->P_pp, g->c_vel, pf * pf);
-        /* the slope on u of the two-regressor least squares (Cramer's rule), while the sums are
-         * far from singular (a pressure rate with no energy, or one proportional to u, is not) */
-        const double det = g->P_uu * g->P_pp - g->P_up * g->P_up;
-        if (det > DET_MIN * g->P_uu * g->P_pp) {
-            g->gain_vel = (g->P_vu * g->P_pp - g->P_vp * g->P_up) / det;
-            solved = 1;
-        }
+    if (pressure) {
+        g->P_vp = low_pass(&g->P_vp, g->c_vel, vf[0] * vf[2]);
+        g->P_up = low_pass(&g->P_up, g->c_vel, vf[1] * vf[2]);
+        g->P_pp = low_pass(&g->P_pp, g->c_vel, vf[2] * vf[2]);
     }
-    /* on u alone: vel_pressure = 0, or pressures that do not move (not connected) */
-    if (!solved && g->P_uu > 0.0) g->gain_vel = g->P_vu / g->P_uu;
+    /* the slope on u of the two-regressor least squares (Cramer's rule), while the sums are far from
+     * singular (a pressure rate with no energy, or one proportional to u, is not); else on u alone:
+     * vel_pressure = 0, or pressures that do not move (not connected) */
+    const double det = pressure ? g->P_uu * g->P_pp - g->P_up * g->P_up : 0.0;
+    if (pressure && det > DET_MIN * g->P_uu * g->P_pp)
+        g->gain_vel = (g->P_vu * g->P_pp - g->P_vp * g->P_up) / det;
+    else if (g->P_uu > 0.0)
+        g->gain_vel = g->P_vu / g->P_uu;
     g->dp_prev = dp;
     g->y_prev = y;
     g->n_fresh++;

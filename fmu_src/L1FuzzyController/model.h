@@ -15,9 +15,9 @@ typedef struct {
     double c_hp, c_lock, c_vlp, c_vhp, c_vel, c_model;  /* e^(-w Ts) of each filter, set at the start */
     double hp_in[2][2], hp_out[2][2];  /* [signal][section]: the high-passes of y - y_ref and u */
     double lock[2][2][2];              /* [signal][re, im][section]: the lock-in's low-passes */
-    double vlp[2][2];                  /* [signal][section]: the low-passes of the measured velocity and u */
-    double vhp_in[2], vhp_out[2];      /* [signal]: their high-pass */
-    double plp[2], php_in, php_out;    /* the same band-pass of the pressure rate (vel_pressure = 1) */
+    double vlp[3][2];                  /* [signal][section]: the low-passes of the measured velocity, u and
+                                        * the pressure rate (the last with vel_pressure = 1 only) */
+    double vhp_in[3], vhp_out[3];      /* [signal]: their high-pass */
     double P_vu, P_uu;                 /* the velocity-gain regression's forgetting sums ... */
     double P_vp, P_up, P_pp;           /* ... and those of the pressure-rate regressor */
     double dp_prev;                    /* p_P - p_N (bar) of the last fresh sample */
