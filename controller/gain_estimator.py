@@ -27,6 +27,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+#: pressures in bar, as the fuzzy basis of the L1 laws (controller.l1_fuzzy) takes them too
 PA_PER_BAR = 1e5
 #: the two-regressor least squares' singularity guard: its determinant relative to <u u><p p>
 DET_MIN = 1e-9

@@ -57,13 +57,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from l1_pneumatic_cosim.controller.gain_estimator import GainEstimator, GainEstimatorParams
+from l1_pneumatic_cosim.controller.gain_estimator import PA_PER_BAR, GainEstimator, GainEstimatorParams
 from l1_pneumatic_cosim.controller.observer import Observer
 
 from .fuzzy import N_RULES, fuzzy_basis
 from .l1_options import L1Options, proj_ball, proj_scalar
 
-PA_PER_BAR = 1e5
 
 #: the items of the FMU's L1Variant, by value (tests/test_variant_parameters.py: equal to model.toml's)
 VARIANT_NAMES = ("paper_literal", "piecewise_constant", "second_order_filter", "sample_mean_acceleration", "linear",
