@@ -29,7 +29,7 @@ from l1_pneumatic_cosim.loop.controllers import controller_spec
 from l1_pneumatic_cosim.loop.paper_values import TARGET_DU_RMS, TARGET_MEAN_ABS_E
 from l1_pneumatic_cosim.loop.sensing import SENSINGS
 from l1_pneumatic_cosim.study.bench_sensing import (BENCH_SENSINGS, CORNER, ORACLE_PLANTS, TRAJECTORIES, _cell, measure,
-                                       observer_gain_oracle, on_target, scenario_runs)
+                                       observer_gain_oracle, on_target, run_metrics, scenario_runs)
 from l1_pneumatic_cosim.study.robustness import CHANGE_AT, FRICTION, cases
 from l1_pneumatic_cosim.sweep.report import FIGURE_DPI
 
@@ -100,14 +100,13 @@ def stick_events(v, v_stick: float, moving: float = 5.0) -> int:
 def friction_run(controller: str, trajectory: str, overrides: tuple = ()) -> dict:
     """One dry-friction run (bench sensing): measure()'s metrics, the share of the time the piston is at
     rest (|v| below the plant's tanh scale v_t) and how often it comes to rest (stick_events)."""
-    m = measure(controller, trajectory, "bench", dict(overrides), plant=FRICTION)
     params = {f"plant.{k}": v for k, v in FRICTION}
     params.update(overrides)
     r = run_closed_loop(controller, Scenario(trajectory=trajectory, sensing="bench"), overrides=params,
                         record=("plant.v",))
     v_stick = float(dict(FRICTION).get("v_t", _defaults("plant")["v_t"]))
     v = r.data["plant.v"]
-    return {**m, "rest_share": float(np.mean(np.abs(v) < v_stick)), "stick_events": stick_events(v, v_stick)}
+    return {**run_metrics(r), "rest_share": float(np.mean(np.abs(v) < v_stick)), "stick_events": stick_events(v, v_stick)}
 
 
 def reversals(trajectory: str) -> int:

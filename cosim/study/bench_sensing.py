@@ -68,7 +68,12 @@ def measure(controller, trajectory, sensing, overrides=None, plant=(), events=()
 def _measure(controller, trajectory, sensing, overrides: tuple, plant: tuple, events: tuple) -> dict:
     params = {f"plant.{k}": v for k, v in plant}
     params.update(overrides)
-    r = run_closed_loop(controller, Scenario(trajectory=trajectory, sensing=sensing, events=events), overrides=params)
+    return run_metrics(run_closed_loop(controller, Scenario(trajectory=trajectory, sensing=sensing, events=events),
+                                       overrides=params))
+
+
+def run_metrics(r) -> dict:
+    """measure()'s metrics of a finished run (l1_pneumatic_cosim.loop.run_closed_loop's result)."""
     t, e, u = r.data["time"], r.data["e"], r.data["u"]
     u_max = float(r.request.controller_parameter("u_max"))
     finite = bool(np.all(np.isfinite(u)) and np.all(np.isfinite(e)))
