@@ -130,19 +130,7 @@ static int load(fmu_lib *f, const char *path)
     return missing;
 }
 
-static size_t parse_vrs(const char *s, fmi2ValueReference *out)
-{
-    size_t n = 0;
-    char *end;
-    while (*s && n < MAXV) {
-        out[n++] = (fmi2ValueReference)strtoul(s, &end, 10);
-        if (end == s)
-            break;
-        s = *end == ',' ? end + 1 : end;
-    }
-    return n;
-}
-
+/* a comma-separated list of unsigned integers (at most MAXV) into out; returns how many */
 static size_t parse_indices(const char *s, size_t *out)
 {
     size_t n = 0;
@@ -153,6 +141,16 @@ static size_t parse_indices(const char *s, size_t *out)
             break;
         s = *end == ',' ? end + 1 : end;
     }
+    return n;
+}
+
+/* the same list as value references */
+static size_t parse_vrs(const char *s, fmi2ValueReference *out)
+{
+    size_t idx[MAXV];
+    const size_t n = parse_indices(s, idx);
+    for (size_t i = 0; i < n; i++)
+        out[i] = (fmi2ValueReference)idx[i];
     return n;
 }
 
