@@ -37,7 +37,7 @@ from l1_pneumatic_cosim.fmu import store as fmu_store
 from l1_pneumatic_cosim.loop import (CONTROLLER, EXTERNAL_SIGNALS, PLANT, PLANT_OUTPUTS, Scenario, controller_spec,
                         default_connections)
 from l1_pneumatic_cosim.loop.closed_loop import sensing_parameters
-from l1_pneumatic_cosim.loop.controllers import BENCH_ADAPTIVE_VARIANT
+from l1_pneumatic_cosim.loop.controllers import refuses_sensing
 from l1_pneumatic_cosim.loop.sensing import SENSINGS
 
 NAMES = {"l1": "L1PneumaticLoop", "pid": "PIDPneumaticLoop"}
@@ -110,9 +110,9 @@ def build_container(plant_fmu, controller_fmu, out: str | Path, controller: str 
     ctrl_sensing = variables[CONTROLLER].get("sensing")
     mode = bound.get(f"{CONTROLLER}.sensing", ctrl_sensing.start if ctrl_sensing is not None else 0)
     variant = variables[CONTROLLER].get("variant")
-    if variant is not None and int(float(variant.start)) == BENCH_ADAPTIVE_VARIANT and int(float(mode)) != 1:
+    if variant is not None and refuses_sensing(variant.start, mode):
         raise ContainerError(f"{controller} in {sensing_name} sensing: the container cannot bind the L1 variant (an "
-                             f"Enumeration) and the FMU's default, variant {BENCH_ADAPTIVE_VARIANT}, needs bench sensing; "
+                             f"Enumeration) and the FMU's default, variant {variant.start}, needs bench sensing; "
                              "for the L1 law on exact states use `cosim ssp --sensing exact` or the master "
                              "(`cosim run --sensing exact --controller l1-v5`)")
     wiring = default_connections(variables[CONTROLLER], bench_sensing=int(float(mode)) == 1)

@@ -45,8 +45,8 @@ from l1_pneumatic_cosim.errors import CosimError
 from l1_pneumatic_cosim.fmu import store as fmu_store
 from l1_pneumatic_cosim.loop import EXTERNAL_SIGNALS, PLANT_OUTPUTS, REFERENCE_SIGNALS, Scenario, default_connections
 from l1_pneumatic_cosim.loop.closed_loop import sensing_parameters as _sensing_parameters
-from l1_pneumatic_cosim.loop.controllers import (BENCH_ADAPTIVE_VARIANT, BENCH_GAINS, controller_spec,
-                                                 l1_unused_parameters)
+from l1_pneumatic_cosim.loop.controllers import (BENCH_GAINS, controller_spec, l1_unused_parameters,
+                                                 refuses_sensing)
 from l1_pneumatic_cosim.loop.paper_values import PAPER_L1_PARAMETERS
 from l1_pneumatic_cosim.loop.sensing import SENSINGS
 from l1_pneumatic_cosim.loop.sensing import sensing as sensing_of
@@ -218,8 +218,8 @@ def render_ssd(fmus: Mapping[str, str | Path], parameters: Mapping[str, Mapping[
             if ignored:
                 raise SSPError(f"{comp}: variant {values['variant'][1]} does not use {', '.join(ignored)}")
             values = {name: v for name, v in values.items() if name not in unused}
-            if int(values["variant"][1]) == BENCH_ADAPTIVE_VARIANT and int(values["sensing"][1]) != 1:
-                raise SSPError(f"{comp}: variant {BENCH_ADAPTIVE_VARIANT} (bench_adaptive) needs sensing = 1 "
+            if refuses_sensing(values["variant"][1], values["sensing"][1]):
+                raise SSPError(f"{comp}: variant {values['variant'][1]} (bench_adaptive) needs sensing = 1 "
                                "(bench), the FMU refuses it otherwise; in exact sensing bind an exact-state variant "
                                f"0-5 (`ssp --sensing exact` binds the {EXACT_PRESET} preset's)")
         bindings = etree.SubElement(el, ssd + "ParameterBindings")

@@ -67,6 +67,14 @@ PI_GAINS = {"Kp": 250.0, "Ki": 50.0, "Kd": 0.0}
 #: fixed linear law of variant 4 with them, the yardstick of the bench-adaptive default.
 #: the L1 variant that measures what a bench measures and runs on bench sensing only (bench_adaptive)
 BENCH_ADAPTIVE_VARIANT = 6
+
+
+def refuses_sensing(variant, sensing) -> bool:
+    """Whether the L1 FMU refuses `variant` in the controller `sensing` mode (values as the FMU takes
+    them, numbers or their text): bench_adaptive needs bench sensing (1). The master, the SSP and
+    the container check with this before they write or run anything."""
+    return int(float(variant)) == BENCH_ADAPTIVE_VARIANT and int(float(sensing)) != 1
+
 BENCH_GAINS = {"variant": 4, "lambda": 12.0, "K_pc": 4.0, "obs_w0": 100.0, "obs_k": 1262.0, "obs_c": 8.8,
                "Omega_n": 40.0}
 #: the gains of the exact-state laws (the FMU's defaults before bench sensing became the default:

@@ -19,8 +19,8 @@ from typing import Mapping
 
 from l1_pneumatic_cosim.errors import CosimError
 from l1_pneumatic_cosim.fmu import store as fmu_store
-from l1_pneumatic_cosim.loop.controllers import (BENCH_ADAPTIVE_VARIANT, L1_MODEL, PLANT_MODEL, ControllerSpec, check_used,
-                                                 controller_spec)
+from l1_pneumatic_cosim.loop.controllers import (L1_MODEL, PLANT_MODEL, ControllerSpec, check_used, controller_spec,
+                                                 refuses_sensing)
 from l1_pneumatic_cosim.loop.scenario import EXTERNAL_SIGNALS, Scenario
 from l1_pneumatic_cosim.loop.sensing import sensing as sensing_of
 from l1_pneumatic_cosim.loop.wiring import CONTROLLER, PLANT, PLANT_OUTPUTS
@@ -240,7 +240,7 @@ def check_set_parameters(spec: ControllerSpec, controller, scenario: Scenario, o
               **{ref.split(".", 1)[1]: controller.convert(ref.split(".", 1)[1], v) for ref, v in mine.items()}}
     check_used(spec, mine, values)
     variant = int(float(values.get("variant", -1)))
-    if spec.model == L1_MODEL and variant == BENCH_ADAPTIVE_VARIANT and int(values["sensing"]) != 1:
+    if spec.model == L1_MODEL and refuses_sensing(variant, values["sensing"]):
         raise CosimError(f"{spec.key}: variant {variant} (bench_adaptive) measures what a bench measures and needs bench "
                          f"sensing; with --sensing {scenario.sensing} take an exact-state preset, e.g. --controller l1-v5")
 
