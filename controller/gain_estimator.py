@@ -7,8 +7,11 @@ over the sample (dither included), and every filter a first-order section with c
 
     high-pass   HP(x)_k = c (HP(x)_k-1 + x_k - x_k-1),        low-pass  LP(x)_k = c LP(x)_k-1 + (1 - c) x_k
 
-    lock-in     X = LP_tau(LP_tau(HP(HP(x)) e^(-j theta_k))) for x = y - y_r and x = u,
-                theta_k = 2 pi phase_k / dither_N;  gain_hf = (2 pi / (dither_N Ts))^3 |Y| / |U|
+    lock-in     X = LP_tau(LP_tau(A(HP(HP(HP(x))) e^(-j theta_k)))) for x = y - y_r and x = u, with
+                theta_k = 2 pi phase_k / dither_N and A(z)_k = (z_k + ... + z_k-N+1) / N the average over
+                one dither period (N = dither_N; the terms before the first sample are 0);
+                lockin_comb = 0: X = LP_tau(LP_tau(HP(HP(x)) e^(-j theta_k)));
+                gain_hf = (2 pi / (dither_N Ts))^3 |Y| / |U|
     velocity    w = HP(LP(LP(x))) for x = (y_k - y_k-1)/Ts, x = u and x = (dp_k - dp_k-1)/Ts, dp = p_P - p_N
                 in bar; with <a b> = LP_vel_tau(w_a w_b), the least-squares slope on u of w_v on (w_u, w_p):
                 gain_vel = (<v u><p p> - <v p><u p>) / (<u u><p p> - <u p>^2)   (vel_pressure = 1), or
@@ -25,10 +28,13 @@ known plant (tests/test_l1_variant6.py).
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, field
 
 #: pressures in bar, as the fuzzy basis of the L1 laws (controller.l1_fuzzy) takes them too
 PA_PER_BAR = 1e5
+#: the longest dither period (samples) that the FMU's one-period average holds (dither_N's max in model.toml)
+DITHER_N_MAX = 256
 #: the two-regressor least squares' singularity guard: its determinant relative to <u u><p p>
 DET_MIN = 1e-9
 
@@ -60,7 +66,8 @@ class GainEstimatorParams:
     dither_A: float = 0.05      # V
     dither_N: int = 64          # samples per period
     lockin_tau: float = 0.25    # s, each of the two low-passes of the lock-in
-    lockin_hp: float = 30.0     # rad/s, the two high-passes before it
+    lockin_hp: float = 30.0     # rad/s, the high-passes before it
+    lockin_comb: int = 1        # 1: three high-passes and the one-period average; 0: two, no average
     vel_lp: float = 10.0        # rad/s, the two low-passes of the velocity regression
     vel_hp: float = 0.5         # rad/s, its high-pass
     vel_tau: float = 4.0        # s, its forgetting
@@ -84,7 +91,9 @@ class GainEstimator:
     def reset(self) -> None:
         p = self.p
         c = lambda w: math.exp(-w * p.Ts)  # noqa: E731
-        self._hp = [[_HighPass(c(p.lockin_hp)) for _ in range(2)] for _ in range(2)]
+        self._hp = [[_HighPass(c(p.lockin_hp)) for _ in range(3 if p.lockin_comb == 1 else 2)] for _ in range(2)]
+        self._period = [deque([0j] * p.dither_N, maxlen=p.dither_N) for _ in range(2)]
+        self._period_sum = [0j, 0j]
         self._lock = [[_LowPass(math.exp(-p.Ts / p.lockin_tau), 0j) for _ in range(2)] for _ in range(2)]
         self._vlp = [[_LowPass(c(p.vel_lp)) for _ in range(2)] for _ in range(2)]
         self._vhp = [_HighPass(c(p.vel_hp)) for _ in range(2)]
@@ -113,8 +122,14 @@ class GainEstimator:
         p = self.p
         mags = []
         for i, x in enumerate((y - y_ref, u)):
-            xf = self._hp[i][1](self._hp[i][0](x))
-            z = self._lock[i][1](self._lock[i][0](xf * phasor))
+            for hp in self._hp[i]:
+                x = hp(x)
+            z = x * phasor
+            if p.lockin_comb == 1:        # the running sum of the last dither period's products
+                self._period_sum[i] = self._period_sum[i] + (z - self._period[i][0])
+                self._period[i].append(z)
+                z = self._period_sum[i] / p.dither_N
+            z = self._lock[i][1](self._lock[i][0](z))
             mags.append(math.sqrt(z.real * z.real + z.imag * z.imag))   # as C does (abs() is hypot)
         if p.dither_A > 0.0 and mags[1] > 0.0:
             w = 2.0 * math.pi / (p.dither_N * p.Ts)

@@ -57,7 +57,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from l1_pneumatic_cosim.controller.gain_estimator import PA_PER_BAR, GainEstimator, GainEstimatorParams
+from l1_pneumatic_cosim.controller.gain_estimator import DITHER_N_MAX, PA_PER_BAR, GainEstimator, GainEstimatorParams
 from l1_pneumatic_cosim.controller.observer import Observer
 
 from .fuzzy import N_RULES, fuzzy_basis
@@ -129,6 +129,7 @@ class L1Params:
     dither_N: int = GainEstimatorParams.dither_N
     lockin_tau: float = GainEstimatorParams.lockin_tau
     lockin_hp: float = GainEstimatorParams.lockin_hp
+    lockin_comb: int = GainEstimatorParams.lockin_comb
     vel_lp: float = GainEstimatorParams.vel_lp
     vel_hp: float = GainEstimatorParams.vel_hp
     vel_tau: float = GainEstimatorParams.vel_tau
@@ -159,8 +160,10 @@ class L1Params:
             raise ValueError("need sensing and obs_input in (0, 1) and obs_w0 > 0")
         if not (self.lockin_tau > 0.0 and self.vel_tau > 0.0 and self.model_tau > 0.0):
             raise ValueError("need lockin_tau, vel_tau and model_tau > 0")
-        if not (isinstance(self.dither_N, int) and self.dither_N >= 4):
-            raise ValueError("dither_N must be an integer >= 4")
+        if not (isinstance(self.dither_N, int) and 4 <= self.dither_N <= DITHER_N_MAX):
+            raise ValueError(f"dither_N must be an integer in 4 .. {DITHER_N_MAX}")
+        if self.vel_pressure not in (0, 1) or self.lockin_comb not in (0, 1):
+            raise ValueError("need vel_pressure and lockin_comb in (0, 1)")
         if self.variant == 6 and self.sensing != 1:
             raise ValueError("variant 6 needs sensing = 1 (bench)")
 

@@ -7,7 +7,8 @@ law on the bench observer, whose model gain follows the plant's gains read from 
     discretised by scipy with a zero-order hold, driven by a slow command plus the dither, its
     position quantised to 1 um (and with 2 um rms noise): the high-frequency gain converges to
     within 10 % of the plant's |P(e^jwTs)| w^3 (scipy's frequency response), the velocity gain to
-    within 10 % of b / k, in 3 s; the model gain stays in its bounds;
+    within 10 % of b / k, in 3 s; the model gain stays in its bounds; the lock-in's one-period
+    average keeps the swings of a load force out of gain_hf;
   * the FMU state (get, set, serialize) round trip with the estimator's state, bit-exact;
   * with the dither off, or the estimate frozen (k_vel = k_hf = 0 and Omega_lo = Omega_hi =
     Omega_n), the law is variant 4's (l1-bench), so the ablation measures the parts it removes.
@@ -68,6 +69,7 @@ CASES = [
      "vel_tau": 1.0, "k_vel": 500.0, "k_hf": 0.5, "gain_warmup": 0.5, "model_tau": 0.1, "Omega_n": 30.0},
     {"u_max": 2.5},                                   # the anti-windup path (u clamped in ~250 samples)
     {"dither_A": 0.0},
+    {"lockin_comb": 0},                               # the lock-in as first released
 ]
 
 
@@ -185,6 +187,43 @@ def test_estimator_converges_on_a_known_plant(b, c, k, noise):
     assert p.Omega_lo <= est.Omega <= p.Omega_hi
     target = max(p.k_vel * est.gain_vel, p.k_hf * est.gain_hf)
     assert est.Omega == pytest.approx(target, rel=0.10)
+
+
+@pytest.mark.parametrize("b, c, k", [(28.0, 8.8, 1262.0), (80.0, 17.6, 2524.0), (9.0, 4.4, 631.0)])
+def test_lock_in_keeps_out_the_swings_of_a_load_force(b, c, k):
+    """What a change of the load force does to the position error, a swing of 0.5 mm over ~0.3 s
+    that u does not explain, leaks through the high-passes into the lock-in at the dither
+    frequency. With the one-period average and the third high-pass (lockin_comb = 1, the default)
+    gain_hf stays within 10 % of the plant's gain through two such swings; as first released
+    (lockin_comb = 0) it leaves that band on the nominal and the low-gain plant."""
+    deviation = {}
+    for comb in (1, 0):
+        p = GainEstimatorParams(lockin_comb=comb)
+        est = GainEstimator(p)
+        Ts, n = p.Ts, 6000
+        t = np.arange(n) * Ts
+        slow = np.sin(2 * np.pi * 0.2 * t)
+        dither, phasors = np.empty(n), []
+        for i in range(n):
+            phasors.append(est.phasor())
+            dither[i] = p.dither_A * math.sin(2 * math.pi * est.phase / p.dither_N)
+            est.dither()
+        u = slow + dither
+        y, response = plant_response(b, c, k, u, Ts)
+        y_slow, _ = plant_response(b, c, k, slow, Ts)
+        swings = sum(5e-4 * np.sin(2 * np.pi * (t - t0) / 0.6) * np.exp(-((t - t0) / 0.25) ** 2) for t0 in (3.0, 4.5))
+        y_meas = np.round((y + swings) / 1e-6) * 1e-6
+        est.reset()
+        gain = np.empty(n)
+        for i in range(n):
+            est.update(y_meas[i], y_slow[i], u[i], phasors[i])
+            gain[i] = est.gain_hf
+        w = 2 * np.pi / (p.dither_N * Ts)
+        deviation[comb] = np.max(np.abs(gain[t >= 2.0] / (abs(response(w)) * w ** 3) - 1.0))
+    assert deviation[1] <= 0.10
+    if b <= 28.0:
+        assert deviation[0] > 0.10
+    assert deviation[0] > 2 * deviation[1]
 
 
 def test_model_gain_stays_in_its_bounds():

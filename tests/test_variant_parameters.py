@@ -64,7 +64,7 @@ def _changed(name: str, defaults: dict) -> float:
         return 12
     if name == "dither_N":                       # an integer (the reference refuses others)
         return 48
-    if name == "vel_pressure":                   # a switch: the other regressor set
+    if name in ("vel_pressure", "lockin_comb"):  # a switch: the other regressor set, the other lock-in
         return 1 - value
     if name == "Omega_0":                        # far enough from the lower bound the estimate falls to
         return 1.0

@@ -51,6 +51,8 @@ ABLATION = (
     ("velocity regression on u alone (vel_pressure 0: variant 6 as first released, k_vel 900)",
      {"controller.vel_pressure": 0, "controller.k_vel": 900.0}),
     ("faster lock-in (lockin_tau 0.1 s)", {"controller.lockin_tau": 0.1}),
+    ("lock-in without its one-period average (lockin_comb 0: variant 6's lock-in as first released)",
+     {"controller.lockin_comb": 0}),
 )
 #: the plants of the ablation's extra columns (bench, 0.2 pi)
 ABLATION_PLANTS = (("M 8.5 kg, C_max 1.4e-8 (high-gain corner)", CORNER),
@@ -73,9 +75,11 @@ RECORD = ("controller.gain_hf", "controller.gain_vel", "controller.Omega_hat")
 
 
 @functools.lru_cache(maxsize=None)
-def trace(trajectory: str, sensing: str, plant: tuple = (), events: tuple = (), controller: str = DEFAULT):
-    """One run of the default with its estimates recorded: t, the estimates and the true signals."""
-    params = {f"plant.{k}": v for k, v in plant}
+def trace(trajectory: str, sensing: str, plant: tuple = (), events: tuple = (), controller: str = DEFAULT,
+          overrides: tuple = ()):
+    """One run of the default (with overrides: (name, value) pairs) with its estimates recorded: t,
+    the estimates and the true signals."""
+    params = {**{f"plant.{k}": v for k, v in plant}, **dict(overrides)}
     r = run_closed_loop(controller, Scenario(trajectory=trajectory, sensing=sensing, events=events),
                         overrides=params, record=RECORD)
     d = r.data
@@ -180,6 +184,15 @@ def true_gain(sig: dict, window=(5.0, 15.0)) -> float:
     return w ** 3 * amplitude(sig["y_true"] - sig["y_ref"]) / amplitude(sig["u"])
 
 
+def windowed_true_gain(sig: dict, t0: float, width: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
+    """The plant's true gain (true_gain) over consecutive windows of width seconds from t0 to the
+    end: the windows' centres and the gains. The plant's own gain moves with its operating point
+    (the chamber pressures under the load force), so this is what an estimate can follow."""
+    t = sig["t"]
+    starts = np.arange(t0, t[-1] - width + 1e-9, width)
+    return starts + width / 2, np.array([true_gain(sig, (a, a + width)) for a in starts])
+
+
 def settling_time(t, x, t0: float, final_window: float = 1.0, tol: float = 0.10) -> float:
     """The time after t0 from which x stays within tol of its final value (its mean over the
     last final_window seconds)."""
@@ -280,7 +293,9 @@ def jump_figure(path: Path) -> dict:
                 ax.hlines([before, after], [5.0, CHANGE_AT], [CHANGE_AT, 15.0], colors="k", lw=0.8, ls="--",
                           label="the plant's true gain (fit)")
             sel = (t >= CHANGE_AT) & (t <= CHANGE_AT + 2.0)
+            centres, plant_gain = windowed_true_gain(sig, CHANGE_AT)
             out[(case.name, traj)] = {
+                "settle_plant": settling_time(centres, plant_gain, CHANGE_AT),
                 "settle_hf": settling_time(t, sig["gain_hf"], CHANGE_AT),
                 "settle_Omega": settling_time(t, sig["Omega"], CHANGE_AT),
                 "transient_mean_abs_e": float(np.mean(np.abs(sig["e"][sel]))),
@@ -318,7 +333,16 @@ def section(img_dir: Path) -> tuple[str, dict]:
     T1 = {s: (r["hits"], r["n"]) for s, r in res.items()}
     T2 = {s: (sum(x >= 1.5 for x in r["ratios"].values()), min(r["ratios"].items(), key=lambda kv: kv[1]))
           for s, r in res.items()}
-    t3_settle = max(max(v["settle_hf"], v["settle_Omega"]) for v in jumps.values())
+    slowest = max(max((v["settle_hf"], "gain_hf", c, t), (v["settle_Omega"], "Omega_hat", c, t))
+                  for (c, t), v in jumps.items())
+    t3_settle = slowest[0]
+    t3_plant = max(v["settle_plant"] for v in jumps.values())
+    nominal_gain = windowed_true_gain(trace("0.2pi", "bench"), 5.0)[1]
+    nominal_gain = (float(np.min(nominal_gain)), float(np.max(nominal_gain)))
+    first_release = []   # gain_hf through the payload jump with the lock-in as first released
+    for traj in TRAJECTORIES:
+        sig = trace(traj, "bench", (), JUMPS[0].events, overrides=(("controller.lockin_comb", 0),))
+        first_release.append(settling_time(sig["t"], sig["gain_hf"], CHANGE_AT))
     t3_err = max(v["transient_mean_abs_e"] / TARGET_MEAN_ABS_E[traj] for (_, traj), v in jumps.items())
     fr = {s: [res[s]["mine"][(friction.name, t)] for t in TRAJECTORIES] for s in BENCH_SENSINGS}
     t4 = all(on_target(m, t) for s in BENCH_SENSINGS for m, t in zip(fr[s], TRAJECTORIES))
@@ -356,6 +380,7 @@ def section(img_dir: Path) -> tuple[str, dict]:
          f"![gain estimates through the jumps]({FIGURE_JUMPS})", "",
          "After each jump at 7.5 s (bench): "
          + "; ".join(f"{c}, {t}: gain_hf settles (within 10 % of its final value) in {v['settle_hf']:.2f} s, "
+                     f"the plant's own gain (fitted over 0.5 s windows) in {v['settle_plant']:.2f} s, "
                      f"Omega_hat in {v['settle_Omega']:.2f} s, mean abs(e) over [7.5, 9.5] s {v['transient_mean_abs_e']:.2e} m, "
                      f"true gain {v['true_before']:.1f} -> {v['true_after']:.1f}, gain_hf at 15 s {v['hf_end']:.1f}"
                      for (c, t), v in jumps.items()) + ".", "",
@@ -386,7 +411,18 @@ def section(img_dir: Path) -> tuple[str, dict]:
          f"(aim: 1.2x; {'met' if oracle_worst <= 1.2 else 'missed'}).",
          f"- T3 (after each jump the estimate settles within 2 s, no transient error above the paper's): "
          f"{met(t3_settle <= 2.0 and t3_err <= 1.0)}: the slowest settling is {t3_settle:.2f} s; the transient's "
-         f"mean abs(e) is at most {t3_err:.2f}x the paper's mean.",
+         f"mean abs(e) is at most {t3_err:.2f}x the paper's mean. The slowest is {slowest[1]} in \"{slowest[2]}\" "
+         f"at {slowest[3]}" + (f", which follows gain_vel there, a regression with a {float(d['vel_tau']):g} s memory"
+                               if slowest[1] == "Omega_hat" else "") + ". By the same "
+         "measure the plant's own high-frequency gain (fitted over 0.5 s windows of the true position) settles "
+         f"in {min(v['settle_plant'] for v in jumps.values()):.2f}-{t3_plant:.2f} s, and on the nominal plant, "
+         f"with no jump, it ranges {nominal_gain[0]:.1f}-{nominal_gain[1]:.1f} over [5, 15] s (the chamber "
+         "pressures move with the load force): 10 % of a final value is within the plant's own variation, so "
+         "after the supply jump, where the pressures drift for seconds, no estimate that follows the plant "
+         "settles in 2 s by this measure. After the payload jump gain_hf settles in "
+         + " / ".join(f"{jumps[(JUMPS[0].name, t)]['settle_hf']:.2f}" for t in TRAJECTORIES)
+         + " s (0.2π / 0.4π), and in " + " / ".join(f"{v:.2f}" for v in first_release)
+         + " s without the lock-in's one-period average (lockin_comb 0).",
          f"- T4 (dry friction on target from bench signals): {met(t4)} (above).",
          "- T5 (the ablation): the table above; the estimate is credited where freezing it costs accuracy, the "
          "dither where switching it off brings chatter at the high-gain corner; the fuzzy approximator is not in "
@@ -395,7 +431,9 @@ def section(img_dir: Path) -> tuple[str, dict]:
          "change nothing), and no friction compensation is: none that this section measured does the work. The "
          "pressure rate in the velocity regression (its row: vel_pressure 0 is variant 6 as first released) is not "
          "credited with accuracy on the nominal plant, where it does not give it; what it does is shown by the "
-         "estimates through the jumps above and by tests/test_l1_variant6.py (the valve's gain under a load force).",
+         "estimates through the jumps above and by tests/test_l1_variant6.py (the valve's gain under a load force). "
+         "Likewise the lock-in's one-period average (its row: lockin_comb 0) is credited with gain_hf's settling "
+         "after the payload jump (T3 above), not with accuracy.",
          "- T6 (cost of a step within 1.2x of `l1-bench`'s): measured by `python -m l1_pneumatic_cosim bench` (docs/usage.md, "
          "Performance).",
          "", END]

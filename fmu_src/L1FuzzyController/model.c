@@ -280,18 +280,31 @@ static void estimate_gains(FmuInstance *inst, double u, double cos_t, double sin
         for (int i = 0; i < 2; i++) g->hp_in[i][0] = x[i];
         g->y_prev = y;
     }
-    /* the high-frequency gain: lock-in of y - y_ref and u at the dither frequency */
+    /* the high-frequency gain: lock-in of y - y_ref and u at the dither frequency; lockin_comb = 1
+     * adds a third high-pass and averages the demodulated products over one dither period, whose
+     * zeros at the dither's harmonics cancel what the slow motion leaks through the high-passes */
+    const int comb = (int)V(lockin_comb) == 1, n_hp = comb ? 3 : 2, N = (int)V(dither_N);
     double mag[2];
     for (int i = 0; i < 2; i++) {
-        double xf = high_pass(&g->hp_in[i][0], &g->hp_out[i][0], g->c_hp, x[i]);
-        if (g->n_fresh == 0) g->hp_in[i][1] = xf;
-        xf = high_pass(&g->hp_in[i][1], &g->hp_out[i][1], g->c_hp, xf);
-        double re = low_pass(&g->lock[i][0][0], g->c_lock, xf * cos_t);
-        double im = low_pass(&g->lock[i][1][0], g->c_lock, -(xf * sin_t));
+        double xf = x[i];
+        for (int k = 0; k < n_hp; k++) {
+            if (g->n_fresh == 0 && k > 0) g->hp_in[i][k] = xf;
+            xf = high_pass(&g->hp_in[i][k], &g->hp_out[i][k], g->c_hp, xf);
+        }
+        double z[2] = {xf * cos_t, -(xf * sin_t)};
+        if (comb)
+            for (int c = 0; c < 2; c++) {
+                g->comb_sum[i][c] = g->comb_sum[i][c] + (z[c] - g->comb[i][c][g->comb_pos]);
+                g->comb[i][c][g->comb_pos] = z[c];
+                z[c] = g->comb_sum[i][c] / N;
+            }
+        double re = low_pass(&g->lock[i][0][0], g->c_lock, z[0]);
+        double im = low_pass(&g->lock[i][1][0], g->c_lock, z[1]);
         re = low_pass(&g->lock[i][0][1], g->c_lock, re);
         im = low_pass(&g->lock[i][1][1], g->c_lock, im);
         mag[i] = sqrt(re * re + im * im);
     }
+    if (comb) g->comb_pos = (g->comb_pos + 1) % N;
     if (V(dither_A) > 0.0 && mag[1] > 0.0) {
         const double w = TWO_PI / (V(dither_N) * Ts);
         g->gain_hf = ((w * w) * w) * (mag[0] / mag[1]);
@@ -394,6 +407,8 @@ FmuStatus model_check_parameters(FmuInstance *inst) {
     FMU_REQUIRE_PARAMETERS(V(S_n) > 0.0 && V(M_n) > 0.0, "S_n = %g and M_n = %g must be positive", V(S_n), V(M_n));
     FMU_REQUIRE_PARAMETERS(V(lockin_tau) > 0.0 && V(vel_tau) > 0.0 && V(model_tau) > 0.0,
             "lockin_tau, vel_tau and model_tau must be positive (got %g, %g, %g)", V(lockin_tau), V(vel_tau), V(model_tau));
+    FMU_REQUIRE_PARAMETERS(V(dither_N) >= 4.0 && V(dither_N) <= DITHER_N_MAX, "dither_N = %g must be in 4 .. %d",
+            V(dither_N), DITHER_N_MAX);
     FMU_REQUIRE_PARAMETERS(V(N_probe) >= 2.0 && fmod(V(N_probe), 2.0) == 0.0, "N_probe = %g must be even and at least 2", V(N_probe));
     return FMU_OK;
 }
