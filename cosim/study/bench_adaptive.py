@@ -336,6 +336,12 @@ def section(img_dir: Path) -> tuple[str, dict]:
     slowest = max(max((v["settle_hf"], "gain_hf", c, t), (v["settle_Omega"], "Omega_hat", c, t))
                   for (c, t), v in jumps.items())
     t3_settle = slowest[0]
+    noisy = {}   # the same settling times on the noisy bench (2 um rms on y)
+    for case in JUMPS:
+        for traj in TRAJECTORIES:
+            sig = trace(traj, "noisy-bench", (), case.events)
+            noisy[(case.name, traj)] = (settling_time(sig["t"], sig["gain_hf"], CHANGE_AT),
+                                        settling_time(sig["t"], sig["Omega"], CHANGE_AT))
     t3_plant = max(v["settle_plant"] for v in jumps.values())
     nominal_gain = windowed_true_gain(trace("0.2pi", "bench"), 5.0)[1]
     nominal_gain = (float(np.min(nominal_gain)), float(np.max(nominal_gain)))
@@ -422,7 +428,11 @@ def section(img_dir: Path) -> tuple[str, dict]:
          "settles in 2 s by this measure. After the payload jump gain_hf settles in "
          + " / ".join(f"{jumps[(JUMPS[0].name, t)]['settle_hf']:.2f}" for t in TRAJECTORIES)
          + " s (0.2π / 0.4π), and in " + " / ".join(f"{v:.2f}" for v in first_release)
-         + " s without the lock-in's one-period average (lockin_comb 0).",
+         + " s without the lock-in's one-period average (lockin_comb 0). On the noisy bench (gain_hf / Omega_hat): "
+         + "; ".join(f"{c.split(' at ')[0]}, {t}: {hf:.2f} / {om:.2f} s" for (c, t), (hf, om) in noisy.items())
+         + ": the 2 µm of noise on y is larger than the dither's response once the payload has halved the gain, "
+         "so gain_hf wanders by more than 10 % of its value after it; Omega_hat follows the velocity gain there "
+         "and is not moved by it.",
          f"- T4 (dry friction on target from bench signals): {met(t4)} (above).",
          "- T5 (the ablation): the table above; the estimate is credited where freezing it costs accuracy, the "
          "dither where switching it off brings chatter at the high-gain corner; the fuzzy approximator is not in "
