@@ -85,9 +85,10 @@ def _seq_dot(a, b) -> float:
 
 
 @dataclass
-class L1Params:
+class L1Params(GainEstimatorParams):
     """Parameters of docs/model.md section 2 (SI units; centres of p_bar in bar). The defaults are
-    the FMU's start values (fmu_src/L1FuzzyController/model.toml)."""
+    the FMU's start values (fmu_src/L1FuzzyController/model.toml). Variant 6's estimator
+    parameters (dither_A ... model_tau) are GainEstimatorParams', inherited under the FMU's names."""
     lam: float = 12.0         # lambda of s = e'' + 2 lambda e' + lambda^2 e
     alpha: float = 10.0       # predictor pole; also in d
     K: float = 65.0           # filter gain, C(s) = Omega K / (s + Omega K)
@@ -124,20 +125,6 @@ class L1Params:
     S_n: float = 4.5e-3       # bench, obs_input 1: nominal piston area (m^2)
     M_n: float = 17.0         # bench, obs_input 1: nominal moving mass (kg)
     Omega_rate: float = 1.0   # variant 5: 1/s, rate of the normalised gradient law of Omega_hat (0: every estimate fixed)
-    # variant 6: the gain estimator's parameters, their defaults those of controller/gain_estimator.py
-    dither_A: float = GainEstimatorParams.dither_A
-    dither_N: int = GainEstimatorParams.dither_N
-    lockin_tau: float = GainEstimatorParams.lockin_tau
-    lockin_hp: float = GainEstimatorParams.lockin_hp
-    lockin_comb: int = GainEstimatorParams.lockin_comb
-    vel_lp: float = GainEstimatorParams.vel_lp
-    vel_hp: float = GainEstimatorParams.vel_hp
-    vel_tau: float = GainEstimatorParams.vel_tau
-    k_vel: float = GainEstimatorParams.k_vel
-    vel_pressure: int = GainEstimatorParams.vel_pressure
-    k_hf: float = GainEstimatorParams.k_hf
-    gain_warmup: float = GainEstimatorParams.gain_warmup
-    model_tau: float = GainEstimatorParams.model_tau
 
     def __post_init__(self):
         if not (0.0 < self.Omega_min <= self.Omega_0 <= self.Omega_max):
