@@ -33,7 +33,8 @@ from dataclasses import dataclass, field
 
 #: pressures in bar, as the fuzzy basis of the L1 laws (controller.l1_fuzzy) takes them too
 PA_PER_BAR = 1e5
-#: the longest dither period (samples) that the FMU's one-period average holds (dither_N's max in model.toml)
+#: the longest dither period (samples) that the FMU's one-period average holds: dither_N's max in model.toml
+#: (the FMU's ring is sized by it there; tests/test_l1_variant6.py holds this copy to it)
 DITHER_N_MAX = 256
 #: the two-regressor least squares' singularity guard: its determinant relative to <u u><p p>
 DET_MIN = 1e-9

@@ -548,6 +548,9 @@ def render_header(iface: ModelInterface, token: str, fmi_version: int = 2) -> st
     lines += [f"#define VR_{v.name} {v.vr}" for v in iface.variables]
     if iface.counts:  # the sizes of the `count = N` entries, so that C arrays cannot drift from the table
         lines += ["", *(f"#define COUNT_{name} {n}" for name, n in iface.counts.items())]
+    bounded = [v for v in iface.variables if v.vtype == "Integer" and v.max is not None]
+    if bounded:  # the upper bounds of the Integer variables, so that an array sized by one cannot drift either
+        lines += ["", *(f"#define MAX_{v.name} {int(v.max)}" for v in bounded)]
     for enum in iface.enumerations.values():
         lines += _enum_header(enum)
     lines += ["", "#endif", ""]

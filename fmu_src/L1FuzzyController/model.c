@@ -407,8 +407,9 @@ FmuStatus model_check_parameters(FmuInstance *inst) {
     FMU_REQUIRE_PARAMETERS(V(S_n) > 0.0 && V(M_n) > 0.0, "S_n = %g and M_n = %g must be positive", V(S_n), V(M_n));
     FMU_REQUIRE_PARAMETERS(V(lockin_tau) > 0.0 && V(vel_tau) > 0.0 && V(model_tau) > 0.0,
             "lockin_tau, vel_tau and model_tau must be positive (got %g, %g, %g)", V(lockin_tau), V(vel_tau), V(model_tau));
-    FMU_REQUIRE_PARAMETERS(V(dither_N) >= 4.0 && V(dither_N) <= DITHER_N_MAX, "dither_N = %g must be in 4 .. %d",
-            V(dither_N), DITHER_N_MAX);
+    /* the core's range check guards the set calls; this one guards the ring of the lock-in's average */
+    FMU_REQUIRE_PARAMETERS(V(dither_N) >= 4.0 && V(dither_N) <= MAX_dither_N, "dither_N = %g must be in 4 .. %d",
+            V(dither_N), MAX_dither_N);
     FMU_REQUIRE_PARAMETERS(V(N_probe) >= 2.0 && fmod(V(N_probe), 2.0) == 0.0, "N_probe = %g must be even and at least 2", V(N_probe));
     return FMU_OK;
 }

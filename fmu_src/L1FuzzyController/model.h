@@ -9,17 +9,13 @@
 /* one rule per theta element: the size comes from `count` in model.toml, so they cannot drift */
 #define N_RULES COUNT_theta
 
-/* the longest dither period, in samples, that the lock-in's one-period average holds (dither_N's
- * max in model.toml) */
-#define DITHER_N_MAX 256
-
 /* Variant 6: the plant's gains read from bench signals (docs/model.md section 2.9). Two signals
  * pass through each filter chain: index 0 the position side, 1 the command u. */
 typedef struct {
     double c_hp, c_lock, c_vlp, c_vhp, c_vel, c_model;  /* e^(-w Ts) of each filter, set at the start */
     double hp_in[2][3], hp_out[2][3];  /* [signal][section]: the high-passes of y - y_ref and u */
-    double comb[2][2][DITHER_N_MAX];   /* [signal][re, im][i]: the demodulated products of the last
-                                        * dither period (lockin_comb = 1) ... */
+    double comb[2][2][MAX_dither_N];   /* [signal][re, im][i]: the demodulated products of the last
+                                        * dither period (lockin_comb = 1; dither_N's max from model.toml) ... */
     double comb_sum[2][2];             /* ... and their running sums */
     int comb_pos;                      /* the ring's oldest entry, 0 .. dither_N - 1 */
     double lock[2][2][2];              /* [signal][re, im][section]: the lock-in's low-passes */
