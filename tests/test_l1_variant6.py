@@ -22,9 +22,10 @@ import pytest
 from scipy import signal
 
 from l1_pneumatic_cosim.controller import L1FuzzyController, L1Params
-from l1_pneumatic_cosim.controller.gain_estimator import GainEstimator, GainEstimatorParams
+from l1_pneumatic_cosim.controller.gain_estimator import DITHER_N_MAX, GainEstimator, GainEstimatorParams
 from l1_pneumatic_cosim.controller.l1_fuzzy import L1_INPUTS
 from fmu_util import Instance
+from l1_pneumatic_cosim.loop.controllers import l1_interface
 from l1_pneumatic_cosim.loop.sensing import BENCH_SENSORS
 from recordings import record_closed_loop
 
@@ -152,6 +153,19 @@ def plant_response(b, c, k, u, Ts):
     return y, (lambda w: signal.freqz(num, den, worN=[w * Ts])[1][0])
 
 
+def dither_and_phasors(est: GainEstimator, n: int) -> tuple[np.ndarray, list]:
+    """n samples of the dither as the controller adds it (written here from its definition, a sine
+    of dither_A over dither_N samples) and the estimator's phasor at each; the estimator's phase
+    advances by n."""
+    p = est.p
+    dither, phasors = np.empty(n), []
+    for i in range(n):
+        phasors.append(est.phasor())
+        dither[i] = p.dither_A * math.sin(2 * math.pi * est.phase / p.dither_N)
+        est.dither()
+    return dither, phasors
+
+
 @pytest.mark.parametrize("b, c, k", [(28.0, 8.8, 1262.0), (80.0, 17.6, 2524.0), (9.0, 4.4, 631.0)])
 @pytest.mark.parametrize("noise", [0.0, 2e-6])
 def test_estimator_converges_on_a_known_plant(b, c, k, noise):
@@ -160,12 +174,7 @@ def test_estimator_converges_on_a_known_plant(b, c, k, noise):
     Ts, n = p.Ts, 3000
     t = np.arange(n) * Ts
     slow = 1.0 * np.sin(2 * np.pi * 0.2 * t)
-    dither = np.empty(n)
-    phasors = []
-    for i in range(n):               # the dither as the controller adds it, its phasor at each sample
-        phasors.append(est.phasor())
-        dither[i] = p.dither_A * math.sin(2 * math.pi * est.phase / p.dither_N)
-        est.dither()
+    dither, phasors = dither_and_phasors(est, n)
     u = slow + dither
     y, response = plant_response(b, c, k, u, Ts)
     y_slow, _ = plant_response(b, c, k, slow, Ts)       # the reference a tracking loop would follow
@@ -203,11 +212,7 @@ def test_lock_in_keeps_out_the_swings_of_a_load_force(b, c, k):
         Ts, n = p.Ts, 6000
         t = np.arange(n) * Ts
         slow = np.sin(2 * np.pi * 0.2 * t)
-        dither, phasors = np.empty(n), []
-        for i in range(n):
-            phasors.append(est.phasor())
-            dither[i] = p.dither_A * math.sin(2 * math.pi * est.phase / p.dither_N)
-            est.dither()
+        dither, phasors = dither_and_phasors(est, n)
         u = slow + dither
         y, response = plant_response(b, c, k, u, Ts)
         y_slow, _ = plant_response(b, c, k, slow, Ts)
@@ -224,6 +229,15 @@ def test_lock_in_keeps_out_the_swings_of_a_load_force(b, c, k):
     if b <= 28.0:
         assert deviation[0] > 0.10
     assert deviation[0] > 2 * deviation[1]
+
+
+def test_the_references_dither_period_bound_is_the_fmus():
+    """The reference refuses the dither periods the FMU refuses: the bound of the FMU's ring (its
+    size, MAX_dither_N in the generated header) is dither_N's max in model.toml."""
+    assert DITHER_N_MAX == l1_interface().variable("dither_N").max
+    with pytest.raises(ValueError, match="dither_N"):
+        L1Params(dither_N=DITHER_N_MAX + 1)
+    L1Params(dither_N=DITHER_N_MAX)
 
 
 def test_model_gain_stays_in_its_bounds():
