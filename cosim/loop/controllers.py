@@ -65,15 +65,17 @@ PI_GAINS = {"Kp": 250.0, "Ki": 50.0, "Kd": 0.0}
 #: mid-stroke, docs/model.md section 1.4) and damping b_v/M in its model, its input gain Omega_n
 #: at 40 m/s^3/V (the start of variant 6's model gain; l1-bench's fixed one). l1-bench is the
 #: fixed linear law of variant 4 with them, the yardstick of the bench-adaptive default.
-#: the L1 variant that measures what a bench measures and runs on bench sensing only (bench_adaptive)
-BENCH_ADAPTIVE_VARIANT = 6
+#: the item of L1Variant that measures what a bench measures and runs on bench sensing only
+BENCH_ADAPTIVE = "bench_adaptive"
 
 
 def refuses_sensing(variant, sensing) -> bool:
     """Whether the L1 FMU refuses `variant` in the controller `sensing` mode (values as the FMU takes
-    them, numbers or their text): bench_adaptive needs bench sensing (1). The master, the SSP and
-    the container check with this before they write or run anything."""
-    return int(float(variant)) == BENCH_ADAPTIVE_VARIANT and int(float(sensing)) != 1
+    them, numbers or their text): bench_adaptive (its value from model.toml) needs bench sensing (1).
+    The master, the SSP and the container check with this before they write or run anything."""
+    bench_adaptive = next(item.value for item in l1_variants().items if item.name == BENCH_ADAPTIVE)
+    return int(float(variant)) == bench_adaptive and int(float(sensing)) != 1
+
 
 BENCH_GAINS = {"variant": 4, "lambda": 12.0, "K_pc": 4.0, "obs_w0": 100.0, "obs_k": 1262.0, "obs_c": 8.8,
                "Omega_n": 40.0}

@@ -193,6 +193,11 @@ def windowed_true_gain(sig: dict, t0: float, width: float = 0.5) -> tuple[np.nda
     return starts + width / 2, np.array([true_gain(sig, (a, a + width)) for a in starts])
 
 
+def estimate_settling(sig: dict) -> tuple[float, float]:
+    """settling_time of gain_hf and of Omega_hat after the jump at CHANGE_AT in a trace."""
+    return (settling_time(sig["t"], sig["gain_hf"], CHANGE_AT), settling_time(sig["t"], sig["Omega"], CHANGE_AT))
+
+
 def settling_time(t, x, t0: float, final_window: float = 1.0, tol: float = 0.10) -> float:
     """The time after t0 from which x stays within tol of its final value (its mean over the
     last final_window seconds)."""
@@ -294,10 +299,10 @@ def jump_figure(path: Path) -> dict:
                           label="the plant's true gain (fit)")
             sel = (t >= CHANGE_AT) & (t <= CHANGE_AT + 2.0)
             centres, plant_gain = windowed_true_gain(sig, CHANGE_AT)
+            settle_hf, settle_Omega = estimate_settling(sig)
             out[(case.name, traj)] = {
                 "settle_plant": settling_time(centres, plant_gain, CHANGE_AT),
-                "settle_hf": settling_time(t, sig["gain_hf"], CHANGE_AT),
-                "settle_Omega": settling_time(t, sig["Omega"], CHANGE_AT),
+                "settle_hf": settle_hf, "settle_Omega": settle_Omega,
                 "transient_mean_abs_e": float(np.mean(np.abs(sig["e"][sel]))),
                 "true_before": before, "true_after": after, "hf_end": float(sig["gain_hf"][-1])}
         ax.axvline(CHANGE_AT, color="grey", lw=0.6)
@@ -336,19 +341,16 @@ def section(img_dir: Path) -> tuple[str, dict]:
     slowest = max(max((v["settle_hf"], "gain_hf", c, t), (v["settle_Omega"], "Omega_hat", c, t))
                   for (c, t), v in jumps.items())
     t3_settle = slowest[0]
-    noisy = {}   # the same settling times on the noisy bench (2 um rms on y)
-    for case in JUMPS:
-        for traj in TRAJECTORIES:
-            sig = trace(traj, "noisy-bench", (), case.events)
-            noisy[(case.name, traj)] = (settling_time(sig["t"], sig["gain_hf"], CHANGE_AT),
-                                        settling_time(sig["t"], sig["Omega"], CHANGE_AT))
+    # the same settling times on the noisy bench (2 um rms on y)
+    noisy = {(case.name, traj): estimate_settling(trace(traj, "noisy-bench", (), case.events))
+             for case in JUMPS for traj in TRAJECTORIES}
     t3_plant = max(v["settle_plant"] for v in jumps.values())
-    nominal_gain = windowed_true_gain(trace("0.2pi", "bench"), 5.0)[1]
+    # the nominal run of grid_figure (the same arguments, so trace's cache serves it)
+    nominal_gain = windowed_true_gain(trace("0.2pi", "bench", ()), 5.0)[1]
     nominal_gain = (float(np.min(nominal_gain)), float(np.max(nominal_gain)))
-    first_release = []   # gain_hf through the payload jump with the lock-in as first released
-    for traj in TRAJECTORIES:
-        sig = trace(traj, "bench", (), JUMPS[0].events, overrides=(("controller.lockin_comb", 0),))
-        first_release.append(settling_time(sig["t"], sig["gain_hf"], CHANGE_AT))
+    # gain_hf through the payload jump with the lock-in as first released
+    first_release = [estimate_settling(trace(traj, "bench", (), JUMPS[0].events,
+                                             overrides=(("controller.lockin_comb", 0),)))[0] for traj in TRAJECTORIES]
     t3_err = max(v["transient_mean_abs_e"] / TARGET_MEAN_ABS_E[traj] for (_, traj), v in jumps.items())
     fr = {s: [res[s]["mine"][(friction.name, t)] for t in TRAJECTORIES] for s in BENCH_SENSINGS}
     t4 = all(on_target(m, t) for s in BENCH_SENSINGS for m, t in zip(fr[s], TRAJECTORIES))
