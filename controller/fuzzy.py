@@ -47,6 +47,9 @@ def fuzzy_basis(p_u, p_bar, d,
     p_u: control input u_k (V); p_bar: (pP + pN)/2 in bar; d: the signal d (m/s^3).
     Rule index j = 9*i_u + 3*i_p + i_d, i_* = index of the centre in the given order.
     """
+    if np.ndim(p_u) == np.ndim(p_bar) == np.ndim(d) == 0:     # one sample: the closed loop's case
+        return _one_sample_basis(float(p_u), float(p_bar), float(d), (centres_u, w_u), (centres_p, w_p),
+                                 (centres_d, w_d))
     p_u, p_bar, d = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in (p_u, p_bar, d)))
     lu = _log_memberships(p_u, centres_u, w_u)
     lp = _log_memberships(p_bar, centres_p, w_p)
@@ -65,3 +68,22 @@ def fuzzy_basis(p_u, p_bar, d,
     for j in range(1, N_RULES):
         total = total + w[..., j]
     return w / total[..., np.newaxis]
+
+
+def _one_sample_basis(x_u: float, x_p: float, x_d: float, *inputs) -> np.ndarray:
+    """fuzzy_basis of one sample in Python floats: the same operations in the same order (so the
+    same bits) without numpy's per-call cost, which a closed loop pays at every sample."""
+    logs = []
+    for x, (centres, width) in zip((x_u, x_p, x_d), inputs):
+        if len(centres) != 3:
+            raise ValueError("exactly three centres per input are required (27 rules)")
+        logs.append([-0.5 * (z * z) for z in ((x - c) / width for c in centres)])
+    lu, lp, ld = logs
+    expo = [(lu[iu] + lp[ip]) + ld[idd] for iu in range(3) for ip in range(3) for idd in range(3)]
+    top = math.nan if any(math.isnan(e) for e in expo) else max(expo)   # numpy's max propagates NaN
+    w = [math.exp(e - top) for e in expo]
+    total = w[0]
+    for wj in w[1:]:
+        total = total + wj
+    return np.array([wj / total for wj in w])
+

@@ -1,21 +1,51 @@
-"""Shared fixtures: the FMUs are built once per test session into a temporary folder."""
+"""Shared fixtures: the FMUs, built once for every test session with the same sources (fmu_dir)."""
 from __future__ import annotations
 
+import json
 import os
+import shutil
+import tempfile
 from pathlib import Path
 
 import pytest
+from filelock import FileLock
 
+from l1_pneumatic_cosim.cache import cache_dir
 from l1_pneumatic_cosim.fmu import build
+
+#: the compiler's messages of each FMU of a cached build (they must be empty)
+WARNINGS = "compiler-warnings.json"
+#: the builds kept, the most recently used
+KEEP = 6
 
 
 @pytest.fixture(scope="session")
-def fmu_dir(tmp_path_factory):
+def fmu_dir():
+    """The FMUs every test runs: built from this checkout's sources, once, into the user cache
+    (l1_pneumatic_cosim.cache: ~/.cache/l1-pneumatic-cosim/test-fmus/) under the digest of
+    everything they are made from (build.inputs_digest), so a session whose sources and
+    compilers are those of an earlier one reuses its build, and any change builds afresh. The
+    pytest-xdist workers and concurrent sessions wait on a lock, not on a clock, while one builds."""
     if os.environ.get("COSIM_FMU_DIR"):  # prebuilt FMUs, e.g. the --sanitize build of tests/test_sanitizers.py
         return Path(os.environ["COSIM_FMU_DIR"])
-    out = tmp_path_factory.mktemp("fmus")
-    for fmu in build.build_all(out):
-        assert fmu.compiler_output.strip() == "", f"compiler warnings for {fmu.name}:\n{fmu.compiler_output}"
+    root = cache_dir("test-fmus")
+    root.mkdir(parents=True, exist_ok=True)
+    out = root / build.inputs_digest()[:20]
+    with FileLock(str(root / "build.lock")):
+        for abandoned in root.glob("building-*"):   # a session killed while it built
+            shutil.rmtree(abandoned, ignore_errors=True)
+        if not (out / WARNINGS).is_file():
+            scratch = Path(tempfile.mkdtemp(prefix="building-", dir=root))
+            warnings = {f"{fmu.fmi_version}/{fmu.name}": fmu.compiler_output for fmu in build.build_all(scratch)}
+            (scratch / WARNINGS).write_text(json.dumps(warnings, indent=1))
+            shutil.rmtree(out, ignore_errors=True)
+            scratch.rename(out)          # complete or not there: a build cut short is never used
+        os.utime(out)
+        for stale in sorted((d for d in root.iterdir() if d.is_dir()), key=lambda d: d.stat().st_mtime)[:-KEEP]:
+            shutil.rmtree(stale, ignore_errors=True)
+    warnings = json.loads((out / WARNINGS).read_text())
+    for name, output in warnings.items():
+        assert output.strip() == "", f"compiler warnings for {name}:\n{output}"
     return out
 
 

@@ -52,13 +52,16 @@ class Instance:
 
     # --- convenience ------------------------------------------------------------------------
     def set(self, **values):
+        reals = {}                                      # set together, in one call: a loop's inputs
         for name, value in values.items():
             if self.types[name] in ("Integer", "Enumeration"):   # FMI 2.0 sets enumerations as Integers
                 self.slave.setInteger([self.vr[name]], [int(value)])
             elif self.types[name] == "Boolean":
                 self.slave.setBoolean([self.vr[name]], [bool(value)])
             else:
-                self.slave.setReal([self.vr[name]], [float(value)])
+                reals[self.vr[name]] = float(value)
+        if reals:
+            self.slave.setReal(list(reals), list(reals.values()))
 
     def get(self, *names) -> list[float]:
         return self.slave.getReal([self.vr[n] for n in names])

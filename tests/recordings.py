@@ -53,8 +53,11 @@ def replay(path, inputs, parameters, diagnostics=(), names=L1_INPUTS):
     n = len(inputs[names[0]])
     u = np.empty(n)
     diag = np.empty((n, len(diagnostics)))
+    refs = [inst.vr[name] for name in names]       # all Reals: one setReal per sample sets them all
+    assert all(inst.types[name] == "Real" for name in names)
+    rows = np.column_stack([inputs[name] for name in names]).tolist()
     for k in range(n):
-        inst.set(**{name: inputs[name][k] for name in names})
+        inst.slave.setReal(refs, rows[k])
         (u[k],) = inst.get("u")
         inst.slave.doStep(k * H, H)
         if diagnostics:

@@ -87,6 +87,25 @@ def test_basis_bitwise_equals_c_order_loop():
         assert phi[k].tolist() == c_loop(x[k])
 
 
+@pytest.mark.parametrize("edge", [0.0, 1e-300, 1e200, -1e200, math.inf, -math.inf, math.nan])
+def test_one_samples_basis_is_the_vectors_bit_for_bit(edge):
+    """A sample alone (Python floats, the closed loop's path) gives the bits of the same sample in
+    an array, also where inputs are far, infinite or NaN (all NaN then)."""
+    rng = np.random.default_rng(3)
+    x = np.column_stack([rng.uniform(-4, 4, 60), rng.uniform(0, 8, 60), rng.uniform(-0.08, 0.08, 60)])
+    x[::3, 0], x[1::3, 1], x[2::3, 2] = edge, edge, edge
+    custom = dict(centres_u=(-1.0, 0.5, 3.0), w_u=0.7, centres_d=(-0.02, 0.01, 0.05), w_d=0.02)
+    for kw in ({}, custom):
+        with np.errstate(all="ignore"):
+            vector = fuzzy_basis(x[:, 0], x[:, 1], x[:, 2], **kw)
+        for k in range(len(x)):
+            one = fuzzy_basis(*x[k], **kw)
+            assert one.shape == (27,)
+            np.testing.assert_array_equal(one, vector[k])
+    with pytest.raises(ValueError, match="three centres"):
+        fuzzy_basis(0.0, 0.0, 0.0, centres_u=(0.0, 1.0))
+
+
 def test_basis_custom_centres_are_used():
     phi = fuzzy_basis(1.0, 0.0, 0.0, centres_u=(1.0, 5.0, 9.0), w_u=1.0,
                       centres_p=(0.0, 5.0, 9.0), w_p=1.0, centres_d=(0.0, 5.0, 9.0), w_d=1.0)

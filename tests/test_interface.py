@@ -173,6 +173,22 @@ def test_the_common_layer_is_shipped_compiled_and_tracked(tmp_path):
     assert '#line 1 "integrator.c"' in (tmp_path / "all.c").read_text()
 
 
+def test_the_inputs_digest_follows_every_source_and_the_compiler(tmp_path, monkeypatch):
+    """The digest that names the tests' cached build (tests/conftest.py) changes with any file an
+    FMU is made from and with the compiler, and with nothing else."""
+    extra = tmp_path / "model.c"
+    extra.write_text("int x;\n")
+    listed = build.source_files
+    monkeypatch.setattr(build, "source_files", lambda *a: [*listed(*a), extra])
+    first = build.inputs_digest()
+    assert build.inputs_digest() == first
+    extra.write_text("int x = 1;\n")
+    changed = build.inputs_digest()
+    assert changed != first
+    monkeypatch.setattr(build.compiler, "compiler_id", lambda cc: "gcc (other) 99.1")
+    assert build.inputs_digest() != changed
+
+
 @pytest.mark.slow       # compiles the FMUs
 def test_missing_mingw_is_one_plain_line_on_stderr(tmp_path, monkeypatch, capfd):
     missing = f"no-such-mingw-gcc-{tmp_path.name}"   # the note is said once per process and name

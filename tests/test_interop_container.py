@@ -52,6 +52,7 @@ def test_container_is_a_valid_fmu_with_the_loops_interface(controller, fmu_dir, 
     assert f"resources/{store.PLANT}/binaries/linux64/{store.PLANT}.so" in names
 
 
+@pytest.mark.slow       # builds and runs a container per controller
 @pytest.mark.parametrize("controller", ["l1", "pid"])
 def test_container_follows_the_sensing(controller, fmu_dir, tmp_path):
     """Bench sensing (the default): the plant's sensors and the controller's sensing = 1 bound,
@@ -77,6 +78,7 @@ def test_container_follows_the_sensing(controller, fmu_dir, tmp_path):
             assert fed == {vr[n] for n in measured}
 
 
+@pytest.mark.slow       # a container run against the master
 def test_l1_container_without_perturbation_is_the_master_bit_for_bit(fmu_dir, tmp_path):
     fmu, paths = build(fmu_dir, tmp_path, "l1")
     sc = Scenario(trajectory="0.4pi", perturbation=False, stop=3.0, input_derivatives=False)
@@ -86,6 +88,7 @@ def test_l1_container_without_perturbation_is_the_master_bit_for_bit(fmu_dir, tm
         np.testing.assert_array_equal(got[name], ref[name], err_msg=name)
 
 
+@pytest.mark.slow       # a container run in fmpy and in ecos
 def test_l1_container_with_perturbation_is_the_master_and_ecos_bit_for_bit(fmu_dir, tmp_path):
     """The default, bench sensing: nothing with feedthrough is connected (a is not), so the
     Jacobi container is the ordered master also with the perturbation, and ecos."""
@@ -135,6 +138,7 @@ def test_bad_input_is_a_clear_error(fmu_dir, tmp_path):
     assert not list(tmp_path.glob("*.fmu"))
 
 
+@pytest.mark.slow       # the command end to end: a container built, run and checked
 def test_cli_writes_the_container(fmu_dir, tmp_path, capsys):
     assert cli.main(["container", "--out", str(tmp_path), "--fmu-dir", str(fmu_dir), "--no-build",
                      "--controller", "pid"]) == 0

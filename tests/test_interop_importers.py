@@ -119,6 +119,7 @@ def first_order(importer, controller, paths, trajectory="0.2pi", stop=15.0):
     return diffs
 
 
+@pytest.mark.slow       # three loops per importer
 @pytest.mark.parametrize("importer", importers.IMPORTERS)
 def test_pid_loop_jacobi_delay_is_first_order_in_the_step(importer, fmu_dir):
     if (reason := importers.availability(importer)):

@@ -51,6 +51,7 @@ def test_run_records_its_request_and_replay_repeats_it_bit_for_bit(tmp_path, fmu
     assert "with plant.M = 25, controller.Gamma = 50, at 0.4 s plant.C_max = 8e-9" in out
 
 
+@pytest.mark.slow       # closed-loop runs through the CLI
 def test_a_runs_label_names_every_override_and_event(tmp_path, fmu_dir, capsys, monkeypatch):
     """metrics.json's label, the terminal's first line and run.png's title and subtitle say what
     --set and --at changed (a plant parameter too)."""

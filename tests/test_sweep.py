@@ -235,6 +235,7 @@ def test_table_round_trip(tmp_path):
     _same_rows(want, table.to_pylist())
 
 
+@pytest.mark.slow       # a sweep through the CLI
 def test_general_sweep_cli(fmu_dir, tmp_path, capsys):
     out = tmp_path / "g"
     assert cli.main(["sweep", "--controller", "l1", "--grid", "controller.dither_A=1e-2:1e-1:2:log",

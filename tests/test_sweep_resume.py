@@ -112,6 +112,7 @@ def test_an_interrupt_before_the_first_run_leaves_nothing(fmu_dir, tmp_path, cap
     assert not out.exists()
 
 
+@pytest.mark.slow       # three sweeps, one resumed
 def test_runs_are_matched_by_their_parameters_not_their_place(fmu_dir, tmp_path, counted_runs):
     """A resumed sweep whose grid lists the values in another order reuses the finished runs."""
     out = tmp_path / "o"

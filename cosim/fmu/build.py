@@ -27,6 +27,7 @@ Compilation goes through l1_pneumatic_cosim.compiler, which defines the flags.
 from __future__ import annotations
 
 import functools
+import hashlib
 import os
 import platform
 import shutil
@@ -35,6 +36,7 @@ import sys
 import tempfile
 import time
 import zipfile
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Sequence
@@ -269,18 +271,22 @@ def build_fmu(name: str, out_dir: Path, cc: str | None = None, sanitize: bool = 
         (root / "modelDescription.xml").write_text(xml)
         if fmi_version == 2:
             _leave_header_beside_sources(root / "sources" / "variables.h", model_dir)
-        output = compile_shared_library(root / "sources", root / "binaries" / linux / f"{name}.so", cc, sanitize)
-        platforms = [linux]
         mingw = mingw_compiler()
         if win64 is None:
             win64 = mingw is not None and not sanitize
             if mingw is None and not sanitize:
                 (log or _note_once)(_no_mingw_note())
-        if win64:
-            if mingw is None:
-                raise BuildError(f"win64 requested but {compiler.mingw_name()} is not installed")
-            output += compile_win64_library(root / "sources", root / "binaries" / windows / f"{name}.dll", mingw)
-            platforms.append(windows)
+        if win64 and mingw is None:
+            raise BuildError(f"win64 requested but {compiler.mingw_name()} is not installed")
+        # the two compilers run side by side (each is a process of its own): the build's time is
+        # almost all compilation
+        with ThreadPoolExecutor(max_workers=2) as pool:
+            linux_build = pool.submit(compile_shared_library, root / "sources",
+                                      root / "binaries" / linux / f"{name}.so", cc, sanitize)
+            windows_build = (pool.submit(compile_win64_library, root / "sources",
+                                         root / "binaries" / windows / f"{name}.dll", mingw) if win64 else None)
+            output = linux_build.result() + (windows_build.result() if windows_build else "")
+        platforms = [linux, windows] if win64 else [linux]
         date = xml.split('generationDateAndTime="')[1].split('"')[0]
         _write_documentation(root, model_dir, guid, platforms, date, fmi_version, sanitize, cc)
         target = out_dir / f"{name}.fmu"
@@ -304,3 +310,19 @@ def is_stale(fmu: Path, name: str, fmi_version: int = 2) -> bool:
         return True
     built = fmu.stat().st_mtime
     return any(f.stat().st_mtime > built for f in source_files(FMU_SRC / name, fmi_version))
+
+
+def inputs_digest(cc: str | None = None) -> str:
+    """A hash of everything build_all(out_dir, cc) makes its FMUs from: every model's source_files
+    in every FMI version, their generation dates, the compilers (and whether mingw-w64 is there),
+    fmpy's FMI headers and the platform. A folder built from equal digests is the same build, so
+    it can be reused (tests/conftest.py keeps the test session's FMUs by it)."""
+    h = hashlib.sha256()
+    files = sorted({f for v in FMI_VERSIONS for n in model_names() for f in source_files(FMU_SRC / n, v)})
+    for f in [*files, *sorted(FMI_HEADERS_DIR.glob("*.h"))]:
+        h.update(f.name.encode() + b"\0" + f.read_bytes())
+    dates = [generation_date(FMU_SRC / n, v) for v in FMI_VERSIONS for n in model_names()]
+    compilers = [compiler.compiler_id(c) if c else "none" for c in (cc or compiler.find_compiler(), mingw_compiler())]
+    h.update("\0".join([*dates, *compilers, sys.platform, *platform.libc_ver()]).encode())
+    return h.hexdigest()
+
