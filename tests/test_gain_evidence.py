@@ -3,7 +3,10 @@ true gain fitted apart from the FMU, over the whole run and over windows, and th
 checked on signals whose answer is known."""
 import numpy as np
 
-from l1_pneumatic_cosim.study.bench_adaptive import dither_frequency, settling_time, true_gain, windowed_true_gain
+from l1_pneumatic_cosim.plant.model import rhs
+from l1_pneumatic_cosim.plant.params import PlantParams
+from l1_pneumatic_cosim.study.bench_adaptive import (dither_frequency, fast_share, plant_velocity_gain, settling_time,
+                                                     true_gain, windowed_mean, windowed_true_gain)
 
 
 def _signals(gain_before: float, gain_after: float, t_jump: float) -> dict:
@@ -39,3 +42,63 @@ def test_settling_time_of_a_first_order_approach():
     tau = 0.5
     x = np.where(t < 1.0, 0.0, 1.0 - np.exp(-(t - 1.0) / tau))
     assert abs(settling_time(t, x, 1.0) - tau * np.log(10.0)) < 2e-3
+
+
+def test_fast_share_finds_the_chatter_away_from_the_reversals():
+    """4 s at 1 ms: the reference fast (30 mm/s) for 2 s, then at rest. The command chatters by
+    0.1 V a sample in the first second, is still in the second, and chatters by 0.02 V in the
+    last two: the share of du^2 at speed is the first second's, and the seconds at speed span
+    0 to 0.1 V of du_rms."""
+    t = np.arange(4001) * 1e-3
+    v_ref = np.where(t < 2.0, 0.03, 0.0)
+    du = np.zeros(4000)
+    first, slow = t[1:] < 1.0, t[1:] >= 2.0
+    du[first] = 0.1 * (-1.0) ** np.arange(first.sum())
+    du[slow] = 0.02 * (-1.0) ** np.arange(slow.sum())
+    u = np.concatenate([[0.0], np.cumsum(du)])
+    got = fast_share(t, v_ref, u, fast=0.02)
+    loud, quiet = 0.01 * first.sum(), 0.0004 * slow.sum()
+    assert abs(got["fast_du2_share"] - loud / (loud + quiet)) < 1e-12
+    assert abs(got["fast_time_share"] - 0.5) < 1e-3
+    calm, busy = got["fast_second_du_rms"]
+    assert calm == 0.0 and abs(busy - 0.1) < 1e-12
+
+
+def _states():
+    """Sampled plant states (both valve directions, the piston off centre, the chambers apart)."""
+    t = np.array([0.0, 1.0, 2.0, 3.0, 4.0])
+    return {"t": t, "u": np.array([0.8, -0.6, 2.5, -3.0, 0.3]), "y_true": np.array([0.0, 0.02, -0.03, 0.045, -0.01]),
+            "p_P": np.array([5.2e5, 4.1e5, 6.0e5, 3.5e5, 5.0e5]), "p_N": np.array([4.9e5, 5.5e5, 3.9e5, 6.1e5, 5.0e5])}
+
+
+def test_the_plants_velocity_gain_holds_the_pressure_rate_in_the_plants_equations():
+    """Moving u by delta and v by the gain times delta leaves p_P' - p_N' of the plant's right-hand
+    side (l1_pneumatic_cosim.plant.model.rhs) unchanged, where moving u alone changes it."""
+    sig, par, delta = _states(), PlantParams(), 1e-4
+    gain = plant_velocity_gain(sig)
+    for k in range(len(sig["t"])):
+        def dp_rate(u, v):
+            x = [sig["y_true"][k], v, sig["p_P"][k], sig["p_N"][k]]
+            d = rhs(0.0, x, u, 0.0, par)
+            return d[2] - d[3]
+        u, v = sig["u"][k], 0.01
+        alone = dp_rate(u + delta, v) - dp_rate(u, v)
+        held = dp_rate(u + delta, v + gain[k] * delta) - dp_rate(u, v)
+        assert abs(held) < 1e-3 * abs(alone), k
+    assert np.all(gain > 0)
+
+
+def test_the_plants_velocity_gain_follows_the_runs_events():
+    """The mass does not enter the valve's gain; the supply pressure does, from the event on."""
+    sig = _states()
+    base = plant_velocity_gain(sig)
+    assert np.array_equal(plant_velocity_gain(sig, ((2.5, "plant.M", 34.0),)), base)
+    supply = plant_velocity_gain(sig, ((2.5, "plant.p_s", 5e5),))
+    assert np.array_equal(supply[:3], base[:3]) and np.all(supply[3:] != base[3:])
+
+
+def test_windowed_mean_averages_each_window():
+    t = np.arange(3001) * 1e-3
+    centres, means = windowed_mean(t, np.where(t < 1.5, 1.0, 3.0), 0.5)
+    assert np.allclose(centres, [0.75, 1.25, 1.75, 2.25, 2.75]) and np.allclose(means, [1.0, 1.0, 3.0, 3.0, 3.0])
+

@@ -28,6 +28,8 @@ from l1_pneumatic_cosim.loop import Scenario, run_closed_loop
 from l1_pneumatic_cosim.loop.controllers import controller_spec
 from l1_pneumatic_cosim.loop.paper_values import TARGET_DU_RMS, TARGET_MEAN_ABS_E
 from l1_pneumatic_cosim.loop.sensing import SENSINGS
+from l1_pneumatic_cosim.plant.params import PlantParams
+from l1_pneumatic_cosim.plant.valve import valve_flows
 from l1_pneumatic_cosim.study.bench_sensing import (BENCH_SENSINGS, CORNER, ORACLE_PLANTS, TRAJECTORIES, _cell, measure,
                                        observer_gain_oracle, on_target, run_metrics, scenario_runs)
 from l1_pneumatic_cosim.study.robustness import CHANGE_AT, FRICTION, cases
@@ -85,7 +87,7 @@ def trace(trajectory: str, sensing: str, plant: tuple = (), events: tuple = (), 
     d = r.data
     return {"t": d["time"], "gain_hf": d["controller.gain_hf"], "gain_vel": d["controller.gain_vel"],
             "Omega": d["controller.Omega_hat"], "e": d["e"], "y_true": d["y_true"], "y_ref": d["y_ref"],
-            "u": d["u"]}
+            "u": d["u"], "p_P": d["p_P"], "p_N": d["p_N"]}
 
 
 def stick_events(v, v_stick: float, moving: float = 5.0) -> int:
@@ -110,7 +112,22 @@ def friction_run(controller: str, trajectory: str, overrides: tuple = ()) -> dic
                         record=("plant.v",))
     v_stick = float(dict(FRICTION).get("v_t", _defaults("plant")["v_t"]))
     v = r.data["plant.v"]
-    return {**run_metrics(r), "rest_share": float(np.mean(np.abs(v) < v_stick)), "stick_events": stick_events(v, v_stick)}
+    return {**run_metrics(r), "rest_share": float(np.mean(np.abs(v) < v_stick)), "stick_events": stick_events(v, v_stick),
+            **fast_share(r.data["time"], r.data["y_ref_d"], r.data["u"], 2.0 * dict(FRICTION)["v_s"])}
+
+
+def fast_share(t, v_ref, u, fast: float) -> dict:
+    """Where the command's chatter is: the share of sum(du^2) and of the time with the reference
+    faster than `fast` (|y_r'| > fast, far from its reversals), and the du_rms of the calmest and
+    the busiest whole second spent there."""
+    du, v_ref = np.diff(u), np.abs(v_ref[1:])
+    fast_mask = v_ref > fast
+    second = np.floor(t[1:] + 1e-9).astype(int)
+    rms = [float(np.sqrt(np.mean(du[second == k] ** 2))) for k in np.unique(second)
+           if np.all(fast_mask[second == k])]
+    return {"fast_du2_share": float(np.sum(du[fast_mask] ** 2) / np.sum(du ** 2)) if np.any(du) else 0.0,
+            "fast_time_share": float(np.mean(fast_mask)),
+            "fast_second_du_rms": (min(rms), max(rms)) if rms else (float("nan"), float("nan"))}
 
 
 def reversals(trajectory: str) -> int:
@@ -145,11 +162,31 @@ def friction_summary(runs: dict) -> str:
                         for t, v in per_rev.items())
             + f": the more slowly the reference passes through the Stribeck range (v_s = {1e3 * dict(FRICTION)['v_s']:g} "
             "mm/s), the longer the stick-slip cycle around each reversal. "
+            + fast_summary(runs) + " "
             "The fuzzy approximator (variant 3's 27 rules on u, the mean pressure and d, adapted at Gamma up to 1e4) "
             "leaves the numbers as they are: it is not credited with friction and stays off. The runs smooth enough "
             f"(du_rms <= {TARGET_DU_RMS} V) have mean abs(e) {best_smooth:.2f}-{worst_smooth:.2f}x the target, and a "
             "higher model gain in the default only moves it towards `l1-bench`. On target in both trajectories: "
             + (", ".join(both) if both else "none of these") + ".")
+
+
+def fast_summary(runs: dict) -> str:
+    """The default's chatter away from the reversals (fast_share), in words: where a whole second
+    at speed chatters (above TARGET_DU_RMS) and another is calm, both states are stable."""
+    what = FRICTION_LEVERS[0][0]
+    fast = 2e3 * dict(FRICTION)["v_s"]
+    parts = []
+    for t in TRAJECTORIES:
+        m = runs[(what, t)]
+        calm, busy = m["fast_second_du_rms"]
+        verdict = ("the stick-slip carries on at that speed in some half-periods while others slide smoothly: "
+                   "both are stable, and each reversal can start the cycle again" if calm <= TARGET_DU_RMS < busy
+                   else "the chatter stays near the reversals" if busy <= TARGET_DU_RMS
+                   else "the stick-slip carries on at that speed")
+        parts.append(f"at {t} {100 * m['fast_du2_share']:.0f} % of its du^2 falls where |y_r'| > {fast:g} mm/s "
+                     f"({100 * m['fast_time_share']:.0f} % of the run), where a whole second has du_rms "
+                     f"{calm:.3f}-{busy:.3f} V: {verdict}")
+    return f"Away from the reversals, for {what}: " + "; ".join(parts) + "."
 
 
 def dither_frequency() -> float:
@@ -191,6 +228,35 @@ def windowed_true_gain(sig: dict, t0: float, width: float = 0.5) -> tuple[np.nda
     t = sig["t"]
     starts = np.arange(t0, t[-1] - width + 1e-9, width)
     return starts + width / 2, np.array([true_gain(sig, (a, a + width)) for a in starts])
+
+
+def plant_velocity_gain(sig: dict, events: tuple = (), plant: tuple = (), du: float = 1e-3) -> np.ndarray:
+    """The plant's own velocity gain (m/s per V) at each sample of a trace, from its equations
+    (l1_pneumatic_cosim.plant) apart from the estimator: the chambers give
+    Δṗ = k r T (q_P/V_P - q_N/V_N) - k S (p_P/V_P + p_N/V_N) v for Δp = p_P - p_N, so with the
+    pressure rate held, dv/du = r T (∂q_P/∂u / V_P - ∂q_N/∂u / V_N) / (S (p_P/V_P + p_N/V_N)), the
+    valve's own gain that gain_vel's regression aims at (docs/model.md section 2.9); ∂q/∂u by a
+    central difference over ±du. events: the run's (t, "plant.name", value) changes."""
+    t, u, y = sig["t"], sig["u"], sig["y_true"]
+    gain = np.empty_like(t)
+    values = {k: v for k, v in plant}
+    edges = [t[0], *(e[0] for e in events), np.inf]
+    for k in range(len(edges) - 1):
+        if k:
+            values[events[k - 1][1].split(".", 1)[1]] = events[k - 1][2]
+        par = PlantParams(**values)
+        sel = (t >= edges[k]) & (t < edges[k + 1])
+        pP, pN = sig["p_P"][sel], sig["p_N"][sel]
+        (qPp, qNp), (qPm, qNm) = (valve_flows(u[sel] + h, pP, pN, par) for h in (du, -du))
+        VP, VN = par.V0 + par.S * y[sel], par.V0 - par.S * y[sel]
+        gain[sel] = par.r * par.T * ((qPp - qPm) / VP - (qNp - qNm) / VN) / (2 * du * par.S * (pP / VP + pN / VN))
+    return gain
+
+
+def windowed_mean(t, x, t0: float, width: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
+    """x averaged over consecutive windows of width seconds from t0 to the end: centres, means."""
+    starts = np.arange(t0, t[-1] - width + 1e-9, width)
+    return starts + width / 2, np.array([np.mean(x[(t >= a) & (t < a + width)]) for a in starts])
 
 
 def estimate_settling(sig: dict) -> tuple[float, float]:
@@ -300,8 +366,13 @@ def jump_figure(path: Path) -> dict:
             sel = (t >= CHANGE_AT) & (t <= CHANGE_AT + 2.0)
             centres, plant_gain = windowed_true_gain(sig, CHANGE_AT)
             settle_hf, settle_Omega = estimate_settling(sig)
+            vel_centres, vel_plant = windowed_mean(t, k_vel * plant_velocity_gain(sig, case.events), CHANGE_AT)
+            last = t >= t[-1] - 1.0
             out[(case.name, traj)] = {
                 "settle_plant": settling_time(centres, plant_gain, CHANGE_AT),
+                "settle_vel_plant": settling_time(vel_centres, vel_plant, CHANGE_AT),
+                "vel_plant_range": (float(np.min(vel_plant)), float(np.max(vel_plant))),
+                "Omega_over_vel_plant": float(np.mean(sig["Omega"][last]) / vel_plant[-1]),
                 "settle_hf": settle_hf, "settle_Omega": settle_Omega,
                 "transient_mean_abs_e": float(np.mean(np.abs(sig["e"][sel]))),
                 "true_before": before, "true_after": after, "hf_end": float(sig["gain_hf"][-1])}
@@ -427,7 +498,19 @@ def section(img_dir: Path) -> tuple[str, dict]:
          f"with no jump, it ranges {nominal_gain[0]:.1f}-{nominal_gain[1]:.1f} over [5, 15] s (the chamber "
          "pressures move with the load force): 10 % of a final value is within the plant's own variation, so "
          "after the supply jump, where the pressures drift for seconds, no estimate that follows the plant "
-         "settles in 2 s by this measure. After the payload jump gain_hf settles in "
+         "settles in 2 s by this measure. The same holds for the velocity gain that Omega_hat follows: "
+         f"k_vel times the plant's own velocity gain (from its equations at each sample, averaged over 0.5 s "
+         "windows: plant_velocity_gain) settles in "
+         + "; ".join(f"{c.split(' at ')[0]}, {t}: {v['settle_vel_plant']:.2f} s (windows "
+                     f"{v['vel_plant_range'][0]:.1f}-{v['vel_plant_range'][1]:.1f})" for (c, t), v in jumps.items())
+         + ". The mass does not enter it, so after the payload jump it moves only with the operating point; after "
+         "the supply jump it climbs back over seconds as the chambers settle at the new supply, and Omega_hat's "
+         "last second against the plant's last window is "
+         + " / ".join(f"x{jumps[(JUMPS[1].name, t)]['Omega_over_vel_plant']:.2f}" for t in TRAJECTORIES)
+         + " (0.2π / 0.4π; after the payload jump "
+         + " / ".join(f"x{jumps[(JUMPS[0].name, t)]['Omega_over_vel_plant']:.2f}" for t in TRAJECTORIES)
+         + "): where the ratio is well below 1, the regression reads below the valve's gain that it aims at, so "
+         "it settles on its own reading rather than on the plant's. After the payload jump gain_hf settles in "
          + " / ".join(f"{jumps[(JUMPS[0].name, t)]['settle_hf']:.2f}" for t in TRAJECTORIES)
          + " s (0.2π / 0.4π), and in " + " / ".join(f"{v:.2f}" for v in first_release)
          + " s without the lock-in's one-period average (lockin_comb 0). On the noisy bench (gain_hf / Omega_hat): "
