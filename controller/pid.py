@@ -26,7 +26,7 @@ class PIDParams:
     Kd: float = 15.0
     u_max: float = 10.0   # V
     Ts: float = 1e-3      # s
-    sensing: int = 0      # 0: v is an input (the exact state); 1: bench, v estimated from y and u
+    sensing: int = 1      # 1 (the FMU's default): bench, v estimated from y and u; 0: v is an input (the exact state)
     obs_w0: float = 100.0  # bench: observer bandwidth (rad/s)
     Omega_n: float = 28.0  # bench: the observer's nominal input gain (m/s^3/V)
 

@@ -48,10 +48,12 @@ def test_l1_fmu_matches_reference_with_other_parameters(l1_fmu, recorded):
     assert np.max(np.abs(u_fmu - ref["u"])) <= 1e-9
 
 
-@pytest.mark.parametrize("params", [PIDParams(), PI_PARAMS, PIDParams(Kp=900.0, Ki=400.0, Kd=40.0, u_max=3.0)])
+@pytest.mark.parametrize("params", [PIDParams(), PIDParams(sensing=0), PI_PARAMS,
+                                    PIDParams(Kp=900.0, Ki=400.0, Kd=40.0, u_max=3.0)])
 def test_pid_fmu_matches_reference(pid_fmu, recorded, params):
-    """u at t_k uses the inputs set at t_k (direct feedthrough); includes a saturating tuning."""
-    fmu_params = {"Kp": params.Kp, "Ki": params.Ki, "Kd": params.Kd, "u_max": params.u_max}
+    """u at t_k uses the inputs set at t_k (direct feedthrough); includes a saturating tuning;
+    bench sensing (the default: v from the observer) and exact (v the input)."""
+    fmu_params = {"Kp": params.Kp, "Ki": params.Ki, "Kd": params.Kd, "u_max": params.u_max, "sensing": params.sensing}
     u_fmu, _ = replay(pid_fmu, recorded, fmu_params, names=PID_INPUTS)
     ref = PIDController(params).run({n: recorded[n] for n in PID_INPUTS})
     assert np.max(np.abs(u_fmu - ref["u"])) <= 1e-9

@@ -333,8 +333,12 @@ def test_pid_parameters():
     assert (PI_PARAMS.u_max, PI_PARAMS.Ts) == (10.0, 1e-3)
 
 
+#: the PID law on its velocity input (exact sensing; the default, bench, estimates v from y)
+EXACT_PID = PIDParams(sensing=0)
+
+
 def test_pid_hand_computed():
-    pid = PIDController()
+    pid = PIDController(EXACT_PID)
     # e = 0.002, yr' - v = 0.01: u = 250*0.002 + 40*0 + 15*0.01 = 0.65
     assert pid.output(0.01, 0.02, 0.008, 0.01) == pytest.approx(0.65, rel=1e-14)
     assert pid.I == 0.0                                       # output() keeps the state
@@ -349,7 +353,7 @@ def test_pid_hand_computed():
 
 
 def test_pid_conditional_integration():
-    pid = PIDController()
+    pid = PIDController(EXACT_PID)
     # saturated at +10 with e > 0: frozen
     assert pid.update(0.1, 0.0, 0.0, 0.0) == 10.0 and pid.I == 0.0
     # saturated at -10 with e < 0: frozen

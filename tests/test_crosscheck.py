@@ -121,18 +121,26 @@ def test_inputs_are_the_closed_loop_and_the_replay_follows_it(out, fmu_paths):
     """The open-loop replay of the recorded inputs retraces the closed loop for the outputs
     without direct feedthrough (fmpy's steps (k+1) h - k h and its interpolation differ from the
     loop's in the last bits only). The replay runs each FMU at its defaults, so each loop is in
-    its controller's default sensing: the L1 loop in bench sensing (the default), the PID loop
-    (and with it the plant's inputs) in exact sensing."""
-    def loop(key, model, sensing):
+    the sensing of its model's defaults: the L1 and PID loops in bench sensing (both controllers'
+    default), the plant's inputs from a PID loop in exact sensing (no sensors, as the plant's defaults)."""
+    def loop(recorded_for, key, controller, sensing):
         sc = Scenario(trajectory="0.4pi", stop=cc.STOP, input_derivatives=False, sensing=sensing)
-        assert cc.loop_scenario(fmu_paths[model]) == replace(cc.SCENARIO, sensing=sensing)
-        return closed_loop(controller_spec(key), sc, fmu_paths[cc.PLANT], fmu_paths[model]).run()
-    l1_loop, pid_loop = loop("l1", cc.L1, "bench"), loop("pid", cc.PID, "exact")
-    assert np.any(l1_loop["plant.y"] != l1_loop["plant.y_true"])      # the bench's y: 1 um steps
+        assert cc.loop_scenario(fmu_paths[recorded_for]) == replace(cc.SCENARIO, sensing=sensing)
+        return closed_loop(controller_spec(key), sc, fmu_paths[cc.PLANT], fmu_paths[controller]).run()
+    l1_loop = loop(cc.L1, "l1", cc.L1, "bench")
+    pid_bench = loop(cc.PID, "pid", cc.PID, "bench")
+    pid_loop = loop(cc.PLANT, "pid", cc.PID, "exact")                 # the plant's inputs
+    for bench in (l1_loop, pid_bench):
+        assert np.any(bench["plant.y"] != bench["plant.y_true"])      # the bench's y: 1 um steps
     l1_in = read_csv(str(_files(out, cc.L1)["_in.csv"]))
     for name in ("y_ref", "y_ref_ddd", "y", "a", "p_N"):
         src = name if name.startswith("y_ref") else f"plant.{name}"
         np.testing.assert_array_equal(l1_in[name], l1_loop[src])
+    pid_in = read_csv(str(_files(out, cc.PID)["_in.csv"]))
+    for name in ("y_ref", "y_ref_d", "y", "v"):
+        np.testing.assert_array_equal(pid_in[name], pid_bench[name if name.startswith("y_ref") else f"plant.{name}"])
+    pid_ref = read_csv(str(_files(out, cc.PID)["_ref.csv"]))
+    assert np.max(np.abs(pid_ref["I"] - pid_bench["controller.I"])) < 1e-12
     plant_in = read_csv(str(_files(out, cc.PLANT)["_in.csv"]))
     np.testing.assert_array_equal(plant_in["u"], pid_loop["controller.u"])
     np.testing.assert_array_equal(plant_in["F_ext"], pid_loop["F_ext"])

@@ -18,6 +18,8 @@ Uses the session fixtures of tests/conftest.py (the FMUs built once into a tempo
 """
 from __future__ import annotations
 
+import dataclasses
+
 import glob
 import os
 import tempfile
@@ -63,15 +65,15 @@ def force(t):
 def fmpy_loop(plant_fmu, ctrl_fmu, ctrl, w, n, params=None, derivatives=True, bench=False):
     """The closed loop with fmpy's plain wrappers, in the order of docs/model.md section 4, with
     dF_ext/dt passed to the plant after F_ext (fmi2SetRealInputDerivatives). bench: the plant
-    with the bench's sensors, the controller's sensing = 1 (the L1 FMU's default, not the
-    PID's), v and a not set (their start values)."""
+    with the bench's sensors, the controller's sensing = 1 (both controller FMUs' default), v
+    and a not set (their start values); else sensing = 0 with the plant's v and a connected."""
     p, pv = _load(plant_fmu, "plant")
     c, cv = _load(ctrl_fmu, "ctrl")
     for name, value in (params or {}).items():
         (c.setInteger if isinstance(value, int) else c.setReal)([cv[name]], [value])
     if bench:
         p.setReal([pv[name] for name in BENCH_SENSORS], list(BENCH_SENSORS.values()))
-        c.setInteger([cv["sensing"]], [1])
+    c.setInteger([cv["sensing"]], [1 if bench else 0])
     meas = [m for m in L1_MEAS if not (bench and m in ("v", "a"))]
     for s in (p, c):
         s.setupExperiment(startTime=0.0)
@@ -116,7 +118,7 @@ def reference_loop(ctrl, w, n, variant=0, Gamma=None, derivatives=True):
     p = PlantReference()
     l1_params = L1Params(variant=variant, **EXACT_L1_PARAMS, **({} if Gamma is None else {"Gamma": Gamma}))
     c = (L1FuzzyController(l1_params) if ctrl == "l1"
-         else PIDController(PIDParams() if ctrl == "pid" else PI_PARAMS))
+         else PIDController(dataclasses.replace(PIDParams() if ctrl == "pid" else PI_PARAMS, sensing=0)))
     t_all = np.arange(n + 1) * H
     e, u_all = np.empty(n + 1), np.empty(n + 1)
     for k in range(n + 1):

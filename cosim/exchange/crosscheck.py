@@ -43,10 +43,10 @@ the 1 ms communication points, so each FMU sees in open loop what it saw in the 
 (for the FMI 3.0 tree, the loops of the FMI 3.0 FMUs) with y_r = 50 sin(0.4 pi t) mm (a whole
 period in 5 s) and the perturbation on. The reference is simulated with every parameter at its
 default (the cross-check files set none), so each loop runs its controller in the sensing its
-FMU defaults to: the L1 loop in the scenario's, bench sensing (the L1 FMU's default: y at 1 um
-and noisy pressures from the plant's sensors, v and a not connected; its _in.csv still carries
-the plant's v and a, which it ignores), the PID loop in exact sensing (the PID FMU's default:
-it takes the plant's exact y and v), so the plant replays without its sensors too. The
+FMU defaults to: the L1 and the PID loops in the scenario's, bench sensing (both controller FMUs'
+default: y at 1 um and noisy pressures from the plant's sensors, v and a not connected; their
+_in.csv still carries the plant's v (and a), which they ignore), and the plant's inputs from a PID
+loop in exact sensing (the plant FMU's defaults have no sensors, so it replays as it ran). The
 horizon is 4 s, not 15: at 1 ms and full
 precision the L1 controller's 9 inputs need ~190 bytes a row and the rules cap a CSV at 1 MB.
 Inputs are given at every communication point; the rules' linear interpolation in between is
@@ -162,13 +162,15 @@ def result_folder(out: str | Path, model: str, fmi_version: int = 2) -> Path:
 #: the loops the input signals are recorded from (l1_pneumatic_cosim.loop's scenario and wiring); F_ext is
 #: held over each step, as an importer replaying _in.csv holds it
 SCENARIO = Scenario(trajectory="0.4pi", start=START, stop=STOP, step=STEP, input_derivatives=False)
-LOOPS = {L1: "l1", PID: "pid"}
+#: the master's preset of each controller a loop is closed with
+PRESETS = {L1: "l1", PID: "pid"}
 
 
 def loop_scenario(fmu: Path, scenario: Scenario = SCENARIO) -> Scenario:
-    """The scenario of the loop a controller's inputs are recorded from: its sensing the one
-    whose controller mode is the FMU's default `sensing` (the reference runs the FMU at its
-    defaults): the scenario's own if it has that mode, else exact (mode 0) or bench (mode 1)."""
+    """The scenario of the loop a model's inputs are recorded from: its sensing the one whose
+    controller mode is the FMU's default `sensing` (the reference runs the FMU at its defaults):
+    the scenario's own if it has that mode, else exact (mode 0) or bench (mode 1). A model without
+    the parameter (the plant, whose defaults have no sensors) gets exact sensing."""
     from fmpy import read_model_description
     start = next((v.start for v in read_model_description(str(fmu), validate=False).modelVariables
                   if v.name == "sensing" and v.causality == "parameter"), 0)
@@ -179,15 +181,13 @@ def loop_scenario(fmu: Path, scenario: Scenario = SCENARIO) -> Scenario:
 
 
 def record_inputs(fmu_paths: Mapping[str, Path], scenario: Scenario = SCENARIO) -> dict[str, np.ndarray]:
-    """model -> structured array ("time", then the model's inputs) recorded from the loops
-    plant + L1 and plant + PID (l1_pneumatic_cosim.loop.closed_loop), each in the sensing of its
-    controller's defaults (loop_scenario)."""
-    loops = {model: closed_loop(controller_spec(key), loop_scenario(fmu_paths[model], scenario), fmu_paths[PLANT],
-                                fmu_paths[model]).run()
-             for model, key in LOOPS.items()}
+    """model -> structured array ("time", then the model's inputs) recorded from its case's loop
+    (plant + L1 or plant + PID, l1_pneumatic_cosim.loop.closed_loop), in the sensing of the
+    model's defaults (loop_scenario): each model replays at its defaults what it saw in its loop."""
     out = {}
     for model, case in CASES.items():
-        data = loops[case.loop]
+        data = closed_loop(controller_spec(PRESETS[case.loop]), loop_scenario(fmu_paths[model], scenario),
+                           fmu_paths[PLANT], fmu_paths[case.loop]).run()
         names = data.dtype.names
         columns = {"time": data["time"]}
         for name in case.inputs:
@@ -302,7 +302,7 @@ Exported by {TOOL} {tool_version()} (C source compiled with gcc, FMI {version} c
 (the FMI {version} FMUs) simulated with the project's fixed-step master (l1_pneumatic_cosim.master, on fmpy), 1 ms
 communication step, reference y_r = {scenario.amplitude:g} sin({scenario.trajectory} t) m with its exact derivatives, perturbation
 F_ext = {scenario.force_amplitude:g} tanh(5 sin(2 pi {scenario.f_F:g} t)) N, {SENSINGS[scenario.sensing].label}
-(the controller's default sensing). One row per communication point, so the FMU sees in
+(the sensing of this FMU's defaults). One row per communication point, so the FMU sees in
 open loop the values it saw in the loop (no interpolation between the rows is needed).
 Inputs: {", ".join(case.inputs)}. {in_size} bytes.
 
@@ -361,7 +361,7 @@ def write_crosscheck(out: str | Path, fmu_paths: Mapping[str, Path], log=print, 
     summaries = []
     for model, case in CASES.items():
         summary = write_case(out, fmu_paths[model], recorded[model], case,
-                             scenario=loop_scenario(fmu_paths[case.loop]), fmi_version=fmi_version)
+                             scenario=loop_scenario(fmu_paths[model]), fmi_version=fmi_version)
         result, problems = verify_case(out, model, fmi_version)
         res = result_folder(out, model, fmi_version)
         if res.exists():
