@@ -86,4 +86,3 @@ def _one_sample_basis(x_u: float, x_p: float, x_d: float, *inputs) -> np.ndarray
     for wj in w[1:]:
         total = total + wj
     return np.array([wj / total for wj in w])
-

@@ -101,4 +101,3 @@ def test_windowed_mean_averages_each_window():
     t = np.arange(3001) * 1e-3
     centres, means = windowed_mean(t, np.where(t < 1.5, 1.0, 3.0), 0.5)
     assert np.allclose(centres, [0.75, 1.25, 1.75, 2.25, 2.75]) and np.allclose(means, [1.0, 1.0, 3.0, 3.0, 3.0])
-

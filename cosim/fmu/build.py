@@ -325,4 +325,3 @@ def inputs_digest(cc: str | None = None) -> str:
     compilers = [compiler.compiler_id(c) if c else "none" for c in (cc or compiler.find_compiler(), mingw_compiler())]
     h.update("\0".join([*dates, *compilers, sys.platform, *platform.libc_ver()]).encode())
     return h.hexdigest()
-
