@@ -58,7 +58,8 @@ def simulate(spec: RunSpec, record: bool = False) -> dict:
     else:
         cspec = controller_spec(spec.controller)
         # the study's own loop sets the controller FMU directly: the scenario's sensing mode too
-        mode = {"sensing": sensing_of(scenario.sensing).controller_mode} if cspec.model == fmu_store.L1 else {}
+        # (both controller FMUs have it, and both default to bench sensing)
+        mode = {"sensing": sensing_of(scenario.sensing).controller_mode}
         kw.update(controller_fmu=spec.fmu_path(cspec.model), controller_params={**mode, **cspec.parameters, **params})
     sig = simulate_special(scenario, spec.fmu_path(fmu_store.PLANT), spec.plant_parameters(),
                            f_substeps=spec.f_substeps, **kw)
