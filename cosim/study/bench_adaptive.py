@@ -123,8 +123,8 @@ def fast_share(t, v_ref, u, fast: float) -> dict:
     du, v_ref = np.diff(u), np.abs(v_ref[1:])
     fast_mask = v_ref > fast
     second = np.floor(t[1:] + 1e-9).astype(int)
-    rms = [float(np.sqrt(np.mean(du[second == k] ** 2))) for k in np.unique(second)
-           if np.all(fast_mask[second == k])]
+    seconds = (second == k for k in np.unique(second))
+    rms = [float(np.sqrt(np.mean(du[sel] ** 2))) for sel in seconds if np.all(fast_mask[sel])]
     return {"fast_du2_share": float(np.sum(du[fast_mask] ** 2) / np.sum(du ** 2)) if np.any(du) else 0.0,
             "fast_time_share": float(np.mean(fast_mask)),
             "fast_second_du_rms": (min(rms), max(rms)) if rms else (float("nan"), float("nan"))}
@@ -225,9 +225,13 @@ def windowed_true_gain(sig: dict, t0: float, width: float = 0.5) -> tuple[np.nda
     """The plant's true gain (true_gain) over consecutive windows of width seconds from t0 to the
     end: the windows' centres and the gains. The plant's own gain moves with its operating point
     (the chamber pressures under the load force), so this is what an estimate can follow."""
-    t = sig["t"]
-    starts = np.arange(t0, t[-1] - width + 1e-9, width)
+    starts = _window_starts(sig["t"], t0, width)
     return starts + width / 2, np.array([true_gain(sig, (a, a + width)) for a in starts])
+
+
+def _window_starts(t, t0: float, width: float) -> np.ndarray:
+    """The starts of the consecutive windows of width seconds from t0 that fit before t's end."""
+    return np.arange(t0, t[-1] - width + 1e-9, width)
 
 
 def plant_velocity_gain(sig: dict, events: tuple = (), plant: tuple = (), du: float = 1e-3) -> np.ndarray:
@@ -239,12 +243,11 @@ def plant_velocity_gain(sig: dict, events: tuple = (), plant: tuple = (), du: fl
     central difference over ±du. events: the run's (t, "plant.name", value) changes."""
     t, u, y = sig["t"], sig["u"], sig["y_true"]
     gain = np.empty_like(t)
-    values = {k: v for k, v in plant}
+    par = PlantParams(**dict(plant))
     edges = [t[0], *(e[0] for e in events), np.inf]
     for k in range(len(edges) - 1):
-        if k:
-            values[events[k - 1][1].split(".", 1)[1]] = events[k - 1][2]
-        par = PlantParams(**values)
+        if k:                                       # the event at edges[k], as the FMU takes it
+            par = par.retune(**{events[k - 1][1].split(".", 1)[1]: events[k - 1][2]})
         sel = (t >= edges[k]) & (t < edges[k + 1])
         pP, pN = sig["p_P"][sel], sig["p_N"][sel]
         (qPp, qNp), (qPm, qNm) = (valve_flows(u[sel] + h, pP, pN, par) for h in (du, -du))
@@ -255,7 +258,7 @@ def plant_velocity_gain(sig: dict, events: tuple = (), plant: tuple = (), du: fl
 
 def windowed_mean(t, x, t0: float, width: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
     """x averaged over consecutive windows of width seconds from t0 to the end: centres, means."""
-    starts = np.arange(t0, t[-1] - width + 1e-9, width)
+    starts = _window_starts(t, t0, width)
     return starts + width / 2, np.array([np.mean(x[(t >= a) & (t < a + width)]) for a in starts])
 
 
