@@ -180,14 +180,21 @@ def loop_scenario(fmu: Path, scenario: Scenario = SCENARIO) -> Scenario:
     return replace(scenario, sensing=next(name for name, s in SENSINGS.items() if s.controller_mode == mode))
 
 
-def record_inputs(fmu_paths: Mapping[str, Path], scenario: Scenario = SCENARIO) -> dict[str, np.ndarray]:
+def loop_scenarios(fmu_paths: Mapping[str, Path], scenario: Scenario = SCENARIO) -> dict[str, Scenario]:
+    """model -> the scenario of its case's loop (loop_scenario): what record_inputs records and
+    the model's ReadMe.md describes."""
+    return {model: loop_scenario(fmu_paths[model], scenario) for model in CASES}
+
+
+def record_inputs(fmu_paths: Mapping[str, Path], scenarios: Mapping[str, Scenario]) -> dict[str, np.ndarray]:
     """model -> structured array ("time", then the model's inputs) recorded from its case's loop
-    (plant + L1 or plant + PID, l1_pneumatic_cosim.loop.closed_loop), in the sensing of the
-    model's defaults (loop_scenario): each model replays at its defaults what it saw in its loop."""
+    (plant + L1 or plant + PID, l1_pneumatic_cosim.loop.closed_loop) on its scenario (loop_scenarios:
+    in the sensing of the model's defaults), so that each model replays at its defaults what it saw
+    in its loop."""
     out = {}
     for model, case in CASES.items():
-        data = closed_loop(controller_spec(PRESETS[case.loop]), loop_scenario(fmu_paths[model], scenario),
-                           fmu_paths[PLANT], fmu_paths[case.loop]).run()
+        data = closed_loop(controller_spec(PRESETS[case.loop]), scenarios[model], fmu_paths[PLANT],
+                           fmu_paths[case.loop]).run()
         names = data.dtype.names
         columns = {"time": data["time"]}
         for name in case.inputs:
@@ -357,11 +364,12 @@ def write_crosscheck(out: str | Path, fmu_paths: Mapping[str, Path], log=print, 
     """All three models of one FMI version (fmu_paths: the FMUs of that version): exporter
     folders, then the FMPy import results (passed/failed)."""
     _check_versions(fmu_paths, fmi_version)
-    recorded = record_inputs(fmu_paths)
+    scenarios = loop_scenarios(fmu_paths)
+    recorded = record_inputs(fmu_paths, scenarios)
     summaries = []
     for model, case in CASES.items():
-        summary = write_case(out, fmu_paths[model], recorded[model], case,
-                             scenario=loop_scenario(fmu_paths[model]), fmi_version=fmi_version)
+        summary = write_case(out, fmu_paths[model], recorded[model], case, scenario=scenarios[model],
+                             fmi_version=fmi_version)
         result, problems = verify_case(out, model, fmi_version)
         res = result_folder(out, model, fmi_version)
         if res.exists():
