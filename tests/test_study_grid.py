@@ -27,21 +27,30 @@ def test_simulate_l1_variant_and_yardstick(fmu_dir):
         simulate(base.with_params(nonsense=1.0))
 
 
-@pytest.mark.parametrize("controller", ["pid", "l1-v5"])
-def test_the_studys_own_loop_runs_the_scenarios_sensing(fmu_dir, plant_fmu, controller):
-    """A run on the study's own loop (f_substeps > 1) sets the controller's `sensing` from the
-    scenario, not from the FMU's default (bench for both controllers): in exact sensing it is the
-    loop with sensing 0 set by hand, and not the one with sensing 1."""
+#: the bench's sensors (docs/model.md section 1.6), set by hand
+BENCH_SENSORS = {"y_resolution": 1e-6, "p_noise_std": 200.0}
+
+
+@pytest.mark.parametrize("controller,sensing,mode,sensors", [
+    ("pid", "exact", 0, {}), ("l1-v5", "exact", 0, {}), ("pid", "bench", 1, BENCH_SENSORS)])
+def test_the_studys_own_loop_runs_the_scenarios_sensing(fmu_dir, plant_fmu, controller, sensing, mode, sensors):
+    """A run on the study's own loop (f_substeps > 1) takes the scenario's sensing as the master
+    does: the controller's `sensing` from it, not from the FMU's default (bench for both
+    controllers), and the plant's sensors with it. It is the loop with those set by hand, and
+    not the one with the other mode."""
     from l1_pneumatic_cosim.loop import controller_spec
     from l1_pneumatic_cosim.study.loops import run_loop
-    scenario = Scenario(stop=0.6, window=(0.3, 0.6), sensing="exact")
+    scenario = Scenario(stop=0.6, window=(0.3, 0.6), sensing=sensing)
     spec = StudySpec(scenario=scenario, controller=controller, fmu_dir=str(fmu_dir), f_substeps=10)
     got = simulate(spec, record=True)["signals"]
     cspec = controller_spec(controller)
     ctrl_fmu = fmu_dir / f"{cspec.model}.fmu"
-    by_hand = {mode: run_loop(scenario, plant_fmu, controller_fmu=ctrl_fmu, f_substeps=10,
-                              controller_params={**cspec.parameters, "sensing": mode}) for mode in (0, 1)}
-    assert np.array_equal(got["u"], by_hand[0]["u"]) and not np.array_equal(got["u"], by_hand[1]["u"])
+    by_hand = {m: run_loop(scenario, plant_fmu, sensors, controller_fmu=ctrl_fmu, f_substeps=10,
+                           controller_params={**cspec.parameters, "sensing": m}) for m in (0, 1)}
+    assert np.array_equal(got["u"], by_hand[mode]["u"]) and not np.array_equal(got["u"], by_hand[1 - mode]["u"])
+    if sensors:
+        assert not np.array_equal(got["u"], run_loop(scenario, plant_fmu, controller_fmu=ctrl_fmu, f_substeps=10,
+                                                     controller_params={**cspec.parameters, "sensing": 1})["u"])
 
 
 def test_grid_on_two_workers_matches_serial(fmu_dir):
