@@ -101,3 +101,15 @@ def test_windowed_mean_averages_each_window():
     t = np.arange(3001) * 1e-3
     centres, means = windowed_mean(t, np.where(t < 1.5, 1.0, 3.0), 0.5)
     assert np.allclose(centres, [0.75, 1.25, 1.75, 2.25, 2.75]) and np.allclose(means, [1.0, 1.0, 3.0, 3.0, 3.0])
+
+
+def test_the_studys_defaults_are_those_of_the_built_fmus(l1_fmu, plant_fmu):
+    """The study reads the defaults (the dither's frequency, the plant's v_t, k_vel) from model.toml,
+    so that its functions need no built FMU: they are the ones the FMUs declare, types included."""
+    from l1_pneumatic_cosim.master import FMUDescription
+    from l1_pneumatic_cosim.study.bench_adaptive import _defaults
+    for role, fmu in (("controller", l1_fmu), ("plant", plant_fmu)):
+        theirs = FMUDescription(role, fmu).defaults()
+        ours = _defaults(role)
+        assert ours == theirs
+        assert {k: type(v) for k, v in ours.items()} == {k: type(v) for k, v in theirs.items()}

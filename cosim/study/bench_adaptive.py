@@ -197,10 +197,13 @@ def dither_frequency() -> float:
 
 @functools.lru_cache(maxsize=None)
 def _defaults(role: str = "controller") -> dict:
-    """The FMU's default parameter values: the controller's, or the plant's."""
+    """The FMU's default parameter values, the controller's or the plant's: the start values of its
+    model.toml, from which its modelDescription.xml is generated (so no FMU needs to be built)."""
+    from l1_pneumatic_cosim import fmu_src
     from l1_pneumatic_cosim.fmu import store
-    from l1_pneumatic_cosim.master import FMUDescription
-    return FMUDescription(role, store.fmu_path(store.L1 if role == "controller" else store.PLANT)).defaults()
+    from l1_pneumatic_cosim.fmu.interface import load_interface
+    iface = load_interface(Path(fmu_src.__file__).parent / (store.L1 if role == "controller" else store.PLANT))
+    return {v.name: v.start for v in iface.variables if v.causality == "parameter"}
 
 
 def true_gain(sig: dict, window=(5.0, 15.0)) -> float:
