@@ -370,7 +370,7 @@ class L1FuzzyController:
                 x1, x2 = x1 + dt * r, x2 + dt * x1
             else:
                 du = du + dt * p.K_pc * r
-        u_next = self._filter2_output(x1, x2) if filter2 else _clamp(u + du, -p.u_max, p.u_max)
+        u_next = _clamp(self._integrators(x1, x2, p.K_pc) if filter2 else u + du, -p.u_max, p.u_max)
         return self._store(s, d, phi, s_tilde, Omega_hat, theta_hat, eta, self.s_hat, u_next, a, sigma)
 
     def _predictor_coefficients(self, dt=None):
@@ -380,18 +380,24 @@ class L1FuzzyController:
         return ea, ((1.0 - ea) / alpha if alpha > 0.0 else dt)
 
     def _filter2(self, r) -> float:
-        """Variants 2-4: u = K_pc (x1 + z_D x2), x1' = r, x2' = x1 by forward Euler; returns u_{k+1}."""
-        Ts = self.params.Ts
-        return self._filter2_output(self._x1 + Ts * r, self._x2 + Ts * self._x1)
-
-    def _filter2_output(self, x1, x2) -> float:
-        """u_{k+1} = K_pc (x1 + z_D x2) from the integrators after the sample, which are kept only
-        while u is not clamped (anti-windup)."""
+        """Variants 2-4: u_{k+1} = K_pc (x1 + z_D x2), clamped to u_max."""
         p = self.params
-        raw = p.K_pc * (x1 + p.z_D * x2)
-        if abs(raw) <= p.u_max:                      # anti-windup: stop while clamped
+        return _clamp(self._filter2_raw(r, p.K_pc), -p.u_max, p.u_max)
+
+    def _filter2_raw(self, r, gain) -> float:
+        """One sample of D(s) = (s + z_D)/s^2 (variants 2-6): x1' = r, x2' = x1 by forward Euler;
+        returns the unclamped gain (x1 + z_D x2) after it (_integrators)."""
+        Ts = self.params.Ts
+        return self._integrators(self._x1 + Ts * r, self._x2 + Ts * self._x1, gain)
+
+    def _integrators(self, x1, x2, gain) -> float:
+        """gain (x1 + z_D x2) from the integrators after a sample, which are kept only while that
+        output is within u_max (anti-windup: they stop while u is clamped)."""
+        p = self.params
+        raw = gain * (x1 + p.z_D * x2)
+        if abs(raw) <= p.u_max:
             self._x1, self._x2 = x1, x2
-        return _clamp(raw, -p.u_max, p.u_max)
+        return raw
 
     def _update_linear(self, y_ref, y_ref_d, y_ref_dd, y_ref_ddd, y, v, a) -> float:
         """Variant 4 (module docstring), one sample (a is already a + beta). The diagnostics of the
@@ -415,10 +421,7 @@ class L1FuzzyController:
         s, d = self._sliding(y_ref, y_ref_d, y_ref_dd, y_ref_ddd, y, v, a)
         m = p.theta_0 - p.Omega_0 * u
         r = m if self._first else (ea / Phi) * (s - ea * self._s_prev) + (m - ea * self._m_prev)
-        x1, x2 = self._x1 + p.Ts * r, self._x2 + p.Ts * self._x1
-        raw = p.K_pc * (x1 + p.z_D * x2)
-        if abs(raw) <= p.u_max:                      # anti-windup: stop while clamped
-            self._x1, self._x2 = x1, x2
+        raw = self._filter2_raw(r, p.K_pc)
         phasor = est.phasor()
         if self._fresh:
             self.Omega_hat = est.update(float(y), float(y_ref), u, phasor, float(p_P) - float(p_N))
@@ -456,11 +459,7 @@ class L1FuzzyController:
         sigma = -(ea / Phi) * s_tilde if o.pc else 0.0
         r = (eta + sigma) - (ea * Omega_k * self._u1 if o.leakfree else Omega * u)
         K = p.K_pc * p.Omega_n / Omega if o.normalise else p.K_pc
-        x1 = self._x1 + Ts * (K * r)
-        x2 = self._x2 + Ts * self._x1
-        raw = x1 + p.z_D * x2
-        if abs(raw) <= p.u_max:                      # anti-windup: stop while clamped
-            self._x1, self._x2 = x1, x2
+        raw = self._filter2_raw(K * r, 1.0)           # the gain K inside the first integrator
         self._phase = (self._phase + 1) % p.N_probe
         w = p.A_probe if self._phase < p.N_probe // 2 else -p.A_probe
         u_next = _clamp(raw + w, -p.u_max, p.u_max)

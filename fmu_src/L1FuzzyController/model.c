@@ -86,18 +86,24 @@ static void predictor_coefficients(const FmuInstance *inst, double *ea, double *
     *Phi = alpha > 0.0 ? (1.0 - *ea) / alpha : Ts;
 }
 
-/* The filter of variants 2-4: u = K_pc D r with D(s) = (s + z_D)/s^2, two forward-Euler
- * integrators; the saturation clamps u, and the integrators stop while it does (anti-windup). */
-static void filter2(FmuInstance *inst, double r) {
+/* One sample of D(s) = (s + z_D)/s^2 (variants 2-6): two forward-Euler integrators x1' = r,
+ * x2' = x1; returns the unclamped output gain (x1 + z_D x2) after the sample. The integrators keep
+ * the sample only while that output is within u_max (anti-windup: they stop while u is clamped). */
+static double filter2_raw(FmuInstance *inst, double r, double gain) {
     ModelState *st = &inst->data.model;
     const double Ts = V(Ts);
     double x1 = st->x1 + Ts * r, x2 = st->x2 + Ts * st->x1;
-    double raw = V(K_pc) * (x1 + V(z_D) * x2);
+    double raw = gain * (x1 + V(z_D) * x2);
     if (fabs(raw) <= V(u_max)) {
         st->x1 = x1;
         st->x2 = x2;
     }
-    st->u = clamp(raw, -V(u_max), V(u_max));
+    return raw;
+}
+
+/* The filter of variants 2-4: u = K_pc D r, clamped to u_max. */
+static void filter2(FmuInstance *inst, double r) {
+    inst->data.model.u = clamp(filter2_raw(inst, r, V(K_pc)), -V(u_max), V(u_max));
 }
 
 /* The gradient laws of docs/model.md (semi-implicit: the new estimates are used at once), clamped.
@@ -230,12 +236,7 @@ static void update5(FmuInstance *inst, double v_meas, double a_meas) {
     double sigma = -(ea / Phi) * s_tilde;
     double r = (eta + sigma) - ea * Omega_k * st->u1;
     double K = V(K_pc) * V(Omega_n) / Omega;
-    double x1 = st->x1 + Ts * (K * r), x2 = st->x2 + Ts * st->x1;
-    double raw = x1 + V(z_D) * x2;
-    if (fabs(raw) <= V(u_max)) {              /* anti-windup: the integrators stop while clamped */
-        st->x1 = x1;
-        st->x2 = x2;
-    }
+    double raw = filter2_raw(inst, K * r, 1.0);   /* the gain K inside the first integrator */
     st->phase = (st->phase + 1) % N;
     double w = st->phase < N / 2 ? V(A_probe) : -V(A_probe);
     st->u = clamp(raw + w, -V(u_max), V(u_max));
@@ -353,18 +354,13 @@ static void estimate_gains(FmuInstance *inst, double u, double cos_t, double sin
 static void update6(FmuInstance *inst, double v_meas, double a_meas, int fresh) {
     ModelState *st = &inst->data.model;
     GainEstimator *g = &st->est;
-    const double Ts = V(Ts), u = st->u;
+    const double u = st->u;
     double ea, Phi, d;
     predictor_coefficients(inst, &ea, &Phi);
     double s = sliding_variable(inst, v_meas, a_meas, &d);
     double m = V(theta_0) - V(Omega_0) * u;
     double r = st->first_sample ? m : (ea / Phi) * (s - ea * st->s_prev) + (m - ea * st->m_prev);
-    double x1 = st->x1 + Ts * r, x2 = st->x2 + Ts * st->x1;
-    double raw = V(K_pc) * (x1 + V(z_D) * x2);
-    if (fabs(raw) <= V(u_max)) {              /* anti-windup: the integrators stop while clamped */
-        st->x1 = x1;
-        st->x2 = x2;
-    }
+    double raw = filter2_raw(inst, r, V(K_pc));
     /* the dither, and the gain estimates from this sample */
     const double theta = TWO_PI * g->phase / V(dither_N);
     const double cos_t = cos(theta), sin_t = sin(theta);
