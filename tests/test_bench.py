@@ -32,6 +32,7 @@ def result(fmu_dir, tmp_path_factory):
     return r
 
 
+@pytest.mark.slow       # over a second: uses `result`, the benchmark run end to end (2.4 s)
 def test_figures_and_ratios(result, l1_fmu):
     assert result["steps"] == 200 and result["repeats"] == 1
     for key in FIGURES + RATIOS:
@@ -54,6 +55,7 @@ def test_figures_and_ratios(result, l1_fmu):
     assert m["record_array_mb"] > 0 and m["peak_rss_growth_per_run_mb"] >= 0 and m["rss_growth_per_run_mb"] >= 0
 
 
+@pytest.mark.slow       # over a second: uses `result`, the benchmark run end to end (2.4 s)
 def test_omsimulator_figure_or_reason(result):
     if result["omsimulator_skipped"]:
         assert result["omsimulator_s"] is None and result["targets"]["faster_than_omsimulator"] is None
@@ -64,6 +66,7 @@ def test_omsimulator_figure_or_reason(result):
         assert result["verification"]["omsimulator_l1"]["metrics_max_rel_diff"] < 1e-6
 
 
+@pytest.mark.slow       # over a second: uses `result`, the benchmark run end to end (2.4 s)
 def test_cross_checks(result):
     v = result["verification"]
     assert v["c_kernel_identical_to_python"] is True

@@ -49,6 +49,7 @@ def _files(out, model, fmi_version=2):
     return {kind: folder / f"{model}{kind}" for kind in (".fmu", "_in.csv", "_ref.csv", "_ref.opt")}
 
 
+@pytest.mark.slow       # over a second: uses `out`, the cross-check export run end to end (4.4 s)
 @pytest.mark.parametrize("fmi_version, model", CASES)
 def test_layout(out, fmi_version, model):
     version, platform = TREES[fmi_version]
@@ -63,6 +64,7 @@ def test_layout(out, fmi_version, model):
     assert (res / "passed").is_file() and not (res / "failed").exists()
 
 
+@pytest.mark.slow       # over a second: uses `out`, the cross-check export run end to end (4.4 s)
 @pytest.mark.parametrize("fmi_version, model", CASES)
 def test_csv_rules(out, fmi_version, model, fmu_dir):
     md = read_model_description(str(_paths(fmu_dir, fmi_version)[model]))
@@ -87,6 +89,7 @@ def test_csv_rules(out, fmi_version, model, fmu_dir):
         assert t[0] == 0.0 and np.all(np.diff(t) > 0)
 
 
+@pytest.mark.slow       # over a second: uses `out`, the cross-check export run end to end (4.4 s)
 @pytest.mark.parametrize("fmi_version, model", CASES)
 def test_opt_and_reference_span(out, fmi_version, model):
     files = _files(out, model, fmi_version)
@@ -100,6 +103,7 @@ def test_opt_and_reference_span(out, fmi_version, model):
     assert len(ref) == round((opt["StopTime"] - opt["StartTime"]) / opt["StepSize"]) + 1
 
 
+@pytest.mark.slow       # over a second: uses `out`, the cross-check export run end to end (4.4 s)
 @pytest.mark.parametrize("fmi_version, model", CASES)
 def test_fmpy_resimulation_reproduces_the_reference(out, fmi_version, model):
     """What an importer does: the FMU, its _in.csv and _ref.opt -> a result that matches _ref.csv."""
@@ -117,6 +121,7 @@ def test_fmpy_resimulation_reproduces_the_reference(out, fmi_version, model):
         np.testing.assert_array_equal(result[name], ref[name], err_msg=name)
 
 
+@pytest.mark.slow       # over a second: uses `out`, the cross-check export run end to end (4.4 s)
 def test_inputs_are_the_closed_loop_and_the_replay_follows_it(out, fmu_paths):
     """The open-loop replay of the recorded inputs retraces the closed loop for the outputs
     without direct feedthrough (fmpy's steps (k+1) h - k h and its interpolation differ from the
@@ -152,6 +157,7 @@ def test_inputs_are_the_closed_loop_and_the_replay_follows_it(out, fmu_paths):
         assert np.max(np.abs(plant_ref[name] - pid_loop[f"plant.{name}"])) < 1e-12 * scale, name
 
 
+@pytest.mark.slow       # over a second: uses `out`, the cross-check export run end to end (4.4 s)
 @pytest.mark.parametrize("model", MODELS)
 def test_the_fmi3_tree_holds_the_fmi2_signals(out, model):
     """The FMI 3.0 FMUs are the same C model: their loops record the same inputs and fmpy's
@@ -163,6 +169,7 @@ def test_the_fmi3_tree_holds_the_fmi2_signals(out, model):
     assert three[".fmu"].read_bytes() != two[".fmu"].read_bytes()
 
 
+@pytest.mark.slow       # over a second: uses `out`, the cross-check export run end to end (4.4 s)
 @pytest.mark.parametrize("fmi_version", VERSIONS)
 def test_fmpy_cross_check_validators_accept_the_files(out, fmi_version):
     """fmpy's own validators of a vendor repository: the exporter's FMU folders
@@ -177,6 +184,7 @@ def test_fmpy_cross_check_validators_accept_the_files(out, fmi_version):
         assert validate_cross_check_result(str(result_dir)) == [], model
 
 
+@pytest.mark.slow       # over a second: uses `out`, the cross-check export run end to end (4.4 s)
 def test_fmpy_validator_rejects_an_fmu_in_the_wrong_tree(out, tmp_path):
     """The validators are not blind to the version: the FMI 2.0 FMU filed under 3.0 fails."""
     import shutil
