@@ -48,6 +48,24 @@ def test_readme_bench_rows_are_what_the_bench_preset_gives(fmu_dir):
         "README bench rows are stale: run `python -m l1_pneumatic_cosim.study.bench_sensing --readme README.md`"
 
 
+def test_the_bench_rows_name_each_controllers_own_misses():
+    """The verdict under the bench-sensing rows: the default's and `l1-bench`'s counts of robustness
+    runs on target, each followed by its own misses wherever it has any (a reader must not take
+    the fixed law's misses for the default's)."""
+    from l1_pneumatic_cosim.study.bench_sensing import README_BEGIN as BENCH_BEGIN, README_END as BENCH_END
+    text = (ROOT / "README.md").read_text()
+    block = text.split(BENCH_BEGIN, 1)[1].split(BENCH_END, 1)[0]
+    verdict = next(line for line in block.splitlines() if "robustness runs" in line)
+    default, fixed = verdict.split("; `l1-bench` in ", 1)
+    fixed = fixed.split(". Adaptation", 1)[0]
+    for part in (default, fixed):
+        counts = [(int(a), int(b)) for a, b in re.findall(r"\*\*(\d+) of (\d+)\*\*", part)]
+        assert len(counts) == 2, part
+        if counts[0][0] < counts[0][1]:          # bench sensing missed somewhere: say where
+            listed = part.split("its misses with bench sensing: ", 1)[1]
+            assert listed.count("✗") == counts[0][1] - counts[0][0], part
+
+
 def test_the_readme_is_a_five_minute_read():
     lines = (ROOT / "README.md").read_text().splitlines()
     first_section = next(i for i, line in enumerate(lines) if line.startswith("## "))

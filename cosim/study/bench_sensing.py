@@ -255,13 +255,17 @@ def readme_rows(res: dict, rob: dict, adapt: dict) -> str:
                         f"{pair(key, s, 'du_rms_all')}{'' if ok else ' ✗'} |")
     rows.append("| paper (measured on its bench): L1 ; PID | | 4.19e-04 / 7.22e-04 ; 3.4e-03 / 5.7e-03 | |")
     b = {t: res[("l1-bench", "bench", t)]["mean_abs_e"] / res[("pid", "bench", t)]["mean_abs_e"] for t in TRAJECTORIES}
-    mine = {s: robustness("l1", s)[:2] for s in BENCH_SENSINGS}
+    mine = {s: robustness("l1", s) for s in BENCH_SENSINGS}
+
+    def misses(runs: tuple) -> str:   # each controller's own misses under bench sensing, beside its counts
+        return " (its misses with bench sensing: " + "; ".join(runs[2]) + ")" if runs[2] else ""
     rows += ["", f"`l1-bench` / PID under bench sensing: {b['0.2pi']:.3f} / {b['0.4pi']:.3f}. On the 24 robustness "
              "runs (M x C_max grid, dry friction, payload and supply changes) the default `l1` is on target in "
              + " and ".join(f"**{mine[s][0]} of {mine[s][1]}** ({s})" for s in BENCH_SENSINGS)
-             + " and `l1-bench` in "
+             + misses(mine["bench"])
+             + "; `l1-bench` in "
              + " and ".join(f"**{rob[s][0]} of {rob[s][1]}** with {SENSINGS[s].label}" for s in BENCH_SENSINGS)
-             + (" (misses: " + "; ".join(rob["bench"][2]) + ")" if rob["bench"][2] else "")
+             + misses(rob["bench"])
              + ". Adaptation against the best fixed law of its structure (gains by a sweep for the best worst case "
              "over the grid, docs/tracking-study.md): with exact v and a "
              + ("**met**" if adapt["exact"][1] else "**missed**") + f" ({adapt['exact'][2]}); under bench sensing "
