@@ -77,7 +77,9 @@ def sanitizer_env(**extra) -> dict[str, str]:
 
 def test_fmu_suite_under_asan_and_ubsan(sanitized_dir):
     env = sanitizer_env(COSIM_FMU_DIR=str(sanitized_dir), COSIM_SANITIZED="1")
-    proc = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
+    # two xdist workers: the outer session waits here, so the inner run may have both cores; a
+    # sanitizer error ends its worker with exit code 86 / 87, which fails the run (returncode below)
+    proc = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-n", "2",
                            *[str(HERE / f) for f in SUITE]],
                           cwd=ROOT, env=env, capture_output=True, text=True, timeout=1800)
     tail = (proc.stdout[-4000:] + "\n" + proc.stderr[-6000:])
