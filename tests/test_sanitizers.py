@@ -78,14 +78,17 @@ def sanitizer_env(**extra) -> dict[str, str]:
 def test_fmu_suite_under_asan_and_ubsan(sanitized_dir):
     env = sanitizer_env(COSIM_FMU_DIR=str(sanitized_dir), COSIM_SANITIZED="1")
     # two xdist workers: the outer session waits here, so the inner run may have both cores; a
-    # sanitizer error ends its worker with exit code 86 / 87, which fails the run (returncode below)
-    proc = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-n", "2",
+    # sanitizer error ends its worker with exit code 86 / 87, which fails the run (returncode below).
+    # -s: the sanitizer writes its report to fd 2 as the worker dies; with pytest's capture on, that
+    # report went down with the worker, and the stderr checks below could never see it
+    proc = subprocess.run([sys.executable, "-m", "pytest", "-q", "-s", "-p", "no:cacheprovider", "-n", "2",
                            *[str(HERE / f) for f in SUITE]],
                           cwd=ROOT, env=env, capture_output=True, text=True, timeout=1800)
     tail = (proc.stdout[-4000:] + "\n" + proc.stderr[-6000:])
     assert "ERROR: AddressSanitizer" not in proc.stderr and "runtime error:" not in proc.stderr, tail
     assert proc.returncode == 0, tail
-    assert " passed" in proc.stdout and " failed" not in proc.stdout, tail
+    summary = proc.stdout.strip().splitlines()[-1]     # "N passed, M skipped in T s": the tests' own output precedes it
+    assert " passed" in summary and "failed" not in summary and "error" not in summary, tail
 
 
 # --- the torture driver ------------------------------------------------------------------------
