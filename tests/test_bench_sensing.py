@@ -274,3 +274,11 @@ def test_study_sensing_reaches_the_robustness_runs():
     specs = robustness.specs(("l1-bench",), sensing="noisy-bench")
     assert specs and {s.scenario.sensing for s in specs} == {"noisy-bench"}
     assert {s.scenario.sensing for s in robustness.specs(("l1",))} == {"exact"}
+
+
+def test_a_sensings_parameters_by_role_are_its_sensors_and_its_controller_mode():
+    from l1_pneumatic_cosim.loop.closed_loop import parameters_by_role, sensing_parameters
+    for name, s in SENSINGS.items():
+        got = parameters_by_role(sensing_parameters(name))
+        assert got == {"plant": dict(s.plant), "controller": {"sensing": s.controller_mode}}
+    assert parameters_by_role({}) == {"plant": {}, "controller": {}}

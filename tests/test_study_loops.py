@@ -10,7 +10,7 @@ import pytest
 from l1_pneumatic_cosim.controller import L1FuzzyController, L1Params, SPIController
 from l1_pneumatic_cosim.study import remedies as study_remedies
 from l1_pneumatic_cosim.loop import Scenario, run_closed_loop
-from l1_pneumatic_cosim.loop.closed_loop import sensing_parameters
+from l1_pneumatic_cosim.loop.closed_loop import parameters_by_role, sensing_parameters
 from l1_pneumatic_cosim.loop.controllers import EXACT_FMU_PARAMETERS, EXACT_REFERENCE
 from l1_pneumatic_cosim.study.loops import MeasurementNoise, SPILoop, StepLoop, loop_metrics, run_loop, simulate_special
 
@@ -40,10 +40,9 @@ def test_fmu_controller_equals_the_master(plant_fmu, fmu_dir, controller, scenar
     spec = controller_spec(controller)
     ctrl_fmu = fmu_dir / f"{spec.model}.fmu"
     ref = run_closed_loop(controller, scenario, fmu_paths={"PneumaticActuator": plant_fmu, spec.model: ctrl_fmu})
-    sensing = sensing_parameters(scenario.sensing)
-    plant_params = {k.split(".", 1)[1]: v for k, v in sensing.items() if k.startswith("plant.")}
-    ctrl_params = {**{k.split(".", 1)[1]: v for k, v in sensing.items() if k.startswith("controller.")},
-                   **spec.parameters}
+    sensing = parameters_by_role(sensing_parameters(scenario.sensing))
+    plant_params = sensing["plant"]
+    ctrl_params = {**sensing["controller"], **spec.parameters}
     assert bool(plant_params) == (scenario.sensing == "bench")
     got = run_loop(scenario, plant_fmu, plant_params, controller_fmu=ctrl_fmu, controller_params=ctrl_params)
     for master_name, name in SIGNALS:

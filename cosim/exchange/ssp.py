@@ -44,7 +44,7 @@ from fmpy import read_model_description
 from l1_pneumatic_cosim.errors import CosimError
 from l1_pneumatic_cosim.fmu import store as fmu_store
 from l1_pneumatic_cosim.loop import EXTERNAL_SIGNALS, PLANT_OUTPUTS, REFERENCE_SIGNALS, Scenario, default_connections
-from l1_pneumatic_cosim.loop.closed_loop import sensing_parameters as _sensing_parameters
+from l1_pneumatic_cosim.loop.closed_loop import parameters_by_role, sensing_parameters as _sensing_parameters
 from l1_pneumatic_cosim.loop.controllers import (BENCH_GAINS, controller_spec, l1_unused_parameters,
                                                  refuses_sensing)
 from l1_pneumatic_cosim.loop.paper_values import PAPER_L1_PARAMETERS
@@ -83,11 +83,7 @@ def connections(bench: bool) -> tuple[tuple[str, str], ...]:
 def sensing_parameters(name: str = SENSING) -> dict[str, dict[str, object]]:
     """component -> {parameter: value} that sensing `name` binds (the plant's sensors, the
     controller's `sensing`)."""
-    out: dict[str, dict[str, object]] = {"plant": {}, "controller": {}}
-    for ref, value in _sensing_parameters(name).items():
-        comp, _, param = ref.partition(".")
-        out[comp][param] = value
-    return out
+    return parameters_by_role(_sensing_parameters(name))
 
 
 #: the preset whose parameters `ssp --sensing exact` binds: the default variant 6 runs on bench sensing only

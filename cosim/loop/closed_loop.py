@@ -54,6 +54,16 @@ def sensing_parameters(name: str) -> dict[str, object]:
     return {**{f"{PLANT}.{k}": v for k, v in chosen.plant.items()}, f"{CONTROLLER}.sensing": chosen.controller_mode}
 
 
+def parameters_by_role(refs: Mapping[str, object]) -> dict[str, dict[str, object]]:
+    """{"role.name": value} as role -> {name: value}, for the plant and the controller (each
+    present, empty if nothing is set on it): what a loop that sets each FMU itself needs."""
+    out: dict[str, dict[str, object]] = {PLANT: {}, CONTROLLER: {}}
+    for ref, value in refs.items():
+        role, _, name = ref.partition(".")
+        out[role][name] = value
+    return out
+
+
 #: columns of result.csv, before the controller diagnostics (y: the measured position the
 #: controller got; y_true: the plant's position, on which e is taken)
 RESULT_COLUMNS = ("time", "y_ref", "y", "y_true", "e", "u", "F_ext", "p_P", "p_N", "v", "a",

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 from l1_pneumatic_cosim.fmu import store as fmu_store
 from l1_pneumatic_cosim.loop import controller_spec
-from l1_pneumatic_cosim.loop.closed_loop import sensing_parameters
+from l1_pneumatic_cosim.loop.closed_loop import parameters_by_role, sensing_parameters
 from l1_pneumatic_cosim.study.loops import simulate_special
 from l1_pneumatic_cosim.sweep import runs as sweep_runs
 from l1_pneumatic_cosim.sweep.runs import RunSpec, SweepError
@@ -54,16 +54,15 @@ def simulate(spec: RunSpec, record: bool = False) -> dict:
     params = dict(spec.params)
     # the study's own loop sets the FMUs directly: the sensing's parameters too (the plant's
     # sensors, the controller's mode), as the master sets them
-    sensing = sensing_parameters(scenario.sensing)
-    of = lambda role: {ref.split(".", 1)[1]: v for ref, v in sensing.items() if ref.startswith(role + ".")}  # noqa: E731
+    sensing = parameters_by_role(sensing_parameters(scenario.sensing))
     kw = {}
     if spec.controller == "spi":
         kw["spi_params"] = {"K": SPI_K, **params}
     else:
         cspec = controller_spec(spec.controller)
         kw.update(controller_fmu=spec.fmu_path(cspec.model),
-                  controller_params={**of("controller"), **cspec.parameters, **params})
-    sig = simulate_special(scenario, spec.fmu_path(fmu_store.PLANT), {**of("plant"), **spec.plant_parameters()},
+                  controller_params={**sensing["controller"], **cspec.parameters, **params})
+    sig = simulate_special(scenario, spec.fmu_path(fmu_store.PLANT), {**sensing["plant"], **spec.plant_parameters()},
                            f_substeps=spec.f_substeps, **kw)
     out = sweep_runs.loop_metrics(sig, scenario)
     out["wall_s"] = sig.pop("wall_s")
