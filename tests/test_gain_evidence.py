@@ -118,10 +118,10 @@ def test_the_studys_defaults_are_those_of_the_built_fmus(l1_fmu, plant_fmu):
 def test_the_memory_note_says_whether_a_shorter_memory_settles_the_slowest_sooner():
     from l1_pneumatic_cosim.study.bench_adaptive import memory_note
     default = {"0.2pi": 5.6, "0.4pi": 1.4}
-    slow = memory_note({1.0: [6.5, 3.6], 2.0: [6.5, 0.7]}, "0.2pi", default)
+    slow = memory_note({1.0: {"0.2pi": 6.5, "0.4pi": 3.6}, 2.0: {"0.2pi": 6.5, "0.4pi": 0.7}}, "0.2pi", default)
     assert slow.startswith("with vel_tau 1 / 2 s instead it settles there in 6.50 / 6.50 s, and at 0.4pi in "
                            "3.60 / 0.70 s against 1.40 s (bench)")
     assert slow.endswith("the memory is not what keeps it slow")
     # 5.1 s is within 10 % of 5.6 s (above 5.04 s): not sooner; 4.9 s is
-    assert memory_note({1.0: [5.1, 1.0]}, "0.2pi", default).endswith("not what keeps it slow")
-    assert memory_note({1.0: [4.9, 1.0]}, "0.2pi", default).endswith("a shorter memory settles it sooner")
+    assert memory_note({1.0: {"0.2pi": 5.1, "0.4pi": 1.0}}, "0.2pi", default).endswith("not what keeps it slow")
+    assert memory_note({1.0: {"0.2pi": 4.9, "0.4pi": 1.0}}, "0.2pi", default).endswith("a shorter memory settles it sooner")

@@ -263,12 +263,12 @@ def plant_velocity_gain(sig: dict, events: tuple = (), plant: tuple = (), du: fl
 
 def memory_note(memory: dict, slow_traj: str, default: dict) -> str:
     """T3's sentence on the velocity regression's memory: Omega_hat's settling in the slowest jump with
-    each shorter memory (memory: vel_tau -> settling per trajectory, in TRAJECTORIES' order) against
-    the default's (default: trajectory -> settling), and whether a shorter one settles the slowest
-    trajectory sooner (by more than 10 %)."""
+    each shorter memory (memory: vel_tau -> {trajectory: settling}) against the default's (default:
+    trajectory -> settling), and whether a shorter one settles the slowest trajectory sooner (by
+    more than 10 %)."""
     taus = " / ".join(f"{tau:g}" for tau in memory)
-    at = {traj: " / ".join(f"{memory[tau][i]:.2f}" for tau in memory) for i, traj in enumerate(TRAJECTORIES)}
-    sooner = min(memory[tau][TRAJECTORIES.index(slow_traj)] for tau in memory) < 0.9 * default[slow_traj]
+    at = {traj: " / ".join(f"{memory[tau][traj]:.2f}" for tau in memory) for traj in TRAJECTORIES}
+    sooner = min(memory[tau][slow_traj] for tau in memory) < 0.9 * default[slow_traj]
     return (f"with vel_tau {taus} s instead it settles there in {at[slow_traj]} s, and at "
             + ", ".join(f"{traj} in {at[traj]} s against {default[traj]:.2f} s" for traj in TRAJECTORIES
                         if traj != slow_traj)
@@ -435,11 +435,15 @@ def section(img_dir: Path) -> tuple[str, dict]:
     slowest = max(max((v["settle_hf"], "gain_hf", c, t), (v["settle_Omega"], "Omega_hat", c, t))
                   for (c, t), v in jumps.items())
     t3_settle = slowest[0]
-    # Omega_hat's settling in the slowest jump with a shorter memory of the velocity regression
-    slow_case = next(c for c in JUMPS if c.name == slowest[2])
-    memory = {tau: [estimate_settling(trace(traj, "bench", (), slow_case.events,
-                                            overrides=(("controller.vel_tau", tau),)))[1] for traj in TRAJECTORIES]
-              for tau in SHORTER_MEMORIES}
+    t3_cause = ""
+    if slowest[1] == "Omega_hat":     # it follows gain_vel: the regression's memory, measured shorter
+        slow_case = next(c for c in JUMPS if c.name == slowest[2])
+        memory = {tau: {traj: estimate_settling(trace(traj, "bench", (), slow_case.events,
+                                                      overrides=(("controller.vel_tau", tau),)))[1]
+                        for traj in TRAJECTORIES} for tau in SHORTER_MEMORIES}
+        t3_cause = (f", which follows gain_vel there, a regression with a {float(d['vel_tau']):g} s memory; "
+                    + memory_note(memory, slowest[3], {t: jumps[(slow_case.name, t)]["settle_Omega"]
+                                                       for t in TRAJECTORIES}))
     # the same settling times on the noisy bench (2 um rms on y)
     noisy = {(case.name, traj): estimate_settling(trace(traj, "noisy-bench", (), case.events))
              for case in JUMPS for traj in TRAJECTORIES}
@@ -519,10 +523,7 @@ def section(img_dir: Path) -> tuple[str, dict]:
          f"- T3 (after each jump the estimate settles within 2 s, no transient error above the paper's): "
          f"{met(t3_settle <= 2.0 and t3_err <= 1.0)}: the slowest settling is {t3_settle:.2f} s; the transient's "
          f"mean abs(e) is at most {t3_err:.2f}x the paper's mean. The slowest is {slowest[1]} in \"{slowest[2]}\" "
-         f"at {slowest[3]}" + (f", which follows gain_vel there, a regression with a {float(d['vel_tau']):g} s memory; "
-                               + memory_note(memory, slowest[3], {t: jumps[(slow_case.name, t)]["settle_Omega"]
-                                                                  for t in TRAJECTORIES})
-                               if slowest[1] == "Omega_hat" else "") + ". By the same "
+         f"at {slowest[3]}{t3_cause}. By the same "
          "measure the plant's own high-frequency gain (fitted over 0.5 s windows of the true position) settles "
          f"in {min(v['settle_plant'] for v in jumps.values()):.2f}-{t3_plant:.2f} s, and on the nominal plant, "
          f"with no jump, it ranges {nominal_gain[0]:.1f}-{nominal_gain[1]:.1f} over [5, 15] s (the chamber "
