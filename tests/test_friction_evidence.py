@@ -2,7 +2,8 @@
 counts it is built on, checked on signals whose answer is known."""
 import numpy as np
 
-from l1_pneumatic_cosim.study.bench_adaptive import reversals, stick_events
+from l1_pneumatic_cosim.study.bench_adaptive import stick_events
+from l1_pneumatic_cosim.study.friction_oracle import reversals
 
 
 def test_stick_events_counts_each_stop_once():

@@ -32,6 +32,7 @@ from l1_pneumatic_cosim.plant.params import PlantParams
 from l1_pneumatic_cosim.plant.valve import valve_flows
 from l1_pneumatic_cosim.study.bench_sensing import (BENCH_SENSINGS, CORNER, ORACLE_PLANTS, TRAJECTORIES, _cell, measure,
                                        observer_gain_oracle, on_target, run_metrics, scenario_runs)
+from l1_pneumatic_cosim.study.friction_oracle import oracle_note, oracle_table, reversals
 from l1_pneumatic_cosim.study.robustness import CHANGE_AT, FRICTION, cases
 from l1_pneumatic_cosim.sweep.report import FIGURE_DPI
 
@@ -59,6 +60,12 @@ ABLATION = (
 #: the plants of the ablation's extra columns (bench, 0.2 pi)
 ABLATION_PLANTS = (("M 8.5 kg, C_max 1.4e-8 (high-gain corner)", CORNER),
                    ("M 34 kg, C_max 6e-9 (low-gain corner)", (("C_max", 6e-9), ("M", 34.0))))
+#: the default's gains retuned for dry friction alone: the result of `python -m
+#: l1_pneumatic_cosim.study.friction_search` (its best, to four digits), measured again here
+FRICTION_RETUNE = {"k_hf": 0.3766, "Omega_lo": 2.957, "z_D": 15.89, "K_pc": 3.609, "lambda": 12.43, "obs_w0": 83.57,
+                   "k_vel": 1764.0}
+RETUNE_WHAT = ("the default retuned for dry friction (its seven gains searched jointly: "
+               + ", ".join(f"{k} {v:g}" for k, v in FRICTION_RETUNE.items()) + ")")
 #: dry friction, what each lever does (bench sensing): (what, controller, overrides)
 FRICTION_LEVERS = (
     ("the default (variant 6)", DEFAULT, {}),
@@ -71,6 +78,7 @@ FRICTION_LEVERS = (
     ("`l1-bench`, slower observer (obs_w0 80)", FIXED, {"controller.obs_w0": 80.0}),
     ("`l1-bench`, slower observer (obs_w0 60)", FIXED, {"controller.obs_w0": 60.0}),
     ("`l1-bench`, softer law (K_pc 2, lambda 8)", FIXED, {"controller.K_pc": 2.0, "controller.lambda": 8.0}),
+    (RETUNE_WHAT, DEFAULT, {f"controller.{k}": v for k, v in FRICTION_RETUNE.items()}),
 )
 JUMPS = tuple(c for c in cases() if c.events)
 #: the velocity regression's shorter memories (vel_tau, s) that T3's text sets against the default's
@@ -132,12 +140,6 @@ def fast_share(t, v_ref, u, fast: float) -> dict:
             "fast_second_du_rms": (min(rms), max(rms)) if rms else (float("nan"), float("nan"))}
 
 
-def reversals(trajectory: str) -> int:
-    """How many times the reference y_r = A sin(w t) reverses within the run: the zeros of cos(w t)."""
-    sc = Scenario(trajectory=trajectory)
-    return int(np.floor(sc.omega * sc.stop / np.pi + 0.5))
-
-
 def friction_table() -> tuple[list[str], dict]:
     """The table of FRICTION_LEVERS and, per row and trajectory, its run (friction_run)."""
     lines = ["| dry friction, bench sensing | 0.2π: mean abs(e) / du_rms | at rest / comes to rest | "
@@ -170,6 +172,38 @@ def friction_summary(runs: dict) -> str:
             f"(du_rms <= {TARGET_DU_RMS} V) have mean abs(e) {best_smooth:.2f}-{worst_smooth:.2f}x the target, and a "
             "higher model gain in the default only moves it towards `l1-bench`. On target in both trajectories: "
             + (", ".join(both) if both else "none of these") + ".")
+
+
+def retune_note(retune: dict, default: dict, fixed: dict) -> str:
+    """What FRICTION_RETUNE buys and costs: its on-target counts on the 24 runs per bench sensing
+    and its nominal error against the default's and `l1-bench`'s. Each argument: sensing -> the
+    runs of scenario_runs()."""
+    def nominal(runs):
+        return [runs["bench"][("nominal", t)]["mean_abs_e"] for t in TRAJECTORIES]
+    mine, shipped, fix = nominal(retune), nominal(default), nominal(fixed)
+    counts = []
+    for s, runs in retune.items():
+        misses = [f"{name}, {t}: {_cell(m, t)}" for (name, t), m in runs.items() if not on_target(m, t)]
+        counts.append(f"{sum(on_target(m, t) for (_, t), m in runs.items())} of {len(runs)} ({s}"
+                      + (f"; misses: {'; '.join(misses)})" if misses else ")"))
+    worse = all(a > b for a, b in zip(mine, shipped))
+    friction = next(c.name for c in cases() if c.plant == FRICTION)
+    off = [t for t in TRAJECTORIES if not on_target(retune["bench"][(friction, t)], t)]
+    k_vel = FRICTION_RETUNE["k_vel"] / float(_defaults()["k_vel"])
+
+    def pair(x):
+        return " / ".join(f"{v:.2e}" for v in x)
+    return ("Searched jointly (`python -m l1_pneumatic_cosim.study.friction_search`: Nelder-Mead from the shipped "
+            "gains on the 0.4π friction run, with the other 22 bench runs held on target), the default's seven gains "
+            "give the last row. On the 24 runs it is on target in " + "; ".join(counts) + ". Its nominal mean abs(e) "
+            f"is {pair(mine)} m (0.2π / 0.4π) against the default's {pair(shipped)} m ("
+            + " / ".join(f"x{a / b:.2f}" for a, b in zip(mine, shipped))
+            + f") and `l1-bench`'s {pair(fix)} m: the search makes the loop softer (k_vel {k_vel:.1f}x the shipped "
+            "value, so the model gain it asks for is that much higher), "
+            + ("and that costs accuracy on every plant without friction. The default keeps its shipped gains: a "
+               "retune trades the accuracy of every plant without friction for the friction run"
+               + (f", and at {' and '.join(off)} that one stays off target." if off else ".")
+               if worse else "and it keeps the nominal accuracy."))
 
 
 def fast_summary(runs: dict) -> str:
@@ -429,6 +463,7 @@ def section(img_dir: Path) -> tuple[str, dict]:
     friction = next(c for c in cases() if c.plant == FRICTION)
     abl = ablation()
     fr_lines, fr_runs = friction_table()
+    oracle_lines, oracle_runs = oracle_table()
     T1 = {s: (r["hits"], r["n"]) for s, r in res.items()}
     T2 = {s: (sum(x >= 1.5 for x in r["ratios"].values()), min(r["ratios"].items(), key=lambda kv: kv[1]))
           for s, r in res.items()}
@@ -509,6 +544,16 @@ def section(img_dir: Path) -> tuple[str, dict]:
          "piston stops, where a smooth run stops once per reversal of the reference):", "",
          *fr_lines, "",
          friction_summary(fr_runs), "",
+         retune_note({s: scenario_runs(DEFAULT, s, {f"controller.{k}": v for k, v in FRICTION_RETUNE.items()})
+                      for s in BENCH_SENSINGS},
+                     {s: res[s]["mine"] for s in BENCH_SENSINGS}, {s: res[s]["fixed"] for s in BENCH_SENSINGS}), "",
+         "**An upper bound for friction compensation.** Whatever learns the friction (the fuzzy approximator on the "
+         "velocity, an adaptive Coulomb/Stribeck model) can at best learn the plant's own curve. Here that curve is "
+         "given, with the plant's exact v and a, as the force rate it needs: u_ff = F_fric'(v) a / (M Omega), M Omega "
+         "the valve's force rate per volt (swept), on top of the exact-state laws' command (an oracle no bench has: l1_pneumatic_cosim.study.friction_oracle; the "
+         "Python reference of each law, the FMU's law, in the loop with the plant FMU):", "",
+         *oracle_lines, "",
+         oracle_note(oracle_runs), "",
          "### Ablation of the default's parts", "",
          *abl, "",
          "### Targets", "",

@@ -1,0 +1,83 @@
+"""The joint retune for dry friction (study.friction_search) and the study's note on it
+(bench_adaptive.retune_note), checked on made-up badness and runs whose answer is known."""
+import math
+
+import pytest
+
+from l1_pneumatic_cosim.study.bench_adaptive import FRICTION_RETUNE, _defaults, retune_note
+from l1_pneumatic_cosim.study.friction_search import FRICTION_CASE, GAINS, evaluate, score
+from l1_pneumatic_cosim.study.robustness import FRICTION, cases
+
+
+def _badness(others: float, slow: float, fast: float) -> dict:
+    b = {(c.name, t): others for c in cases() for t in ("0.2pi", "0.4pi")}
+    b[(FRICTION_CASE, "0.2pi")], b[(FRICTION_CASE, "0.4pi")] = slow, fast
+    return b
+
+
+def test_the_friction_case_is_the_robustness_scenario_with_dry_friction():
+    assert FRICTION_CASE == next(c.name for c in cases() if c.plant == FRICTION)
+
+
+def test_score_is_the_friction_runs_while_the_others_stay_on_target():
+    # the other 22 runs below the 3 % margin: no penalty, the 0.4 pi run plus a fifth of the 0.2 pi one
+    assert score(_badness(0.5, 2.0, 1.0)) == pytest.approx(1.0 + 0.2 * 2.0)
+    assert score(_badness(0.97, 2.0, 1.0)) == pytest.approx(1.4)
+
+
+def test_score_penalises_another_run_leaving_its_target():
+    # one other run at 1.07 (0.1 above the margin): 10 x 0.1 on top, so a retune that buys the
+    # friction run with another one scores worse than one that leaves the friction run as it was
+    b = _badness(0.5, 2.0, 0.9)
+    b[("nominal", "0.2pi")] = 1.07
+    assert score(b) == pytest.approx(0.9 + 0.4 + 1.0)
+    assert score(b) > score(_badness(0.5, 2.0, 1.5))
+
+
+def test_score_caps_a_saturating_friction_run_and_not_a_saturating_other_run():
+    assert score(_badness(0.5, math.inf, math.inf)) == pytest.approx(5.0 + 0.2 * 10.0)
+    assert score(_badness(math.inf, 1.0, 1.0)) == math.inf
+
+
+def test_the_search_covers_gains_of_the_default_and_the_retune_names_each():
+    shipped = _defaults()
+    assert all(k in shipped for k in GAINS) and set(FRICTION_RETUNE) == set(GAINS)
+    assert FRICTION_RETUNE != {k: shipped[k] for k in GAINS}
+
+
+def test_a_set_the_fmu_refuses_scores_as_the_worst_capped_run():
+    # Omega_lo above Omega_n (40): fmi2ExitInitializationMode refuses it, the search must not stop
+    shipped = _defaults()
+    refused = {k: shipped[k] for k in GAINS} | {"Omega_lo": 60.0}
+    assert evaluate(refused) == pytest.approx(5.0 + 0.2 * 10.0 + 10.0)
+
+
+def _run(e: float, du: float) -> dict:
+    return {"finite": True, "mean_abs_e": e, "du_rms_all": du, "sat_after_1s": 0.0}
+
+
+def _runs(nominal: tuple, friction: tuple) -> dict:
+    runs = {(c.name, t): _run(1e-4, 0.01) for c in cases() for t in ("0.2pi", "0.4pi")}
+    for t, e in zip(("0.2pi", "0.4pi"), nominal):
+        runs[("nominal", t)] = _run(e, 0.01)
+    for t, (e, du) in zip(("0.2pi", "0.4pi"), friction):
+        runs[(FRICTION_CASE, t)] = _run(e, du)
+    return runs
+
+
+def test_retune_note_counts_each_sensing_and_states_the_price():
+    retune = {"bench": _runs((3e-4, 4e-4), ((5e-4, 0.07), (6e-4, 0.04))),
+              "noisy-bench": _runs((3e-4, 4e-4), ((5e-4, 0.07), (6e-4, 0.06)))}
+    default = {s: _runs((1e-4, 2e-4), ((3e-4, 0.3), (3e-4, 0.15))) for s in retune}
+    fixed = {s: _runs((2e-4, 2.5e-4), ((5e-4, 0.09), (5e-4, 0.06))) for s in retune}
+    note = retune_note(retune, default, fixed)
+    assert "23 of 24 (bench; misses: " in note and "22 of 24 (noisy-bench; misses: " in note
+    assert "x3.00 / x2.00" in note                             # nominal: 3e-4 / 1e-4 and 4e-4 / 2e-4
+    assert "at 0.2pi that one stays off target" in note and "keeps its shipped gains" in note
+    assert f"k_vel {FRICTION_RETUNE['k_vel'] / _defaults()['k_vel']:.1f}x" in note
+
+
+def test_retune_note_says_so_when_the_retune_costs_no_accuracy():
+    same = {s: _runs((1e-4, 2e-4), ((3e-4, 0.04), (3e-4, 0.04))) for s in ("bench", "noisy-bench")}
+    note = retune_note(same, same, same)
+    assert "24 of 24 (bench)" in note and "keeps the nominal accuracy" in note and "keeps its shipped" not in note
