@@ -6,8 +6,11 @@ import pytest
 
 from l1_pneumatic_cosim.plant.model import friction_force
 from l1_pneumatic_cosim.study.bench_sensing import measure
-from l1_pneumatic_cosim.study.friction_oracle import (FrictionFeedForward, breakaway_share, friction_params,
+from l1_pneumatic_cosim.controller import L1FuzzyController, L1Params
+from l1_pneumatic_cosim.loop.controllers import EXACT_REFERENCE
+from l1_pneumatic_cosim.study.friction_oracle import (CompensatedL1, CompensatedLoop, breakaway_share, friction_params,
                                                       friction_slope, oracle_run)
+from l1_pneumatic_cosim.study.loops import LOOP_INPUTS
 from l1_pneumatic_cosim.study.robustness import FRICTION
 
 
@@ -27,28 +30,34 @@ def test_friction_slope_is_negative_on_the_stribeck_branch_and_steepest_at_rest(
     assert friction_slope(0.1, par) == pytest.approx(0.0, abs=1e-6)      # Coulomb level reached
 
 
-class _Fixed:
-    """A LoopController whose command is fixed: it counts its steps."""
-    def __init__(self, u):
-        self.u, self.steps = u, 0
-
-    def do_step(self, h, inputs):
-        self.steps += 1
+def _inputs(**kw):
+    base = dict(y_ref=0.01, y_ref_d=0.005, y_ref_dd=0.08, y_ref_ddd=0.0, y=0.0098, v=0.004, a=0.05,
+                p_P=4e5, p_N=3e5)
+    return {**base, **kw}
 
 
-def test_the_feed_forward_is_the_force_rate_over_the_gain_and_is_clamped():
-    par = friction_params()
-    inner = _Fixed(1.0)
-    ff = FrictionFeedForward(inner, par, 800.0, u_max=10.0)
-    assert ff.u == 1.0                                  # nothing before the first step
-    ff.do_step(1e-3, {"v": 0.005, "a": 0.08})
-    assert inner.steps == 1
-    assert ff.u == pytest.approx(1.0 + friction_slope(0.005, par) * 0.08 / 800.0)
-    ff.do_step(1e-3, {"v": 0.0, "a": 0.08})            # at rest: 150 N per mm/s times 0.08 m/s^2 / 800
-    assert ff.u == 10.0
-    off = FrictionFeedForward(_Fixed(-3.0), par, None)
-    off.do_step(1e-3, {"v": 0.0, "a": 1.0})
-    assert off.u == -3.0
+@pytest.mark.parametrize("source, velocity", [("plant", (0.003, 0.07)), ("reference", (0.005, 0.08))])
+def test_the_compensation_adds_the_force_rate_over_the_gain_to_the_laws_command(source, velocity):
+    # one step of the exact-state linear law, from the same state: the command differs by exactly
+    # F_fric'(v) a / (M Omega), with v and a from the plant's states or from the reference
+    par, params = friction_params(), L1Params(**{**EXACT_REFERENCE, "variant": 4})
+    base = L1FuzzyController(params)
+    comp = CompensatedL1(params, par, 800.0, source)
+    comp.plant_state = (0.003, 0.07)
+    inputs = _inputs()
+    u_base = base.do_step(1e-3, *(inputs[n] for n in LOOP_INPUTS))
+    u_comp = comp.do_step(1e-3, *(inputs[n] for n in LOOP_INPUTS))
+    v, a = velocity
+    assert u_comp == pytest.approx(u_base + friction_slope(v, par) * a / 800.0, rel=1e-12)
+
+
+def test_the_compensation_is_clamped_and_its_loop_hands_it_the_plants_states():
+    par, params = friction_params(), L1Params(**{**EXACT_REFERENCE, "variant": 4})
+    loop = CompensatedLoop(CompensatedL1(params, par, 800.0, "plant"))
+    loop.do_step(1e-3, _inputs(v=0.0, a=5.0))          # at rest, F_s / v_t = 1.5e5 N s/m times 5 m/s^2 / 800
+    assert loop.ctrl.plant_state == (0.0, 5.0) and loop.u == params.u_max
+    with pytest.raises(ValueError, match="unknown source"):
+        CompensatedL1(params, par, 800.0, "observer")
 
 
 def test_breakaway_share_counts_each_start_and_the_du_near_it():
@@ -66,7 +75,39 @@ def test_breakaway_share_counts_each_start_and_the_du_near_it():
 
 def test_the_uncompensated_oracle_run_is_the_fmus_run():
     # the Python reference in study.loops' loop against the FMU in the master: bit for bit
-    mine = oracle_run(5, "0.4pi", None)
+    mine = oracle_run("l1-v5", "0.4pi")
     fmu = measure("l1-v5", "0.4pi", "exact", plant=FRICTION)
     assert mine["mean_abs_e"] == fmu["mean_abs_e"] and mine["du_rms_all"] == fmu["du_rms_all"]
     assert mine["sat_after_1s"] == fmu["sat_after_1s"]
+
+
+def _oracle_runs(bench_du: float) -> dict:
+    """Made-up runs of every row of oracle_table: the exact-state laws on target at 0.2 pi only when
+    compensated (du 0.04 V), 0.11 V at 0.4 pi with 7 breakaways; the bench laws at bench_du when
+    compensated."""
+    from l1_pneumatic_cosim.study.friction_oracle import LAWS, _compensations
+
+    def run(du, e=1e-4):
+        return {"finite": True, "mean_abs_e": e, "du_rms_all": du, "sat_after_1s": 0.0, "breakaways": 7,
+                "breakaway_du2_share": 0.9}
+    runs = {}
+    for law, spec in LAWS.items():
+        for gain, source in _compensations(law):
+            for t in ("0.2pi", "0.4pi"):
+                if spec[2] == "exact":
+                    du = 0.06 if gain is None else (0.04 if t == "0.2pi" else 0.11)
+                else:
+                    du = 0.3 if gain is None else bench_du
+                runs[(law, gain, source, t)] = run(du)
+    return runs
+
+
+def test_oracle_note_reads_the_target_per_trajectory_and_the_verdict_from_the_runs():
+    from l1_pneumatic_cosim.study.friction_oracle import oracle_note
+    fmu = {t: {"finite": True, "mean_abs_e": 3e-4, "du_rms_all": 0.35, "sat_after_1s": 0.0} for t in ("0.2pi", "0.4pi")}
+    note = oracle_note(_oracle_runs(0.5), fmu, fmu)
+    assert "0.060 -> 0.040 V" in note and "(on target); at 0.4pi" in note and note.count("(off target)") == 1
+    assert "In the best 0.4pi run" in note and "90 % of sum(du^2)" in note and "once per reversal" in note
+    assert "no bench law is on target" in note and "None is built" in note
+    # a bench law on target with the curve on both trajectories: the verdict turns
+    assert "a learned one could be" in oracle_note(_oracle_runs(0.03), fmu, fmu)

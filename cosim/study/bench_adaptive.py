@@ -2,12 +2,13 @@
 the default controller from bench signals against the best fixed law from the same signals
 (`l1-bench`) on the 24 robustness runs under both bench sensings, against the per-plant oracle of
 the observer's gain, the estimate against the plant's true gain over time (figures), its settling
-after the payload and supply jumps, the dry-friction case (what each lever does there), the ablation of its parts, and the
+after the payload and supply jumps, the dry-friction case (what each lever does there, a joint retune of
+the default's gains, an upper bound for friction compensation), the ablation of its parts, and the
 issue's targets T1-T6 met or missed.
 
     python -m l1_pneumatic_cosim.study.bench_adaptive [--out docs/tracking-study.md]
 
-rewrites the section between its markers (serial runs, about a minute) and its two figures next
+rewrites the section between its markers (serial runs, about a minute and a half) and its two figures next
 to the file. `cosim study` includes it. Errors on the true position, mean |e| over [5, 15] s,
 du_rms and the saturation over the whole run [0, 15] s (l1_pneumatic_cosim.study.bench_sensing.measure).
 
@@ -32,7 +33,7 @@ from l1_pneumatic_cosim.plant.params import PlantParams
 from l1_pneumatic_cosim.plant.valve import valve_flows
 from l1_pneumatic_cosim.study.bench_sensing import (BENCH_SENSINGS, CORNER, ORACLE_PLANTS, TRAJECTORIES, _cell, measure,
                                        observer_gain_oracle, on_target, run_metrics, scenario_runs)
-from l1_pneumatic_cosim.study.friction_oracle import oracle_note, oracle_table, reversals
+from l1_pneumatic_cosim.study.friction_oracle import PERTURBATION, oracle_note, oracle_table, reversals
 from l1_pneumatic_cosim.study.robustness import CHANGE_AT, FRICTION, cases
 from l1_pneumatic_cosim.sweep.report import FIGURE_DPI
 
@@ -549,11 +550,14 @@ def section(img_dir: Path) -> tuple[str, dict]:
                      {s: res[s]["mine"] for s in BENCH_SENSINGS}, {s: res[s]["fixed"] for s in BENCH_SENSINGS}), "",
          "**An upper bound for friction compensation.** Whatever learns the friction (the fuzzy approximator on the "
          "velocity, an adaptive Coulomb/Stribeck model) can at best learn the plant's own curve. Here that curve is "
-         "given, with the plant's exact v and a, as the force rate it needs: u_ff = F_fric'(v) a / (M Omega), M Omega "
-         "the valve's force rate per volt (swept), on top of the exact-state laws' command (an oracle no bench has: l1_pneumatic_cosim.study.friction_oracle; the "
-         "Python reference of each law, the FMU's law, in the loop with the plant FMU):", "",
+         "given, as the force rate it needs: u_ff = F_fric'(v) a / (M Omega), M Omega the valve's force rate per "
+         "volt (swept), added to the law's command, so the law and its observer know it. v and a are the plant's "
+         "exact states (an oracle no bench has) or the reference's derivatives (l1_pneumatic_cosim.study.friction_oracle; "
+         "the Python reference of each law, the FMU's law, in the loop with the plant FMU):", "",
          *oracle_lines, "",
-         oracle_note(oracle_runs), "",
+         oracle_note(oracle_runs, {t: fr_runs[(FRICTION_LEVERS[0][0], t)] for t in TRAJECTORIES},
+                     {t: measure(DEFAULT, t, "bench", {"plant.b_v": float(_defaults("plant")["b_v"]) * (1 + PERTURBATION)},
+                                 plant=FRICTION) for t in TRAJECTORIES}), "",
          "### Ablation of the default's parts", "",
          *abl, "",
          "### Targets", "",

@@ -1,19 +1,23 @@
 """An upper bound on what friction compensation of the feed-forward kind can do: the plant's own
-friction curve, fed the plant's exact v and a, added to the exact-state laws' command.
+friction curve, fed forward into the laws' command.
 
 A learned compensation (a fuzzy approximator on the velocity, an adaptive Coulomb/Stribeck model)
-can at best learn the plant's curve F_fric(v), and the controller can at best know v and a
-exactly. With both, the force that friction takes changes at the rate F_fric'(v) a, and a valve
-whose command sets the force rate (about M Omega N/s per V near the operating point) needs
+can at best learn the plant's curve F_fric(v). Given the curve, the force that friction takes
+changes at the rate F_fric'(v) a, and a valve whose command sets the force rate (about M Omega N/s
+per V near the operating point) needs
 
     u_ff = F_fric'(v) a / (M Omega)
 
-on top of the law's command (clamped to +-u_max with it). That is an oracle: no bench has it. If
-the laws miss the dry-friction target even with it, no compensation of this kind learned from
-bench signals reaches it. The runs are the Python reference of the law (controller.L1FuzzyController,
-the FMU's law: tests/test_variants.py) in the loop with the plant FMU (study.loops.run_loop),
-exact sensing, the robustness study's dry-friction plant. `python -m l1_pneumatic_cosim.study.bench_adaptive`
-puts the table in its section; here: oracle_table().
+on top of the law's command (clamped to +-u_max with it). The compensation is part of the law's
+command, so the law and its observer know it (as the FMU would hold it). v and a come from one of
+two sources: the plant's exact states (an oracle: no bench has them) or the reference's y_r' and
+y_r'' (what a bench has without estimating). If the laws miss the dry-friction target even with
+the plant's own curve, no compensation of this kind learned from bench signals reaches it.
+
+The runs are the Python reference of each law (controller.L1FuzzyController, the FMU's law:
+tests/test_variants.py, tests/test_bench_sensing.py) in the loop with the plant FMU
+(study.loops.run_loop) on the robustness study's dry-friction plant. `python -m
+l1_pneumatic_cosim.study.bench_adaptive` puts the table in its section; here: oracle_table().
 """
 from __future__ import annotations
 
@@ -24,18 +28,30 @@ import numpy as np
 
 from l1_pneumatic_cosim.controller import L1FuzzyController, L1Params
 from l1_pneumatic_cosim.loop import Scenario
-from l1_pneumatic_cosim.loop.controllers import EXACT_REFERENCE
+from l1_pneumatic_cosim.loop.controllers import BENCH_GAINS, EXACT_REFERENCE
 from l1_pneumatic_cosim.loop.metrics import health
-from l1_pneumatic_cosim.plant.model import friction_force
+from l1_pneumatic_cosim.loop.sensing import SENSINGS
 from l1_pneumatic_cosim.plant.params import PlantParams
 from l1_pneumatic_cosim.study.bench_sensing import _cell, on_target
 from l1_pneumatic_cosim.study.loops import StepLoop, loop_metrics, run_loop
 from l1_pneumatic_cosim.study.robustness import FRICTION, TRAJECTORIES
 
-#: the exact-state laws compensated: (what, variant over the exact-state reference parameters)
-LAWS = (("`l1-v5` (variant 5)", 5), ("`l1-linear` (variant 4)", 4))
-#: the force-rate gains M Omega (N/s per V) tried; None: no compensation
-FORCE_RATE_GAINS = (None, 550.0, 800.0, 1100.0, 1600.0)
+#: the laws compensated: key -> (what, the reference's parameters, sensing, force-rate gains M Omega
+#: in N/s per V tried, velocity sources tried). "plant": the plant's exact v and a (an oracle);
+#: "reference": y_r' and y_r''
+LAWS = {
+    "l1-v5": ("`l1-v5` (variant 5), exact v and a", {**EXACT_REFERENCE, "variant": 5}, "exact",
+              (550.0, 800.0, 1100.0), ("plant",)),
+    "l1-linear": ("`l1-linear` (variant 4), exact v and a", {**EXACT_REFERENCE, "variant": 4}, "exact",
+                  (550.0, 800.0, 1100.0), ("plant",)),
+    "l1": ("the default (variant 6), bench sensing", {}, "bench", (800.0, 1100.0), ("plant", "reference")),
+    "l1-bench": ("`l1-bench` (variant 4), bench sensing",
+                 {("lam" if k == "lambda" else k): v for k, v in BENCH_GAINS.items()}, "bench",
+                 (800.0, 1100.0), ("plant", "reference")),
+}
+SOURCE_LABELS = {"plant": "the plant's exact v, a", "reference": "the reference's y_r', y_r''"}
+#: the relative change of the plant's b_v that shows how a stick-slip run follows the last digits
+PERTURBATION = 1e-12
 #: a breakaway: |v| rising through this (m/s); du^2 is counted within BREAKAWAY_WINDOW (s) of one
 BREAKAWAY_SPEED, BREAKAWAY_WINDOW = 2e-3, 0.010
 
@@ -60,22 +76,32 @@ def friction_slope(v: float, par: PlantParams) -> float:
     return level * (1.0 - th * th) / par.v_t - 2.0 * v / par.v_s ** 2 * (par.F_s - par.F_c) * g * th
 
 
-class FrictionFeedForward:
-    """A LoopController (study.loops): `inner`'s command plus F_fric'(v) a / force_rate_gain from
-    the inputs of the last step (the plant's exact v and a), clamped to +-u_max; force_rate_gain
-    None adds nothing."""
+class CompensatedL1(L1FuzzyController):
+    """The reference law with F_fric'(v) a / force_rate_gain added to its command at every sample
+    (clamped to +-u_max): the law's next sample and its observer see the command with it. v and a
+    are the plant's exact states (source "plant", set by CompensatedLoop before each step) or the
+    reference's y_r' and y_r'' ("reference")."""
 
-    def __init__(self, inner, par: PlantParams, force_rate_gain: float | None, u_max: float = 10.0):
-        self.inner, self.par, self.gain, self.u_max = inner, par, force_rate_gain, u_max
-        self.ff = 0.0
+    def __init__(self, params: L1Params, par: PlantParams, force_rate_gain: float, source: str):
+        if source not in SOURCE_LABELS:
+            raise ValueError(f"unknown source {source!r}: one of {', '.join(SOURCE_LABELS)}")
+        super().__init__(params)
+        self.par, self.gain, self.source = par, force_rate_gain, source
+        self.plant_state = (0.0, 0.0)       # the plant's v and a at the start of the step
 
-    @property
-    def u(self) -> float:
-        return min(max(self.inner.u + self.ff, -self.u_max), self.u_max)
+    def _law_sample(self, y_ref, y_ref_d, y_ref_dd, y_ref_ddd, y, v, a, p_P, p_N) -> None:
+        super()._law_sample(y_ref, y_ref_d, y_ref_dd, y_ref_ddd, y, v, a, p_P, p_N)
+        vv, aa = self.plant_state if self.source == "plant" else (float(y_ref_d), float(y_ref_dd))
+        u_ff = friction_slope(vv, self.par) * aa / self.gain
+        self.u = min(max(self.u + u_ff, -self.params.u_max), self.params.u_max)
+
+
+class CompensatedLoop(StepLoop):
+    """StepLoop that hands the plant's exact v and a to a CompensatedL1 before each step."""
 
     def do_step(self, h, inputs) -> None:
-        self.inner.do_step(h, inputs)
-        self.ff = 0.0 if self.gain is None else friction_slope(inputs["v"], self.par) * inputs["a"] / self.gain
+        self.ctrl.plant_state = (float(inputs["v"]), float(inputs["a"]))
+        super().do_step(h, inputs)
 
 
 def breakaway_share(t, y, u, speed: float = BREAKAWAY_SPEED, window: float = BREAKAWAY_WINDOW) -> tuple[int, float]:
@@ -91,14 +117,18 @@ def breakaway_share(t, y, u, speed: float = BREAKAWAY_SPEED, window: float = BRE
 
 
 @functools.lru_cache(maxsize=None)
-def oracle_run(variant: int, trajectory: str, force_rate_gain: float | None) -> dict:
-    """One run: mean |e| over the metric window, du_rms and the saturation over [0, 15] s and
-    after 1 s (as study.bench_sensing.measure), the breakaways and their share of du^2."""
+def oracle_run(law: str, trajectory: str, force_rate_gain: float | None = None, source: str = "plant") -> dict:
+    """One run of LAWS[law] (force_rate_gain None: uncompensated): mean |e| over the metric window,
+    du_rms and the saturation over [0, 15] s and after 1 s (as study.bench_sensing.measure), the
+    breakaways and their share of du^2."""
     from l1_pneumatic_cosim.fmu import store
-    params = L1Params(**{**EXACT_REFERENCE, "variant": variant})
-    ctrl = FrictionFeedForward(StepLoop(L1FuzzyController(params)), friction_params(), force_rate_gain, params.u_max)
-    sc = Scenario(trajectory=trajectory, sensing="exact")
-    sig = run_loop(sc, store.ensure_fmus([store.PLANT])[store.PLANT], dict(FRICTION), controller=ctrl)
+    _, values, sensing, _, _ = LAWS[law]
+    params = L1Params(**values)
+    ctrl = (StepLoop(L1FuzzyController(params)) if force_rate_gain is None
+            else CompensatedLoop(CompensatedL1(params, friction_params(), force_rate_gain, source)))
+    sc = Scenario(trajectory=trajectory, sensing=sensing)
+    sig = run_loop(sc, store.ensure_fmus([store.PLANT])[store.PLANT], {**dict(FRICTION), **SENSINGS[sensing].plant},
+                   controller=ctrl)
     t, e, u = sig["t"], sig["y_ref"] - sig["y"], sig["u"]
     rises, share = breakaway_share(t, sig["y"], u)
     return {"mean_abs_e": loop_metrics(sig, sc.metric_window())["mean_abs_e"],
@@ -108,50 +138,81 @@ def oracle_run(variant: int, trajectory: str, force_rate_gain: float | None) -> 
             "breakaways": rises, "breakaway_du2_share": share}
 
 
+def _compensations(law: str):
+    """(gain, source) of each run of a law's rows, the uncompensated one first (None, None)."""
+    _, _, _, gains, sources = LAWS[law]
+    return [(None, None)] + [(g, src) for src in sources for g in gains]
+
+
 def oracle_table() -> tuple[list[str], dict]:
-    """The table over LAWS x FORCE_RATE_GAINS and its runs, keyed (variant, gain, trajectory)."""
-    lines = ["| law (exact v and a) | feed-forward | 0.2π: mean abs(e) / du_rms | 0.4π: mean abs(e) / du_rms |",
-             "|---|---|---|---|"]
+    """The table over LAWS and their compensations, and its runs keyed (law, gain, source, trajectory)."""
+    lines = ["| law | feed-forward of the plant's friction curve | 0.2π: mean abs(e) / du_rms | "
+             "0.4π: mean abs(e) / du_rms |", "|---|---|---|---|"]
     runs = {}
-    for what, variant in LAWS:
-        for gain in FORCE_RATE_GAINS:
+    for law, (what, *_rest) in LAWS.items():
+        for gain, source in _compensations(law):
             cells = []
             for t in TRAJECTORIES:
-                m = runs[(variant, gain, t)] = oracle_run(variant, t, gain)
+                m = runs[(law, gain, source, t)] = oracle_run(law, t, gain, source or "plant")
                 cells.append(_cell(m, t))
-            ff = "none" if gain is None else f"the plant's curve, M Omega {gain:g} N/s per V"
+            ff = "none" if gain is None else f"on {SOURCE_LABELS[source]}, M Omega {gain:g} N/s per V"
             lines.append(f"| {what} | {ff} | " + " | ".join(cells) + " |")
     return lines, runs
 
 
-def oracle_note(runs: dict) -> str:
-    """What oracle_table shows, in numbers: per trajectory the best compensated run of each law
-    against the uncompensated one, and where the du^2 of the best 0.4 pi run falls."""
-    parts, reached = [], {}
-    for t in TRAJECTORIES:
-        per_law = []
-        for what, variant in LAWS:
-            gain = min((g for g in FORCE_RATE_GAINS if g is not None), key=lambda g: runs[(variant, g, t)]["du_rms_all"])
-            best, none = runs[(variant, gain, t)], runs[(variant, None, t)]
-            per_law.append(f"{what} {none['du_rms_all']:.3f} -> {best['du_rms_all']:.3f} V (M Omega {gain:g})")
-        reached[t] = [w for w, v in LAWS for g in FORCE_RATE_GAINS if g is not None and on_target(runs[(v, g, t)], t)]
-        parts.append(f"at {t} " + ", ".join(per_law))
-    t_hard = next((t for t in TRAJECTORIES if not reached[t]), None)
-    text = ("The best feed-forward of each law takes du_rms " + "; ".join(parts) + ". "
-            + " ".join(f"At {t} {'some compensated run is on target' if reached[t] else 'no compensated run is on target'}."
-                       for t in TRAJECTORIES))
-    if t_hard is None:
-        return text + " The oracle reaches the target on both trajectories, so a learned compensation could."
-    key = min(((v, g, t_hard) for _, v in LAWS for g in FORCE_RATE_GAINS if g is not None),
-              key=lambda k: runs[k]["du_rms_all"])
-    best, n_rev = runs[key], reversals(t_hard)
-    slip = ("once per reversal and once at the start: the stick-slip is gone, and what is left is the abrupt end of "
-            "the force swing as the piston starts to move" if best["breakaways"] <= n_rev + 1
-            else f"more often than the {n_rev} reversals and the start: some stick-slip is left")
-    return (text + f" In the best {t_hard} run ({dict((v, w) for w, v in LAWS)[key[0]]}, M Omega {key[1]:g}) "
-            f"{100 * best['breakaway_du2_share']:.0f} % of sum(du^2) falls within {1e3 * BREAKAWAY_WINDOW:g} ms of the "
-            f"{best['breakaways']} moments where the piston breaks away (|v| rising through {1e3 * BREAKAWAY_SPEED:g} mm/s), "
-            f"{slip}. A compensation learned from bench signals can at best learn this curve, and it has the observer's "
-            "velocity instead of the exact one: a compensation of this kind that learns the plant's friction (the fuzzy "
-            f"approximator on the velocity, an adaptive Coulomb/Stribeck model) would not reach T4 at {t_hard} with "
-            "these laws. None is built, and the fuzzy approximator stays off.")
+def oracle_note(runs: dict, fmu_default: dict, fmu_perturbed: dict) -> str:
+    """What oracle_table shows, in numbers: per law and trajectory its best compensated run against
+    its uncompensated one, where the du^2 of the exact-state laws' best run at the harder
+    trajectory falls, and what that leaves for a compensation learned from bench signals.
+    fmu_default: trajectory -> the default FMU's uncompensated run (measure()'s metrics), beside
+    the reference's; fmu_perturbed: the same with the plant's b_v changed by PERTURBATION (relative)."""
+    def best(law, t, source=None):
+        keys = [(law, g, src, t) for g, src in _compensations(law) if g is not None and source in (None, src)]
+        return min(keys, key=lambda k: runs[k]["du_rms_all"])
+
+    def change(law, t, source=None):
+        k = best(law, t, source)
+        return (f"{runs[(law, None, None, t)]['du_rms_all']:.3f} -> {runs[k]['du_rms_all']:.3f} V "
+                f"(M Omega {k[1]:g})")
+    exact = [law for law, spec in LAWS.items() if spec[2] == "exact"]
+    bench = [law for law, spec in LAWS.items() if spec[2] != "exact"]
+    on = {t: [law for law in exact if any(on_target(runs[(law, g, src, t)], t)
+                                          for g, src in _compensations(law) if g is not None)] for t in TRAJECTORIES}
+    hard = next((t for t in TRAJECTORIES if not on[t]), None)
+    parts = ["With exact v and a the best feed-forward takes du_rms, "
+             + "; ".join(f"at {t} " + ", ".join(f"{LAWS[law][0].split(' (')[0]} {change(law, t)}" for law in exact)
+                         + (" (on target)" if on[t] else " (off target)") for t in TRAJECTORIES) + "."]
+    if hard is not None:
+        k = min((best(law, hard) for law in exact), key=lambda k: runs[k]["du_rms_all"])
+        m, n_rev = runs[k], reversals(hard)
+        slip = ("once per reversal and once at the start: the stick-slip is gone, and what is left is the abrupt end "
+                "of the force swing as the piston starts to move" if m["breakaways"] <= n_rev + 1
+                else f"more often than the {n_rev} reversals and the start: some stick-slip is left")
+        parts.append(f"In the best {hard} run ({LAWS[k[0]][0].split(' (')[0]}, M Omega {k[1]:g}) "
+                     f"{100 * m['breakaway_du2_share']:.0f} % of sum(du^2) falls within {1e3 * BREAKAWAY_WINDOW:g} ms "
+                     f"of the {m['breakaways']} moments where the piston breaks away (|v| rising through "
+                     f"{1e3 * BREAKAWAY_SPEED:g} mm/s), {slip}.")
+    parts.append("On the bench laws the same curve takes du_rms, "
+                 + "; ".join(f"for {LAWS[law][0].split(' (')[0]}, " + ", ".join(
+                     f"at {t} {change(law, t, 'plant')} on the plant's states and {change(law, t, 'reference')} on the "
+                     "reference" for t in TRAJECTORIES) for law in bench)
+                 + ". A reading, not measured here: the observer's model has no friction, so to it the compensation "
+                 "is a command whose effect never shows (the friction takes it), and its disturbance estimate cancels "
+                 "it with the observer's lag; on the reference the compensation's swing comes when the reference "
+                 "reverses, not when the piston sticks and breaks away.")
+    ref, fmu = runs[("l1", None, None, "0.2pi")], fmu_default["0.2pi"]
+    parts.append(f"(The uncompensated bench rows are the reference's. At 0.2π the default's, {_cell(ref, '0.2pi')}, "
+                 f"differs from the FMU's in the table above, {_cell(fmu, '0.2pi')}: that stick-slip run follows the "
+                 f"last digits (the FMU's own run with the plant's b_v changed by a relative {PERTURBATION:g} gives "
+                 f"{_cell(fmu_perturbed['0.2pi'], '0.2pi')}), and the reference equals the FMU to 1e-9 V per sample "
+                 f"(tests/test_bench_sensing.py). At 0.4π they are {_cell(runs[('l1', None, None, '0.4pi')], '0.4pi')} "
+                 f"and {_cell(fmu_default['0.4pi'], '0.4pi')}, and {_cell(fmu_perturbed['0.4pi'], '0.4pi')} perturbed.)")
+    bench_on = [law for law in bench for g, src in _compensations(law)
+                if g is not None and all(on_target(runs[(law, g, src, t)], t) for t in TRAJECTORIES)]
+    parts.append("A compensation learned from bench signals can at best learn this curve: "
+                 + ("some bench law is on target with it on both trajectories, so a learned one could be."
+                    if bench_on else
+                    "with the curve given, no bench law is on target, so a compensation of this kind that learns the "
+                    "plant's friction (the fuzzy approximator on the velocity, an adaptive Coulomb/Stribeck model) "
+                    "would not do the work here either. None is built, and the fuzzy approximator stays off."))
+    return " ".join(parts)
