@@ -111,3 +111,22 @@ def test_oracle_note_reads_the_target_per_trajectory_and_the_verdict_from_the_ru
     assert "no bench law is on target" in note and "None is built" in note
     # a bench law on target with the curve on both trajectories: the verdict turns
     assert "a learned one could be" in oracle_note(_oracle_runs(0.03), fmu, fmu)
+
+
+def test_told_the_observer_predicts_with_the_command_held_less_its_compensation():
+    from l1_pneumatic_cosim.loop.controllers import BENCH_GAINS
+    par = friction_params()
+    params = L1Params(**{("lam" if k == "lambda" else k): v for k, v in BENCH_GAINS.items()})
+    told = CompensatedL1(params, par, 800.0, "plant-told")
+    states = [(0.003, 0.07), (0.004, 0.05)]
+    for v, a in states:
+        told.plant_state = (v, a)
+        told.do_step(1e-3, *(_inputs()[n] for n in LOOP_INPUTS))
+    # the compensation in the u held over the last sample is the first step's, from the first state
+    assert told.u_ff_held == pytest.approx(friction_slope(0.003, par) * 0.07 / 800.0, rel=1e-12)
+    assert told.u_ff == pytest.approx(friction_slope(0.004, par) * 0.05 / 800.0, rel=1e-12)
+    q = told._observer_input(1.5, 4e5, 3e5)
+    assert q == L1FuzzyController._observer_input(told, 1.5 - told.u_ff_held, 4e5, 3e5)
+    plain = CompensatedL1(params, par, 800.0, "plant")
+    plain.u_ff_held = told.u_ff_held
+    assert plain._observer_input(1.5, 4e5, 3e5) == L1FuzzyController._observer_input(plain, 1.5, 4e5, 3e5)

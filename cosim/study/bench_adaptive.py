@@ -8,7 +8,7 @@ issue's targets T1-T6 met or missed.
 
     python -m l1_pneumatic_cosim.study.bench_adaptive [--out docs/tracking-study.md]
 
-rewrites the section between its markers (serial runs, about a minute and a half) and its two figures next
+rewrites the section between its markers (serial runs, about two minutes) and its two figures next
 to the file. `cosim study` includes it. Errors on the true position, mean |e| over [5, 15] s,
 du_rms and the saturation over the whole run [0, 15] s (l1_pneumatic_cosim.study.bench_sensing.measure).
 

@@ -38,18 +38,23 @@ from l1_pneumatic_cosim.study.robustness import FRICTION, TRAJECTORIES
 
 #: the laws compensated: key -> (what, the reference's parameters, sensing, force-rate gains M Omega
 #: in N/s per V tried, velocity sources tried). "plant": the plant's exact v and a (an oracle);
-#: "reference": y_r' and y_r''
+#: "plant-told": the same, and the bench observer's known input is the command without the
+#: compensation (the friction takes what the compensation adds, so the observer's model, which has
+#: no friction, sees no effect of it); "reference": y_r' and y_r''
 LAWS = {
     "l1-v5": ("`l1-v5` (variant 5), exact v and a", {**EXACT_REFERENCE, "variant": 5}, "exact",
               (550.0, 800.0, 1100.0), ("plant",)),
     "l1-linear": ("`l1-linear` (variant 4), exact v and a", {**EXACT_REFERENCE, "variant": 4}, "exact",
                   (550.0, 800.0, 1100.0), ("plant",)),
-    "l1": ("the default (variant 6), bench sensing", {}, "bench", (800.0, 1100.0), ("plant", "reference")),
+    "l1": ("the default (variant 6), bench sensing", {}, "bench", (550.0, 800.0, 1100.0),
+           ("plant", "plant-told", "reference")),
     "l1-bench": ("`l1-bench` (variant 4), bench sensing",
                  {("lam" if k == "lambda" else k): v for k, v in BENCH_GAINS.items()}, "bench",
-                 (800.0, 1100.0), ("plant", "reference")),
+                 (550.0, 800.0, 1100.0), ("plant", "plant-told", "reference")),
 }
-SOURCE_LABELS = {"plant": "the plant's exact v, a", "reference": "the reference's y_r', y_r''"}
+SOURCE_LABELS = {"plant": "the plant's exact v, a",
+                 "plant-told": "the plant's exact v, a, the observer taking the command without it",
+                 "reference": "the reference's y_r', y_r''"}
 #: the relative change of the plant's b_v that shows how a stick-slip run follows the last digits
 PERTURBATION = 1e-12
 #: a breakaway: |v| rising through this (m/s); du^2 is counted within BREAKAWAY_WINDOW (s) of one
@@ -78,9 +83,10 @@ def friction_slope(v: float, par: PlantParams) -> float:
 
 class CompensatedL1(L1FuzzyController):
     """The reference law with F_fric'(v) a / force_rate_gain added to its command at every sample
-    (clamped to +-u_max): the law's next sample and its observer see the command with it. v and a
-    are the plant's exact states (source "plant", set by CompensatedLoop before each step) or the
-    reference's y_r' and y_r'' ("reference")."""
+    (clamped to +-u_max): the law's next sample sees the command with it, and so does its observer
+    unless the source is "plant-told". v and a are the plant's exact states (sources "plant" and
+    "plant-told", set by CompensatedLoop before each step) or the reference's y_r' and y_r''
+    ("reference")."""
 
     def __init__(self, params: L1Params, par: PlantParams, force_rate_gain: float, source: str):
         if source not in SOURCE_LABELS:
@@ -88,12 +94,19 @@ class CompensatedL1(L1FuzzyController):
         super().__init__(params)
         self.par, self.gain, self.source = par, force_rate_gain, source
         self.plant_state = (0.0, 0.0)       # the plant's v and a at the start of the step
+        self.u_ff = self.u_ff_held = 0.0    # the compensation in u, and in the u held over this sample
 
     def _law_sample(self, y_ref, y_ref_d, y_ref_dd, y_ref_ddd, y, v, a, p_P, p_N) -> None:
         super()._law_sample(y_ref, y_ref_d, y_ref_dd, y_ref_ddd, y, v, a, p_P, p_N)
-        vv, aa = self.plant_state if self.source == "plant" else (float(y_ref_d), float(y_ref_dd))
-        u_ff = friction_slope(vv, self.par) * aa / self.gain
-        self.u = min(max(self.u + u_ff, -self.params.u_max), self.params.u_max)
+        vv, aa = self.plant_state if self.source != "reference" else (float(y_ref_d), float(y_ref_dd))
+        law = self.u
+        self.u = min(max(law + friction_slope(vv, self.par) * aa / self.gain, -self.params.u_max), self.params.u_max)
+        self.u_ff_held, self.u_ff = self.u_ff, self.u - law
+
+    def _observer_input(self, u, p_P, p_N) -> float:
+        # bench sensing predicts over a sample with the u held over it, whose compensation is u_ff_held
+        told = self.source == "plant-told"
+        return super()._observer_input(u - self.u_ff_held if told else u, p_P, p_N)
 
 
 class CompensatedLoop(StepLoop):
@@ -192,14 +205,20 @@ def oracle_note(runs: dict, fmu_default: dict, fmu_perturbed: dict) -> str:
                      f"{100 * m['breakaway_du2_share']:.0f} % of sum(du^2) falls within {1e3 * BREAKAWAY_WINDOW:g} ms "
                      f"of the {m['breakaways']} moments where the piston breaks away (|v| rising through "
                      f"{1e3 * BREAKAWAY_SPEED:g} mm/s), {slip}.")
+    short = {"plant": "on the plant's states", "plant-told": "the same with the observer told",
+             "reference": "on the reference"}
     parts.append("On the bench laws the same curve takes du_rms, "
                  + "; ".join(f"for {LAWS[law][0].split(' (')[0]}, " + ", ".join(
-                     f"at {t} {change(law, t, 'plant')} on the plant's states and {change(law, t, 'reference')} on the "
-                     "reference" for t in TRAJECTORIES) for law in bench)
-                 + ". A reading, not measured here: the observer's model has no friction, so to it the compensation "
-                 "is a command whose effect never shows (the friction takes it), and its disturbance estimate cancels "
-                 "it with the observer's lag; on the reference the compensation's swing comes when the reference "
-                 "reverses, not when the piston sticks and breaks away.")
+                     f"at {t} " + ", ".join(f"{change(law, t, src)} {short[src]}" for src in LAWS[law][4])
+                     for t in TRAJECTORIES) for law in bench)
+                 + ". The observer's model has no friction, so to it a compensation it is given is a command whose "
+                 "effect never shows (the friction takes it). Told (it then takes the command without the "
+                 "compensation), the bench laws reach at best, still off target: "
+                 + "; ".join(f"{LAWS[law][0].split(' (')[0]} at best "
+                             + ", ".join(_cell(runs[best(law, t, 'plant-told')], t) for t in TRAJECTORIES)
+                             for law in bench if "plant-told" in LAWS[law][4])
+                 + " (0.2π, 0.4π). On the reference the compensation's swing comes when the reference reverses, not "
+                 "when the piston sticks and breaks away.")
     ref, fmu = runs[("l1", None, None, "0.2pi")], fmu_default["0.2pi"]
     parts.append(f"(The uncompensated bench rows are the reference's. At 0.2π the default's, {_cell(ref, '0.2pi')}, "
                  f"differs from the FMU's in the table above, {_cell(fmu, '0.2pi')}: that stick-slip run follows the "
