@@ -81,3 +81,15 @@ def test_retune_note_says_so_when_the_retune_costs_no_accuracy():
     same = {s: _runs((1e-4, 2e-4), ((3e-4, 0.04), (3e-4, 0.04))) for s in ("bench", "noisy-bench")}
     note = retune_note(same, same, same)
     assert "24 of 24 (bench)" in note and "keeps the nominal accuracy" in note and "keeps its shipped" not in note
+
+
+@pytest.mark.slow
+def test_the_search_command_starts_from_the_shipped_gains(capsys):
+    # one evaluation: Nelder-Mead has only its start, the shipped gains, to report
+    import json
+    from l1_pneumatic_cosim.study.friction_search import main
+    assert main(["--evaluations", "1", "--quiet"]) == 0
+    line = capsys.readouterr().out.strip().splitlines()[-1]
+    shipped = {k: float(_defaults()[k]) for k in GAINS}
+    assert json.loads(line.split(": ", 1)[1]) == shipped
+    assert float(line.split()[2].rstrip(":")) == pytest.approx(evaluate(shipped), abs=1e-4)
