@@ -105,12 +105,14 @@ def _oracle_runs(bench_du: float) -> dict:
 def test_oracle_note_reads_the_target_per_trajectory_and_the_verdict_from_the_runs():
     from l1_pneumatic_cosim.study.friction_oracle import oracle_note
     fmu = {t: {"finite": True, "mean_abs_e": 3e-4, "du_rms_all": 0.35, "sat_after_1s": 0.0} for t in ("0.2pi", "0.4pi")}
-    note = oracle_note(_oracle_runs(0.5), fmu, fmu)
+    spread = {t: [dict(fmu[t], du_rms_all=0.37), dict(fmu[t], mean_abs_e=3.3e-4)] for t in fmu}
+    note = oracle_note(_oracle_runs(0.5), fmu, spread)
+    assert "span 3.00e-04-3.30e-04 m / 0.350-0.370 V at 0.2π" in note
     assert "0.060 -> 0.040 V" in note and "(on target); at 0.4pi" in note and note.count("(off target)") == 1
     assert "In the best 0.4pi run" in note and "90 % of sum(du^2)" in note and "once per reversal" in note
     assert "no bench law is on target" in note and "None is built" in note
     # a bench law on target with the curve on both trajectories: the verdict turns
-    assert "a learned one could be" in oracle_note(_oracle_runs(0.03), fmu, fmu)
+    assert "a learned one could be" in oracle_note(_oracle_runs(0.03), fmu, spread)
 
 
 def test_told_the_observer_predicts_with_the_command_held_less_its_compensation():

@@ -33,7 +33,7 @@ from l1_pneumatic_cosim.plant.params import PlantParams
 from l1_pneumatic_cosim.plant.valve import valve_flows
 from l1_pneumatic_cosim.study.bench_sensing import (BENCH_SENSINGS, CORNER, ORACLE_PLANTS, TRAJECTORIES, _cell, measure,
                                        observer_gain_oracle, on_target, run_metrics, scenario_runs)
-from l1_pneumatic_cosim.study.friction_oracle import PERTURBATION, oracle_note, oracle_table, reversals
+from l1_pneumatic_cosim.study.friction_oracle import PERTURBATIONS, oracle_note, oracle_table, reversals
 from l1_pneumatic_cosim.study.robustness import CHANGE_AT, FRICTION, cases
 from l1_pneumatic_cosim.sweep.report import FIGURE_DPI
 
@@ -556,8 +556,8 @@ def section(img_dir: Path) -> tuple[str, dict]:
          "the Python reference of each law, the FMU's law, in the loop with the plant FMU):", "",
          *oracle_lines, "",
          oracle_note(oracle_runs, {t: fr_runs[(FRICTION_LEVERS[0][0], t)] for t in TRAJECTORIES},
-                     {t: measure(DEFAULT, t, "bench", {"plant.b_v": float(_defaults("plant")["b_v"]) * (1 + PERTURBATION)},
-                                 plant=FRICTION) for t in TRAJECTORIES}), "",
+                     {t: [measure(DEFAULT, t, "bench", {"plant.b_v": float(_defaults("plant")["b_v"]) * (1 + x)},
+                                  plant=FRICTION) for x in PERTURBATIONS] for t in TRAJECTORIES}), "",
          "### Ablation of the default's parts", "",
          *abl, "",
          "### Targets", "",

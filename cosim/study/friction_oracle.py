@@ -55,8 +55,8 @@ LAWS = {
 SOURCE_LABELS = {"plant": "the plant's exact v, a",
                  "plant-told": "the plant's exact v, a, the observer taking the command without it",
                  "reference": "the reference's y_r', y_r''"}
-#: the relative change of the plant's b_v that shows how a stick-slip run follows the last digits
-PERTURBATION = 1e-12
+#: the relative changes of the plant's b_v that show how a stick-slip run follows the last digits
+PERTURBATIONS = (1e-12, 2e-12, 3e-12, 4e-12)
 #: a breakaway: |v| rising through this (m/s); du^2 is counted within BREAKAWAY_WINDOW (s) of one
 BREAKAWAY_SPEED, BREAKAWAY_WINDOW = 2e-3, 0.010
 
@@ -178,7 +178,8 @@ def oracle_note(runs: dict, fmu_default: dict, fmu_perturbed: dict) -> str:
     its uncompensated one, where the du^2 of the exact-state laws' best run at the harder
     trajectory falls, and what that leaves for a compensation learned from bench signals.
     fmu_default: trajectory -> the default FMU's uncompensated run (measure()'s metrics), beside
-    the reference's; fmu_perturbed: the same with the plant's b_v changed by PERTURBATION (relative)."""
+    the reference's; fmu_perturbed: trajectory -> the same runs with the plant's b_v changed by each
+    of PERTURBATIONS (relative)."""
     def best(law, t, source=None):
         keys = [(law, g, src, t) for g, src in _compensations(law) if g is not None and source in (None, src)]
         return min(keys, key=lambda k: runs[k]["du_rms_all"])
@@ -219,13 +220,17 @@ def oracle_note(runs: dict, fmu_default: dict, fmu_perturbed: dict) -> str:
                              for law in bench if "plant-told" in LAWS[law][4])
                  + " (0.2π, 0.4π). On the reference the compensation's swing comes when the reference reverses, not "
                  "when the piston sticks and breaks away.")
+    def span(t):
+        ms = [fmu_default[t], *fmu_perturbed[t]]
+        e, du = [m["mean_abs_e"] for m in ms], [m["du_rms_all"] for m in ms]
+        return f"{min(e):.2e}-{max(e):.2e} m / {min(du):.3f}-{max(du):.3f} V"
     ref, fmu = runs[("l1", None, None, "0.2pi")], fmu_default["0.2pi"]
     parts.append(f"(The uncompensated bench rows are the reference's. At 0.2π the default's, {_cell(ref, '0.2pi')}, "
                  f"differs from the FMU's in the table above, {_cell(fmu, '0.2pi')}: that stick-slip run follows the "
-                 f"last digits (the FMU's own run with the plant's b_v changed by a relative {PERTURBATION:g} gives "
-                 f"{_cell(fmu_perturbed['0.2pi'], '0.2pi')}), and the reference equals the FMU to 1e-9 V per sample "
-                 f"(tests/test_bench_sensing.py). At 0.4π they are {_cell(runs[('l1', None, None, '0.4pi')], '0.4pi')} "
-                 f"and {_cell(fmu_default['0.4pi'], '0.4pi')}, and {_cell(fmu_perturbed['0.4pi'], '0.4pi')} perturbed.)")
+                 f"last digits. The FMU's own run and {len(PERTURBATIONS)} more with the plant's b_v changed by a "
+                 f"relative {PERTURBATIONS[0]:g}-{PERTURBATIONS[-1]:g} span {span('0.2pi')} at 0.2π and {span('0.4pi')} "
+                 "at 0.4π, and the reference equals the FMU to 1e-9 V per sample (tests/test_bench_sensing.py): "
+                 "a friction number at 0.2π is one sample of that spread.)")
     bench_on = [law for law in bench for g, src in _compensations(law)
                 if g is not None and all(on_target(runs[(law, g, src, t)], t) for t in TRAJECTORIES)]
     parts.append("A compensation learned from bench signals can at best learn this curve: "
