@@ -74,10 +74,16 @@ def _measure(controller, trajectory, sensing, overrides: tuple, plant: tuple, ev
 
 def run_metrics(r) -> dict:
     """measure()'s metrics of a finished run (l1_pneumatic_cosim.loop.run_closed_loop's result)."""
-    t, e, u = r.data["time"], r.data["e"], r.data["u"]
-    u_max = float(r.request.controller_parameter("u_max"))
+    return signal_metrics(r.data["time"], r.data["e"], r.data["u"], float(r.request.controller_parameter("u_max")),
+                          r.metrics["mean_abs_e"])
+
+
+def signal_metrics(t, e, u, u_max: float, mean_abs_e: float) -> dict:
+    """measure()'s metrics from a run's signals and its mean |e| over the metric window: du_rms
+    over the whole run, the saturation after 1 s, and whether it stayed finite (else mean |e| and
+    du_rms are infinite)."""
     finite = bool(np.all(np.isfinite(u)) and np.all(np.isfinite(e)))
-    return {"mean_abs_e": r.metrics["mean_abs_e"] if finite else float("inf"),
+    return {"mean_abs_e": mean_abs_e if finite else float("inf"),
             "du_rms_all": health(t, e, u, u_max, (t[0], t[-1]))["du_rms"] if finite else float("inf"),
             "sat_after_1s": health(t, e, u, u_max, (1.0, t[-1]))["saturation_fraction"], "finite": finite}
 
@@ -130,8 +136,14 @@ def scenario_runs(controller: str, sensing: str, overrides=None, grid_only: bool
 def robustness(controller: str, sensing: str, overrides=None) -> tuple[int, int, list[str], dict]:
     """How many of the robustness runs are on target, the misses, and the runs."""
     runs = scenario_runs(controller, sensing, overrides)
-    misses = [f"{name}, {traj}: {_cell(m, traj)}" for (name, traj), m in runs.items() if not on_target(m, traj)]
+    misses = off_target(runs)
     return len(runs) - len(misses), len(runs), misses, runs
+
+
+def off_target(runs: dict) -> list[str]:
+    """The runs of a {(scenario name, trajectory): metrics} dict that miss their target, as
+    "scenario, trajectory: cell"."""
+    return [f"{name}, {traj}: {_cell(m, traj)}" for (name, traj), m in runs.items() if not on_target(m, traj)]
 
 
 def best_fixed(structure: str) -> tuple[dict, float, list[tuple[dict, float]]]:

@@ -29,10 +29,9 @@ import numpy as np
 from l1_pneumatic_cosim.controller import L1FuzzyController, L1Params
 from l1_pneumatic_cosim.loop import Scenario
 from l1_pneumatic_cosim.loop.controllers import BENCH_GAINS, EXACT_REFERENCE
-from l1_pneumatic_cosim.loop.metrics import health
 from l1_pneumatic_cosim.loop.sensing import SENSINGS
 from l1_pneumatic_cosim.plant.params import PlantParams
-from l1_pneumatic_cosim.study.bench_sensing import _cell, on_target
+from l1_pneumatic_cosim.study.bench_sensing import _cell, on_target, signal_metrics
 from l1_pneumatic_cosim.study.loops import StepLoop, loop_metrics, run_loop
 from l1_pneumatic_cosim.study.robustness import FRICTION, TRAJECTORIES
 
@@ -142,12 +141,9 @@ def oracle_run(law: str, trajectory: str, force_rate_gain: float | None = None, 
     sc = Scenario(trajectory=trajectory, sensing=sensing)
     sig = run_loop(sc, store.ensure_fmus([store.PLANT])[store.PLANT], {**dict(FRICTION), **SENSINGS[sensing].plant},
                    controller=ctrl)
-    t, e, u = sig["t"], sig["y_ref"] - sig["y"], sig["u"]
-    rises, share = breakaway_share(t, sig["y"], u)
-    return {"mean_abs_e": loop_metrics(sig, sc.metric_window())["mean_abs_e"],
-            "du_rms_all": health(t, e, u, params.u_max, (t[0], t[-1]))["du_rms"],
-            "sat_after_1s": health(t, e, u, params.u_max, (1.0, t[-1]))["saturation_fraction"],
-            "finite": bool(np.all(np.isfinite(e)) and np.all(np.isfinite(u))),
+    rises, share = breakaway_share(sig["t"], sig["y"], sig["u"])
+    return {**signal_metrics(sig["t"], sig["y_ref"] - sig["y"], sig["u"], params.u_max,
+                             loop_metrics(sig, sc.metric_window())["mean_abs_e"]),
             "breakaways": rises, "breakaway_du2_share": share}
 
 

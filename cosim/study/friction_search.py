@@ -22,9 +22,10 @@ import json
 
 import numpy as np
 
+from l1_pneumatic_cosim.study.robustness import FRICTION_CASE
+
 #: the gains searched, in the order of the search vector
 GAINS = ("k_hf", "Omega_lo", "z_D", "K_pc", "lambda", "obs_w0", "k_vel")
-FRICTION_CASE = "dry friction (F_c 100 N, F_s 150 N)"
 MARGIN = 0.97          # the other runs' worst badness allowed before the penalty starts
 PENALTY = 10.0
 WEIGHT_SLOW = 0.2      # the 0.2 pi friction run's weight beside the 0.4 pi one's

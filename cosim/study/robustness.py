@@ -27,6 +27,7 @@ MASSES = (8.5, 17.0, 34.0)
 C_MAXES = (6e-9, 1e-8, 1.4e-8)
 FRICTION = (("F_c", 100.0), ("F_s", 150.0), ("v_s", 0.01))
 CHANGE_AT = 7.5
+FRICTION_CASE = "dry friction (F_c 100 N, F_s 150 N)"
 #: the controllers of the robustness table (l1_pneumatic_cosim.loop.CONTROLLERS keys)
 CONTROLLERS = ("l1-v5", "l1-gamma0", "l1-v3", "l1-linear", "l1-paper", "pid")
 TRAJECTORIES = ("0.2pi", "0.4pi")
@@ -45,7 +46,7 @@ def cases() -> list[Case]:
     for m, c in itertools.product(MASSES, C_MAXES):
         if (m, c) != (17.0, 1e-8):
             out.append(Case(f"M {m:g} kg, C_max {c:g}", (("C_max", c), ("M", m)), grid=(m, c)))
-    out.append(Case("dry friction (F_c 100 N, F_s 150 N)", FRICTION))
+    out.append(Case(FRICTION_CASE, FRICTION))
     out.append(Case("payload 17 -> 34 kg at 7.5 s", events=((CHANGE_AT, "plant.M", 34.0),)))
     out.append(Case("supply 7 -> 5 bar at 7.5 s", events=((CHANGE_AT, "plant.p_s", 5e5),)))
     return out
