@@ -30,6 +30,7 @@ the items say, when all those parameters have those values.
 """
 from __future__ import annotations
 
+import functools
 import hashlib
 import uuid
 from dataclasses import dataclass, field
@@ -268,6 +269,14 @@ def load_interface(model_dir: Path) -> ModelInterface:
                           default_experiment=raw["default_experiment"], units=shared["units"],
                           types=shared["types"], folder=model_dir, counts=counts,
                           directional_derivatives=directional, enumerations=enumerations)
+
+
+@functools.lru_cache(maxsize=None)
+def source_interface(model: str) -> ModelInterface:
+    """The interface of one model of the package's C sources (fmu_src/<model>/model.toml), read once:
+    what the built FMU's modelDescription.xml is generated from, with no FMU built."""
+    from l1_pneumatic_cosim import fmu_src
+    return load_interface(Path(fmu_src.__file__).parent / model)
 
 
 def _enumerations(model: str, raw: dict, entries: list[dict]) -> dict[str, Enumeration]:

@@ -5,12 +5,10 @@ The PID's gains are the FMU's defaults; the PI preset is defined here and only h
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from functools import lru_cache
-from pathlib import Path
 from typing import Mapping
 
 from l1_pneumatic_cosim.errors import CosimError
-from l1_pneumatic_cosim.fmu.interface import Enumeration, ModelInterface, load_interface
+from l1_pneumatic_cosim.fmu.interface import Enumeration, ModelInterface, source_interface
 from l1_pneumatic_cosim.fmu.store import L1 as L1_MODEL
 from l1_pneumatic_cosim.fmu.store import MODELS
 from l1_pneumatic_cosim.fmu.store import PID as PID_MODEL
@@ -97,11 +95,9 @@ PAPER_LAW_BEST_GAMMA = 3162.2776601683795
 # The L1 variants are declared once, as the Enumeration type of the FMU's `variant` in its
 # model.toml: their names, what each computes and which parameters each uses come from there.
 
-@lru_cache(maxsize=None)
 def l1_interface() -> ModelInterface:
     """The L1 FMU's interface, read from its model.toml (once)."""
-    from l1_pneumatic_cosim import fmu_src                           # the C sources' package (l1_pneumatic_cosim.fmu.build would load fmpy)
-    return load_interface(Path(fmu_src.__file__).parent / L1_MODEL)
+    return source_interface(L1_MODEL)
 
 
 def l1_variants() -> Enumeration:

@@ -236,10 +236,9 @@ def dither_frequency() -> float:
 def _defaults(role: str = "controller") -> dict:
     """The FMU's default parameter values, the controller's or the plant's: the start values of its
     model.toml, from which its modelDescription.xml is generated (so no FMU needs to be built)."""
-    from l1_pneumatic_cosim import fmu_src
     from l1_pneumatic_cosim.fmu import store
-    from l1_pneumatic_cosim.fmu.interface import load_interface
-    iface = load_interface(Path(fmu_src.__file__).parent / (store.L1 if role == "controller" else store.PLANT))
+    from l1_pneumatic_cosim.fmu.interface import source_interface
+    iface = source_interface(store.L1 if role == "controller" else store.PLANT)
     return {v.name: v.start for v in iface.variables if v.causality == "parameter"}
 
 
