@@ -84,8 +84,16 @@ EXACT_GAINS = {"lambda": 2.5, "K_pc": 15.0, "Omega_n": 28.0, "obs_k": 0.0, "obs_
 #: the same for the study's own loops, which set the controller FMU's parameters directly (no
 #: scenario sensing): the exact-state mode too
 EXACT_FMU_PARAMETERS = {**EXACT_GAINS, "sensing": 0}
+
+
+def reference_parameters(params: Mapping[str, object]) -> dict[str, object]:
+    """The FMU's parameter names as the Python reference's (controller.L1Params): `lambda` is a
+    Python keyword, so the reference calls it `lam`."""
+    return {("lam" if k == "lambda" else k): v for k, v in params.items()}
+
+
 #: and for the Python reference (controller.L1Params names)
-EXACT_REFERENCE = {("lam" if k == "lambda" else k): v for k, v in EXACT_FMU_PARAMETERS.items()}
+EXACT_REFERENCE = reference_parameters(EXACT_FMU_PARAMETERS)
 #: variant 0 has no K_pc (its filter gain is K)
 _WITHOUT_K_PC = {k: v for k, v in EXACT_GAINS.items() if k != "K_pc"}
 #: the paper-literal law's best Gamma in the tracking study's sweep (docs/tracking-study.md)

@@ -28,7 +28,7 @@ import numpy as np
 
 from l1_pneumatic_cosim.controller import L1FuzzyController, L1Params
 from l1_pneumatic_cosim.loop import Scenario
-from l1_pneumatic_cosim.loop.controllers import BENCH_GAINS, EXACT_REFERENCE
+from l1_pneumatic_cosim.loop.controllers import BENCH_GAINS, EXACT_REFERENCE, reference_parameters
 from l1_pneumatic_cosim.loop.sensing import SENSINGS
 from l1_pneumatic_cosim.plant.params import PlantParams
 from l1_pneumatic_cosim.study.bench_sensing import _cell, on_target, signal_metrics
@@ -48,7 +48,7 @@ LAWS = {
     "l1": ("the default (variant 6), bench sensing", {}, "bench", (550.0, 800.0, 1100.0),
            ("plant", "plant-told", "reference")),
     "l1-bench": ("`l1-bench` (variant 4), bench sensing",
-                 {("lam" if k == "lambda" else k): v for k, v in BENCH_GAINS.items()}, "bench",
+                 reference_parameters(BENCH_GAINS), "bench",
                  (550.0, 800.0, 1100.0), ("plant", "plant-told", "reference")),
 }
 SOURCE_LABELS = {"plant": "the plant's exact v, a",
