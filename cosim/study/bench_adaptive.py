@@ -68,10 +68,13 @@ FRICTION_RETUNE = {"k_hf": 0.3766, "Omega_lo": 2.957, "z_D": 15.89, "K_pc": 3.60
 RETUNE_OVERRIDES = {f"controller.{k}": v for k, v in FRICTION_RETUNE.items()}
 RETUNE_WHAT = ("the default retuned for dry friction (its seven gains searched jointly: "
                + ", ".join(f"{k} {v:g}" for k, v in FRICTION_RETUNE.items()) + ")")
+#: the floors of the default's model gain that the dry-friction table holds (Omega_lo); 40 is l1-bench's gain
+FLOORS_HELD = (20.0, 30.0, 40.0)
 #: dry friction, what each lever does (bench sensing): (what, controller, overrides)
 FRICTION_LEVERS = (
     ("the default (variant 6)", DEFAULT, {}),
-    ("the default, its model gain held at 30 or above (Omega_lo 30)", DEFAULT, {"controller.Omega_lo": 30.0}),
+    *((f"the default, its model gain held at {lo:g} or above (Omega_lo {lo:g})", DEFAULT, {"controller.Omega_lo": lo})
+      for lo in FLOORS_HELD),
     ("`l1-bench` (its model gain fixed at 40)", FIXED, {}),
     ("`l1-bench` with the fuzzy approximator on: variant 3, Gamma 100", FIXED,
      {"controller.variant": 3, "controller.Gamma": 100.0}),
@@ -205,6 +208,34 @@ def retune_note(retune: dict, default: dict, fixed: dict) -> str:
                "retune trades the accuracy of every plant without friction for the friction run"
                + (f", and at {' and '.join(off)} that one stays off target." if off else ".")
                if worse else "and it keeps the nominal accuracy."))
+
+
+def model_gain_note() -> str:
+    """What dry friction does to the default's model gain (bench): Omega_hat over the metric window with
+    and without friction, and how much of the time the floor k_hf gain_hf sets it rather than the
+    velocity term k_vel gain_vel."""
+    d = _defaults()
+    k_vel, k_hf = float(d["k_vel"]), float(d["k_hf"])
+    parts, free_means = [], []
+    for t in TRAJECTORIES:
+        stats = []
+        for plant in ((), FRICTION):
+            sig = trace(t, "bench", plant=plant)
+            t0, t1 = Scenario(trajectory=t, sensing="bench").metric_window()
+            w = (sig["t"] >= t0) & (sig["t"] <= t1)
+            floor_sets = np.mean(k_hf * sig["gain_hf"][w] > k_vel * sig["gain_vel"][w])
+            stats.append((float(np.mean(sig["Omega"][w])), float(np.min(sig["Omega"][w])),
+                          float(np.max(sig["Omega"][w])), float(floor_sets)))
+        (free, *_), (mean, lo, hi, floor_sets) = stats
+        free_means.append(free)
+        parts.append(f"at {t} {mean:.1f} (range {lo:.1f}-{hi:.1f}) against {free:.1f} without friction, the floor "
+                     f"k_hf gain_hf setting it {100 * floor_sets:.0f} % of the time")
+    return ("Dry friction hardly moves the default's model gain: over the metric window Omega_hat averages "
+            + "; ".join(parts) + ". What makes the default hunt is the low model gain it runs at for the accuracy, "
+            f"{min(free_means):.1f}-{max(free_means):.1f} on this plant without friction, where `l1-bench` holds "
+            f"{float(controller_spec(FIXED).parameters['Omega_n']):g}: held higher (the rows Omega_lo), du_rms falls and mean abs(e) rises towards "
+            "`l1-bench`'s; the Stribeck branch's negative damping (section \"The bench-sensing preset on the "
+            "robustness scenarios\") makes any of these loops hunt.")
 
 
 def fast_summary(runs: dict) -> str:
@@ -535,9 +566,7 @@ def section(img_dir: Path) -> tuple[str, dict]:
          + "; ".join(f"{SENSINGS[s].label}: " + ", ".join(_cell(m, t) for m, t in zip(fr[s], TRAJECTORIES))
                      for s in BENCH_SENSINGS)
          + f"; `l1-bench`: " + ", ".join(_cell(res["bench"]["fixed"][(friction.name, t)], t) for t in TRAJECTORIES)
-         + ". Near each reversal the piston sticks and the dither moves it less, so gain_hf reads low and the model "
-         "gain drops with it; the Stribeck branch's negative damping (section \"The bench-sensing preset on the "
-         "robustness scenarios\") then makes the loop hunt. No part of this controller compensates friction: a "
+         + ". " + model_gain_note() + " No part of this controller compensates friction: a "
          "friction model learned online (the fuzzy approximator on the estimated velocity, or an adaptive "
          "Coulomb/Stribeck term) is not part of this release. What each lever available here does (\"at rest\": "
          "the share of the run with |v| below the plant's v_t = 1 mm/s; \"comes to rest\": how many times the "
