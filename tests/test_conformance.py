@@ -21,7 +21,7 @@ from fmpy.validation import validate_fmu
 
 from l1_pneumatic_cosim.fmu import validate
 from l1_pneumatic_cosim.fmu import build as fmu_build
-from fmu_util import SANITIZED, Instance, RawFMU, RawFMU3, call_status, vr_array
+from fmu_util import SANITIZED, Instance, RawFMU, call_status, vr_array
 
 MODELS = ["PneumaticActuator", "L1FuzzyController", "PIDController"]
 ERROR = 3

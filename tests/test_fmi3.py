@@ -8,7 +8,7 @@ from __future__ import annotations
 import math
 import random
 import zipfile
-from ctypes import c_int64, byref, c_bool, c_char_p, c_double, c_int32, c_size_t, c_void_p
+from ctypes import c_int64, byref, c_bool, c_char_p, c_double, c_int32, c_size_t
 
 import numpy as np
 import pytest

@@ -10,7 +10,6 @@ import argparse
 import importlib.util
 import re
 import shlex
-from pathlib import Path
 
 import pytest
 

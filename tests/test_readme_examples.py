@@ -17,7 +17,7 @@ from l1_pneumatic_cosim.recording import read_json
 from l1_pneumatic_cosim.sweep import read_csv_table
 from l1_pneumatic_cosim.sweep.command import HELP as SWEEP_HELP
 
-from test_readme import DOCUMENTS, ROOT
+from test_readme import DOCUMENTS
 
 MARKER = "<!-- example -->"
 #: the FMU folder the examples name (the default one); the tests run them on the session's

@@ -263,7 +263,7 @@ class RealIO:
 
     def __init__(self, version: int, fmu_dir):
         self.version = version
-        self.f = f = RawFMU(fmu_dir) if version == 2 else RawFMU3(fmu_dir)
+        self.f = RawFMU(fmu_dir) if version == 2 else RawFMU3(fmu_dir)
 
     def set(self, c, vr, n, buf):
         f = self.f

@@ -3,7 +3,6 @@ what every run was (sweep.csv and the Parquet metadata), bad input refused befor
 from __future__ import annotations
 
 import json
-import math
 import warnings
 
 import numpy as np

@@ -9,7 +9,7 @@ from __future__ import annotations
 from dataclasses import replace
 import sys
 from pathlib import Path
-from typing import Mapping
+from typing import TYPE_CHECKING, Mapping
 
 from l1_pneumatic_cosim.argtypes import positive_float
 from l1_pneumatic_cosim.fmu import store as fmu_files
@@ -18,6 +18,9 @@ from l1_pneumatic_cosim.loop.paper_values import PAPER_TABLES
 from l1_pneumatic_cosim.loop.scenario import Scenario
 from l1_pneumatic_cosim.recording import StagedFolder, check_block, replace_block, write_json
 from l1_pneumatic_cosim.report.run import note_interfaces
+
+if TYPE_CHECKING:                      # the annotations only
+    from l1_pneumatic_cosim.loop import RunResult
 
 TABLE_NUMBER = {"0.2pi": 1, "0.4pi": 2}
 OMEGA_TEXT = {"0.2pi": "0.2π", "0.4pi": "0.4π"}

@@ -565,7 +565,7 @@ def section(img_dir: Path) -> tuple[str, dict]:
          f"{friction.name}: the default gives "
          + "; ".join(f"{SENSINGS[s].label}: " + ", ".join(_cell(m, t) for m, t in zip(fr[s], TRAJECTORIES))
                      for s in BENCH_SENSINGS)
-         + f"; `l1-bench`: " + ", ".join(_cell(res["bench"]["fixed"][(friction.name, t)], t) for t in TRAJECTORIES)
+         + "; `l1-bench`: " + ", ".join(_cell(res["bench"]["fixed"][(friction.name, t)], t) for t in TRAJECTORIES)
          + ". " + model_gain_note() + " No part of this controller compensates friction: a "
          "friction model learned online (the fuzzy approximator on the estimated velocity, or an adaptive "
          "Coulomb/Stribeck term) is not part of this release. What each lever available here does (\"at rest\": "
