@@ -1,6 +1,7 @@
 """The friction oracle of the study (study.friction_oracle): the friction curve's slope against the
 plant's own curve, the feed-forward it adds, the breakaway count on signals whose answer is
-known, and its uncompensated runs against the FMU's."""
+known, its uncompensated runs against the FMU's, and the compensation it feeds integrated against
+the plant's friction force over a reversal."""
 import numpy as np
 import pytest
 
@@ -132,3 +133,34 @@ def test_told_the_observer_predicts_with_the_command_held_less_its_compensation(
     plain = CompensatedL1(params, par, 800.0, "plant")
     plain.u_ff_held = told.u_ff_held
     assert plain._observer_input(1.5, 4e5, 3e5) == L1FuzzyController._observer_input(plain, 1.5, 4e5, 3e5)
+
+
+def test_reversal_times_are_the_zeros_of_the_references_velocity():
+    from l1_pneumatic_cosim.study.friction_oracle import reversal_times
+    # y_r = A sin(0.4 pi t): cos(0.4 pi t) = 0 at t = 1.25 + 2.5 k, six of them before 15 s
+    assert reversal_times("0.4pi") == pytest.approx([1.25, 3.75, 6.25, 8.75, 11.25, 13.75])
+    assert reversal_times("0.2pi") == pytest.approx([2.5, 7.5, 12.5])
+
+
+def test_largest_fall_looks_ahead_n_samples_only():
+    from l1_pneumatic_cosim.study.friction_oracle import largest_fall
+    x = [0.0, 5.0, 4.0, 1.0, 3.0, -2.0]
+    assert largest_fall(x, 1) == pytest.approx(5.0)     # 3 -> -2
+    assert largest_fall(x, 2) == pytest.approx(5.0)     # 5 -> 1 (or 3 -> -2)
+    assert largest_fall(x, 4) == pytest.approx(7.0)     # 5 -> -2
+    assert largest_fall([1.0, 2.0, 3.0], 2) == 0.0       # a rising signal never falls
+
+
+@pytest.mark.parametrize("law, gain, source", [("l1-bench", 550.0, "plant-told"), ("l1-v5", 1100.0, "plant")])
+def test_the_compensation_integrates_to_the_plants_friction_force_over_a_reversal(law, gain, source):
+    # u_ff = F_fric'(v) a / (M Omega) from the plant's v and a at each step: the force rate it commands,
+    # integrated over the steps, is the friction force of the plant's velocity (plant.model on the
+    # plant FMU's v), within 2 % of the reversal's swing; and the fall of u_ff at the breakaway is
+    # the fall of the friction's rate over M Omega
+    from l1_pneumatic_cosim.study.friction_oracle import largest_fall, reversal_window
+    w = reversal_window(law, "0.4pi", gain, source, 8.75)
+    swing = np.ptp(w["f_plant"])
+    assert swing > 1.8 * friction_params().F_s                   # from about -F_s to about +F_s
+    assert np.max(np.abs(w["f_comp"] - w["f_plant"])) < 0.02 * swing
+    rate = np.diff(w["f_plant"]) / w["Ts"]
+    assert largest_fall(w["u_ff"], 10) == pytest.approx(largest_fall(rate, 10) / gain, rel=0.02)

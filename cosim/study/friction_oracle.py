@@ -17,7 +17,9 @@ the plant's own curve, no compensation of this kind learned from bench signals r
 The runs are the Python reference of each law (controller.L1FuzzyController, the FMU's law:
 tests/test_variants.py, tests/test_bench_sensing.py) in the loop with the plant FMU
 (study.loops.run_loop) on the robustness study's dry-friction plant. `python -m
-l1_pneumatic_cosim.study.bench_adaptive` puts the table in its section; here: oracle_table().
+l1_pneumatic_cosim.study.bench_adaptive` puts the table in its section, with the figure of the
+compensation against the plant's friction force over one reversal; here: oracle_table(),
+reversal_figure().
 """
 from __future__ import annotations
 
@@ -109,11 +111,18 @@ class CompensatedL1(L1FuzzyController):
 
 
 class CompensatedLoop(StepLoop):
-    """StepLoop that hands the plant's exact v and a to a CompensatedL1 before each step."""
+    """StepLoop that hands the plant's exact v and a to a CompensatedL1 before each step, and keeps
+    them with the compensation of the command it then holds (for the figure)."""
+
+    def __init__(self, ctrl):
+        super().__init__(ctrl)
+        self.v, self.u_ff = [], []
 
     def do_step(self, h, inputs) -> None:
         self.ctrl.plant_state = (float(inputs["v"]), float(inputs["a"]))
         super().do_step(h, inputs)
+        self.v.append(self.ctrl.plant_state[0])
+        self.u_ff.append(self.ctrl.u_ff)
 
 
 def breakaway_share(t, y, u, speed: float = BREAKAWAY_SPEED, window: float = BREAKAWAY_WINDOW) -> tuple[int, float]:
@@ -129,10 +138,10 @@ def breakaway_share(t, y, u, speed: float = BREAKAWAY_SPEED, window: float = BRE
 
 
 @functools.lru_cache(maxsize=None)
-def oracle_run(law: str, trajectory: str, force_rate_gain: float | None = None, source: str = "plant") -> dict:
-    """One run of LAWS[law] (force_rate_gain None: uncompensated): mean |e| over the metric window,
-    du_rms and the saturation over [0, 15] s and after 1 s (as study.bench_sensing.measure), the
-    breakaways and their share of du^2."""
+def compensated_run(law: str, trajectory: str, force_rate_gain: float | None = None, source: str = "plant") -> dict:
+    """The signals of one run of LAWS[law] (force_rate_gain None: uncompensated): study.loops.run_loop's,
+    and for a compensated run v (the plant's, at the start of each step) and u_ff (the compensation
+    in the command held over it)."""
     from l1_pneumatic_cosim.fmu import store
     _, values, sensing, _, _ = LAWS[law]
     params = L1Params(**values)
@@ -141,9 +150,20 @@ def oracle_run(law: str, trajectory: str, force_rate_gain: float | None = None, 
     sc = Scenario(trajectory=trajectory, sensing=sensing)
     sig = run_loop(sc, store.ensure_fmus([store.PLANT])[store.PLANT], {**dict(FRICTION), **SENSINGS[sensing].plant},
                    controller=ctrl)
+    if isinstance(ctrl, CompensatedLoop):
+        sig = {**sig, "v": np.array(ctrl.v), "u_ff": np.array(ctrl.u_ff)}
+    return {**sig, "window": sc.metric_window(), "u_max": params.u_max}
+
+
+@functools.lru_cache(maxsize=None)
+def oracle_run(law: str, trajectory: str, force_rate_gain: float | None = None, source: str = "plant") -> dict:
+    """One run of LAWS[law] (compensated_run): mean |e| over the metric window, du_rms and the
+    saturation over [0, 15] s and after 1 s (as study.bench_sensing.measure), the breakaways and
+    their share of du^2."""
+    sig = compensated_run(law, trajectory, force_rate_gain, source)
     rises, share = breakaway_share(sig["t"], sig["y"], sig["u"])
-    return {**signal_metrics(sig["t"], sig["y_ref"] - sig["y"], sig["u"], params.u_max,
-                             loop_metrics(sig, sc.metric_window())["mean_abs_e"]),
+    return {**signal_metrics(sig["t"], sig["y_ref"] - sig["y"], sig["u"], sig["u_max"],
+                             loop_metrics(sig, sig["window"])["mean_abs_e"]),
             "breakaways": rises, "breakaway_du2_share": share}
 
 
@@ -169,6 +189,106 @@ def oracle_table() -> tuple[list[str], dict]:
     return lines, runs
 
 
+def best_run(runs: dict, law: str, trajectory: str, source: str | None = None) -> tuple:
+    """The key of a law's compensated run with the lowest du_rms at a trajectory (of one source, or of any)."""
+    keys = [(law, g, src, trajectory) for g, src in _compensations(law) if g is not None and source in (None, src)]
+    return min(keys, key=lambda k: runs[k]["du_rms_all"])
+
+
+def reversal_times(trajectory: str) -> np.ndarray:
+    """The times at which the reference y_r = A sin(w t) reverses within the run (cos(w t) = 0)."""
+    sc = Scenario(trajectory=trajectory)
+    return (np.pi / 2 + np.pi * np.arange(reversals(trajectory))) / sc.omega
+
+
+def largest_fall(x, n: int) -> float:
+    """The largest fall of a sampled signal within n samples: max over k of x_k - min(x_k .. x_k+n)."""
+    x = np.asarray(x, dtype=float)
+    ahead = np.lib.stride_tricks.sliding_window_view(np.append(x, np.full(n, x[-1])), n + 1).min(axis=1)
+    return float(np.max(x - ahead))
+
+
+def reversal_window(law: str, trajectory: str, force_rate_gain: float, source: str, t_rev: float,
+                    half_width: float = 0.25) -> dict:
+    """A compensated run (compensated_run) within half_width of t_rev: t (the start of each step), u
+    (the command held over it), u_ff, the plant's friction force F_fric(v) at t (plant.model) and
+    the compensation's force, the force rate it commands integrated: F_fric(v) at the window's start
+    plus M Omega Ts times the sum of u_ff since then."""
+    from l1_pneumatic_cosim.plant.model import friction_force
+    sig = compensated_run(law, trajectory, force_rate_gain, source)
+    t, u = sig["t"][:-1], sig["u"][1:]        # u[k + 1]: the command the step from t_k holds
+    w = np.abs(t - t_rev) <= half_width
+    f_plant = np.array([friction_force(x, friction_params()) for x in sig["v"][w]])
+    ts = float(t[1] - t[0])
+    f_comp = f_plant[0] + force_rate_gain * ts * np.concatenate(([0.0], np.cumsum(sig["u_ff"][w])[:-1]))
+    return {"t": t[w], "u": u[w], "u_ff": sig["u_ff"][w], "f_plant": f_plant, "f_comp": f_comp, "Ts": ts}
+
+
+def reversal_figure(path, runs: dict, trajectory: str = "0.4pi", after: float = 7.5, half_width: float = 0.25) -> dict:
+    """The compensation against the plant's friction force over the reference's first reversal after
+    `after` (reversal_window), for the best exact-state run and the best bench run with the observer
+    told (lowest du_rms at `trajectory`). Returns, per panel: its run's key, the reversal's time,
+    the largest fall within BREAKAWAY_WINDOW of u, of u_ff and of the friction's rate (signed so
+    that the friction after the reversal is positive), the friction's peak, and the share of the
+    run's sum(du^2) near its breakaways."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from l1_pneumatic_cosim.sweep.report import FIGURE_DPI
+    exact = min((best_run(runs, law, trajectory) for law, spec in LAWS.items() if spec[2] == "exact"),
+                key=lambda k: runs[k]["du_rms_all"])
+    told = min((best_run(runs, law, trajectory, "plant-told") for law, spec in LAWS.items()
+                if "plant-told" in spec[4]), key=lambda k: runs[k]["du_rms_all"])
+    t_rev = float(next(x for x in reversal_times(trajectory) if x > after))
+    fig, axes = plt.subplots(2, 2, figsize=(11, 5.6), sharex=True)
+    out = []
+    for col, key in enumerate((exact, told)):
+        law, gain, source, _ = key
+        win = reversal_window(law, trajectory, gain, source, t_rev, half_width)
+        n = int(round(BREAKAWAY_WINDOW / win["Ts"]))
+        # the command sets the force rate: what it has to follow is the friction's rate
+        rate = np.sign(win["f_plant"][-1]) * np.diff(win["f_plant"]) / win["Ts"]
+        out.append({"key": key, "t_rev": t_rev, "u_fall": largest_fall(win["u"], n),
+                    "u_ff_fall": largest_fall(win["u_ff"], n), "peak": float(np.max(np.abs(win["f_plant"]))),
+                    "rate_fall": largest_fall(rate, n), "du2_share": runs[key]["breakaway_du2_share"]})
+        t = win["t"]
+        axes[0, col].plot(t, win["f_plant"], "C0", lw=1.2, label="the plant's friction force F_fric(v)")
+        axes[0, col].plot(t, win["f_comp"], "C1--", lw=1.0, label="the compensation's force (M Omega u_ff, integrated)")
+        axes[1, col].plot(t, win["u"], "C2", lw=1.0, label="u, the command")
+        axes[1, col].plot(t, win["u_ff"], "C1", lw=1.0, label="u_ff, its compensation")
+        axes[0, col].set_title(f"{LAWS[law][0].split(' (')[0]}, {SOURCE_LABELS[source].removeprefix('the ')}, "
+                               f"M Omega {gain:g} N/s per V", fontsize=8)
+        for ax in axes[:, col]:
+            ax.axvline(t_rev, color="0.6", lw=0.6, ls=":")
+        axes[1, col].set_xlabel(f"t (s); dotted: the reference reverses ({trajectory})")
+    axes[0, 0].set_ylabel("force (N)")
+    axes[1, 0].set_ylabel("command (V)")
+    axes[0, 0].legend(fontsize=7)
+    axes[1, 0].legend(fontsize=7)
+    fig.suptitle("dry friction, the plant's own curve fed forward: its compensation against the plant's friction "
+                 "force over one reversal", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=FIGURE_DPI)
+    plt.close(fig)
+    return {"panels": out}
+
+
+def figure_note(fig: dict) -> str:
+    """What reversal_figure shows, in numbers."""
+    panels, par = fig["panels"], friction_params()
+    return (f"Over the reference's reversal at {panels[0]['t_rev']:.2f} s (figure) the compensation's force is the "
+            "plant's friction force, as it must be: the curve is the plant's, fed on the plant's velocity. The "
+            f"friction rises to its peak near F_s = {par.F_s:g} N, the piston breaks away, and the friction turns "
+            f"down towards F_c = {par.F_c:g} N: within {1e3 * BREAKAWAY_WINDOW:g} ms its rate flips from rising to "
+            "falling, and the command follows: "
+            + "; ".join(f"{LAWS[p['key'][0]][0].split(' (')[0]} ({p['key'][2]}): a peak of {p['peak']:.0f} N, the "
+                        f"friction's rate falling by {p['rate_fall']:.0f} N/s, u by {p['u_fall']:.1f} V (u_ff by "
+                        f"{p['u_ff_fall']:.1f} V), the run's breakaways holding {100 * p['du2_share']:.0f} % of its "
+                        "sum(du^2)" for p in panels)
+            + ". The valve's command sets the force's rate, so a compensation that follows the plant's curve has to "
+            "turn its command as abruptly as the friction's rate turns; that swing is what keeps du_rms off target.")
+
+
 def oracle_note(runs: dict, fmu_default: dict, fmu_perturbed: dict) -> str:
     """What oracle_table shows, in numbers: per law and trajectory its best compensated run against
     its uncompensated one, where the du^2 of the exact-state laws' best run at the harder
@@ -177,8 +297,7 @@ def oracle_note(runs: dict, fmu_default: dict, fmu_perturbed: dict) -> str:
     the reference's; fmu_perturbed: trajectory -> the same runs with the plant's b_v changed by each
     of PERTURBATIONS (relative)."""
     def best(law, t, source=None):
-        keys = [(law, g, src, t) for g, src in _compensations(law) if g is not None and source in (None, src)]
-        return min(keys, key=lambda k: runs[k]["du_rms_all"])
+        return best_run(runs, law, t, source)
 
     def change(law, t, source=None):
         k = best(law, t, source)
