@@ -256,7 +256,8 @@ def reversal_figure(path, runs: dict, trajectory: str = "0.4pi", after: float = 
         axes[0, col].plot(t, win["f_comp"], "C1--", lw=1.0, label="the compensation's force (M Omega u_ff, integrated)")
         axes[1, col].plot(t, win["u"], "C2", lw=1.0, label="u, the command")
         axes[1, col].plot(t, win["u_ff"], "C1", lw=1.0, label="u_ff, its compensation")
-        axes[0, col].set_title(f"{LAWS[law][0].split(' (')[0]}, {SOURCE_LABELS[source].removeprefix('the ')}, "
+        told_note = ", the observer told" if source == "plant-told" else ""
+        axes[0, col].set_title(f"{LAWS[law][0].split(' (')[0]} on the plant's v and a{told_note}, "
                                f"M Omega {gain:g} N/s per V", fontsize=8)
         for ax in axes[:, col]:
             ax.axvline(t_rev, color="0.6", lw=0.6, ls=":")
