@@ -72,11 +72,11 @@ RETUNE_WHAT = ("the default retuned for dry friction (its seven gains searched j
                + ", ".join(f"{k} {v:g}" for k, v in FRICTION_RETUNE.items()) + ")")
 #: the floors of the default's model gain that the dry-friction table holds (Omega_lo); 40 is l1-bench's gain
 FLOORS_HELD = (20.0, 30.0, 40.0)
+FLOOR_WHAT = "the default, its model gain held at {:g} or above (Omega_lo {:g})"
 #: dry friction, what each lever does (bench sensing): (what, controller, overrides)
 FRICTION_LEVERS = (
     ("the default (variant 6)", DEFAULT, {}),
-    *((f"the default, its model gain held at {lo:g} or above (Omega_lo {lo:g})", DEFAULT, {"controller.Omega_lo": lo})
-      for lo in FLOORS_HELD),
+    *((FLOOR_WHAT.format(lo, lo), DEFAULT, {"controller.Omega_lo": lo}) for lo in FLOORS_HELD),
     ("`l1-bench` (its model gain fixed at 40)", FIXED, {}),
     ("`l1-bench` with the fuzzy approximator on: variant 3, Gamma 100", FIXED,
      {"controller.variant": 3, "controller.Gamma": 100.0}),
@@ -212,10 +212,11 @@ def retune_note(retune: dict, default: dict, fixed: dict) -> str:
                if worse else "and it keeps the nominal accuracy."))
 
 
-def model_gain_note() -> str:
+def model_gain_note(runs: dict) -> str:
     """What dry friction does to the default's model gain (bench): Omega_hat over the metric window with
-    and without friction, and how much of the time the floor k_hf gain_hf sets it rather than the
-    velocity term k_vel gain_vel."""
+    and without friction, how much of the time the floor k_hf gain_hf sets it rather than the
+    velocity term k_vel gain_vel, and what holding it higher does (the FLOORS_HELD rows of runs,
+    friction_table's)."""
     d = _defaults()
     k_vel, k_hf = float(d["k_vel"]), float(d["k_hf"])
     parts, free_means = [], []
@@ -232,12 +233,20 @@ def model_gain_note() -> str:
         free_means.append(free)
         parts.append(f"at {t} {mean:.1f} (range {lo:.1f}-{hi:.1f}) against {free:.1f} without friction, the floor "
                      f"k_hf gain_hf setting it {100 * floor_sets:.0f} % of the time")
+    rows = [FRICTION_LEVERS[0][0]] + [FLOOR_WHAT.format(lo, lo) for lo in FLOORS_HELD]
+    held = "; ".join(f"at {t} du_rms " + " / ".join(f"{runs[(w, t)]['du_rms_all']:.3f}" for w in rows)
+                     + " V, mean abs(e) " + " / ".join(f"{runs[(w, t)]['mean_abs_e']:.2e}" for w in rows) + " m, "
+                     "comes to rest " + " / ".join(f"{runs[(w, t)]['stick_events']}" for w in rows) + " times"
+                     for t in TRAJECTORIES)
     return ("Dry friction hardly moves the default's model gain: over the metric window Omega_hat averages "
             + "; ".join(parts) + ". What makes the default hunt is the low model gain it runs at for the accuracy, "
             f"{min(free_means):.1f}-{max(free_means):.1f} on this plant without friction, where `l1-bench` holds "
-            f"{float(controller_spec(FIXED).parameters['Omega_n']):g}: held higher (the rows Omega_lo), du_rms falls and mean abs(e) rises towards "
-            "`l1-bench`'s; the Stribeck branch's negative damping (section \"The bench-sensing preset on the "
-            "robustness scenarios\") makes any of these loops hunt.")
+            f"{float(controller_spec(FIXED).parameters['Omega_n']):g}. The default as shipped and held at "
+            + " / ".join(f"{lo:g}" for lo in FLOORS_HELD) + " or above (rows of the table below): " + held
+            + ". The Stribeck branch's negative damping (section \"The bench-sensing preset on the robustness "
+            "scenarios\") makes each of these loops hunt; a higher gain makes it hunt less, and "
+            + ("none of them is on target." if not any(on_target(runs[(w, t)], t) for w in rows for t in TRAJECTORIES)
+               else "some are on target."))
 
 
 def fast_summary(runs: dict) -> str:
@@ -568,7 +577,7 @@ def section(img_dir: Path) -> tuple[str, dict]:
          + "; ".join(f"{SENSINGS[s].label}: " + ", ".join(_cell(m, t) for m, t in zip(fr[s], TRAJECTORIES))
                      for s in BENCH_SENSINGS)
          + "; `l1-bench`: " + ", ".join(_cell(res["bench"]["fixed"][(friction.name, t)], t) for t in TRAJECTORIES)
-         + ". " + model_gain_note() + " No part of this controller compensates friction: a "
+         + ". " + model_gain_note(fr_runs) + " No part of this controller compensates friction: a "
          "friction model learned online (the fuzzy approximator on the estimated velocity, or an adaptive "
          "Coulomb/Stribeck term) is not part of this release. What each lever available here does (\"at rest\": "
          "the share of the run with |v| below the plant's v_t = 1 mm/s; \"comes to rest\": how many times the "
