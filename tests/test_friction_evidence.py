@@ -2,7 +2,7 @@
 counts it is built on, checked on signals whose answer is known."""
 import numpy as np
 
-from l1_pneumatic_cosim.study.bench_adaptive import stick_events
+from l1_pneumatic_cosim.study.bench_friction import stick_events
 from l1_pneumatic_cosim.study.friction_oracle import reversals
 
 

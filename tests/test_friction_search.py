@@ -1,10 +1,11 @@
 """The joint retune for dry friction (study.friction_search) and the study's note on it
-(bench_adaptive.retune_note), checked on made-up badness and runs whose answer is known."""
+(bench_friction.retune_note), checked on made-up badness and runs whose answer is known."""
 import math
 
 import pytest
 
-from l1_pneumatic_cosim.study.bench_adaptive import FRICTION_RETUNE, _defaults, retune_note
+from l1_pneumatic_cosim.study.bench_friction import FRICTION_RETUNE, retune_note
+from l1_pneumatic_cosim.study.default_runs import fmu_defaults
 from l1_pneumatic_cosim.study.friction_search import FRICTION_CASE, GAINS, evaluate, score
 from l1_pneumatic_cosim.study.robustness import FRICTION, cases
 
@@ -40,14 +41,14 @@ def test_score_caps_a_saturating_friction_run_and_not_a_saturating_other_run():
 
 
 def test_the_search_covers_gains_of_the_default_and_the_retune_names_each():
-    shipped = _defaults()
+    shipped = fmu_defaults()
     assert all(k in shipped for k in GAINS) and set(FRICTION_RETUNE) == set(GAINS)
     assert FRICTION_RETUNE != {k: shipped[k] for k in GAINS}
 
 
 def test_a_set_the_fmu_refuses_scores_as_the_worst_capped_run():
     # Omega_lo above Omega_n (40): fmi2ExitInitializationMode refuses it, the search must not stop
-    shipped = _defaults()
+    shipped = fmu_defaults()
     refused = {k: shipped[k] for k in GAINS} | {"Omega_lo": 60.0}
     assert evaluate(refused) == pytest.approx(5.0 + 0.2 * 10.0 + 10.0)
 
@@ -74,7 +75,7 @@ def test_retune_note_counts_each_sensing_and_states_the_price():
     assert "23 of 24 (bench; misses: " in note and "22 of 24 (noisy-bench; misses: " in note
     assert "x3.00 / x2.00" in note                             # nominal: 3e-4 / 1e-4 and 4e-4 / 2e-4
     assert "at 0.2pi that one stays off target" in note and "keeps its shipped gains" in note
-    assert f"k_vel {FRICTION_RETUNE['k_vel'] / _defaults()['k_vel']:.1f}x" in note
+    assert f"k_vel {FRICTION_RETUNE['k_vel'] / fmu_defaults()['k_vel']:.1f}x" in note
 
 
 def test_retune_note_says_so_when_the_retune_costs_no_accuracy():
@@ -90,6 +91,6 @@ def test_the_search_command_starts_from_the_shipped_gains(capsys):
     from l1_pneumatic_cosim.study.friction_search import main
     assert main(["--evaluations", "1", "--quiet"]) == 0
     line = capsys.readouterr().out.strip().splitlines()[-1]
-    shipped = {k: float(_defaults()[k]) for k in GAINS}
+    shipped = {k: float(fmu_defaults()[k]) for k in GAINS}
     assert json.loads(line.split(": ", 1)[1]) == shipped
     assert float(line.split()[2].rstrip(":")) == pytest.approx(evaluate(shipped), abs=1e-4)

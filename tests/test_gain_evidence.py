@@ -5,8 +5,9 @@ import numpy as np
 
 from l1_pneumatic_cosim.plant.model import rhs
 from l1_pneumatic_cosim.plant.params import PlantParams
-from l1_pneumatic_cosim.study.bench_adaptive import (dither_frequency, fast_share, plant_velocity_gain, settling_time,
-                                                     true_gain, windowed_mean, windowed_true_gain)
+from l1_pneumatic_cosim.study.bench_adaptive import (dither_frequency, plant_velocity_gain, settling_time, true_gain,
+                                                     windowed_mean, windowed_true_gain)
+from l1_pneumatic_cosim.study.bench_friction import fast_share
 
 
 def _signals(gain_before: float, gain_after: float, t_jump: float) -> dict:
@@ -107,10 +108,10 @@ def test_the_studys_defaults_are_those_of_the_built_fmus(l1_fmu, plant_fmu):
     """The study reads the defaults (the dither's frequency, the plant's v_t, k_vel) from model.toml,
     so that its functions need no built FMU: they are the ones the FMUs declare, types included."""
     from l1_pneumatic_cosim.master import FMUDescription
-    from l1_pneumatic_cosim.study.bench_adaptive import _defaults
+    from l1_pneumatic_cosim.study.default_runs import fmu_defaults
     for role, fmu in (("controller", l1_fmu), ("plant", plant_fmu)):
         theirs = FMUDescription(role, fmu).defaults()
-        ours = _defaults(role)
+        ours = fmu_defaults(role)
         assert ours == theirs
         assert {k: type(v) for k, v in ours.items()} == {k: type(v) for k, v in theirs.items()}
 

@@ -1,6 +1,9 @@
 """Research on the L1 controller: the tracking study that writes docs/tracking-study.md
 (tracking), its Gamma x K grid (grid), its runs (runs), the small closed loop for Python controllers
 (loops), the remedies tried (remedies), the robustness scenarios (robustness), the ablation of
-variant 5 (gain_ablation) and the bench-sensing study (bench_sensing).
+variant 5 (gain_ablation), the bench-sensing study (bench_sensing), the bench-adaptive default's
+section (bench_adaptive, its dry-friction part bench_friction, the runs both take from
+default_runs), the joint retune for dry friction (friction_search) and the upper bound for friction
+compensation (friction_oracle).
 
 Nothing in cosim imports this package but the command line."""

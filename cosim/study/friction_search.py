@@ -13,7 +13,7 @@ logarithms, from the shipped values, minimising
 The 0.4 pi run comes first because it is the one within reach; the penalty keeps the other robustness
 runs on target with a 3 % margin. Each evaluation is the 24 bench-sensing runs (about 2 s); the 220
 evaluations take about 8 minutes. It prints the best gains, which the study keeps as
-bench_adaptive.FRICTION_RETUNE and measures again on all its runs.
+bench_friction.FRICTION_RETUNE and measures again on all its runs.
 """
 from __future__ import annotations
 
@@ -68,13 +68,13 @@ def search(start: dict, evaluations: int, progress=print) -> tuple[dict, float]:
 
 
 def main(argv=None) -> int:
-    from l1_pneumatic_cosim.study.bench_adaptive import _defaults
+    from l1_pneumatic_cosim.study.default_runs import fmu_defaults
     p = argparse.ArgumentParser(prog="python -m l1_pneumatic_cosim.study.friction_search",
                                 description=__doc__.split("\n\n")[0])
     p.add_argument("--evaluations", type=int, default=220, help="how many sets of gains to run (each: 24 runs)")
     p.add_argument("--quiet", action="store_true", help="print only the result, not each evaluation")
     args = p.parse_args(argv)
-    shipped = _defaults()
+    shipped = fmu_defaults()
     best, value = search({k: shipped[k] for k in GAINS}, args.evaluations,
                          progress=(lambda _: None) if args.quiet else print)
     print(f"best score {value:.4f}:", json.dumps({k: float(f"{v:.4g}") for k, v in best.items()}))

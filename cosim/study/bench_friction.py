@@ -1,0 +1,245 @@
+"""The subsection "Dry friction" of the study's bench-adaptive section (study.bench_adaptive): what
+friction does to the default and its model gain, what each lever available does (a table of runs,
+bench sensing), the default retuned for friction alone (study.friction_search), and the upper bound
+for friction compensation (study.friction_oracle) with its figure of one reversal.
+"""
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+
+from l1_pneumatic_cosim.loop import Scenario, run_closed_loop
+from l1_pneumatic_cosim.loop.controllers import controller_spec
+from l1_pneumatic_cosim.loop.paper_values import TARGET_DU_RMS, TARGET_MEAN_ABS_E
+from l1_pneumatic_cosim.loop.sensing import SENSINGS
+from l1_pneumatic_cosim.study.bench_sensing import (BENCH_SENSINGS, TRAJECTORIES, _cell, measure, off_target, on_target,
+                                                    run_metrics, scenario_runs)
+from l1_pneumatic_cosim.study.default_runs import DEFAULT, FIXED, fmu_defaults, trace
+from l1_pneumatic_cosim.study.friction_oracle import (PERTURBATIONS, figure_note, oracle_note, oracle_table,
+                                                      reversal_figure, reversals)
+from l1_pneumatic_cosim.study.robustness import FRICTION, FRICTION_CASE
+
+FIGURE_FRICTION = "tracking-study-friction-reversal.png"
+#: the default's gains retuned for dry friction alone: the result of `python -m
+#: l1_pneumatic_cosim.study.friction_search` (its best, to four digits), measured again here
+FRICTION_RETUNE = {"k_hf": 0.3766, "Omega_lo": 2.957, "z_D": 15.89, "K_pc": 3.609, "lambda": 12.43, "obs_w0": 83.57,
+                   "k_vel": 1764.0}
+RETUNE_OVERRIDES = {f"controller.{k}": v for k, v in FRICTION_RETUNE.items()}
+RETUNE_WHAT = ("the default retuned for dry friction (its seven gains searched jointly: "
+               + ", ".join(f"{k} {v:g}" for k, v in FRICTION_RETUNE.items()) + ")")
+#: the floors of the default's model gain that the dry-friction table holds (Omega_lo); 40 is l1-bench's gain
+FLOORS_HELD = (20.0, 30.0, 40.0)
+FLOOR_WHAT = "the default, its model gain held at {:g} or above (Omega_lo {:g})"
+#: dry friction, what each lever does (bench sensing): (what, controller, overrides)
+FRICTION_LEVERS = (
+    ("the default (variant 6)", DEFAULT, {}),
+    *((FLOOR_WHAT.format(lo, lo), DEFAULT, {"controller.Omega_lo": lo}) for lo in FLOORS_HELD),
+    ("`l1-bench` (its model gain fixed at 40)", FIXED, {}),
+    ("`l1-bench` with the fuzzy approximator on: variant 3, Gamma 100", FIXED,
+     {"controller.variant": 3, "controller.Gamma": 100.0}),
+    ("`l1-bench` with the fuzzy approximator on: variant 3, Gamma 1e4", FIXED,
+     {"controller.variant": 3, "controller.Gamma": 1e4}),
+    ("`l1-bench`, slower observer (obs_w0 80)", FIXED, {"controller.obs_w0": 80.0}),
+    ("`l1-bench`, slower observer (obs_w0 60)", FIXED, {"controller.obs_w0": 60.0}),
+    ("`l1-bench`, softer law (K_pc 2, lambda 8)", FIXED, {"controller.K_pc": 2.0, "controller.lambda": 8.0}),
+    (RETUNE_WHAT, DEFAULT, RETUNE_OVERRIDES),
+)
+
+
+def stick_events(v, v_stick: float, moving: float = 5.0) -> int:
+    """How many times the piston comes to rest: |v| falls below v_stick after it was above
+    moving x v_stick (the hysteresis keeps a velocity that hovers at v_stick from counting twice)."""
+    count, was_moving = 0, False
+    for x in np.abs(np.asarray(v, dtype=float)):
+        if x > moving * v_stick:
+            was_moving = True
+        elif x < v_stick and was_moving:
+            count, was_moving = count + 1, False
+    return count
+
+
+@functools.lru_cache(maxsize=None)
+def friction_run(controller: str, trajectory: str, overrides: tuple = ()) -> dict:
+    """One dry-friction run (bench sensing): measure()'s metrics, the share of the time the piston is at
+    rest (|v| below the plant's tanh scale v_t) and how often it comes to rest (stick_events)."""
+    params = {f"plant.{k}": v for k, v in FRICTION}
+    params.update(overrides)
+    r = run_closed_loop(controller, Scenario(trajectory=trajectory, sensing="bench"), overrides=params,
+                        record=("plant.v",))
+    v_stick = float(dict(FRICTION).get("v_t", fmu_defaults("plant")["v_t"]))
+    v = r.data["plant.v"]
+    return {**run_metrics(r), "rest_share": float(np.mean(np.abs(v) < v_stick)), "stick_events": stick_events(v, v_stick),
+            **fast_share(r.data["time"], r.data["y_ref_d"], r.data["u"], 2.0 * dict(FRICTION)["v_s"])}
+
+
+def fast_share(t, v_ref, u, fast: float) -> dict:
+    """Where the command's chatter is: the share of sum(du^2) and of the time with the reference
+    faster than `fast` (|y_r'| > fast, far from its reversals), and the du_rms of the calmest and
+    the busiest whole second spent there."""
+    du, v_ref = np.diff(u), np.abs(v_ref[1:])
+    fast_mask = v_ref > fast
+    second = np.floor(t[1:] + 1e-9).astype(int)
+    seconds = (second == k for k in np.unique(second))
+    rms = [float(np.sqrt(np.mean(du[sel] ** 2))) for sel in seconds if np.all(fast_mask[sel])]
+    return {"fast_du2_share": float(np.sum(du[fast_mask] ** 2) / np.sum(du ** 2)) if np.any(du) else 0.0,
+            "fast_time_share": float(np.mean(fast_mask)),
+            "fast_second_du_rms": (min(rms), max(rms)) if rms else (float("nan"), float("nan"))}
+
+
+def friction_table() -> tuple[list[str], dict]:
+    """The table of FRICTION_LEVERS and, per row and trajectory, its run (friction_run)."""
+    lines = ["| dry friction, bench sensing | 0.2π: mean abs(e) / du_rms | at rest / comes to rest | "
+             "0.4π: mean abs(e) / du_rms | at rest / comes to rest |", "|---|---|---|---|---|"]
+    runs = {}
+    for what, controller, ov in FRICTION_LEVERS:
+        cells = []
+        for t in TRAJECTORIES:
+            m = runs[(what, t)] = friction_run(controller, t, tuple(sorted(ov.items())))
+            cells += [_cell(m, t), f"{100 * m['rest_share']:.0f} % / {m['stick_events']} times"]
+        lines.append(f"| {what} | " + " | ".join(cells) + " |")
+    return lines, runs
+
+
+def friction_summary(runs: dict) -> str:
+    """What the lever table shows, in numbers: stops per reversal, the fuzzy rows, the smooth rows."""
+    per_rev = {t: [m["stick_events"] / reversals(t) for (_, tt), m in runs.items() if tt == t] for t in TRAJECTORIES}
+    smooth = [(w, t, m) for (w, t), m in runs.items() if m["du_rms_all"] <= TARGET_DU_RMS]
+    both = [w for w, *_ in FRICTION_LEVERS if all(on_target(runs[(w, t)], t) for t in TRAJECTORIES)]
+    worst_smooth = max((m["mean_abs_e"] / TARGET_MEAN_ABS_E[t] for _, t, m in smooth), default=float("nan"))
+    best_smooth = min((m["mean_abs_e"] / TARGET_MEAN_ABS_E[t] for _, t, m in smooth), default=float("nan"))
+    return ("Every law stops the piston "
+            + ", ".join(f"{min(v):.1f}-{max(v):.1f} times per reversal at {t} ({reversals(t)} reversals)"
+                        for t, v in per_rev.items())
+            + f": the more slowly the reference passes through the Stribeck range (v_s = {1e3 * dict(FRICTION)['v_s']:g} "
+            "mm/s), the longer the stick-slip cycle around each reversal. "
+            + fast_summary(runs) + " "
+            "The fuzzy approximator (variant 3's 27 rules on u, the mean pressure and d, adapted at Gamma up to 1e4) "
+            "leaves the numbers as they are: it is not credited with friction and stays off. The runs smooth enough "
+            f"(du_rms <= {TARGET_DU_RMS} V) have mean abs(e) {best_smooth:.2f}-{worst_smooth:.2f}x the target, and a "
+            "higher model gain in the default only moves it towards `l1-bench`. On target in both trajectories: "
+            + (", ".join(both) if both else "none of these") + ".")
+
+
+def retune_note(retune: dict, default: dict, fixed: dict) -> str:
+    """What FRICTION_RETUNE buys and costs: its on-target counts on the 24 runs per bench sensing
+    and its nominal error against the default's and `l1-bench`'s. Each argument: sensing -> the
+    runs of scenario_runs()."""
+    def nominal(runs):
+        return [runs["bench"][("nominal", t)]["mean_abs_e"] for t in TRAJECTORIES]
+    mine, shipped, fix = nominal(retune), nominal(default), nominal(fixed)
+    counts = []
+    for s, runs in retune.items():
+        misses = off_target(runs)
+        counts.append(f"{len(runs) - len(misses)} of {len(runs)} ({s}"
+                      + (f"; misses: {'; '.join(misses)})" if misses else ")"))
+    worse = all(a > b for a, b in zip(mine, shipped))
+    off = [t for t in TRAJECTORIES if not on_target(retune["bench"][(FRICTION_CASE, t)], t)]
+    k_vel = FRICTION_RETUNE["k_vel"] / float(fmu_defaults()["k_vel"])
+
+    def pair(x):
+        return " / ".join(f"{v:.2e}" for v in x)
+    return ("Searched jointly (`python -m l1_pneumatic_cosim.study.friction_search`: Nelder-Mead from the shipped "
+            "gains on the 0.4π friction run, with the other 22 bench runs held on target), the default's seven gains "
+            "give the last row. On the 24 runs it is on target in " + "; ".join(counts) + ". Its nominal mean abs(e) "
+            f"is {pair(mine)} m (0.2π / 0.4π) against the default's {pair(shipped)} m ("
+            + " / ".join(f"x{a / b:.2f}" for a, b in zip(mine, shipped))
+            + f") and `l1-bench`'s {pair(fix)} m: the search makes the loop softer (k_vel {k_vel:.1f}x the shipped "
+            "value, so the model gain it asks for is that much higher), "
+            + ("and that costs accuracy on every plant without friction. The default keeps its shipped gains: a "
+               "retune trades the accuracy of every plant without friction for the friction run"
+               + (f", and at {' and '.join(off)} that one stays off target." if off else ".")
+               if worse else "and it keeps the nominal accuracy."))
+
+
+def model_gain_note(runs: dict) -> str:
+    """What dry friction does to the default's model gain (bench): Omega_hat over the metric window with
+    and without friction, how much of the time the floor k_hf gain_hf sets it rather than the
+    velocity term k_vel gain_vel, and what holding it higher does (the FLOORS_HELD rows of runs,
+    friction_table's)."""
+    d = fmu_defaults()
+    k_vel, k_hf = float(d["k_vel"]), float(d["k_hf"])
+    parts, free_means = [], []
+    for t in TRAJECTORIES:
+        stats = []
+        for plant in ((), FRICTION):
+            sig = trace(t, "bench", plant=plant)
+            t0, t1 = Scenario(trajectory=t, sensing="bench").metric_window()
+            w = (sig["t"] >= t0) & (sig["t"] <= t1)
+            floor_sets = np.mean(k_hf * sig["gain_hf"][w] > k_vel * sig["gain_vel"][w])
+            stats.append((float(np.mean(sig["Omega"][w])), float(np.min(sig["Omega"][w])),
+                          float(np.max(sig["Omega"][w])), float(floor_sets)))
+        (free, *_), (mean, lo, hi, floor_sets) = stats
+        free_means.append(free)
+        parts.append(f"at {t} {mean:.1f} (range {lo:.1f}-{hi:.1f}) against {free:.1f} without friction, the floor "
+                     f"k_hf gain_hf setting it {100 * floor_sets:.0f} % of the time")
+    rows = [FRICTION_LEVERS[0][0]] + [FLOOR_WHAT.format(lo, lo) for lo in FLOORS_HELD]
+    held = "; ".join(f"at {t} du_rms " + " / ".join(f"{runs[(w, t)]['du_rms_all']:.3f}" for w in rows)
+                     + " V, mean abs(e) " + " / ".join(f"{runs[(w, t)]['mean_abs_e']:.2e}" for w in rows) + " m, "
+                     "comes to rest " + " / ".join(f"{runs[(w, t)]['stick_events']}" for w in rows) + " times"
+                     for t in TRAJECTORIES)
+    return ("Dry friction hardly moves the default's model gain: over the metric window Omega_hat averages "
+            + "; ".join(parts) + ". What makes the default hunt is the low model gain it runs at for the accuracy, "
+            f"{min(free_means):.1f}-{max(free_means):.1f} on this plant without friction, where `l1-bench` holds "
+            f"{float(controller_spec(FIXED).parameters['Omega_n']):g}. The default as shipped and held at "
+            + " / ".join(f"{lo:g}" for lo in FLOORS_HELD) + " or above (rows of the table below): " + held
+            + ". The Stribeck branch's negative damping (section \"The bench-sensing preset on the robustness "
+            "scenarios\") makes each of these loops hunt; a higher gain makes it hunt less, and "
+            + ("none of them is on target." if not any(on_target(runs[(w, t)], t) for w in rows for t in TRAJECTORIES)
+               else "some are on target."))
+
+
+def fast_summary(runs: dict) -> str:
+    """The default's chatter away from the reversals (fast_share), in words: where a whole second
+    at speed chatters (above TARGET_DU_RMS) and another is calm, both states are stable."""
+    what = FRICTION_LEVERS[0][0]
+    fast = 2e3 * dict(FRICTION)["v_s"]
+    parts = []
+    for t in TRAJECTORIES:
+        m = runs[(what, t)]
+        calm, busy = m["fast_second_du_rms"]
+        verdict = ("the stick-slip carries on at that speed in some half-periods while others slide smoothly: "
+                   "both are stable, and each reversal can start the cycle again" if calm <= TARGET_DU_RMS < busy
+                   else "the chatter stays near the reversals" if busy <= TARGET_DU_RMS
+                   else "the stick-slip carries on at that speed")
+        parts.append(f"at {t} {100 * m['fast_du2_share']:.0f} % of its du^2 falls where |y_r'| > {fast:g} mm/s "
+                     f"({100 * m['fast_time_share']:.0f} % of the run), where a whole second has du_rms "
+                     f"{calm:.3f}-{busy:.3f} V: {verdict}")
+    return f"Away from the reversals, for {what}: " + "; ".join(parts) + "."
+
+
+def friction_subsection(res: dict, img_dir) -> list[str]:
+    """The subsection's Markdown lines; res: sensing -> study.bench_adaptive.comparison(sensing), whose
+    dry-friction runs it quotes; the figure goes into img_dir."""
+    fr = {s: [res[s]["mine"][(FRICTION_CASE, t)] for t in TRAJECTORIES] for s in BENCH_SENSINGS}
+    fr_lines, fr_runs = friction_table()
+    oracle_lines, oracle_runs = oracle_table()
+    return [
+        "### Dry friction", "",
+        f"{FRICTION_CASE}: the default gives "
+        + "; ".join(f"{SENSINGS[s].label}: " + ", ".join(_cell(m, t) for m, t in zip(fr[s], TRAJECTORIES))
+                    for s in BENCH_SENSINGS)
+        + "; `l1-bench`: " + ", ".join(_cell(res["bench"]["fixed"][(FRICTION_CASE, t)], t) for t in TRAJECTORIES)
+        + ". " + model_gain_note(fr_runs) + " No part of this controller compensates friction: a "
+        "friction model learned online (the fuzzy approximator on the estimated velocity, or an adaptive "
+        "Coulomb/Stribeck term) is not part of this release. What each lever available here does (\"at rest\": "
+        "the share of the run with |v| below the plant's v_t = 1 mm/s; \"comes to rest\": how many times the "
+        "piston stops, where a smooth run stops once per reversal of the reference):", "",
+        *fr_lines, "",
+        friction_summary(fr_runs), "",
+        retune_note({s: scenario_runs(DEFAULT, s, RETUNE_OVERRIDES) for s in BENCH_SENSINGS},
+                    {s: res[s]["mine"] for s in BENCH_SENSINGS}, {s: res[s]["fixed"] for s in BENCH_SENSINGS}), "",
+        "**An upper bound for friction compensation.** Whatever learns the friction (the fuzzy approximator on the "
+        "velocity, an adaptive Coulomb/Stribeck model) can at best learn the plant's own curve. Here that curve is "
+        "given, as the force rate it needs: u_ff = F_fric'(v) a / (M Omega), M Omega the valve's force rate per "
+        "volt (swept), added to the law's command, which the law and its observer see (unless a row says the observer "
+        "is told). v and a are the plant's exact states (an oracle no bench has) or the reference's derivatives "
+        "(l1_pneumatic_cosim.study.friction_oracle; "
+        "the Python reference of each law, the FMU's law, in the loop with the plant FMU):", "",
+        *oracle_lines, "",
+        oracle_note(oracle_runs, {t: fr_runs[(FRICTION_LEVERS[0][0], t)] for t in TRAJECTORIES},
+                    {t: [measure(DEFAULT, t, "bench", {"plant.b_v": float(fmu_defaults("plant")["b_v"]) * (1 + x)},
+                                 plant=FRICTION) for x in PERTURBATIONS] for t in TRAJECTORIES}), "",
+        f"![the compensation against the plant's friction force over a reversal]({FIGURE_FRICTION})", "",
+        figure_note(reversal_figure(img_dir / FIGURE_FRICTION, oracle_runs)), "",
+    ]
