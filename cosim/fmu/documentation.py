@@ -324,7 +324,7 @@ def write_documentation(root: Path, iface: ModelInterface, fmi_version: int, tok
     modelDescription.xml and the built binaries already (the example runs on them)."""
     docs = root / "documentation"
     (docs / "licenses").mkdir(parents=True, exist_ok=True)
-    (docs / "index.html").write_text(render_index(iface, fmi_version, token, platforms, date), encoding="utf-8")
+    (root / INDEX).write_text(render_index(iface, fmi_version, token, platforms, date), encoding="utf-8")
     text = license_text()
     (root / LICENSE_TXT).write_text(text)
     (root / LICENSE_ENTRY).write_text(text)
