@@ -151,7 +151,8 @@ def test_largest_fall_looks_ahead_n_samples_only():
     assert largest_fall([1.0, 2.0, 3.0], 2) == 0.0       # a rising signal never falls
 
 
-@pytest.mark.parametrize("law, gain, source", [("l1-bench", 550.0, "plant-told"), ("l1-v5", 1100.0, "plant")])
+@pytest.mark.parametrize("law, gain, source", [("l1-bench", 550.0, "plant-told"),
+                                               pytest.param("l1-v5", 1100.0, "plant", marks=pytest.mark.slow)])
 def test_the_compensation_integrates_to_the_plants_friction_force_over_a_reversal(law, gain, source):
     # u_ff = F_fric'(v) a / (M Omega) from the plant's v and a at each step: the force rate it commands,
     # integrated over the steps, is the friction force of the plant's velocity (plant.model on the

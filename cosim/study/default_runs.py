@@ -9,6 +9,7 @@ from l1_pneumatic_cosim.loop import Scenario, run_closed_loop
 
 #: the default controller and the best fixed law from the same signals, its yardstick
 DEFAULT, FIXED = "l1", "l1-bench"
+#: the default's estimates that trace records besides the loop's signals
 RECORD = ("controller.gain_hf", "controller.gain_vel", "controller.Omega_hat")
 
 
