@@ -162,9 +162,9 @@ def model_gain_note(runs: dict) -> str:
     parts, free_means = [], []
     for t in TRAJECTORIES:
         stats = []
+        t0, t1 = Scenario(trajectory=t, sensing="bench").metric_window()
         for plant in ((), FRICTION):
             sig = trace(t, "bench", plant=plant)
-            t0, t1 = Scenario(trajectory=t, sensing="bench").metric_window()
             w = (sig["t"] >= t0) & (sig["t"] <= t1)
             floor_sets = np.mean(k_hf * sig["gain_hf"][w] > k_vel * sig["gain_vel"][w])
             stats.append((float(np.mean(sig["Omega"][w])), float(np.min(sig["Omega"][w])),

@@ -189,10 +189,20 @@ def oracle_table() -> tuple[list[str], dict]:
     return lines, runs
 
 
+def law_name(law: str) -> str:
+    """A law's name in the text, without its parenthesis: "`l1-v5`" for "`l1-v5` (variant 5), ..."."""
+    return LAWS[law][0].split(" (")[0]
+
+
 def best_run(runs: dict, law: str, trajectory: str, source: str | None = None) -> tuple:
     """The key of a law's compensated run with the lowest du_rms at a trajectory (of one source, or of any)."""
     keys = [(law, g, src, trajectory) for g, src in _compensations(law) if g is not None and source in (None, src)]
     return min(keys, key=lambda k: runs[k]["du_rms_all"])
+
+
+def best_of(runs: dict, laws, trajectory: str, source: str | None = None) -> tuple:
+    """best_run over several laws: the key of the compensated run with the lowest du_rms among them."""
+    return min((best_run(runs, law, trajectory, source) for law in laws), key=lambda k: runs[k]["du_rms_all"])
 
 
 def reversal_times(trajectory: str) -> np.ndarray:
@@ -218,7 +228,8 @@ def reversal_window(law: str, trajectory: str, force_rate_gain: float, source: s
     sig = compensated_run(law, trajectory, force_rate_gain, source)
     t, u = sig["t"][:-1], sig["u"][1:]        # u[k + 1]: the command the step from t_k holds
     w = np.abs(t - t_rev) <= half_width
-    f_plant = np.array([friction_force(x, friction_params()) for x in sig["v"][w]])
+    par = friction_params()
+    f_plant = np.array([friction_force(x, par) for x in sig["v"][w]])
     ts = float(t[1] - t[0])
     f_comp = f_plant[0] + force_rate_gain * ts * np.concatenate(([0.0], np.cumsum(sig["u_ff"][w])[:-1]))
     return {"t": t[w], "u": u[w], "u_ff": sig["u_ff"][w], "f_plant": f_plant, "f_comp": f_comp, "Ts": ts}
@@ -235,10 +246,8 @@ def reversal_figure(path, runs: dict, trajectory: str = "0.4pi", after: float = 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from l1_pneumatic_cosim.sweep.report import FIGURE_DPI
-    exact = min((best_run(runs, law, trajectory) for law, spec in LAWS.items() if spec[2] == "exact"),
-                key=lambda k: runs[k]["du_rms_all"])
-    told = min((best_run(runs, law, trajectory, "plant-told") for law, spec in LAWS.items()
-                if "plant-told" in spec[4]), key=lambda k: runs[k]["du_rms_all"])
+    exact = best_of(runs, [law for law, spec in LAWS.items() if spec[2] == "exact"], trajectory)
+    told = best_of(runs, [law for law, spec in LAWS.items() if "plant-told" in spec[4]], trajectory, "plant-told")
     t_rev = float(next(x for x in reversal_times(trajectory) if x > after))
     fig, axes = plt.subplots(2, 2, figsize=(11, 5.6), sharex=True)
     out = []
@@ -257,7 +266,7 @@ def reversal_figure(path, runs: dict, trajectory: str = "0.4pi", after: float = 
         axes[1, col].plot(t, win["u"], "C2", lw=1.0, label="u, the command")
         axes[1, col].plot(t, win["u_ff"], "C1", lw=1.0, label="u_ff, its compensation")
         told_note = ", the observer told" if source == "plant-told" else ""
-        axes[0, col].set_title(f"{LAWS[law][0].split(' (')[0]} on the plant's v and a{told_note}, "
+        axes[0, col].set_title(f"{law_name(law)} on the plant's v and a{told_note}, "
                                f"M Omega {gain:g} N/s per V", fontsize=8)
         for ax in axes[:, col]:
             ax.axvline(t_rev, color="0.6", lw=0.6, ls=":")
@@ -282,7 +291,7 @@ def figure_note(fig: dict) -> str:
             f"friction rises to its peak near F_s = {par.F_s:g} N, the piston breaks away, and the friction turns "
             f"down towards F_c = {par.F_c:g} N: within {1e3 * BREAKAWAY_WINDOW:g} ms its rate flips from rising to "
             "falling, and the command follows: "
-            + "; ".join(f"{LAWS[p['key'][0]][0].split(' (')[0]} ({p['key'][2]}): a peak of {p['peak']:.0f} N, the "
+            + "; ".join(f"{law_name(p['key'][0])} ({p['key'][2]}): a peak of {p['peak']:.0f} N, the "
                         f"friction's rate falling by {p['rate_fall']:.0f} N/s, u by {p['u_fall']:.1f} V (u_ff by "
                         f"{p['u_ff_fall']:.1f} V), the run's breakaways holding {100 * p['du2_share']:.0f} % of its "
                         "sum(du^2)" for p in panels)
@@ -297,11 +306,8 @@ def oracle_note(runs: dict, fmu_default: dict, fmu_perturbed: dict) -> str:
     fmu_default: trajectory -> the default FMU's uncompensated run (measure()'s metrics), beside
     the reference's; fmu_perturbed: trajectory -> the same runs with the plant's b_v changed by each
     of PERTURBATIONS (relative)."""
-    def best(law, t, source=None):
-        return best_run(runs, law, t, source)
-
     def change(law, t, source=None):
-        k = best(law, t, source)
+        k = best_run(runs, law, t, source)
         return (f"{runs[(law, None, None, t)]['du_rms_all']:.3f} -> {runs[k]['du_rms_all']:.3f} V "
                 f"(M Omega {k[1]:g})")
     exact = [law for law, spec in LAWS.items() if spec[2] == "exact"]
@@ -310,29 +316,29 @@ def oracle_note(runs: dict, fmu_default: dict, fmu_perturbed: dict) -> str:
                                           for g, src in _compensations(law) if g is not None)] for t in TRAJECTORIES}
     hard = next((t for t in TRAJECTORIES if not on[t]), None)
     parts = ["With exact v and a the best feed-forward takes du_rms, "
-             + "; ".join(f"at {t} " + ", ".join(f"{LAWS[law][0].split(' (')[0]} {change(law, t)}" for law in exact)
+             + "; ".join(f"at {t} " + ", ".join(f"{law_name(law)} {change(law, t)}" for law in exact)
                          + (" (on target)" if on[t] else " (off target)") for t in TRAJECTORIES) + "."]
     if hard is not None:
-        k = min((best(law, hard) for law in exact), key=lambda k: runs[k]["du_rms_all"])
+        k = best_of(runs, exact, hard)
         m, n_rev = runs[k], reversals(hard)
         slip = ("once per reversal and once at the start: the stick-slip is gone, and what is left is the abrupt end "
                 "of the force swing as the piston starts to move" if m["breakaways"] <= n_rev + 1
                 else f"more often than the {n_rev} reversals and the start: some stick-slip is left")
-        parts.append(f"In the best {hard} run ({LAWS[k[0]][0].split(' (')[0]}, M Omega {k[1]:g}) "
+        parts.append(f"In the best {hard} run ({law_name(k[0])}, M Omega {k[1]:g}) "
                      f"{100 * m['breakaway_du2_share']:.0f} % of sum(du^2) falls within {1e3 * BREAKAWAY_WINDOW:g} ms "
                      f"of the {m['breakaways']} moments where the piston breaks away (|v| rising through "
                      f"{1e3 * BREAKAWAY_SPEED:g} mm/s), {slip}.")
     short = {"plant": "on the plant's states", "plant-told": "the same with the observer told",
              "reference": "on the reference"}
     parts.append("On the bench laws the same curve takes du_rms, "
-                 + "; ".join(f"for {LAWS[law][0].split(' (')[0]}, " + ", ".join(
+                 + "; ".join(f"for {law_name(law)}, " + ", ".join(
                      f"at {t} " + ", ".join(f"{change(law, t, src)} {short[src]}" for src in LAWS[law][4])
                      for t in TRAJECTORIES) for law in bench)
                  + ". The observer's model has no friction, so to it a compensation it is given is a command whose "
                  "effect never shows (the friction takes it). Told (it then takes the command without the "
                  "compensation), the bench laws reach at best, still off target: "
-                 + "; ".join(f"{LAWS[law][0].split(' (')[0]} at best "
-                             + ", ".join(_cell(runs[best(law, t, 'plant-told')], t) for t in TRAJECTORIES)
+                 + "; ".join(f"{law_name(law)} at best "
+                             + ", ".join(_cell(runs[best_run(runs, law, t, 'plant-told')], t) for t in TRAJECTORIES)
                              for law in bench if "plant-told" in LAWS[law][4])
                  + " (0.2π, 0.4π). On the reference the compensation's swing comes when the reference reverses, not "
                  "when the piston sticks and breaks away.")
