@@ -111,7 +111,7 @@ def test_oracle_note_reads_the_target_per_trajectory_and_the_verdict_from_the_ru
     assert "span 3.00e-04-3.30e-04 m / 0.350-0.370 V at 0.2π" in note
     assert "0.060 -> 0.040 V" in note and "(on target); at 0.4pi" in note and note.count("(off target)") == 1
     assert "In the best 0.4pi run" in note and "90 % of sum(du^2)" in note and "once per reversal" in note
-    assert "no bench law is on target" in note and "None is built" in note
+    assert "no bench law is on target" in note and "one learned from bench signals is measured below" in note
     # a bench law on target with the curve on both trajectories: the verdict turns
     assert "a learned one could be" in oracle_note(_oracle_runs(0.03), fmu, spread)
 

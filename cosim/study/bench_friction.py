@@ -1,7 +1,8 @@
 """The subsection "Dry friction" of the study's bench-adaptive section (study.bench_adaptive): what
 friction does to the default and its model gain, what each lever available does (a table of runs,
 bench sensing), the default retuned for friction alone (study.friction_search), and the upper bound
-for friction compensation (study.friction_oracle) with its figure of one reversal.
+for friction compensation (study.friction_oracle) with its figure of one reversal, and the Coulomb level
+learned from bench signals with what compensating it does (study.friction_learned).
 """
 from __future__ import annotations
 
@@ -16,11 +17,13 @@ from l1_pneumatic_cosim.loop.sensing import SENSINGS
 from l1_pneumatic_cosim.study.bench_sensing import (BENCH_SENSINGS, TRAJECTORIES, _cell, measure, off_target, on_target,
                                                     run_metrics, scenario_runs)
 from l1_pneumatic_cosim.study.default_runs import DEFAULT, FIXED, fmu_defaults, trace
+from l1_pneumatic_cosim.study.friction_learned import BENCH_LAWS, learned_figure, learned_note, learned_table
 from l1_pneumatic_cosim.study.friction_oracle import (PERTURBATIONS, figure_note, oracle_note, oracle_table,
                                                       reversal_figure, reversals)
 from l1_pneumatic_cosim.study.robustness import FRICTION, FRICTION_CASE
 
 FIGURE_FRICTION = "tracking-study-friction-reversal.png"
+FIGURE_LEARNED = "tracking-study-friction-learned.png"
 #: the default's gains retuned for dry friction alone: the result of `python -m
 #: l1_pneumatic_cosim.study.friction_search` (its best, to four digits), measured again here
 FRICTION_RETUNE = {"k_hf": 0.3766, "Omega_lo": 2.957, "z_D": 15.89, "K_pc": 3.609, "lambda": 12.43, "obs_w0": 83.57,
@@ -220,9 +223,9 @@ def friction_subsection(res: dict, img_dir) -> list[str]:
         + "; ".join(f"{SENSINGS[s].label}: " + ", ".join(_cell(m, t) for m, t in zip(fr[s], TRAJECTORIES))
                     for s in BENCH_SENSINGS)
         + "; `l1-bench`: " + ", ".join(_cell(res["bench"]["fixed"][(FRICTION_CASE, t)], t) for t in TRAJECTORIES)
-        + ". " + model_gain_note(fr_runs) + " No part of this controller compensates friction: a "
-        "friction model learned online (the fuzzy approximator on the estimated velocity, or an adaptive "
-        "Coulomb/Stribeck term) is not part of this release. What each lever available here does (\"at rest\": "
+        + ". " + model_gain_note(fr_runs) + " No part of this controller compensates friction: the fuzzy "
+        "approximator is measured in the table below, and a Coulomb level learned from bench signals at the end "
+        "of this subsection; neither does the work, and neither is on in the controller FMU. What each lever available here does (\"at rest\": "
         "the share of the run with |v| below the plant's v_t = 1 mm/s; \"comes to rest\": how many times the "
         "piston stops, where a smooth run stops once per reversal of the reference):", "",
         *fr_lines, "",
@@ -242,4 +245,26 @@ def friction_subsection(res: dict, img_dir) -> list[str]:
                                  plant=FRICTION) for x in PERTURBATIONS] for t in TRAJECTORIES}), "",
         f"![the compensation against the plant's friction force over a reversal]({FIGURE_FRICTION})", "",
         figure_note(reversal_figure(img_dir / FIGURE_FRICTION, oracle_runs)), "",
+        *learned_part(oracle_runs, img_dir),
+    ]
+
+
+def learned_part(oracle_runs: dict, img_dir) -> list[str]:
+    """The paragraph on friction learned from bench signals (study.friction_learned): its table, the
+    note that reads it against the upper bound's uncompensated runs, and the figure of the estimate."""
+    lines, runs = learned_table()
+    learned_figure(img_dir / FIGURE_LEARNED, runs)
+    uncompensated = {(law, t): oracle_runs[(law, None, None, t)] for law in BENCH_LAWS for t in TRAJECTORIES}
+    return [
+        "**Friction learned from bench signals.** The bench laws above, each with a Coulomb level learned at every "
+        "sample (l1_pneumatic_cosim.study.friction_learned, a study probe in the Python reference: recursive least "
+        "squares with 10 s of forgetting and F_c projected onto [0, 1000] N, on the residual of the force balance "
+        "r = S_n (p_P - p_N) - M_n (a_hat + obs_c v_hat) - F_load against F_c tanh(v_hat / 2 mm/s), plus an "
+        "offset when the load is unknown). F_load is the perturbation F_ext as a load cell would measure it (the "
+        "controller FMU has no such input), or 0. The compensation is the learned curve's force rate "
+        "F_c_hat tanh'(v / v_w) v' / v_w / (M_n Omega), the model gain Omega of each law, added to the command "
+        "with the observer told:", "",
+        *lines, "",
+        learned_note(runs, uncompensated), "",
+        f"![the Coulomb level learned from bench signals]({FIGURE_LEARNED})", "",
     ]

@@ -360,5 +360,6 @@ def oracle_note(runs: dict, fmu_default: dict, fmu_perturbed: dict) -> str:
                     if bench_on else
                     "with the curve given, no bench law is on target, so a compensation of this kind that learns the "
                     "plant's friction (the fuzzy approximator on the velocity, an adaptive Coulomb/Stribeck model) "
-                    "would not do the work here either. None is built, and the fuzzy approximator stays off."))
+                    "would not do the work here either (one learned from bench signals is measured below), and the "
+                    "fuzzy approximator stays off."))
     return " ".join(parts)
