@@ -34,13 +34,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from l1_pneumatic_cosim.controller import L1FuzzyController, L1Params
+from l1_pneumatic_cosim.controller import L1Params
 from l1_pneumatic_cosim.loop import Scenario
-from l1_pneumatic_cosim.loop.sensing import SENSINGS
-from l1_pneumatic_cosim.study.bench_sensing import _cell, on_target, signal_metrics
-from l1_pneumatic_cosim.study.friction_oracle import LAWS, friction_params, law_name
-from l1_pneumatic_cosim.study.loops import StepLoop, loop_metrics, run_loop
-from l1_pneumatic_cosim.study.robustness import FRICTION, TRAJECTORIES
+from l1_pneumatic_cosim.study.bench_sensing import _cell, on_target
+from l1_pneumatic_cosim.study.friction_oracle import (LAWS, FeedForwardL1, friction_loop, friction_metrics,
+                                                      friction_params, law_name)
+from l1_pneumatic_cosim.study.loops import StepLoop
+from l1_pneumatic_cosim.study.robustness import TRAJECTORIES
 
 #: the bench laws the probe runs (keys of study.friction_oracle.LAWS)
 BENCH_LAWS = ("l1", "l1-bench")
@@ -95,41 +95,35 @@ def coulomb_slope(F_c: float, v: float, v_w: float) -> float:
     return F_c * (1.0 - th * th) / v_w
 
 
-class LearnedCoulombL1(L1FuzzyController):
+class LearnedCoulombL1(FeedForwardL1):
     """A bench-sensing reference law that learns F_c at every sample (CoulombLearner on the residual
     of the force balance, module docstring) and, with a source, adds the learned curve's force rate
-    to its command (clamped to +-u_max). F_load is set by LearnedLoop before each step (0: the load
-    is not measured)."""
+    to its command (FeedForwardL1, the observer told). F_load is set by LearnedLoop before each step
+    (0: the load is not measured)."""
 
     def __init__(self, params: L1Params, source: str | None = None, learner: LearnerParams | None = None):
         if source is not None and source not in SOURCES:
             raise ValueError(f"unknown source {source!r}: one of {', '.join(SOURCES)}")
         if params.sensing != 1:
             raise ValueError("the learner takes the bench observer's estimates: sensing must be 1")
-        super().__init__(params)
+        super().__init__(params, told=True)
         self.source, self.learner = source, CoulombLearner(learner)
         self.F_load = 0.0
-        self.u_ff = self.u_ff_held = 0.0
         self.samples = []      # per sample: F_c after it, v_hat, a_hat, the residual
 
     def _law_sample(self, y_ref, y_ref_d, y_ref_dd, y_ref_ddd, y, v, a, p_P, p_N) -> None:
         p = self.params
         r = p.S_n * (float(p_P) - float(p_N)) - p.M_n * (a + p.obs_c * v) - self.F_load
-        F_c = self.learner.update(r, v)
-        self.samples.append((F_c, v, a, r))
+        self.samples.append((self.learner.update(r, v), v, a, r))
         super()._law_sample(y_ref, y_ref_d, y_ref_dd, y_ref_ddd, y, v, a, p_P, p_N)
-        if self.source is None:
-            return
-        vv, aa = (v, a) if self.source == "observer" else (float(y_ref_d), float(y_ref_dd))
-        force_rate = p.M_n * (self.Omega_hat if p.variant == 6 else p.Omega_n)
-        law = self.u
-        self.u = min(max(law + coulomb_slope(F_c, vv, SOURCES[self.source][1]) * aa / force_rate,
-                         -p.u_max), p.u_max)
-        self.u_ff_held, self.u_ff = self.u_ff, self.u - law
 
-    def _observer_input(self, u, p_P, p_N) -> float:
-        # told: the friction takes what the compensation adds, which the observer's model does not know
-        return super()._observer_input(u - self.u_ff_held, p_P, p_N)
+    def feed_forward(self, v, a, y_ref_d, y_ref_dd) -> float:
+        if self.source is None:
+            return 0.0
+        vv, aa = (v, a) if self.source == "observer" else (y_ref_d, y_ref_dd)
+        p = self.params
+        force_rate = p.M_n * (self.Omega_hat if p.variant == 6 else p.Omega_n)
+        return coulomb_slope(self.learner.F_c, vv, SOURCES[self.source][1]) * aa / force_rate
 
 
 class LearnedLoop(StepLoop):
@@ -150,19 +144,14 @@ def learned_run(law: str, trajectory: str, load_measured: bool, source: str | No
     """One run of a bench law of study.friction_oracle.LAWS with the learner: the metrics (as
     study.bench_sensing.measure), t and F_c_hat per sample, and the observer's estimates with the
     residual (for stribeck_fit)."""
-    from l1_pneumatic_cosim.fmu import store
     _, values, sensing, _, _ = LAWS[law]
     params = L1Params(**{**values, "sensing": 1})
     sc = Scenario(trajectory=trajectory, sensing=sensing)
-    t = sc.start + np.arange(int(round((sc.stop - sc.start) / sc.step)) + 1) * sc.step
     ctrl = LearnedCoulombL1(params, source, LearnerParams(offset=not load_measured))
-    load = sc.signals()["F_ext"](t) if load_measured else None
-    sig = run_loop(sc, store.ensure_fmus([store.PLANT])[store.PLANT], {**dict(FRICTION), **SENSINGS[sensing].plant},
-                   controller=LearnedLoop(ctrl, load))
+    sig = friction_loop(sc, LearnedLoop(ctrl, sc.sampled()["F_ext"] if load_measured else None))
     F_c, v, a, r = (np.array(x) for x in zip(*ctrl.samples))
-    metrics = signal_metrics(sig["t"], sig["y_ref"] - sig["y"], sig["u"], params.u_max,
-                             loop_metrics(sig, sc.metric_window())["mean_abs_e"])
-    return {**metrics, "t": sig["t"][:-1], "F_c": F_c, "v_hat": v, "a_hat": a, "residual": r}
+    return {**friction_metrics(sig, sc.metric_window(), params.u_max), "t": sig["t"][:-1], "F_c": F_c, "v_hat": v,
+            "a_hat": a, "residual": r}
 
 
 def estimate_stats(run: dict, window=STATS_WINDOW) -> dict:
@@ -189,7 +178,7 @@ def stribeck_fit(run: dict, v_w: float = 2e-3) -> dict:
 
 def _what(law: str, load_measured: bool, source: str | None) -> tuple[str, str]:
     learn = "the load measured (F_ext)" if load_measured else "the load unknown"
-    return (f"{law_name(law)} ({'variant 6' if law == 'l1' else 'variant 4'}), {learn}",
+    return (f"{law_name(law)} (variant {L1Params(**LAWS[law][1]).variant}), {learn}",
             "none (learning only)" if source is None else f"learned curve {SOURCES[source][0]}, "
                                                            f"v_w {1e3 * SOURCES[source][1]:g} mm/s")
 

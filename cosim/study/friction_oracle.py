@@ -82,32 +82,47 @@ def friction_slope(v: float, par: PlantParams) -> float:
     return level * (1.0 - th * th) / par.v_t - 2.0 * v / par.v_s ** 2 * (par.F_s - par.F_c) * g * th
 
 
-class CompensatedL1(L1FuzzyController):
-    """The reference law with F_fric'(v) a / force_rate_gain added to its command at every sample
-    (clamped to +-u_max): the law's next sample sees the command with it, and so does its observer
-    unless the source is "plant-told". v and a are the plant's exact states (sources "plant" and
-    "plant-told", set by CompensatedLoop before each step) or the reference's y_r' and y_r''
-    ("reference")."""
+class FeedForwardL1(L1FuzzyController):
+    """The reference law with a feed-forward u_ff (feed_forward(), of the law's v and a or the
+    reference's derivatives) added to its command at every sample, clamped to +-u_max with it: the
+    law's next sample sees the command with it, and so does its bench observer unless told (it then
+    predicts with the command held less its compensation, which the friction takes)."""
 
-    def __init__(self, params: L1Params, par: PlantParams, force_rate_gain: float, source: str):
-        if source not in SOURCE_LABELS:
-            raise ValueError(f"unknown source {source!r}: one of {', '.join(SOURCE_LABELS)}")
+    def __init__(self, params: L1Params, told: bool):
         super().__init__(params)
-        self.par, self.gain, self.source = par, force_rate_gain, source
-        self.plant_state = (0.0, 0.0)       # the plant's v and a at the start of the step
+        self.told = told
         self.u_ff = self.u_ff_held = 0.0    # the compensation in u, and in the u held over this sample
+
+    def feed_forward(self, v: float, a: float, y_ref_d: float, y_ref_dd: float) -> float:
+        raise NotImplementedError
 
     def _law_sample(self, y_ref, y_ref_d, y_ref_dd, y_ref_ddd, y, v, a, p_P, p_N) -> None:
         super()._law_sample(y_ref, y_ref_d, y_ref_dd, y_ref_ddd, y, v, a, p_P, p_N)
-        vv, aa = self.plant_state if self.source != "reference" else (float(y_ref_d), float(y_ref_dd))
         law = self.u
-        self.u = min(max(law + friction_slope(vv, self.par) * aa / self.gain, -self.params.u_max), self.params.u_max)
+        ff = self.feed_forward(v, a, float(y_ref_d), float(y_ref_dd))
+        self.u = min(max(law + ff, -self.params.u_max), self.params.u_max)
         self.u_ff_held, self.u_ff = self.u_ff, self.u - law
 
     def _observer_input(self, u, p_P, p_N) -> float:
         # bench sensing predicts over a sample with the u held over it, whose compensation is u_ff_held
-        told = self.source == "plant-told"
-        return super()._observer_input(u - self.u_ff_held if told else u, p_P, p_N)
+        return super()._observer_input(u - self.u_ff_held if self.told else u, p_P, p_N)
+
+
+class CompensatedL1(FeedForwardL1):
+    """FeedForwardL1 with u_ff = F_fric'(v) a / force_rate_gain, the plant's own curve. v and a are
+    the plant's exact states (sources "plant" and "plant-told", set by CompensatedLoop before each
+    step) or the reference's y_r' and y_r'' ("reference"); the observer is told with "plant-told"."""
+
+    def __init__(self, params: L1Params, par: PlantParams, force_rate_gain: float, source: str):
+        if source not in SOURCE_LABELS:
+            raise ValueError(f"unknown source {source!r}: one of {', '.join(SOURCE_LABELS)}")
+        super().__init__(params, told=source == "plant-told")
+        self.par, self.gain, self.source = par, force_rate_gain, source
+        self.plant_state = (0.0, 0.0)       # the plant's v and a at the start of the step
+
+    def feed_forward(self, v, a, y_ref_d, y_ref_dd) -> float:
+        vv, aa = self.plant_state if self.source != "reference" else (y_ref_d, y_ref_dd)
+        return friction_slope(vv, self.par) * aa / self.gain
 
 
 class CompensatedLoop(StepLoop):
@@ -137,19 +152,31 @@ def breakaway_share(t, y, u, speed: float = BREAKAWAY_SPEED, window: float = BRE
     return int(rises.size), float(du2[near].sum() / du2.sum()) if du2.sum() > 0 else 0.0
 
 
+def friction_loop(scenario: Scenario, loop) -> dict:
+    """study.loops.run_loop of a Python controller (a LoopController) on the robustness study's
+    dry-friction plant, with the plant settings of the scenario's sensing."""
+    from l1_pneumatic_cosim.fmu import store
+    return run_loop(scenario, store.ensure_fmus([store.PLANT])[store.PLANT],
+                    {**dict(FRICTION), **SENSINGS[scenario.sensing].plant}, controller=loop)
+
+
+def friction_metrics(sig: dict, window, u_max: float) -> dict:
+    """study.bench_sensing.measure()'s metrics of a friction_loop run: mean |e| over the window on the
+    true position, du_rms and the saturation (signal_metrics)."""
+    return signal_metrics(sig["t"], sig["y_ref"] - sig["y"], sig["u"], u_max, loop_metrics(sig, window)["mean_abs_e"])
+
+
 @functools.lru_cache(maxsize=None)
 def compensated_run(law: str, trajectory: str, force_rate_gain: float | None = None, source: str = "plant") -> dict:
     """The signals of one run of LAWS[law] (force_rate_gain None: uncompensated): study.loops.run_loop's,
     and for a compensated run v (the plant's, at the start of each step) and u_ff (the compensation
     in the command held over it)."""
-    from l1_pneumatic_cosim.fmu import store
     _, values, sensing, _, _ = LAWS[law]
     params = L1Params(**values)
     ctrl = (StepLoop(L1FuzzyController(params)) if force_rate_gain is None
             else CompensatedLoop(CompensatedL1(params, friction_params(), force_rate_gain, source)))
     sc = Scenario(trajectory=trajectory, sensing=sensing)
-    sig = run_loop(sc, store.ensure_fmus([store.PLANT])[store.PLANT], {**dict(FRICTION), **SENSINGS[sensing].plant},
-                   controller=ctrl)
+    sig = friction_loop(sc, ctrl)
     if isinstance(ctrl, CompensatedLoop):
         sig = {**sig, "v": np.array(ctrl.v), "u_ff": np.array(ctrl.u_ff)}
     return {**sig, "window": sc.metric_window(), "u_max": params.u_max}
@@ -162,9 +189,7 @@ def oracle_run(law: str, trajectory: str, force_rate_gain: float | None = None, 
     their share of du^2."""
     sig = compensated_run(law, trajectory, force_rate_gain, source)
     rises, share = breakaway_share(sig["t"], sig["y"], sig["u"])
-    return {**signal_metrics(sig["t"], sig["y_ref"] - sig["y"], sig["u"], sig["u_max"],
-                             loop_metrics(sig, sig["window"])["mean_abs_e"]),
-            "breakaways": rises, "breakaway_du2_share": share}
+    return {**friction_metrics(sig, sig["window"], sig["u_max"]), "breakaways": rises, "breakaway_du2_share": share}
 
 
 def _compensations(law: str):

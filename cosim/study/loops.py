@@ -106,8 +106,8 @@ def run_loop(scenario: Scenario, plant_fmu, plant_params: Mapping | None = None,
     (with `controller_params`) is given."""
     if (controller is None) == (controller_fmu is None):
         raise ValueError("give exactly one of controller (a Python object) and controller_fmu")
-    h, n = scenario.step, int(round((scenario.stop - scenario.start) / scenario.step))
-    t = scenario.start + np.arange(n + 1) * h
+    t, h = scenario.times(), scenario.step
+    n = t.size - 1
     signals = scenario.signals()
     sig = {name: np.broadcast_to(np.asarray(f(t), dtype=float), t.shape) for name, f in signals.items()}
     force = signals["F_ext"]
