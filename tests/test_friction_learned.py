@@ -113,7 +113,7 @@ def _made_up_runs(F_known: float, F_unknown: float, compensated_du: float) -> tu
             runs[(law, known, source, traj)] = {
                 "finite": True, "mean_abs_e": 1e-4, "du_rms_all": du, "sat_after_1s": 0.0, "t": t,
                 "F_c": np.full(t.size, F_known if known else F_unknown), "v_hat": v, "residual": residual}
-    uncompensated = {(law, traj): {"du_rms_all": 0.2} for law in BENCH_LAWS for traj in ("0.2pi", "0.4pi")}
+    uncompensated = {(law, traj): {"mean_abs_e": 1e-4, "du_rms_all": 0.2} for law in BENCH_LAWS for traj in ("0.2pi", "0.4pi")}
     return runs, uncompensated
 
 

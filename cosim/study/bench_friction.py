@@ -225,9 +225,10 @@ def friction_subsection(res: dict, img_dir) -> list[str]:
         + "; `l1-bench`: " + ", ".join(_cell(res["bench"]["fixed"][(FRICTION_CASE, t)], t) for t in TRAJECTORIES)
         + ". " + model_gain_note(fr_runs) + " No part of this controller compensates friction: the fuzzy "
         "approximator is measured in the table below, and a Coulomb level learned from bench signals at the end "
-        "of this subsection; neither does the work, and neither is on in the controller FMU. What each lever available here does (\"at rest\": "
-        "the share of the run with |v| below the plant's v_t = 1 mm/s; \"comes to rest\": how many times the "
-        "piston stops, where a smooth run stops once per reversal of the reference):", "",
+        "of this subsection; neither does the work, and neither is on in the controller FMU. What each lever "
+        "available here does (\"at rest\": the share of the run with |v| below the plant's v_t = 1 mm/s; \"comes "
+        "to rest\": how many times the piston stops, where a smooth run stops once per reversal of the "
+        "reference):", "",
         *fr_lines, "",
         friction_summary(fr_runs), "",
         retune_note({s: scenario_runs(DEFAULT, s, RETUNE_OVERRIDES) for s in BENCH_SENSINGS},

@@ -213,8 +213,8 @@ def learned_note(runs: dict, uncompensated: dict) -> str:
     def worst(known):
         return max(estimate_stats(m)["worst_rel"] for k, m in runs.items() if k[1] == known)
 
-    same = all(runs[(law, True, None, t)]["du_rms_all"] == uncompensated[(law, t)]["du_rms_all"]
-               for law in BENCH_LAWS for t in TRAJECTORIES)
+    same = all(runs[(law, known, None, t)][k] == uncompensated[(law, t)][k] for law in BENCH_LAWS
+               for known in (False, True) for t in TRAJECTORIES for k in ("mean_abs_e", "du_rms_all"))
     fits = {t: stribeck_fit(runs[("l1-bench", True, None, t)]) for t in TRAJECTORIES}
     comp = []
     for law in BENCH_LAWS:
