@@ -17,10 +17,8 @@ def _dpi(path: Path) -> float:
 
 
 def test_the_study_gamma_figure_is_150_dpi(tmp_path):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    fig, axes = plt.subplots(2, 2)
+    from l1_pneumatic_cosim import figure
+    fig, axes = figure.subplots(2, 2)
     for ax in axes.flat:
         ax.semilogx([1e2, 1e3], [1.0, 2.0], label="x")
     finish_gamma_figure(fig, axes, tmp_path / "g.png", legends=(axes[0, 0],))

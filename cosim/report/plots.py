@@ -11,18 +11,19 @@ import textwrap
 from pathlib import Path
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from l1_pneumatic_cosim import figure
+
 MM, BAR = 1e3, 1e-5
-WIDTH_IN, DPI = 10.0, 150          # 1500 px wide
+WIDTH_IN = 10.0                    # 1500 px wide at figure.DPI
 TITLE_CHARS, SUBTITLE_CHARS = 110, 150   # what fits on one line of the figure's width
 
 
 def _figure(rows: int, height: float = 2.4, width: float = WIDTH_IN) -> tuple[Figure, list]:
-    fig = Figure(figsize=(width, 1.0 + height * rows), layout="constrained")
-    FigureCanvasAgg(fig)
-    axes = fig.subplots(rows, 1, sharex=True, squeeze=False)[:, 0]
+    fig, grid = figure.subplots(rows, 1, figsize=(width, 1.0 + height * rows), layout="constrained",
+                                sharex=True, squeeze=False)
+    axes = grid[:, 0]
     for ax in axes:
         ax.grid(True, alpha=0.3)
     axes[-1].set_xlabel("time t (s)")
@@ -45,13 +46,6 @@ def _legend(ax) -> None:
     ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
 
 
-def _save(fig: Figure, path: str | Path) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=DPI)
-    return path
-
-
 def plot_run(data: np.ndarray, path: str | Path, title: str = "", subtitle: str = "") -> Path:
     """Position and reference, tracking error, control input."""
     t = data["time"]
@@ -65,7 +59,7 @@ def plot_run(data: np.ndarray, path: str | Path, title: str = "", subtitle: str 
     a3.plot(t, data["u"], "C2", lw=0.6)
     a3.set_ylabel("control $u$ (V)")
     _titles(fig, title, subtitle)
-    return _save(fig, path)
+    return figure.save(fig, path)
 
 
 def prediction_aligned(data: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -100,7 +94,7 @@ def paper_figures(data: np.ndarray, out_dir: str | Path, suffix: str = "", title
     a2.plot(t, data["F_ext"], "C1", lw=1.0)
     a2.set_ylabel("perturbation $F_{ext}$ (N)")
     _titles(fig, name, subtitle)
-    files.append(_save(fig, out_dir / f"fig03_error_force{suffix}.png"))
+    files.append(figure.save(fig, out_dir / f"fig03_error_force{suffix}.png"))
 
     fig, (ax,), name = page(4, "position and reference")
     ax.plot(t, data["y_ref"] * MM, "k:", lw=1.4, label="reference $y_r$", zorder=3)
@@ -108,13 +102,13 @@ def paper_figures(data: np.ndarray, out_dir: str | Path, suffix: str = "", title
     ax.set_ylabel("position (mm)")
     _legend(ax)
     _titles(fig, name, subtitle)
-    files.append(_save(fig, out_dir / f"fig04_position{suffix}.png"))
+    files.append(figure.save(fig, out_dir / f"fig04_position{suffix}.png"))
 
     fig, (ax,), name = page(5, "control input")
     ax.plot(t, data["u"], "C2", lw=0.6)
     ax.set_ylabel("control input $u$ (V)")
     _titles(fig, name, subtitle)
-    files.append(_save(fig, out_dir / f"fig05_control{suffix}.png"))
+    files.append(figure.save(fig, out_dir / f"fig05_control{suffix}.png"))
 
     fig, (ax,), name = page(6, "filtered tracking error s and its one-sample prediction s_hat")
     tk, s, s_hat = prediction_aligned(data)
@@ -123,26 +117,26 @@ def paper_figures(data: np.ndarray, out_dir: str | Path, suffix: str = "", title
     ax.set_ylabel("s, $\\hat{s}$ (m/s$^2$)")
     _legend(ax)
     _titles(fig, name, subtitle, FIG6_CAPTION)
-    files.append(_save(fig, out_dir / f"fig06_s_prediction{suffix}.png"))
+    files.append(figure.save(fig, out_dir / f"fig06_s_prediction{suffix}.png"))
 
     for num, chamber in ((7, "N"), (8, "P")):
         fig, (ax,), name = page(num, f"pressure in chamber {chamber}")
         ax.plot(t, data[f"p_{chamber}"] * BAR, "C4" if chamber == "N" else "C5", lw=1.0)
         ax.set_ylabel(f"pressure $p_{chamber}$ (bar)")
         _titles(fig, name, subtitle)
-        files.append(_save(fig, out_dir / f"fig{num:02d}_pressure_{chamber}{suffix}.png"))
+        files.append(figure.save(fig, out_dir / f"fig{num:02d}_pressure_{chamber}{suffix}.png"))
 
     fig, (ax,), name = page(9, "estimate Omega_hat of the input gain")
     ax.plot(t, data["Omega_hat"], "C0", lw=1.0)
     ax.set_ylabel(r"$\hat{\Omega}$ (m/s$^3$/V)")
     _titles(fig, name, subtitle)
-    files.append(_save(fig, out_dir / f"fig09_omega_hat{suffix}.png"))
+    files.append(figure.save(fig, out_dir / f"fig09_omega_hat{suffix}.png"))
 
     fig, (ax,), name = page(10, "Euclidean norm of the fuzzy estimates theta_hat")
     ax.plot(t, data["theta_norm"], "C0", lw=1.0)
     ax.set_ylabel(r"$\|\hat{\theta}\|$ (m/s$^3$)")
     _titles(fig, name, subtitle)
-    files.append(_save(fig, out_dir / f"fig10_theta_norm{suffix}.png"))
+    files.append(figure.save(fig, out_dir / f"fig10_theta_norm{suffix}.png"))
     return files
 
 
@@ -171,4 +165,4 @@ def plot_comparison(runs: dict[str, np.ndarray], path: str | Path, title: str = 
     a2.set_ylabel("control $u$ (V)")
     _legend(a1)
     _titles(fig, title, subtitle)
-    return _save(fig, path)
+    return figure.save(fig, path)

@@ -244,11 +244,8 @@ def learned_note(runs: dict, uncompensated: dict) -> str:
 
 def learned_figure(path, runs: dict, law: str = "l1-bench") -> None:
     """F_c_hat over time against the plant's F_c, the load measured and unknown, both trajectories."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from l1_pneumatic_cosim.sweep.report import FIGURE_DPI
-    fig, axes = plt.subplots(1, len(TRAJECTORIES), figsize=(11, 3.4), sharey=True)
+    from l1_pneumatic_cosim import figure
+    fig, axes = figure.subplots(1, len(TRAJECTORIES), figsize=(11, 3.4), sharey=True)
     for ax, t in zip(axes, TRAJECTORIES):
         for known, style in ((True, "C0"), (False, "C3")):
             run = runs[(law, known, None, t)]
@@ -260,5 +257,4 @@ def learned_figure(path, runs: dict, law: str = "l1-bench") -> None:
     axes[0].set_ylabel("F_c_hat (N)")
     axes[0].legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(path, dpi=FIGURE_DPI)
-    plt.close(fig)
+    figure.save(fig, path)

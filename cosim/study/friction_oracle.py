@@ -267,14 +267,11 @@ def reversal_figure(path, runs: dict, trajectory: str = "0.4pi", after: float = 
     the largest fall within BREAKAWAY_WINDOW of u, of u_ff and of the friction's rate (signed so
     that the friction after the reversal is positive), the friction's peak, and the share of the
     run's sum(du^2) near its breakaways."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from l1_pneumatic_cosim.sweep.report import FIGURE_DPI
+    from l1_pneumatic_cosim import figure
     exact = best_of(runs, [law for law, spec in LAWS.items() if spec[2] == "exact"], trajectory)
     told = best_of(runs, [law for law, spec in LAWS.items() if "plant-told" in spec[4]], trajectory, "plant-told")
     t_rev = float(next(x for x in reversal_times(trajectory) if x > after))
-    fig, axes = plt.subplots(2, 2, figsize=(11, 5.6), sharex=True)
+    fig, axes = figure.subplots(2, 2, figsize=(11, 5.6), sharex=True)
     out = []
     for col, key in enumerate((exact, told)):
         law, gain, source, _ = key
@@ -303,8 +300,7 @@ def reversal_figure(path, runs: dict, trajectory: str = "0.4pi", after: float = 
     fig.suptitle("dry friction, the plant's own curve fed forward: its compensation against the plant's friction "
                  "force over one reversal", fontsize=9)
     fig.tight_layout()
-    fig.savefig(path, dpi=FIGURE_DPI)
-    plt.close(fig)
+    figure.save(fig, path)
     return {"panels": out}
 
 

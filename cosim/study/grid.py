@@ -13,7 +13,7 @@ import numpy as np
 from l1_pneumatic_cosim.loop import Scenario
 from l1_pneumatic_cosim.loop.controllers import EXACT_GAINS, l1_interface, l1_variants
 from l1_pneumatic_cosim.study.runs import SPI_K, StudySpec, run_specs
-from l1_pneumatic_cosim.sweep.report import FIGURE_DPI, plot_summary, write_table
+from l1_pneumatic_cosim.sweep.report import plot_summary, write_table
 
 W_SLOW, W_FAST = 0.2 * math.pi, 0.4 * math.pi
 
@@ -91,7 +91,7 @@ def best_of(rows_by_gamma: dict, du_limit: float = 0.05):
 
 def finish_gamma_figure(fig, axes, path: Path, legends) -> None:
     """The dressing both Gamma plots share: the du_rms limit, the axis labels, the legends, the file."""
-    import matplotlib.pyplot as plt
+    from l1_pneumatic_cosim import figure
     for ax in axes[1]:
         ax.axhline(0.05, color="gray", ls="--", label="du_rms = 0.05 V")
         ax.set_xlabel("Gamma")
@@ -100,21 +100,17 @@ def finish_gamma_figure(fig, axes, path: Path, legends) -> None:
     for ax in legends:
         ax.legend(fontsize=7)
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=FIGURE_DPI)
-    plt.close(fig)
+    figure.save(fig, path)
 
 
 def plot_grid(rows, refs, variant: int, path: Path) -> None:
     """mean|e| and du_rms versus Gamma, one line per K; panels: trajectory x perturbation."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from l1_pneumatic_cosim import figure
     gain = GAIN[variant][0]
     cases = [(wp, F) for wp in (0.2, 0.4) for F in (200.0, 0.0)]
-    fig, axes = plt.subplots(2, 4, figsize=(17, 7.5), sharex=True)
+    fig, axes = figure.subplots(2, 4, figsize=(17, 7.5), sharex=True)
     ks = sorted({r[gain] for r in rows if r.get("variant") == variant})
-    cmap = plt.get_cmap("viridis")
+    cmap = figure.colormap("viridis")
     for col, (wp, F) in enumerate(cases):
         for i, k in enumerate(ks):
             sel = sorted((r for r in rows if r.get("variant") == variant and r[gain] == k

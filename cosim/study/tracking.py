@@ -21,7 +21,6 @@ import numpy as np
 from l1_pneumatic_cosim.argtypes import positive_int
 from l1_pneumatic_cosim.fmu import store as fmu_store
 from l1_pneumatic_cosim.recording import StagedFolder, check_block, replace_block
-from l1_pneumatic_cosim.sweep.report import FIGURE_DPI
 from l1_pneumatic_cosim.loop import CONTROLLERS, Scenario, trajectory_of
 from l1_pneumatic_cosim.loop.closed_loop import describe
 from l1_pneumatic_cosim.loop.controllers import l1_variants
@@ -68,10 +67,8 @@ def _e(x):
 
 
 def _gamma_plot(rows, refs, path: Path):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    fig, axes = plt.subplots(2, 2, figsize=(12, 7.5), sharex=True)
+    from l1_pneumatic_cosim import figure
+    fig, axes = figure.subplots(2, 2, figsize=(12, 7.5), sharex=True)
     for col, wp in enumerate((0.2, 0.4)):
         for v in sorted(GAIN):
             sel = sorted((r for r in rows if r["variant"] == v and r["w_over_pi"] == wp and r["F_amp"] == 200.0),
@@ -92,10 +89,8 @@ def _gamma_plot(rows, refs, path: Path):
 
 
 def _trace_plot(specs_rows, path: Path):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    fig, axes = plt.subplots(2, 1, figsize=(11, 6.5), sharex=True)
+    from l1_pneumatic_cosim import figure
+    fig, axes = figure.subplots(2, 1, figsize=(11, 6.5), sharex=True)
     for label, spec in specs_rows:
         sig = simulate(spec, record=True)["signals"]
         axes[0].plot(sig["t"], sig["e"] * 1e3, lw=0.9, label=label)
@@ -107,8 +102,7 @@ def _trace_plot(specs_rows, path: Path):
     axes[0].legend(fontsize=7)
     axes[0].set_title("w = 0.2 pi rad/s, perturbation on")
     fig.tight_layout()
-    fig.savefig(path, dpi=FIGURE_DPI)
-    plt.close(fig)
+    figure.save(fig, path)
 
 
 def run_study(fmu_dir: Path, doc: Path, grid_dir: Path | None, workers: int = 2, readme: Path | None = None,

@@ -59,9 +59,6 @@ def write_csv(rows, path: Path, fields: Sequence[str]) -> None:
 
 # --- the table and the summary plot --------------------------------------------------------------
 
-#: the resolution of the sweep's and the study's figures (as the run and paper figures'): fit for a report
-FIGURE_DPI = 150
-
 RESULT_FIELDS = (*METRIC_KEYS, "finite", "wall_s", "error")
 #: what each run was, after its results: every parameter set on the FMUs, the time grid, the
 #: events of --at, how the inputs and FMUs ran, and the identity that --resume matches
@@ -184,20 +181,18 @@ def plot_summary(rows: Sequence[dict], axes: Sequence[str], path: Path, title: s
     cross), the median over the other parameters a line. units: parameter -> unit for the
     x labels; subtitle: a second title line (e.g. what every run shares); window: the metric
     window (s) for the y labels. Written atomically."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     from matplotlib.lines import Line2D
+    from l1_pneumatic_cosim import figure
     axes = list(axes) or ["run"]
     log_axes, units = set(log_axes), dict(units or {})
     width = 4.6 * len(axes) + 1.0
-    fig, ax = plt.subplots(2, len(axes), figsize=(width, 7.6), squeeze=False, layout="constrained")
+    fig, ax = figure.subplots(2, len(axes), figsize=(width, 7.6), squeeze=False, layout="constrained")
 
     def case(r):
         return (r.get("trajectory") or f"{r['w_over_pi']:g}pi", bool(r.get("F_amp")))
 
     cases = sorted({case(r) for r in rows})
-    colors = plt.get_cmap("tab10")
+    colors = figure.colormap("tab10")
     handles = []
     for c, (traj, pert) in enumerate(cases):
         handles.append(Line2D([], [], color=colors(c % 10), marker=".", label=f"{traj}, {'F on' if pert else 'F off'}"))
@@ -244,8 +239,7 @@ def plot_summary(rows: Sequence[dict], axes: Sequence[str], path: Path, title: s
     fig.suptitle(head, fontsize=11)
     fig.legend(handles=handles, loc="outside lower center", ncol=min(len(handles), 4), fontsize=8, frameon=False)
     with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=FIGURE_DPI, format="png")
-    plt.close(fig)
+        fig.savefig(tmp, dpi=figure.DPI, format="png")
 
 
 def _spans_decades(values) -> bool:

@@ -1,0 +1,39 @@
+"""The one way the package draws a figure: a matplotlib Figure on its own Agg canvas, never pyplot.
+
+No pyplot state: the user's backend is never switched (matplotlib.use would change it under a
+Jupyter or interactive session that calls a figure maker), no figure is registered anywhere, so
+there is nothing to close: a figure is garbage-collected as any object. Import this module where
+a figure is drawn, so that importing a study or the sweep loads no matplotlib.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+#: the resolution of every figure the package writes (run, paper, sweep and study figures): fit for a report
+DPI = 150
+
+
+def subplots(rows: int = 1, cols: int = 1, figsize: tuple[float, float] | None = None, *, layout: str | None = None,
+             **subplots_kw):
+    """(figure, axes) as pyplot.subplots gives them, on an Agg canvas; subplots_kw (sharex, sharey,
+    squeeze, ...) go to Figure.subplots, layout (e.g. "constrained") to the Figure."""
+    fig = Figure(figsize=figsize, layout=layout)
+    FigureCanvasAgg(fig)
+    return fig, fig.subplots(rows, cols, **subplots_kw)
+
+
+def colormap(name: str):
+    """A registered colormap by name (pyplot.get_cmap without pyplot)."""
+    return matplotlib.colormaps[name]
+
+
+def save(fig: Figure, path: str | Path, dpi: float = DPI) -> Path:
+    """The figure as a PNG at `path` (its folder made if missing); returns the path."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=dpi)
+    return path
