@@ -95,6 +95,12 @@ def test_in_the_loop_the_level_learned_with_the_load_measured_is_the_plants_and_
     assert run["mean_abs_e"] == oracle_run("l1-bench", "0.4pi")["mean_abs_e"]
     # the same residual fitted in one batch with the Stribeck term gives F_c too (the level is well carried)
     assert stribeck_fit(run)["F_c"] == pytest.approx(friction_params().F_c, rel=0.10)
+    # the kept velocity is the plant's at the start of each step: integrated, it is the true position's
+    # travel to well within the 1.5e-4 m that a one-sample shift gives; learning alone compensates nothing
+    from scipy.integrate import cumulative_trapezoid
+    travel = cumulative_trapezoid(run["v"], run["t"], initial=0.0)
+    assert np.max(np.abs(travel - (run["y"] - run["y"][0]))) < 1e-5
+    assert not np.any(run["u_ff"])
 
 
 def _made_up_runs(F_known: float, F_unknown: float, compensated_du: float) -> tuple[dict, dict]:
@@ -134,3 +140,52 @@ def test_learned_note_reads_the_estimates_errors_and_the_verdict_from_the_runs()
     # a compensated row on target: the verdict turns
     runs, unc = _made_up_runs(104.0, 250.0, 0.03)
     assert "some row is on target" in learned_note(runs, unc)
+
+
+def test_sign_changes_count_zero_crossings_and_skip_rests_at_zero():
+    from l1_pneumatic_cosim.study.friction_learned import sign_change_indices, sign_changes
+    t = np.arange(10000) * TS
+    # 3 Hz over 10 s from a phase of 0.1 rad: a zero crossing every half period, 60 in all
+    assert sign_changes(np.sin(2 * math.pi * 3.0 * t + 0.1)) == 60
+    # resting at exactly 0 between two positive parts is no change; then one to negative
+    x = np.array([1.0, 0.5, 0.0, 0.0, 0.2, 0.0, -0.3, -1.0])
+    assert sign_changes(x) == 1 and sign_change_indices(x).tolist() == [6]
+
+
+def test_largest_swing_is_the_range_within_the_window():
+    from l1_pneumatic_cosim.study.friction_learned import largest_swing
+    step = np.r_[np.zeros(50), np.full(50, 200.0)]
+    assert largest_swing(step, 10) == 200.0
+    ramp = 3.0 * np.arange(100)                  # 3 per sample: 30 within 10 samples
+    assert largest_swing(ramp, 10) == pytest.approx(30.0)
+
+
+def _reversal_runs(chatter: float):
+    """A run per source, the load measured, at 0.4 pi: the plant's velocity the reference's (it
+    reverses at 8.75 s), v_hat that velocity plus a 40 Hz chatter of the given amplitude."""
+    t = np.arange(15000) * TS
+    v = _velocity(t)
+    v_hat = v + chatter * np.sin(2 * math.pi * 40.0 * t)
+    base = {"t": t, "v": v, "v_hat": v_hat, "F_c": np.full(t.size, 100.0), "u": np.sin(t), "u_ff": 0.5 * np.sin(t)}
+    return {("l1-bench", True, src, "0.4pi"): base for src in ("observer", "reference")}
+
+
+def test_learned_reversal_figure_counts_the_observers_extra_sign_changes(tmp_path):
+    from matplotlib.image import imread
+
+    from l1_pneumatic_cosim.study.friction_learned import learned_reversal_figure, reversal_note
+    out = learned_reversal_figure(tmp_path / "rev.png", _reversal_runs(chatter=0.0))
+    assert imread(tmp_path / "rev.png").shape[:2] == (840, 1650)
+    assert out["t_rev"] == pytest.approx(8.75)
+    obs, ref = out["observer"], out["reference"]
+    assert obs["flips_plant"] == obs["flips_source"] == ref["flips_source"] == 1
+    assert ref["t_flip_plant"][0] == pytest.approx(8.75, abs=TS)
+    # the same velocity on both sources: only the smoothing velocity v_w (2 vs 10 mm/s) differs
+    assert obs["swing_N"] > ref["swing_N"] > 0.0
+    # v_hat chattering 40 Hz by 5 mm/s around a velocity that passes zero at 0.079 m/s^2: it crosses
+    # zero twice a period while |v| < 5 mm/s, about 0.13 s around the reversal: ~10 changes
+    chat = learned_reversal_figure(tmp_path / "rev2.png", _reversal_runs(chatter=5e-3))["observer"]
+    assert 8 <= chat["flips_source"] <= 12 and chat["flips_plant"] == 1
+    note = reversal_note({**out, "observer": chat})
+    assert f"changes sign once and v_hat {chat['flips_source']} times" in note
+    assert "changes sign at 8.751 s in that run" in note        # the first sample after the zero at 8.75 s

@@ -17,13 +17,15 @@ from l1_pneumatic_cosim.loop.sensing import SENSINGS
 from l1_pneumatic_cosim.study.bench_sensing import (BENCH_SENSINGS, TRAJECTORIES, _cell, measure, off_target, on_target,
                                                     run_metrics, scenario_runs)
 from l1_pneumatic_cosim.study.default_runs import DEFAULT, FIXED, fmu_defaults, trace
-from l1_pneumatic_cosim.study.friction_learned import BENCH_LAWS, learned_figure, learned_note, learned_table
+from l1_pneumatic_cosim.study.friction_learned import (BENCH_LAWS, learned_figure, learned_note, learned_reversal_figure,
+                                                       learned_table, reversal_note)
 from l1_pneumatic_cosim.study.friction_oracle import (PERTURBATIONS, figure_note, oracle_note, oracle_table,
                                                       reversal_figure, reversals)
 from l1_pneumatic_cosim.study.robustness import FRICTION, FRICTION_CASE
 
 FIGURE_FRICTION = "tracking-study-friction-reversal.png"
 FIGURE_LEARNED = "tracking-study-friction-learned.png"
+FIGURE_LEARNED_REVERSAL = "tracking-study-friction-learned-reversal.png"
 #: the default's gains retuned for dry friction alone: the result of `python -m
 #: l1_pneumatic_cosim.study.friction_search` (its best, to four digits), measured again here
 FRICTION_RETUNE = {"k_hf": 0.3766, "Omega_lo": 2.957, "z_D": 15.89, "K_pc": 3.609, "lambda": 12.43, "obs_w0": 83.57,
@@ -252,9 +254,11 @@ def friction_subsection(res: dict, img_dir) -> list[str]:
 
 def learned_part(oracle_runs: dict, img_dir) -> list[str]:
     """The paragraph on friction learned from bench signals (study.friction_learned): its table, the
-    note that reads it against the upper bound's uncompensated runs, and the figure of the estimate."""
+    note that reads it against the upper bound's uncompensated runs, the figure of the estimate, and the
+    learned compensation against the plant's friction force over a reversal with its note."""
     lines, runs = learned_table()
     learned_figure(img_dir / FIGURE_LEARNED, runs)
+    reversal = learned_reversal_figure(img_dir / FIGURE_LEARNED_REVERSAL, runs)
     uncompensated = {(law, t): oracle_runs[(law, None, None, t)] for law in BENCH_LAWS for t in TRAJECTORIES}
     return [
         "**Friction learned from bench signals.** The bench laws above, each with a Coulomb level learned at every "
@@ -268,4 +272,7 @@ def learned_part(oracle_runs: dict, img_dir) -> list[str]:
         *lines, "",
         learned_note(runs, uncompensated), "",
         f"![the Coulomb level learned from bench signals]({FIGURE_LEARNED})", "",
+        reversal_note(reversal), "",
+        f"![the learned compensation against the plant's friction force over a reversal]({FIGURE_LEARNED_REVERSAL})",
+        "",
     ]

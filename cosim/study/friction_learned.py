@@ -23,8 +23,9 @@ observer's v_hat, a_hat or on the reference's y_r', y_r''; the observer takes th
 u_ff (it is "told", as the oracle's best rows: study.friction_oracle).
 
 The runs are the Python reference of each law (controller.L1FuzzyController) in the loop with the
-plant FMU on the robustness study's dry-friction plant; learned_table() and learned_figure() put
-them in the study.
+plant FMU on the robustness study's dry-friction plant; learned_table(), learned_figure() (the estimate
+over time) and learned_reversal_figure() (the learned compensation against the plant's friction force
+over a reversal) put them in the study.
 """
 from __future__ import annotations
 
@@ -37,8 +38,8 @@ import numpy as np
 from l1_pneumatic_cosim.controller import L1Params
 from l1_pneumatic_cosim.loop import Scenario
 from l1_pneumatic_cosim.study.bench_sensing import _cell, on_target
-from l1_pneumatic_cosim.study.friction_oracle import (LAWS, FeedForwardL1, friction_loop, friction_metrics,
-                                                      friction_params, law_name)
+from l1_pneumatic_cosim.study.friction_oracle import (BREAKAWAY_WINDOW, LAWS, FeedForwardL1, friction_loop,
+                                                      friction_metrics, friction_params, law_name, reversal_times)
 from l1_pneumatic_cosim.study.loops import StepLoop
 from l1_pneumatic_cosim.study.robustness import TRAJECTORIES
 
@@ -51,6 +52,8 @@ SOURCES = {"observer": ("on the observer's v_hat, a_hat", 2e-3),
 STATS_WINDOW = (5.0, 15.0)
 #: the Stribeck fit's window (s): after the start-up
 FIT_START = 1.0
+#: the reversal figure's half width (s) around the reference's reversal
+LEARNED_REVERSAL_HALF_WIDTH = 0.25
 
 
 @dataclass(frozen=True)
@@ -127,31 +130,39 @@ class LearnedCoulombL1(FeedForwardL1):
 
 
 class LearnedLoop(StepLoop):
-    """StepLoop that hands a LearnedCoulombL1 the load force of each step (None: not measured)."""
+    """StepLoop that hands a LearnedCoulombL1 the load force of each step (None: not measured), and
+    keeps the plant's velocity at the start of each step with the compensation of the command it
+    then holds (for the reversal figure)."""
 
     def __init__(self, ctrl: LearnedCoulombL1, load):
         super().__init__(ctrl)
         self.load, self.k = load, 0
+        self.v, self.u_ff = [], []
 
     def do_step(self, h, inputs) -> None:
         self.ctrl.F_load = 0.0 if self.load is None else float(self.load[self.k])
         self.k += 1
         super().do_step(h, inputs)
+        self.v.append(float(inputs["v"]))
+        self.u_ff.append(self.ctrl.u_ff)
 
 
 @functools.lru_cache(maxsize=None)
 def learned_run(law: str, trajectory: str, load_measured: bool, source: str | None = None) -> dict:
     """One run of a bench law of study.friction_oracle.LAWS with the learner: the metrics (as
-    study.bench_sensing.measure), t and F_c_hat per sample, and the observer's estimates with the
-    residual (for stribeck_fit)."""
+    study.bench_sensing.measure); per step from t (the start of each step): F_c_hat, the observer's
+    estimates with the residual (for stribeck_fit), the plant's velocity v, the command u held over
+    the step, its compensation u_ff, and the true position y."""
     _, values, sensing, _, _ = LAWS[law]
     params = L1Params(**{**values, "sensing": 1})
     sc = Scenario(trajectory=trajectory, sensing=sensing)
     ctrl = LearnedCoulombL1(params, source, LearnerParams(offset=not load_measured))
-    sig = friction_loop(sc, LearnedLoop(ctrl, sc.sampled()["F_ext"] if load_measured else None))
+    loop = LearnedLoop(ctrl, sc.sampled()["F_ext"] if load_measured else None)
+    sig = friction_loop(sc, loop)
     F_c, v, a, r = (np.array(x) for x in zip(*ctrl.samples))
     return {**friction_metrics(sig, sc.metric_window(), params.u_max), "t": sig["t"][:-1], "F_c": F_c, "v_hat": v,
-            "a_hat": a, "residual": r}
+            "a_hat": a, "residual": r, "v": np.array(loop.v), "u": sig["u"][1:], "u_ff": np.array(loop.u_ff),
+            "y": sig["y"][:-1]}
 
 
 def estimate_stats(run: dict, window=STATS_WINDOW) -> dict:
@@ -258,3 +269,99 @@ def learned_figure(path, runs: dict, law: str = "l1-bench") -> None:
     axes[0].legend(fontsize=7)
     fig.tight_layout()
     figure.save(fig, path)
+
+
+def sign_change_indices(x) -> np.ndarray:
+    """The samples at which a sampled signal has changed sign, zeros skipped (a signal that rests at
+    0 between two parts of one sign does not change sign): each the first sample of the new sign."""
+    s = np.sign(np.asarray(x, dtype=float))
+    nonzero = np.flatnonzero(s)
+    return nonzero[1:][s[nonzero][1:] != s[nonzero][:-1]]
+
+
+def sign_changes(x) -> int:
+    """How often a sampled signal changes sign (sign_change_indices)."""
+    return int(sign_change_indices(x).size)
+
+
+def largest_swing(x, n: int) -> float:
+    """The largest range (max - min) of a sampled signal within any n + 1 consecutive samples."""
+    x = np.asarray(x, dtype=float)
+    win = np.lib.stride_tricks.sliding_window_view(x, min(n + 1, x.size))
+    return float(np.max(win.max(axis=1) - win.min(axis=1)))
+
+
+def learned_reversal(run: dict, trajectory: str, source: str, t_rev: float,
+                     half_width: float = LEARNED_REVERSAL_HALF_WIDTH) -> dict:
+    """A compensated run of learned_run within half_width of t_rev: t, the plant's friction force
+    F_fric(v) (plant.model), the learned curve's force F_c_hat tanh(v_src / v_w) on the source's
+    velocity (the force whose rate u_ff commands), u and u_ff; the rms of the two forces'
+    difference, how often the source's velocity and the plant's change sign there, the learned
+    force's largest swing within BREAKAWAY_WINDOW, and the largest |u_ff| and |u|."""
+    from l1_pneumatic_cosim.plant.model import friction_force
+    t = run["t"]
+    w = np.abs(t - t_rev) <= half_width
+    v_src = run["v_hat"] if source == "observer" else Scenario(trajectory=trajectory).sampled()["y_ref_d"][:t.size]
+    par = friction_params()
+    f_plant = np.array([friction_force(x, par) for x in run["v"][w]])
+    f_learned = run["F_c"][w] * np.tanh(v_src[w] / SOURCES[source][1])
+    return {"t": t[w], "f_plant": f_plant, "f_learned": f_learned, "u": run["u"][w], "u_ff": run["u_ff"][w],
+            "rms_N": float(np.sqrt(np.mean((f_learned - f_plant) ** 2))), "flips_source": sign_changes(v_src[w]),
+            "flips_plant": sign_changes(run["v"][w]), "u_ff_peak": float(np.max(np.abs(run["u_ff"][w]))),
+            "u_peak": float(np.max(np.abs(run["u"][w]))),
+            "t_flip_plant": [float(x) for x in t[w][sign_change_indices(run["v"][w])]],
+            "swing_N": largest_swing(f_learned, int(round(BREAKAWAY_WINDOW / float(t[1] - t[0]))))}
+
+
+def learned_reversal_figure(path, runs: dict, law: str = "l1-bench", trajectory: str = "0.4pi",
+                            after: float = 7.5) -> dict:
+    """The learned compensation against the plant's friction force over the reference's first reversal
+    after `after`, the load measured, one column per source; returns t_rev and each source's
+    learned_reversal (without its arrays)."""
+    from l1_pneumatic_cosim import figure
+    t_rev = float(next(x for x in reversal_times(trajectory) if x > after))
+    fig, axes = figure.subplots(2, len(SOURCES), figsize=(11, 5.6), sharex=True)
+    out = {"t_rev": t_rev, "law": law, "trajectory": trajectory}
+    for col, source in enumerate(SOURCES):
+        win = learned_reversal(runs[(law, True, source, trajectory)], trajectory, source, t_rev)
+        out[source] = {k: x for k, x in win.items() if not isinstance(x, np.ndarray)}
+        axes[0, col].plot(win["t"], win["f_plant"], "C0", lw=1.2, label="the plant's friction force F_fric(v)")
+        axes[0, col].plot(win["t"], win["f_learned"], "C1--", lw=1.0,
+                          label="the learned curve's force F_c_hat tanh(v_src / v_w)")
+        axes[1, col].plot(win["t"], win["u"], "C2", lw=1.0, label="u, the command")
+        axes[1, col].plot(win["t"], win["u_ff"], "C1", lw=1.0, label="u_ff, its compensation")
+        axes[0, col].set_title(f"the learned curve {SOURCES[source][0]}", fontsize=8)
+        for ax in axes[:, col]:
+            ax.axvline(t_rev, color="0.6", lw=0.6, ls=":")
+        axes[1, col].set_xlabel(f"t (s); dotted: the reference reverses ({trajectory})")
+    axes[0, 0].set_ylabel("force (N)")
+    axes[1, 0].set_ylabel("command (V)")
+    axes[0, 0].legend(fontsize=7)
+    axes[1, 0].legend(fontsize=7)
+    fig.suptitle(f"dry friction, {law_name(law)} on bench sensing with the Coulomb level learned (the load measured): "
+                 "its compensation against the plant's friction force over one reversal", fontsize=9)
+    fig.tight_layout()
+    figure.save(fig, path)
+    return out
+
+
+def _times(n: int) -> str:
+    return {1: "once", 2: "twice"}.get(n, f"{n} times")
+
+
+def reversal_note(fig: dict) -> str:
+    """What learned_reversal_figure shows, in its numbers."""
+    obs, ref = fig["observer"], fig["reference"]
+    return (f"Over the reference's reversal at {fig['t_rev']:.2f} s ({fig['trajectory']}, {law_name(fig['law'])}, "
+            f"figure) the learned curve's force differs from the plant's friction force by {obs['rms_N']:.0f} N rms on "
+            f"the observer's v_hat and by {ref['rms_N']:.0f} N rms on the reference's y_r', within "
+            f"{LEARNED_REVERSAL_HALF_WIDTH:g} s of the reversal. There the piston's velocity changes sign "
+            f"{_times(obs['flips_plant'])} and v_hat {_times(obs['flips_source'])}: "
+            f"the learned force swings by up to {obs['swing_N']:.0f} N within {1e3 * BREAKAWAY_WINDOW:g} ms, so its "
+            f"rate, the compensation, pulses to {obs['u_ff_peak']:.1f} V (the command to "
+            f"{obs['u_peak']:.1f} V). On the reference the curve changes sign "
+            f"{_times(ref['flips_source'])}, smoothly (by up to {ref['swing_N']:.0f} N within "
+            f"{1e3 * BREAKAWAY_WINDOW:g} ms, u_ff at most {ref['u_ff_peak']:.1f} V), at the reference's reversal, "
+            "while the piston's velocity changes sign at "
+            + (", ".join(f"{x:.3f} s" for x in ref["t_flip_plant"]) or "no time in the window")
+            + " in that run: the curve follows the reference, not the piston that sticks and breaks away.")
