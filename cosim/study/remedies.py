@@ -439,7 +439,7 @@ def summary_lines(res: Results) -> list[str]:
         "- Remedies measured here (smooth projection, low-pass filter on the adaptation signal, sub-sampled "
         "adaptation), on the paper law and on variant 3: "
         + ("none helps by the rule of the section \"Remedies tried\", so none is in the FMU." if not kept else
-           f"{len(kept)} cases help by the rule of the section \"Remedies tried\" ("
+           f"{len(kept)} case{' helps' if len(kept) == 1 else 's help'} by the rule of the section \"Remedies tried\" ("
            + ", ".join(sorted({k for _, _, k, _ in kept})) + " on variant 0; the variant-0 law still chatters; "
            "sub-sampling with u too is the FMU's Ts parameter); nothing helps variant 3, so no new FMU variant."),
         f"- Ablation of variant 3 (the former default): its adaptive parts are idle. Gamma = 0 gives {_e(g0[0]['mean_abs_e'])} / "
