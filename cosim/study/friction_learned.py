@@ -38,8 +38,9 @@ import numpy as np
 from l1_pneumatic_cosim.controller import L1Params
 from l1_pneumatic_cosim.loop import Scenario
 from l1_pneumatic_cosim.study.bench_sensing import _cell, on_target
-from l1_pneumatic_cosim.study.friction_oracle import (BREAKAWAY_WINDOW, LAWS, FeedForwardL1, friction_loop,
-                                                      friction_metrics, friction_params, law_name, reversal_times)
+from l1_pneumatic_cosim.study.friction_oracle import (BREAKAWAY_WINDOW, LAWS, FeedForwardL1,
+                                                      finish_reversal_figure, friction_loop, friction_metrics,
+                                                      friction_params, law_name, reversal_column, reversal_times)
 from l1_pneumatic_cosim.study.loops import StepLoop
 from l1_pneumatic_cosim.study.robustness import TRAJECTORIES
 
@@ -325,23 +326,11 @@ def learned_reversal_figure(path, runs: dict, law: str = "l1-bench", trajectory:
     for col, source in enumerate(SOURCES):
         win = learned_reversal(runs[(law, True, source, trajectory)], trajectory, source, t_rev)
         out[source] = {k: x for k, x in win.items() if not isinstance(x, np.ndarray)}
-        axes[0, col].plot(win["t"], win["f_plant"], "C0", lw=1.2, label="the plant's friction force F_fric(v)")
-        axes[0, col].plot(win["t"], win["f_learned"], "C1--", lw=1.0,
-                          label="the learned curve's force F_c_hat tanh(v_src / v_w)")
-        axes[1, col].plot(win["t"], win["u"], "C2", lw=1.0, label="u, the command")
-        axes[1, col].plot(win["t"], win["u_ff"], "C1", lw=1.0, label="u_ff, its compensation")
-        axes[0, col].set_title(f"the learned curve {SOURCES[source][0]}", fontsize=8)
-        for ax in axes[:, col]:
-            ax.axvline(t_rev, color="0.6", lw=0.6, ls=":")
-        axes[1, col].set_xlabel(f"t (s); dotted: the reference reverses ({trajectory})")
-    axes[0, 0].set_ylabel("force (N)")
-    axes[1, 0].set_ylabel("command (V)")
-    axes[0, 0].legend(fontsize=7)
-    axes[1, 0].legend(fontsize=7)
-    fig.suptitle(f"dry friction, {law_name(law)} on bench sensing with the Coulomb level learned (the load measured): "
-                 "its compensation against the plant's friction force over one reversal", fontsize=9)
-    fig.tight_layout()
-    figure.save(fig, path)
+        reversal_column(axes[:, col], win, win["f_learned"], "the learned curve's force F_c_hat tanh(v_src / v_w)",
+                        f"the learned curve {SOURCES[source][0]}", t_rev, trajectory)
+    finish_reversal_figure(fig, axes, path, f"dry friction, {law_name(law)} on bench sensing with the Coulomb level "
+                                            "learned (the load measured): its compensation against the plant's "
+                                            "friction force over one reversal")
     return out
 
 

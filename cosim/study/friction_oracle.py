@@ -282,26 +282,38 @@ def reversal_figure(path, runs: dict, trajectory: str = "0.4pi", after: float = 
         out.append({"key": key, "t_rev": t_rev, "u_fall": largest_fall(win["u"], n),
                     "u_ff_fall": largest_fall(win["u_ff"], n), "peak": float(np.max(np.abs(win["f_plant"]))),
                     "rate_fall": largest_fall(rate, n), "du2_share": runs[key]["breakaway_du2_share"]})
-        t = win["t"]
-        axes[0, col].plot(t, win["f_plant"], "C0", lw=1.2, label="the plant's friction force F_fric(v)")
-        axes[0, col].plot(t, win["f_comp"], "C1--", lw=1.0, label="the compensation's force (M Omega u_ff, integrated)")
-        axes[1, col].plot(t, win["u"], "C2", lw=1.0, label="u, the command")
-        axes[1, col].plot(t, win["u_ff"], "C1", lw=1.0, label="u_ff, its compensation")
         told_note = ", the observer told" if source == "plant-told" else ""
-        axes[0, col].set_title(f"{law_name(law)} on the plant's v and a{told_note}, "
-                               f"M Omega {gain:g} N/s per V", fontsize=8)
-        for ax in axes[:, col]:
-            ax.axvline(t_rev, color="0.6", lw=0.6, ls=":")
-        axes[1, col].set_xlabel(f"t (s); dotted: the reference reverses ({trajectory})")
+        reversal_column(axes[:, col], win, win["f_comp"], "the compensation's force (M Omega u_ff, integrated)",
+                        f"{law_name(law)} on the plant's v and a{told_note}, M Omega {gain:g} N/s per V",
+                        t_rev, trajectory)
+    finish_reversal_figure(fig, axes, path, "dry friction, the plant's own curve fed forward: its compensation "
+                                            "against the plant's friction force over one reversal")
+    return {"panels": out}
+
+
+def reversal_column(col, win: dict, f_comp, f_comp_label: str, title: str, t_rev: float, trajectory: str) -> None:
+    """One column of a reversal figure (axes top and bottom): the plant's friction force against a
+    compensation's force f_comp, then the command and its compensation, the reversal dotted."""
+    col[0].plot(win["t"], win["f_plant"], "C0", lw=1.2, label="the plant's friction force F_fric(v)")
+    col[0].plot(win["t"], f_comp, "C1--", lw=1.0, label=f_comp_label)
+    col[1].plot(win["t"], win["u"], "C2", lw=1.0, label="u, the command")
+    col[1].plot(win["t"], win["u_ff"], "C1", lw=1.0, label="u_ff, its compensation")
+    col[0].set_title(title, fontsize=8)
+    for ax in col:
+        ax.axvline(t_rev, color="0.6", lw=0.6, ls=":")
+    col[1].set_xlabel(f"t (s); dotted: the reference reverses ({trajectory})")
+
+
+def finish_reversal_figure(fig, axes, path, title: str) -> None:
+    """The dressing reversal figures share: the axis labels, the legends of the first column, the title, the file."""
+    from l1_pneumatic_cosim import figure
     axes[0, 0].set_ylabel("force (N)")
     axes[1, 0].set_ylabel("command (V)")
     axes[0, 0].legend(fontsize=7)
     axes[1, 0].legend(fontsize=7)
-    fig.suptitle("dry friction, the plant's own curve fed forward: its compensation against the plant's friction "
-                 "force over one reversal", fontsize=9)
+    fig.suptitle(title, fontsize=9)
     fig.tight_layout()
     figure.save(fig, path)
-    return {"panels": out}
 
 
 def figure_note(fig: dict) -> str:
