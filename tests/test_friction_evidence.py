@@ -26,3 +26,31 @@ def test_reversals_of_the_two_references():
     # y_r = A sin(w t) over [0, 15] s: cos(w t) = 0 at t = (k + 1/2) pi / w
     assert reversals("0.2pi") == len([k for k in range(20) if (k + 0.5) / 0.2 < 15.0]) == 3
     assert reversals("0.4pi") == len([k for k in range(20) if (k + 0.5) / 0.4 < 15.0]) == 6
+
+
+def _made_up_lever_runs(e_over: dict, du_over: dict) -> dict:
+    """A run per lever row and trajectory with mean abs(e) and du_rms at the given multiples of their
+    targets (row index -> multiple; the rest at 2x), the other fields fixed."""
+    from l1_pneumatic_cosim.study.bench_friction import FRICTION_LEVERS
+    from l1_pneumatic_cosim.study.bench_sensing import TARGET_DU_RMS, TARGET_MEAN_ABS_E
+    runs = {}
+    for i, (what, *_) in enumerate(FRICTION_LEVERS):
+        for t in ("0.2pi", "0.4pi"):
+            runs[(what, t)] = {"finite": True, "sat_after_1s": 0.0, "stick_events": 12,
+                               "mean_abs_e": e_over.get(i, 2.0) * TARGET_MEAN_ABS_E[t],
+                               "du_rms_all": du_over.get(i, 2.0) * TARGET_DU_RMS,
+                               "fast_du2_share": 0.5, "fast_time_share": 0.5, "fast_second_du_rms": (0.01, 0.2)}
+    return runs
+
+
+def test_friction_summary_reads_the_trade_off_and_the_verdict_from_the_rows():
+    from l1_pneumatic_cosim.study.bench_friction import FRICTION_LEVERS, friction_summary
+    # row 1 is accurate but chatters (0.5 x 3 = 1.5), row 2 smooth but off (1.6 x 0.9 = 1.44): no row on target
+    text = friction_summary(_made_up_lever_runs({1: 0.5, 2: 1.6}, {1: 3.0, 2: 0.9}))
+    assert "each over its target, is at least 1.44 at 0.2pi and 1.44 at 0.4pi" in text
+    assert text.endswith("On target in both trajectories: none of these.")
+    assert "have mean abs(e) 1.60-1.60x the target" in text       # the one smooth row
+    # a row within both targets: the product falls to 1 or below and the row is named
+    text = friction_summary(_made_up_lever_runs({3: 0.9}, {3: 0.8}))
+    assert "is at least 0.72 at 0.2pi and 0.72 at 0.4pi" in text
+    assert text.endswith(f"On target in both trajectories: {FRICTION_LEVERS[3][0]}.")

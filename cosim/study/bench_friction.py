@@ -48,6 +48,9 @@ FRICTION_LEVERS = (
     ("`l1-bench`, slower observer (obs_w0 80)", FIXED, {"controller.obs_w0": 80.0}),
     ("`l1-bench`, slower observer (obs_w0 60)", FIXED, {"controller.obs_w0": 60.0}),
     ("`l1-bench`, softer law (K_pc 2, lambda 8)", FIXED, {"controller.K_pc": 2.0, "controller.lambda": 8.0}),
+    ("`l1-bench`, faster observer (obs_w0 200)", FIXED, {"controller.obs_w0": 200.0}),
+    ("`l1-bench`, pressure-force observer (obs_input 1: the acceleration from p_P - p_N)", FIXED,
+     {"controller.obs_input": 1}),
     (RETUNE_WHAT, DEFAULT, RETUNE_OVERRIDES),
 )
 
@@ -113,6 +116,9 @@ def friction_summary(runs: dict) -> str:
     both = [w for w, *_ in FRICTION_LEVERS if all(on_target(runs[(w, t)], t) for t in TRAJECTORIES)]
     worst_smooth = max((m["mean_abs_e"] / TARGET_MEAN_ABS_E[t] for _, t, m in smooth), default=float("nan"))
     best_smooth = min((m["mean_abs_e"] / TARGET_MEAN_ABS_E[t] for _, t, m in smooth), default=float("nan"))
+    # each row's error and chatter, both relative to their targets: a row on target has both <= 1
+    trade = {t: min((m["mean_abs_e"] / TARGET_MEAN_ABS_E[t]) * (m["du_rms_all"] / TARGET_DU_RMS)
+                    for (_, tt), m in runs.items() if tt == t) for t in TRAJECTORIES}
     return ("Every law stops the piston "
             + ", ".join(f"{min(v):.1f}-{max(v):.1f} times per reversal at {t} ({reversals(t)} reversals)"
                         for t, v in per_rev.items())
@@ -122,7 +128,10 @@ def friction_summary(runs: dict) -> str:
             "The fuzzy approximator (variant 3's 27 rules on u, the mean pressure and d, adapted at Gamma up to 1e4) "
             "leaves the numbers as they are: it is not credited with friction and stays off. The runs smooth enough "
             f"(du_rms <= {TARGET_DU_RMS} V) have mean abs(e) {best_smooth:.2f}-{worst_smooth:.2f}x the target, and a "
-            "higher model gain in the default only moves it towards `l1-bench`. On target in both trajectories: "
+            "higher model gain in the default only moves it towards `l1-bench`. Each lever trades one for the other: "
+            "the product of mean abs(e) and du_rms, each over its target, is at least "
+            + " and ".join(f"{trade[t]:.2f} at {t}" for t in TRAJECTORIES)
+            + " over the rows (a row on target has it at 1 or below). On target in both trajectories: "
             + (", ".join(both) if both else "none of these") + ".")
 
 
