@@ -126,3 +126,72 @@ def test_the_memory_note_says_whether_a_shorter_memory_settles_the_slowest_soone
     # 5.1 s is within 10 % of 5.6 s (above 5.04 s): not sooner; 4.9 s is
     assert memory_note({1.0: {"0.2pi": 5.1, "0.4pi": 1.0}}, "0.2pi", default).endswith("not what keeps it slow")
     assert memory_note({1.0: {"0.2pi": 4.9, "0.4pi": 1.0}}, "0.2pi", default).endswith("a shorter memory settles it sooner")
+
+
+TS = 1e-3
+REGRESSION = (TS, 10.0, 0.5, 4.0)          # Ts, vel_lp, vel_hp, vel_tau of the default
+
+
+def test_a_constant_gain_reads_as_itself_through_the_regressions_weighting():
+    from l1_pneumatic_cosim.study.bench_adaptive import regression_weighted_gain
+    t = np.arange(15001) * TS
+    u = np.sin(0.2 * np.pi * t) + 0.3 * np.sin(8.0 * t)
+    assert np.allclose(regression_weighted_gain(u, np.full(t.size, 0.02), *REGRESSION)[100:], 0.02, rtol=1e-12)
+
+
+def test_a_gain_step_is_forgotten_exponentially_under_a_steady_command():
+    # a steady command: its filtered power is constant up to a ripple the 4 s memory averages out, so the
+    # weighted gain after a step from g1 to g2 is g2 + (g1 - g2) exp(-(t - t_step) / vel_tau) once the
+    # start (before the step) is forgotten as well: (g1 weighted over [0, t_step]) in closed form
+    from l1_pneumatic_cosim.study.bench_adaptive import regression_weighted_gain
+    t = np.arange(20001) * TS
+    u = np.sin(20.0 * t)
+    g1, g2, t_step, tau = 0.012, 0.022, 10.0, REGRESSION[3]
+    weighted = regression_weighted_gain(u, np.where(t < t_step, g1, g2), *REGRESSION)
+    for after in (1.0, 3.0, 6.0):
+        k = int(round((t_step + after) / TS))
+        old = (np.exp(-after / tau) - np.exp(-(t_step + after) / tau)) / (1.0 - np.exp(-(t_step + after) / tau))
+        assert abs(weighted[k] - (g2 + (g1 - g2) * old)) < 2e-2 * g2
+
+
+def test_the_estimators_regression_reads_a_moving_gain_as_the_weighting_says_to_first_order():
+    # the Python reference of the FMU's regression (on u alone) driven by v = g u: after a step of the gain
+    # and of the command's amplitude it reads what the weighting says, within 10 % (the filters do not
+    # commute with a gain that moves on their own time scale: the first-order rule, not an identity)
+    from l1_pneumatic_cosim.controller.gain_estimator import GainEstimator, GainEstimatorParams
+    from l1_pneumatic_cosim.study.bench_adaptive import regression_weighted_gain
+    t = np.arange(15001) * TS
+    u = np.where(t < 9.0, 2.0, 0.5) * np.sin(0.2 * np.pi * t) + 0.3 * np.sin(2 * np.pi * 1.3 * t)
+    gain = np.where(t < 8.0, 0.012, 0.022)
+    y = np.cumsum(gain * u) * TS
+    est = GainEstimator(GainEstimatorParams(vel_pressure=0))
+    read = []
+    for k in range(t.size):
+        est.update(y[k], 0.0, u[k], est.phasor(), 0.0)
+        est.dither()
+        read.append(est.gain_vel)
+    weighted = regression_weighted_gain(u, gain, *REGRESSION)
+    for at in (9.0, 12.0, 15.0):
+        k = int(round(at / TS))
+        assert abs(read[k] / weighted[k] - 1.0) < 0.10, (at, read[k], weighted[k])
+    # and both read far below the gain of the moment, which a constant-gain average would not explain
+    assert read[-1] < 0.8 * gain[-1] and weighted[-1] < 0.8 * gain[-1]
+
+
+def test_memory_share_and_command_power_ratio_of_known_commands():
+    from l1_pneumatic_cosim.study.bench_adaptive import command_power_ratio, memory_share
+    t = np.arange(15001) * TS
+    steady = np.sin(20.0 * t)
+    tau = REGRESSION[3]
+    # a steady command: the last T seconds hold 1 - exp(-T / tau) of the weight (of all 15 s)
+    for T in (1.0, 2.5, 5.0):
+        want = (1.0 - np.exp(-T / tau)) / (1.0 - np.exp(-15.0 / tau))
+        assert abs(memory_share(t, steady, *REGRESSION, (15.0 - T, 16.0)) - want) < 1e-2
+    parts = [(0.0, 5.0), (5.0, 10.0), (10.0, 16.0)]
+    assert abs(sum(memory_share(t, steady, *REGRESSION, w) for w in parts) - 1.0) < 1e-12
+    # an amplitude A(t) that moves slowly against the filters: the power ratio is that of A^2
+    amplitude = 1.0 + 0.5 * np.sin(0.3 * t)
+    inside, rest = (t >= 7.5) & (t < 10.0), t >= 10.0
+    want = np.mean(amplitude[inside] ** 2) / np.mean(amplitude[rest] ** 2)
+    got = command_power_ratio(t, amplitude * steady, *REGRESSION[:3], (7.5, 10.0))
+    assert abs(got / want - 1.0) < 1e-2, (got, want)

@@ -59,6 +59,8 @@ ABLATION = (
 ABLATION_PLANTS = (("M 8.5 kg, C_max 1.4e-8 (high-gain corner)", CORNER),
                    ("M 34 kg, C_max 6e-9 (low-gain corner)", (("C_max", 6e-9), ("M", 34.0))))
 JUMPS = tuple(c for c in cases() if c.events)
+#: T3's text: how much of the velocity regression's weight at 15 s comes from this long after the jump (s)
+EARLY_AFTER = 2.5
 #: the velocity regression's shorter memories (vel_tau, s) that T3's text sets against the default's
 SHORTER_MEMORIES = (1.0, 2.0)
 def dither_frequency() -> float:
@@ -118,6 +120,50 @@ def plant_velocity_gain(sig: dict, events: tuple = (), plant: tuple = (), du: fl
         VP, VN = par.V0 + par.S * y[sel], par.V0 - par.S * y[sel]
         gain[sel] = par.r * par.T * ((qPp - qPm) / VP - (qNp - qNm) / VN) / (2 * du * par.S * (pP / VP + pN / VN))
     return gain
+
+
+def _command_power(u, Ts: float, vel_lp: float, vel_hp: float) -> np.ndarray:
+    """w^2 for w = HP(LP(LP(u))), the command through the velocity regression's filters (docs/model.md
+    section 2.9; here with scipy's lfilter, apart from the estimator)."""
+    from scipy.signal import lfilter
+
+    def low(x, w):
+        c = np.exp(-w * Ts)
+        return lfilter([1.0 - c], [1.0, -c], x)
+
+    c_hp = np.exp(-vel_hp * Ts)
+    x = low(low(np.asarray(u, dtype=float), vel_lp), vel_lp)
+    w = lfilter([c_hp, -c_hp], [1.0, -c_hp], x - x[0])      # the high-pass starts from its first input
+    return w * w
+
+
+def regression_weighted_gain(u, gain, Ts: float, vel_lp: float, vel_hp: float, vel_tau: float) -> np.ndarray:
+    """What a velocity regression on the command reads of a gain that moves during a run: the local
+    gain of each sample averaged over the regression's memory with the power of the filtered command
+    as the weight, sum_k lam^(n-k) w_k^2 g_k / sum_k lam^(n-k) w_k^2, lam = e^(-Ts / vel_tau)
+    (_command_power). A constant gain reads as itself."""
+    from scipy.signal import lfilter
+    power, lam = _command_power(u, Ts, vel_lp, vel_hp), np.exp(-Ts / vel_tau)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return (lfilter([1.0 - lam], [1.0, -lam], power * np.asarray(gain, dtype=float))
+                / lfilter([1.0 - lam], [1.0, -lam], power))
+
+
+def command_power_ratio(t, u, Ts: float, vel_lp: float, vel_hp: float, window) -> float:
+    """The filtered command's mean power (_command_power) within window = (start, end) over its mean
+    power from the window's end to the run's end."""
+    t, power = np.asarray(t), _command_power(u, Ts, vel_lp, vel_hp)
+    inside = (t >= window[0]) & (t < window[1])
+    return float(np.mean(power[inside]) / np.mean(power[t >= window[1]]))
+
+
+def memory_share(t, u, Ts: float, vel_lp: float, vel_hp: float, vel_tau: float, window) -> float:
+    """The share of regression_weighted_gain's weight at the run's last sample that comes from the
+    samples with t in window = (start, end)."""
+    n = len(t)
+    weight = _command_power(u, Ts, vel_lp, vel_hp) * np.exp(-Ts / vel_tau) ** (n - 1 - np.arange(n))
+    inside = (np.asarray(t) >= window[0]) & (np.asarray(t) < window[1])
+    return float(weight[inside].sum() / weight.sum())
 
 
 def memory_note(memory: dict, slow_traj: str, default: dict) -> str:
@@ -243,13 +289,25 @@ def jump_figure(path: Path) -> dict:
             sel = (t >= CHANGE_AT) & (t <= CHANGE_AT + 2.0)
             centres, plant_gain = windowed_true_gain(sig, CHANGE_AT)
             settle_hf, settle_Omega = estimate_settling(sig)
-            vel_centres, vel_plant = windowed_mean(t, k_vel * plant_velocity_gain(sig, case.events), CHANGE_AT)
+            local_gain = plant_velocity_gain(sig, case.events)
+            vel_centres, vel_plant = windowed_mean(t, k_vel * local_gain, CHANGE_AT)
             last = t >= t[-1] - 1.0
+            d = fmu_defaults()
+            reg = (float(d["Ts"]), float(d["vel_lp"]), float(d["vel_hp"]), float(d["vel_tau"]))
+            weighted = regression_weighted_gain(sig["u"], local_gain, *reg)
+            early = (CHANGE_AT, CHANGE_AT + EARLY_AFTER)
             out[(case.name, traj)] = {
                 "settle_plant": settling_time(centres, plant_gain, CHANGE_AT),
                 "settle_vel_plant": settling_time(vel_centres, vel_plant, CHANGE_AT),
                 "vel_plant_range": (float(np.min(vel_plant)), float(np.max(vel_plant))),
                 "Omega_over_vel_plant": float(np.mean(sig["Omega"][last]) / vel_plant[-1]),
+                # what the regression reads of the moving gain, against the last window and against gain_vel
+                "weighted_over_vel_plant": float(k_vel * np.mean(weighted[last]) / vel_plant[-1]),
+                "gain_vel_over_weighted": float(np.mean(sig["gain_vel"][last]) / np.mean(weighted[last])),
+                "early_share": memory_share(t, sig["u"], *reg, early),
+                "early_power_ratio": command_power_ratio(t, sig["u"], *reg[:3], early),
+                "early_over_vel_plant": float(k_vel * np.mean(local_gain[(t >= early[0]) & (t < early[1])])
+                                              / vel_plant[-1]),
                 "settle_hf": settle_hf, "settle_Omega": settle_Omega,
                 "transient_mean_abs_e": float(np.mean(np.abs(sig["e"][sel]))),
                 "true_before": before, "true_after": after, "hf_end": float(sig["gain_hf"][-1])}
@@ -377,8 +435,22 @@ def section(img_dir: Path) -> tuple[str, dict]:
          + " / ".join(f"x{jumps[(JUMPS[1].name, t)]['Omega_over_vel_plant']:.2f}" for t in TRAJECTORIES)
          + " (0.2π / 0.4π; after the payload jump "
          + " / ".join(f"x{jumps[(JUMPS[0].name, t)]['Omega_over_vel_plant']:.2f}" for t in TRAJECTORIES)
-         + "): where the ratio is well below 1, the regression reads below the valve's gain that it aims at, so "
-         "it settles on its own reading rather than on the plant's. After the payload jump gain_hf settles in "
+         + "). A regression does not read the gain of the moment when the gain moves: to first order in the gain's "
+         "motion it reads the plant's local gain averaged over its memory with the power of the filtered command "
+         "as the weight "
+         "(regression_weighted_gain, from the plant's equations apart from the estimator). After the supply jump "
+         "that average is "
+         + " / ".join(f"x{jumps[(JUMPS[1].name, t)]['weighted_over_vel_plant']:.2f}" for t in TRAJECTORIES)
+         + " of the last window's gain, and gain_vel's last second is "
+         + " / ".join(f"x{jumps[(JUMPS[1].name, t)]['gain_vel_over_weighted']:.2f}" for t in TRAJECTORIES)
+         + " of it (0.2π / 0.4π): gain_vel follows the plant's gain as its memory weighs it. At 15 s "
+         + " / ".join(f"{100 * jumps[(JUMPS[1].name, t)]['early_share']:.0f} %" for t in TRAJECTORIES)
+         + f" of that weight still comes from the {EARLY_AFTER:g} s after the jump, where the filtered command's "
+         "power was "
+         + " / ".join(f"x{jumps[(JUMPS[1].name, t)]['early_power_ratio']:.1f}" for t in TRAJECTORIES)
+         + " of the rest of the run's after it and the gain averaged "
+         + " / ".join(f"x{jumps[(JUMPS[1].name, t)]['early_over_vel_plant']:.2f}" for t in TRAJECTORIES)
+         + " of the last window's. After the payload jump gain_hf settles in "
          + " / ".join(f"{jumps[(JUMPS[0].name, t)]['settle_hf']:.2f}" for t in TRAJECTORIES)
          + " s (0.2π / 0.4π), and in " + " / ".join(f"{v:.2f}" for v in first_release)
          + " s without the lock-in's one-period average (lockin_comb 0). On the noisy bench (gain_hf / Omega_hat): "
