@@ -270,7 +270,10 @@ def jump_figure(path: Path) -> dict:
     """gain_hf, k_vel gain_vel and Omega_hat through the payload and supply jumps at 7.5 s (bench,
     both trajectories); returns (case, trajectory) -> settling times and the transient's error."""
     from l1_pneumatic_cosim import figure
-    k_vel = float(fmu_defaults()["k_vel"])
+    defaults = fmu_defaults()
+    k_vel = float(defaults["k_vel"])
+    # the velocity regression's Ts, filters and memory, for what it reads of the plant's moving gain
+    reg = tuple(float(defaults[name]) for name in ("Ts", "vel_lp", "vel_hp", "vel_tau"))
     fig, axes = figure.subplots(1, len(JUMPS), figsize=(11, 4.2), sharey=True)
     out = {}
     for ax, case in zip(axes, JUMPS):
@@ -292,8 +295,6 @@ def jump_figure(path: Path) -> dict:
             local_gain = plant_velocity_gain(sig, case.events)
             vel_centres, vel_plant = windowed_mean(t, k_vel * local_gain, CHANGE_AT)
             last = t >= t[-1] - 1.0
-            d = fmu_defaults()
-            reg = (float(d["Ts"]), float(d["vel_lp"]), float(d["vel_hp"]), float(d["vel_tau"]))
             weighted = regression_weighted_gain(sig["u"], local_gain, *reg)
             early = (CHANGE_AT, CHANGE_AT + EARLY_AFTER)
             out[(case.name, traj)] = {
