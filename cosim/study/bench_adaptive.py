@@ -338,6 +338,11 @@ def section(img_dir: Path) -> tuple[str, dict]:
               for (name, plant), (g, e, _) in zip(ORACLE_PLANTS, wants.values())}
     grid = grid_figure(img_dir / FIGURE_GRID)
     jumps = jump_figure(img_dir / FIGURE_JUMPS)
+
+    def both(jump: int, key: str, form: str, scale: float = 1.0) -> str:
+        """A number of jump_figure's for JUMPS[jump] at both trajectories, "0.2π value / 0.4π value"."""
+        return " / ".join(form.format(scale * jumps[(JUMPS[jump].name, t)][key]) for t in TRAJECTORIES)
+
     abl = ablation()
     T1 = {s: (r["hits"], r["n"]) for s, r in res.items()}
     T2 = {s: (sum(x >= 1.5 for x in r["ratios"].values()), min(r["ratios"].items(), key=lambda kv: kv[1]))
@@ -433,26 +438,26 @@ def section(img_dir: Path) -> tuple[str, dict]:
          + ". The mass does not enter it, so after the payload jump it moves only with the operating point; after "
          "the supply jump it climbs back over seconds as the chambers settle at the new supply, and Omega_hat's "
          "last second against the plant's last window is "
-         + " / ".join(f"x{jumps[(JUMPS[1].name, t)]['Omega_over_vel_plant']:.2f}" for t in TRAJECTORIES)
+         + both(1, "Omega_over_vel_plant", "x{:.2f}")
          + " (0.2π / 0.4π; after the payload jump "
-         + " / ".join(f"x{jumps[(JUMPS[0].name, t)]['Omega_over_vel_plant']:.2f}" for t in TRAJECTORIES)
+         + both(0, "Omega_over_vel_plant", "x{:.2f}")
          + "). A regression does not read the gain of the moment when the gain moves: to first order in the gain's "
          "motion it reads the plant's local gain averaged over its memory with the power of the filtered command "
          "as the weight "
          "(regression_weighted_gain, from the plant's equations apart from the estimator). After the supply jump "
          "that average is "
-         + " / ".join(f"x{jumps[(JUMPS[1].name, t)]['weighted_over_vel_plant']:.2f}" for t in TRAJECTORIES)
+         + both(1, "weighted_over_vel_plant", "x{:.2f}")
          + " of the last window's gain, and gain_vel's last second is "
-         + " / ".join(f"x{jumps[(JUMPS[1].name, t)]['gain_vel_over_weighted']:.2f}" for t in TRAJECTORIES)
+         + both(1, "gain_vel_over_weighted", "x{:.2f}")
          + " of it (0.2π / 0.4π): gain_vel follows the plant's gain as its memory weighs it. At 15 s "
-         + " / ".join(f"{100 * jumps[(JUMPS[1].name, t)]['early_share']:.0f} %" for t in TRAJECTORIES)
+         + both(1, "early_share", "{:.0f} %", scale=100)
          + f" of that weight still comes from the {EARLY_AFTER:g} s after the jump, where the filtered command's "
          "power was "
-         + " / ".join(f"x{jumps[(JUMPS[1].name, t)]['early_power_ratio']:.1f}" for t in TRAJECTORIES)
+         + both(1, "early_power_ratio", "x{:.1f}")
          + " of the rest of the run's after it and the gain averaged "
-         + " / ".join(f"x{jumps[(JUMPS[1].name, t)]['early_over_vel_plant']:.2f}" for t in TRAJECTORIES)
+         + both(1, "early_over_vel_plant", "x{:.2f}")
          + " of the last window's. After the payload jump gain_hf settles in "
-         + " / ".join(f"{jumps[(JUMPS[0].name, t)]['settle_hf']:.2f}" for t in TRAJECTORIES)
+         + both(0, "settle_hf", "{:.2f}")
          + " s (0.2π / 0.4π), and in " + " / ".join(f"{v:.2f}" for v in first_release)
          + " s without the lock-in's one-period average (lockin_comb 0). On the noisy bench (gain_hf / Omega_hat): "
          + "; ".join(f"{c.split(' at ')[0]}, {t}: {hf:.2f} / {om:.2f} s" for (c, t), (hf, om) in noisy.items())
