@@ -38,10 +38,10 @@ import numpy as np
 from l1_pneumatic_cosim.controller import L1Params
 from l1_pneumatic_cosim.loop import Scenario
 from l1_pneumatic_cosim.study.bench_sensing import _cell, on_target
-from l1_pneumatic_cosim.study.friction_oracle import (BREAKAWAY_WINDOW, LAWS, FeedForwardL1,
-                                                      finish_reversal_figure, friction_loop, friction_metrics,
-                                                      friction_params, law_name, reversal_column, reversal_times)
-from l1_pneumatic_cosim.study.loops import StepLoop
+from l1_pneumatic_cosim.study.friction_oracle import (BREAKAWAY_WINDOW, LAWS, FeedForwardL1, RecordingLoop,
+                                                      finish_reversal_figure, first_reversal_after, friction_loop,
+                                                      friction_metrics, friction_params, law_name,
+                                                      plant_friction_force, reversal_column)
 from l1_pneumatic_cosim.study.robustness import TRAJECTORIES
 
 #: the bench laws the probe runs (keys of study.friction_oracle.LAWS)
@@ -130,22 +130,17 @@ class LearnedCoulombL1(FeedForwardL1):
         return coulomb_slope(self.learner.F_c, vv, SOURCES[self.source][1]) * aa / force_rate
 
 
-class LearnedLoop(StepLoop):
-    """StepLoop that hands a LearnedCoulombL1 the load force of each step (None: not measured), and
-    keeps the plant's velocity at the start of each step with the compensation of the command it
-    then holds (for the reversal figure)."""
+class LearnedLoop(RecordingLoop):
+    """RecordingLoop that hands a LearnedCoulombL1 the load force of each step (None: not measured)."""
 
     def __init__(self, ctrl: LearnedCoulombL1, load):
         super().__init__(ctrl)
         self.load, self.k = load, 0
-        self.v, self.u_ff = [], []
 
     def do_step(self, h, inputs) -> None:
         self.ctrl.F_load = 0.0 if self.load is None else float(self.load[self.k])
         self.k += 1
         super().do_step(h, inputs)
-        self.v.append(float(inputs["v"]))
-        self.u_ff.append(self.ctrl.u_ff)
 
 
 @functools.lru_cache(maxsize=None)
@@ -299,18 +294,16 @@ def learned_reversal(run: dict, trajectory: str, source: str, t_rev: float,
     velocity (the force whose rate u_ff commands), u and u_ff; the rms of the two forces'
     difference, how often the source's velocity and the plant's change sign there, the learned
     force's largest swing within BREAKAWAY_WINDOW, and the largest |u_ff| and |u|."""
-    from l1_pneumatic_cosim.plant.model import friction_force
     t = run["t"]
     w = np.abs(t - t_rev) <= half_width
     v_src = run["v_hat"] if source == "observer" else Scenario(trajectory=trajectory).sampled()["y_ref_d"][:t.size]
-    par = friction_params()
-    f_plant = np.array([friction_force(x, par) for x in run["v"][w]])
+    f_plant = plant_friction_force(run["v"][w])
     f_learned = run["F_c"][w] * np.tanh(v_src[w] / SOURCES[source][1])
+    plant_flips = sign_change_indices(run["v"][w])
     return {"t": t[w], "f_plant": f_plant, "f_learned": f_learned, "u": run["u"][w], "u_ff": run["u_ff"][w],
             "rms_N": float(np.sqrt(np.mean((f_learned - f_plant) ** 2))), "flips_source": sign_changes(v_src[w]),
-            "flips_plant": sign_changes(run["v"][w]), "u_ff_peak": float(np.max(np.abs(run["u_ff"][w]))),
-            "u_peak": float(np.max(np.abs(run["u"][w]))),
-            "t_flip_plant": [float(x) for x in t[w][sign_change_indices(run["v"][w])]],
+            "flips_plant": int(plant_flips.size), "u_ff_peak": float(np.max(np.abs(run["u_ff"][w]))),
+            "u_peak": float(np.max(np.abs(run["u"][w]))), "t_flip_plant": [float(x) for x in t[w][plant_flips]],
             "swing_N": largest_swing(f_learned, int(round(BREAKAWAY_WINDOW / float(t[1] - t[0]))))}
 
 
@@ -320,7 +313,7 @@ def learned_reversal_figure(path, runs: dict, law: str = "l1-bench", trajectory:
     after `after`, the load measured, one column per source; returns t_rev and each source's
     learned_reversal (without its arrays)."""
     from l1_pneumatic_cosim import figure
-    t_rev = float(next(x for x in reversal_times(trajectory) if x > after))
+    t_rev = first_reversal_after(trajectory, after)
     fig, axes = figure.subplots(2, len(SOURCES), figsize=(11, 5.6), sharex=True)
     out = {"t_rev": t_rev, "law": law, "trajectory": trajectory}
     for col, source in enumerate(SOURCES):

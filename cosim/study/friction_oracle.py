@@ -125,19 +125,26 @@ class CompensatedL1(FeedForwardL1):
         return friction_slope(vv, self.par) * aa / self.gain
 
 
-class CompensatedLoop(StepLoop):
-    """StepLoop that hands the plant's exact v and a to a CompensatedL1 before each step, and keeps
-    them with the compensation of the command it then holds (for the figure)."""
+class RecordingLoop(StepLoop):
+    """StepLoop around a FeedForwardL1 that keeps the plant's velocity at the start of each step and
+    the compensation of the command it then holds (for the reversal figures)."""
 
     def __init__(self, ctrl):
         super().__init__(ctrl)
         self.v, self.u_ff = [], []
 
     def do_step(self, h, inputs) -> None:
+        super().do_step(h, inputs)
+        self.v.append(float(inputs["v"]))
+        self.u_ff.append(self.ctrl.u_ff)
+
+
+class CompensatedLoop(RecordingLoop):
+    """RecordingLoop that hands the plant's exact v and a to a CompensatedL1 before each step."""
+
+    def do_step(self, h, inputs) -> None:
         self.ctrl.plant_state = (float(inputs["v"]), float(inputs["a"]))
         super().do_step(h, inputs)
-        self.v.append(self.ctrl.plant_state[0])
-        self.u_ff.append(self.ctrl.u_ff)
 
 
 def breakaway_share(t, y, u, speed: float = BREAKAWAY_SPEED, window: float = BREAKAWAY_WINDOW) -> tuple[int, float]:
@@ -236,6 +243,18 @@ def reversal_times(trajectory: str) -> np.ndarray:
     return (np.pi / 2 + np.pi * np.arange(reversals(trajectory))) / sc.omega
 
 
+def first_reversal_after(trajectory: str, after: float) -> float:
+    """The first of reversal_times after `after` (s)."""
+    return float(next(x for x in reversal_times(trajectory) if x > after))
+
+
+def plant_friction_force(v) -> np.ndarray:
+    """The dry-friction plant's friction force F_fric(v) (plant.model) at each sampled velocity."""
+    from l1_pneumatic_cosim.plant.model import friction_force
+    par = friction_params()
+    return np.array([friction_force(x, par) for x in v])
+
+
 def largest_fall(x, n: int) -> float:
     """The largest fall of a sampled signal within n samples: max over k of x_k - min(x_k .. x_k+n)."""
     x = np.asarray(x, dtype=float)
@@ -249,12 +268,10 @@ def reversal_window(law: str, trajectory: str, force_rate_gain: float, source: s
     (the command held over it), u_ff, the plant's friction force F_fric(v) at t (plant.model) and
     the compensation's force, the force rate it commands integrated: F_fric(v) at the window's start
     plus M Omega Ts times the sum of u_ff since then."""
-    from l1_pneumatic_cosim.plant.model import friction_force
     sig = compensated_run(law, trajectory, force_rate_gain, source)
     t, u = sig["t"][:-1], sig["u"][1:]        # u[k + 1]: the command the step from t_k holds
     w = np.abs(t - t_rev) <= half_width
-    par = friction_params()
-    f_plant = np.array([friction_force(x, par) for x in sig["v"][w]])
+    f_plant = plant_friction_force(sig["v"][w])
     ts = float(t[1] - t[0])
     f_comp = f_plant[0] + force_rate_gain * ts * np.concatenate(([0.0], np.cumsum(sig["u_ff"][w])[:-1]))
     return {"t": t[w], "u": u[w], "u_ff": sig["u_ff"][w], "f_plant": f_plant, "f_comp": f_comp, "Ts": ts}
@@ -270,7 +287,7 @@ def reversal_figure(path, runs: dict, trajectory: str = "0.4pi", after: float = 
     from l1_pneumatic_cosim import figure
     exact = best_of(runs, [law for law, spec in LAWS.items() if spec[2] == "exact"], trajectory)
     told = best_of(runs, [law for law, spec in LAWS.items() if "plant-told" in spec[4]], trajectory, "plant-told")
-    t_rev = float(next(x for x in reversal_times(trajectory) if x > after))
+    t_rev = first_reversal_after(trajectory, after)
     fig, axes = figure.subplots(2, 2, figsize=(11, 5.6), sharex=True)
     out = []
     for col, key in enumerate((exact, told)):
