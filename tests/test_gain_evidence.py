@@ -129,14 +129,20 @@ def test_the_memory_note_says_whether_a_shorter_memory_settles_the_slowest_soone
 
 
 TS = 1e-3
-REGRESSION = (TS, 10.0, 0.5, 4.0)          # Ts, vel_lp, vel_hp, vel_tau of the default
+FILTERS = (TS, 10.0, 0.5)                  # Ts, vel_lp, vel_hp of the default
+MEMORY = (TS, 4.0)                         # Ts, vel_tau of the default
+
+
+def _power(u):
+    from l1_pneumatic_cosim.study.bench_adaptive import command_power
+    return command_power(u, *FILTERS)
 
 
 def test_a_constant_gain_reads_as_itself_through_the_regressions_weighting():
     from l1_pneumatic_cosim.study.bench_adaptive import regression_weighted_gain
     t = np.arange(15001) * TS
     u = np.sin(0.2 * np.pi * t) + 0.3 * np.sin(8.0 * t)
-    assert np.allclose(regression_weighted_gain(u, np.full(t.size, 0.02), *REGRESSION)[100:], 0.02, rtol=1e-12)
+    assert np.allclose(regression_weighted_gain(_power(u), np.full(t.size, 0.02), *MEMORY)[100:], 0.02, rtol=1e-12)
 
 
 def test_a_gain_step_is_forgotten_exponentially_under_a_steady_command():
@@ -146,8 +152,8 @@ def test_a_gain_step_is_forgotten_exponentially_under_a_steady_command():
     from l1_pneumatic_cosim.study.bench_adaptive import regression_weighted_gain
     t = np.arange(20001) * TS
     u = np.sin(20.0 * t)
-    g1, g2, t_step, tau = 0.012, 0.022, 10.0, REGRESSION[3]
-    weighted = regression_weighted_gain(u, np.where(t < t_step, g1, g2), *REGRESSION)
+    g1, g2, t_step, tau = 0.012, 0.022, 10.0, MEMORY[1]
+    weighted = regression_weighted_gain(_power(u), np.where(t < t_step, g1, g2), *MEMORY)
     for after in (1.0, 3.0, 6.0):
         k = int(round((t_step + after) / TS))
         old = (np.exp(-after / tau) - np.exp(-(t_step + after) / tau)) / (1.0 - np.exp(-(t_step + after) / tau))
@@ -170,7 +176,7 @@ def test_the_estimators_regression_reads_a_moving_gain_as_the_weighting_says_to_
         est.update(y[k], 0.0, u[k], est.phasor(), 0.0)
         est.dither()
         read.append(est.gain_vel)
-    weighted = regression_weighted_gain(u, gain, *REGRESSION)
+    weighted = regression_weighted_gain(_power(u), gain, *MEMORY)
     for at in (9.0, 12.0, 15.0):
         k = int(round(at / TS))
         assert abs(read[k] / weighted[k] - 1.0) < 0.10, (at, read[k], weighted[k])
@@ -182,16 +188,16 @@ def test_memory_share_and_command_power_ratio_of_known_commands():
     from l1_pneumatic_cosim.study.bench_adaptive import command_power_ratio, memory_share
     t = np.arange(15001) * TS
     steady = np.sin(20.0 * t)
-    tau = REGRESSION[3]
+    tau = MEMORY[1]
     # a steady command: the last T seconds hold 1 - exp(-T / tau) of the weight (of all 15 s)
     for T in (1.0, 2.5, 5.0):
         want = (1.0 - np.exp(-T / tau)) / (1.0 - np.exp(-15.0 / tau))
-        assert abs(memory_share(t, steady, *REGRESSION, (15.0 - T, 16.0)) - want) < 1e-2
+        assert abs(memory_share(t, _power(steady), *MEMORY, (15.0 - T, 16.0)) - want) < 1e-2
     parts = [(0.0, 5.0), (5.0, 10.0), (10.0, 16.0)]
-    assert abs(sum(memory_share(t, steady, *REGRESSION, w) for w in parts) - 1.0) < 1e-12
+    assert abs(sum(memory_share(t, _power(steady), *MEMORY, w) for w in parts) - 1.0) < 1e-12
     # an amplitude A(t) that moves slowly against the filters: the power ratio is that of A^2
     amplitude = 1.0 + 0.5 * np.sin(0.3 * t)
     inside, rest = (t >= 7.5) & (t < 10.0), t >= 10.0
     want = np.mean(amplitude[inside] ** 2) / np.mean(amplitude[rest] ** 2)
-    got = command_power_ratio(t, amplitude * steady, *REGRESSION[:3], (7.5, 10.0))
+    got = command_power_ratio(t, _power(amplitude * steady), (7.5, 10.0))
     assert abs(got / want - 1.0) < 1e-2, (got, want)

@@ -122,9 +122,10 @@ def plant_velocity_gain(sig: dict, events: tuple = (), plant: tuple = (), du: fl
     return gain
 
 
-def _command_power(u, Ts: float, vel_lp: float, vel_hp: float) -> np.ndarray:
+def command_power(u, Ts: float, vel_lp: float, vel_hp: float) -> np.ndarray:
     """w^2 for w = HP(LP(LP(u))), the command through the velocity regression's filters (docs/model.md
-    section 2.9; here with scipy's lfilter, apart from the estimator)."""
+    section 2.9; here with scipy's lfilter, apart from the estimator): the weight of each sample in
+    regression_weighted_gain and memory_share."""
     from scipy.signal import lfilter
 
     def low(x, w):
@@ -137,32 +138,32 @@ def _command_power(u, Ts: float, vel_lp: float, vel_hp: float) -> np.ndarray:
     return w * w
 
 
-def regression_weighted_gain(u, gain, Ts: float, vel_lp: float, vel_hp: float, vel_tau: float) -> np.ndarray:
+def regression_weighted_gain(power, gain, Ts: float, vel_tau: float) -> np.ndarray:
     """What a velocity regression on the command reads of a gain that moves during a run: the local
     gain of each sample averaged over the regression's memory with the power of the filtered command
-    as the weight, sum_k lam^(n-k) w_k^2 g_k / sum_k lam^(n-k) w_k^2, lam = e^(-Ts / vel_tau)
-    (_command_power). A constant gain reads as itself."""
+    (command_power) as the weight, sum_k lam^(n-k) w_k^2 g_k / sum_k lam^(n-k) w_k^2,
+    lam = e^(-Ts / vel_tau). A constant gain reads as itself."""
     from scipy.signal import lfilter
-    power, lam = _command_power(u, Ts, vel_lp, vel_hp), np.exp(-Ts / vel_tau)
+    lam = np.exp(-Ts / vel_tau)
     with np.errstate(invalid="ignore", divide="ignore"):
         return (lfilter([1.0 - lam], [1.0, -lam], power * np.asarray(gain, dtype=float))
                 / lfilter([1.0 - lam], [1.0, -lam], power))
 
 
-def command_power_ratio(t, u, Ts: float, vel_lp: float, vel_hp: float, window) -> float:
-    """The filtered command's mean power (_command_power) within window = (start, end) over its mean
+def command_power_ratio(t, power, window) -> float:
+    """The filtered command's mean power (command_power) within window = (start, end) over its mean
     power from the window's end to the run's end."""
-    t, power = np.asarray(t), _command_power(u, Ts, vel_lp, vel_hp)
+    t = np.asarray(t)
     inside = (t >= window[0]) & (t < window[1])
     return float(np.mean(power[inside]) / np.mean(power[t >= window[1]]))
 
 
-def memory_share(t, u, Ts: float, vel_lp: float, vel_hp: float, vel_tau: float, window) -> float:
+def memory_share(t, power, Ts: float, vel_tau: float, window) -> float:
     """The share of regression_weighted_gain's weight at the run's last sample that comes from the
     samples with t in window = (start, end)."""
-    n = len(t)
-    weight = _command_power(u, Ts, vel_lp, vel_hp) * np.exp(-Ts / vel_tau) ** (n - 1 - np.arange(n))
-    inside = (np.asarray(t) >= window[0]) & (np.asarray(t) < window[1])
+    t = np.asarray(t)
+    weight = power * np.exp(-Ts / vel_tau) ** (t.size - 1 - np.arange(t.size))
+    inside = (t >= window[0]) & (t < window[1])
     return float(weight[inside].sum() / weight.sum())
 
 
@@ -295,7 +296,8 @@ def jump_figure(path: Path) -> dict:
             local_gain = plant_velocity_gain(sig, case.events)
             vel_centres, vel_plant = windowed_mean(t, k_vel * local_gain, CHANGE_AT)
             last = t >= t[-1] - 1.0
-            weighted = regression_weighted_gain(sig["u"], local_gain, *reg)
+            power = command_power(sig["u"], *reg[:3])
+            weighted = regression_weighted_gain(power, local_gain, reg[0], reg[3])
             early = (CHANGE_AT, CHANGE_AT + EARLY_AFTER)
             out[(case.name, traj)] = {
                 "settle_plant": settling_time(centres, plant_gain, CHANGE_AT),
@@ -305,8 +307,8 @@ def jump_figure(path: Path) -> dict:
                 # what the regression reads of the moving gain, against the last window and against gain_vel
                 "weighted_over_vel_plant": float(k_vel * np.mean(weighted[last]) / vel_plant[-1]),
                 "gain_vel_over_weighted": float(np.mean(sig["gain_vel"][last]) / np.mean(weighted[last])),
-                "early_share": memory_share(t, sig["u"], *reg, early),
-                "early_power_ratio": command_power_ratio(t, sig["u"], *reg[:3], early),
+                "early_share": memory_share(t, power, reg[0], reg[3], early),
+                "early_power_ratio": command_power_ratio(t, power, early),
                 "early_over_vel_plant": float(k_vel * np.mean(local_gain[(t >= early[0]) & (t < early[1])])
                                               / vel_plant[-1]),
                 "settle_hf": settle_hf, "settle_Omega": settle_Omega,
