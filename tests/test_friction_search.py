@@ -1,7 +1,9 @@
 """The joint retune for dry friction (study.friction_search) and the study's note on it
-(bench_friction.retune_note), checked on made-up badness and runs whose answer is known."""
+(bench_friction.retune_note), and the fixed law's search for friction (--law fixed) and its note
+(bench_friction.fixed_search_note), checked on made-up badness and runs whose answer is known."""
 import math
 
+import numpy as np
 import pytest
 
 from l1_pneumatic_cosim.study.bench_friction import FRICTION_RETUNE, retune_note
@@ -94,3 +96,79 @@ def test_the_search_command_starts_from_the_shipped_gains(capsys):
     shipped = {k: float(fmu_defaults()[k]) for k in GAINS}
     assert json.loads(line.split(": ", 1)[1]) == shipped
     assert float(line.split()[2].rstrip(":")) == pytest.approx(evaluate(shipped), abs=1e-4)
+
+
+# --- the fixed law's search (--law fixed) ---
+
+def test_draw_laws_is_seeded_log_uniform_within_the_box():
+    from l1_pneumatic_cosim.study.friction_search import FIXED_BOX, draw_laws
+    laws = draw_laws(4000, seed=3)
+    assert draw_laws(5, seed=3) == laws[:5] and draw_laws(5, seed=4) != laws[:5]
+    for k, (lo, hi) in FIXED_BOX.items():
+        x = np.log([law[k] for law in laws])
+        assert lo <= math.exp(x.min()) and math.exp(x.max()) <= hi
+        # log-uniform: the logs' mean is mid-range within 4 standard errors, their spread the uniform's
+        width = math.log(hi / lo)
+        assert abs(x.mean() - math.log(lo * hi) / 2) < 4 * width / math.sqrt(12 * x.size)
+        assert x.std() == pytest.approx(width / math.sqrt(12), rel=0.05)
+
+
+def test_fixed_evaluate_is_the_worse_friction_run_capped(monkeypatch):
+    from l1_pneumatic_cosim.study import friction_search as fs
+    asked = []
+
+    def fake(gains, trajectory):
+        asked.append(trajectory)
+        return gains[trajectory]
+    monkeypatch.setattr(fs, "fixed_badness", fake)
+    assert fs.fixed_evaluate({"0.2pi": 1.3, "0.4pi": 0.9}) == pytest.approx(1.3)
+    assert fs.fixed_evaluate({"0.2pi": 0.8, "0.4pi": 1.6}) == pytest.approx(1.6)
+    assert fs.fixed_evaluate({"0.2pi": 0.8, "0.4pi": math.inf}) == pytest.approx(CAP_FAST)
+    asked.clear()
+    # a 0.2 pi run already at the fast run's cap decides: the 0.4 pi run is not run
+    assert fs.fixed_evaluate({"0.2pi": math.inf, "0.4pi": 0.5}) == pytest.approx(CAP_SLOW) and asked == ["0.2pi"]
+
+
+CAP_SLOW, CAP_FAST = 10.0, 5.0
+
+
+def test_the_caps_are_the_searches_caps():
+    from l1_pneumatic_cosim.study.friction_search import CAP
+    assert CAP == (CAP_SLOW, CAP_FAST)
+
+
+def test_a_fixed_law_the_fmu_refuses_is_infinitely_bad():
+    from l1_pneumatic_cosim.study.friction_search import fixed_badness
+    assert fixed_badness({"obs_w0": 0.0}, "0.2pi") == math.inf
+
+
+def test_the_fixed_law_searched_names_the_box_gains():
+    from l1_pneumatic_cosim.study.bench_friction import FIXED_DRAW, FRICTION_FIXED
+    from l1_pneumatic_cosim.study.friction_search import FIXED_BOX
+    assert set(FRICTION_FIXED) == set(FIXED_BOX)
+    assert FIXED_DRAW["samples"] == 3000 and 0 <= FIXED_DRAW["on_target_slow"] <= FIXED_DRAW["samples"]
+
+
+def test_fixed_search_note_states_the_miss_and_the_price():
+    from l1_pneumatic_cosim.study.bench_friction import fixed_search_note
+    searched = {"bench": _runs((3e-4, 3.5e-4), ((5.234e-4, 0.0625), (6e-4, 0.049))),
+                "noisy-bench": _runs((3e-4, 3.5e-4), ((5.5e-4, 0.07), (6.5e-4, 0.06)))}
+    fixed = {s: _runs((2e-4, 2.5e-4), ((5e-4, 0.09), (5e-4, 0.06))) for s in searched}
+    note = fixed_search_note(searched, fixed)
+    assert "0.2pi x1.25 / x1.25 of their targets" in note and "0.4pi x0.83 / x0.98" in note
+    assert "23 of 24 (bench; misses: " in note and "22 of 24 (noisy-bench; misses: " in note
+    assert "x1.50 / x1.40 `l1-bench`'s" in note and "no fixed law of this structure" in note
+    on = {s: _runs((3e-4, 3.5e-4), ((4e-4, 0.04), (6e-4, 0.049))) for s in searched}
+    assert "is on target with friction at both speeds" in fixed_search_note(on, fixed)
+
+
+@pytest.mark.slow
+def test_the_fixed_search_starts_from_the_best_drawn_law():
+    # three laws at 0.2 pi, one Nelder-Mead evaluation: its start, the best of the draw, is the result
+    from l1_pneumatic_cosim.study.friction_search import draw_laws, fixed_badness, fixed_evaluate, search_fixed
+    laws = draw_laws(3, seed=0)
+    slow = [fixed_badness(g, "0.2pi") for g in laws]
+    best, value, drawn = search_fixed(3, 0, 1, workers=1, progress=lambda _: None)
+    assert drawn == {"samples": 3, "on_target_slow": sum(b <= 1.0 for b in slow), "best_slow": min(slow)}
+    assert best == pytest.approx(laws[int(np.argmin(slow))], rel=1e-12)
+    assert value == pytest.approx(fixed_evaluate(best))

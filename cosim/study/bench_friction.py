@@ -34,6 +34,15 @@ RETUNE_OVERRIDES = {f"controller.{k}": v for k, v in FRICTION_RETUNE.items()}
 RETUNE_WHAT = ("the default retuned for dry friction (its seven gains searched jointly: "
                + ", ".join(f"{k} {v:g}" for k, v in FRICTION_RETUNE.items()) + ")")
 #: the floors of the default's model gain that the dry-friction table holds (Omega_lo); 40 is l1-bench's gain
+#: `l1-bench`'s eight gains searched for the two dry-friction runs alone: the result of `python -m
+#: l1_pneumatic_cosim.study.friction_search --law fixed` (its best, to four digits), measured again here,
+#: and what its draw found (FIXED_DRAW: how many laws, how many on target at 0.2 pi, the best badness there)
+FRICTION_FIXED = {"lambda": 11.37, "alpha": 15.89, "K_pc": 1.967, "z_D": 5.396, "Omega_n": 25.1, "obs_w0": 113.9,
+                  "obs_k": 2133.0, "obs_c": 6.844}
+FIXED_DRAW = {"samples": 3000, "on_target_slow": 0, "best_slow": 1.473}
+FIXED_SEARCH_OVERRIDES = {f"controller.{k}": v for k, v in FRICTION_FIXED.items()}
+FIXED_SEARCH_WHAT = ("`l1-bench`'s law searched for dry friction alone (its eight gains: "
+                     + ", ".join(f"{k} {v:g}" for k, v in FRICTION_FIXED.items()) + ")")
 FLOORS_HELD = (20.0, 30.0, 40.0)
 FLOOR_WHAT = "the default, its model gain held at {:g} or above (Omega_lo {:g})"
 #: dry friction, what each lever does (bench sensing): (what, controller, overrides)
@@ -52,6 +61,7 @@ FRICTION_LEVERS = (
     ("`l1-bench`, pressure-force observer (obs_input 1: the acceleration from p_P - p_N)", FIXED,
      {"controller.obs_input": 1}),
     (RETUNE_WHAT, DEFAULT, RETUNE_OVERRIDES),
+    (FIXED_SEARCH_WHAT, FIXED, FIXED_SEARCH_OVERRIDES),
 )
 
 
@@ -135,35 +145,68 @@ def friction_summary(runs: dict) -> str:
             + (", ".join(both) if both else "none of these") + ".")
 
 
+def target_counts(runs_by_sensing: dict) -> str:
+    """"23 of 24 (bench; misses: ...); 22 of 24 (noisy-bench; ...)": on-target counts of scenario_runs()
+    per sensing, with the misses."""
+    counts = []
+    for s, runs in runs_by_sensing.items():
+        misses = off_target(runs)
+        counts.append(f"{len(runs) - len(misses)} of {len(runs)} ({s}"
+                      + (f"; misses: {'; '.join(misses)})" if misses else ")"))
+    return "; ".join(counts)
+
+
+def _nominal(runs: dict) -> list[float]:
+    return [runs["bench"][("nominal", t)]["mean_abs_e"] for t in TRAJECTORIES]
+
+
+def _pair(x) -> str:
+    return " / ".join(f"{v:.2e}" for v in x)
+
+
 def retune_note(retune: dict, default: dict, fixed: dict) -> str:
     """What FRICTION_RETUNE buys and costs: its on-target counts on the 24 runs per bench sensing
     and its nominal error against the default's and `l1-bench`'s. Each argument: sensing -> the
     runs of scenario_runs()."""
-    def nominal(runs):
-        return [runs["bench"][("nominal", t)]["mean_abs_e"] for t in TRAJECTORIES]
-    mine, shipped, fix = nominal(retune), nominal(default), nominal(fixed)
-    counts = []
-    for s, runs in retune.items():
-        misses = off_target(runs)
-        counts.append(f"{len(runs) - len(misses)} of {len(runs)} ({s}"
-                      + (f"; misses: {'; '.join(misses)})" if misses else ")"))
+    mine, shipped, fix = _nominal(retune), _nominal(default), _nominal(fixed)
     worse = all(a > b for a, b in zip(mine, shipped))
     off = [t for t in TRAJECTORIES if not on_target(retune["bench"][(FRICTION_CASE, t)], t)]
     k_vel = FRICTION_RETUNE["k_vel"] / float(fmu_defaults()["k_vel"])
-
-    def pair(x):
-        return " / ".join(f"{v:.2e}" for v in x)
     return ("Searched jointly (`python -m l1_pneumatic_cosim.study.friction_search`: Nelder-Mead from the shipped "
             "gains on the 0.4π friction run, with the other 22 bench runs held on target), the default's seven gains "
-            "give the last row. On the 24 runs it is on target in " + "; ".join(counts) + ". Its nominal mean abs(e) "
-            f"is {pair(mine)} m (0.2π / 0.4π) against the default's {pair(shipped)} m ("
+            "give the row \"" + RETUNE_WHAT.split(" (")[0] + "\". On the 24 runs it is on target in "
+            + target_counts(retune) + ". Its nominal mean abs(e) "
+            f"is {_pair(mine)} m (0.2π / 0.4π) against the default's {_pair(shipped)} m ("
             + " / ".join(f"x{a / b:.2f}" for a, b in zip(mine, shipped))
-            + f") and `l1-bench`'s {pair(fix)} m: the search makes the loop softer (k_vel {k_vel:.1f}x the shipped "
+            + f") and `l1-bench`'s {_pair(fix)} m: the search makes the loop softer (k_vel {k_vel:.1f}x the shipped "
             "value, so the model gain it asks for is that much higher), "
             + ("and that costs accuracy on every plant without friction. The default keeps its shipped gains: a "
                "retune trades the accuracy of every plant without friction for the friction run"
                + (f", and at {' and '.join(off)} that one stays off target." if off else ".")
                if worse else "and it keeps the nominal accuracy."))
+
+
+def fixed_search_note(searched: dict, fixed: dict) -> str:
+    """What FRICTION_FIXED reaches on the friction runs and costs elsewhere: its two friction runs
+    against the targets, the draw that found it (FIXED_DRAW), its on-target counts on the 24 runs per
+    bench sensing and its nominal error against `l1-bench`'s. Each argument: sensing -> scenario_runs()."""
+    runs = searched["bench"]
+    over = {t: (runs[(FRICTION_CASE, t)]["mean_abs_e"] / TARGET_MEAN_ABS_E[t],
+                runs[(FRICTION_CASE, t)]["du_rms_all"] / TARGET_DU_RMS) for t in TRAJECTORIES}
+    mine, fix = _nominal(searched), _nominal(fixed)
+    slow_off = not on_target(runs[(FRICTION_CASE, "0.2pi")], "0.2pi")
+    return ("Searched for the two friction runs alone (`python -m l1_pneumatic_cosim.study.friction_search --law "
+            f"fixed`: {FIXED_DRAW['samples']} laws of `l1-bench`'s structure drawn log-uniform over wide ranges of its "
+            f"eight gains, {FIXED_DRAW['on_target_slow']} of them on target at 0.2π and the best "
+            f"{FIXED_DRAW['best_slow']:.2f}x off, then Nelder-Mead on the worse of the two friction runs from the best "
+            "of them), the fixed law gives the last row: mean abs(e) and du_rms at "
+            + "; ".join(f"{t} x{e:.2f} / x{d:.2f} of their targets" for t, (e, d) in over.items())
+            + ". On the 24 runs it is on target in " + target_counts(searched) + f". Its nominal mean abs(e) is "
+            f"{_pair(mine)} m (0.2π / 0.4π), x" + " / x".join(f"{a / b:.2f}" for a, b in zip(mine, fix))
+            + " `l1-bench`'s. "
+            + ("So no fixed law of this structure that these searches found is on target at 0.2π with friction, "
+               "whatever it gives up elsewhere; the error and the chatter stay above their targets together."
+               if slow_off else "So a fixed law of this structure is on target with friction at both speeds."))
 
 
 def model_gain_note(runs: dict) -> str:
@@ -244,6 +287,8 @@ def friction_subsection(res: dict, img_dir) -> list[str]:
         friction_summary(fr_runs), "",
         retune_note({s: scenario_runs(DEFAULT, s, RETUNE_OVERRIDES) for s in BENCH_SENSINGS},
                     {s: res[s]["mine"] for s in BENCH_SENSINGS}, {s: res[s]["fixed"] for s in BENCH_SENSINGS}), "",
+        fixed_search_note({s: scenario_runs(FIXED, s, FIXED_SEARCH_OVERRIDES) for s in BENCH_SENSINGS},
+                          {s: res[s]["fixed"] for s in BENCH_SENSINGS}), "",
         "**An upper bound for friction compensation.** Whatever learns the friction (the fuzzy approximator on the "
         "velocity, an adaptive Coulomb/Stribeck model) can at best learn the plant's own curve. Here that curve is "
         "given, as the force rate it needs: u_ff = F_fric'(v) a / (M Omega), M Omega the valve's force rate per "
