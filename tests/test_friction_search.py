@@ -172,3 +172,14 @@ def test_the_fixed_search_starts_from_the_best_drawn_law():
     assert drawn == {"samples": 3, "on_target_slow": sum(b <= 1.0 for b in slow), "best_slow": min(slow)}
     assert best == pytest.approx(laws[int(np.argmin(slow))], rel=1e-12)
     assert value == pytest.approx(fixed_evaluate(best))
+
+
+@pytest.mark.slow
+def test_the_quoted_draw_is_no_better_than_any_law_of_it():
+    # FIXED_DRAW's best is the minimum over its 3000 laws (seed 0): no law of the draw may beat it,
+    # and none of them is on target at 0.2 pi if the draw says none is (checked on its first 24)
+    from l1_pneumatic_cosim.study.bench_friction import FIXED_DRAW
+    from l1_pneumatic_cosim.study.friction_search import draw_laws, fixed_badness
+    slow = [fixed_badness(g, "0.2pi") for g in draw_laws(FIXED_DRAW["samples"], seed=0)[:24]]
+    assert min(slow) >= FIXED_DRAW["best_slow"] - 5e-4
+    assert sum(b <= 1.0 for b in slow) <= FIXED_DRAW["on_target_slow"]
