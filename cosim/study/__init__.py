@@ -3,7 +3,8 @@
 (loops), the remedies tried (remedies), the robustness scenarios (robustness), the ablation of
 variant 5 (gain_ablation), the bench-sensing study (bench_sensing), the bench-adaptive default's
 section (bench_adaptive, its dry-friction part bench_friction, the runs both take from
-default_runs), the searches for dry friction (friction_search: the default retuned, the fixed law), the upper bound for friction
-compensation (friction_oracle) and the friction learned from bench signals (friction_learned).
+default_runs), the searches for dry friction (friction_search: the default retuned, the fixed law),
+the upper bound for friction compensation (friction_oracle) and the friction learned from bench
+signals (friction_learned).
 
 Nothing in cosim imports this package but the command line."""

@@ -33,7 +33,6 @@ FRICTION_RETUNE = {"k_hf": 0.3766, "Omega_lo": 2.957, "z_D": 15.89, "K_pc": 3.60
 RETUNE_OVERRIDES = {f"controller.{k}": v for k, v in FRICTION_RETUNE.items()}
 RETUNE_WHAT = ("the default retuned for dry friction (its seven gains searched jointly: "
                + ", ".join(f"{k} {v:g}" for k, v in FRICTION_RETUNE.items()) + ")")
-#: the floors of the default's model gain that the dry-friction table holds (Omega_lo); 40 is l1-bench's gain
 #: `l1-bench`'s eight gains searched for the two dry-friction runs alone: the result of `python -m
 #: l1_pneumatic_cosim.study.friction_search --law fixed` (its best, to four digits), measured again here,
 #: and what its draw found (FIXED_DRAW: how many laws, how many on target at 0.2 pi, the best badness there)
@@ -43,6 +42,7 @@ FIXED_DRAW = {"samples": 3000, "on_target_slow": 0, "best_slow": 1.473}
 FIXED_SEARCH_OVERRIDES = {f"controller.{k}": v for k, v in FRICTION_FIXED.items()}
 FIXED_SEARCH_WHAT = ("`l1-bench`'s law searched for dry friction alone (its eight gains: "
                      + ", ".join(f"{k} {v:g}" for k, v in FRICTION_FIXED.items()) + ")")
+#: the floors of the default's model gain that the dry-friction table holds (Omega_lo); 40 is l1-bench's gain
 FLOORS_HELD = (20.0, 30.0, 40.0)
 FLOOR_WHAT = "the default, its model gain held at {:g} or above (Omega_lo {:g})"
 #: dry friction, what each lever does (bench sensing): (what, controller, overrides)
