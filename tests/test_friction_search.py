@@ -183,3 +183,15 @@ def test_the_quoted_draw_is_no_better_than_any_law_of_it():
     slow = [fixed_badness(g, "0.2pi") for g in draw_laws(FIXED_DRAW["samples"], seed=0)[:24]]
     assert min(slow) >= FIXED_DRAW["best_slow"] - 5e-4
     assert sum(b <= 1.0 for b in slow) <= FIXED_DRAW["on_target_slow"]
+
+
+@pytest.mark.parametrize("option, value, message", [("--samples", "0", "must be at least 1"),
+                                                    ("--workers", "0", "must be at least 1"),
+                                                    ("--evaluations", "0", "must be at least 1"),
+                                                    ("--seed", "-1", "must be 0 or more")])
+def test_the_search_command_refuses_bad_counts_in_one_line(option, value, message, capsys):
+    from l1_pneumatic_cosim.study.friction_search import main
+    with pytest.raises(SystemExit) as stop:
+        main(["--law", "fixed", option, value])
+    assert stop.value.code == 2
+    assert capsys.readouterr().err.strip().splitlines()[-1].endswith(f"argument {option}: {message}")
