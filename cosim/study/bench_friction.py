@@ -164,6 +164,11 @@ def _pair(x) -> str:
     return " / ".join(f"{v:.2e}" for v in x)
 
 
+def _ratios(mine, other) -> str:
+    """"x2.51 / x2.00": mine over other at each trajectory."""
+    return " / ".join(f"x{a / b:.2f}" for a, b in zip(mine, other))
+
+
 def retune_note(retune: dict, default: dict, fixed: dict) -> str:
     """What FRICTION_RETUNE buys and costs: its on-target counts on the 24 runs per bench sensing
     and its nominal error against the default's and `l1-bench`'s. Each argument: sensing -> the
@@ -177,7 +182,7 @@ def retune_note(retune: dict, default: dict, fixed: dict) -> str:
             "give the row \"" + RETUNE_WHAT.split(" (")[0] + "\". On the 24 runs it is on target in "
             + target_counts(retune) + ". Its nominal mean abs(e) "
             f"is {_pair(mine)} m (0.2π / 0.4π) against the default's {_pair(shipped)} m ("
-            + " / ".join(f"x{a / b:.2f}" for a, b in zip(mine, shipped))
+            + _ratios(mine, shipped)
             + f") and `l1-bench`'s {_pair(fix)} m: the search makes the loop softer (k_vel {k_vel:.1f}x the shipped "
             "value, so the model gain it asks for is that much higher), "
             + ("and that costs accuracy on every plant without friction. The default keeps its shipped gains: a "
@@ -202,8 +207,7 @@ def fixed_search_note(searched: dict, fixed: dict) -> str:
             "of them), the fixed law gives the last row: mean abs(e) and du_rms at "
             + "; ".join(f"{t} x{e:.2f} / x{d:.2f} of their targets" for t, (e, d) in over.items())
             + ". On the 24 runs it is on target in " + target_counts(searched) + f". Its nominal mean abs(e) is "
-            f"{_pair(mine)} m (0.2π / 0.4π), x" + " / x".join(f"{a / b:.2f}" for a, b in zip(mine, fix))
-            + " `l1-bench`'s. "
+            f"{_pair(mine)} m (0.2π / 0.4π), " + _ratios(mine, fix) + " `l1-bench`'s. "
             + ("So no fixed law of this structure that these searches found is on target at 0.2π with friction, "
                "whatever it gives up elsewhere; the error and the chatter stay above their targets together."
                if slow_off else "So a fixed law of this structure is on target with friction at both speeds."))
