@@ -10,6 +10,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
 from PIL import Image
 
 from l1_pneumatic_cosim import figure
@@ -56,6 +57,7 @@ print(json.dumps({"pyplot": "matplotlib.pyplot" in sys.modules, "backend": matpl
 """
 
 
+@pytest.mark.slow
 def test_figure_makers_leave_the_users_backend_and_load_no_pyplot(tmp_path):
     proc = subprocess.run([sys.executable, "-c", MAKERS, str(tmp_path)], capture_output=True, text=True,
                           env=dict(os.environ, MPLBACKEND="svg"), timeout=120, check=False)

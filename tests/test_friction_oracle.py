@@ -74,6 +74,7 @@ def test_breakaway_share_counts_each_start_and_the_du_near_it():
     assert share == pytest.approx(6 / (6 + 2 * 0.25))
 
 
+@pytest.mark.slow
 def test_the_uncompensated_oracle_run_is_the_fmus_run():
     # the Python reference in study.loops' loop against the FMU in the master: bit for bit
     mine = oracle_run("l1-v5", "0.4pi")

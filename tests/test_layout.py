@@ -61,7 +61,9 @@ def imports_of(path: Path) -> set[str]:
     return {m for m in found if m.split(".")[0] == "l1_pneumatic_cosim"}
 
 
+@pytest.fixture(scope="module")
 def graph() -> dict[str, set[str]]:
+    """module -> the modules it imports, parsed once per test process (the tests only read it)"""
     modules = {module_name(p): p for p in COSIM.rglob("*.py")}
     return {name: {m for m in imports_of(p) if m in modules or m.startswith(SUBPACKAGES)}
             for name, p in modules.items()}
@@ -81,14 +83,14 @@ def layer_of(pkg: str) -> int:
     return next(i for i, layer in enumerate(LAYERS) if pkg in layer)
 
 
-def test_every_module_has_a_layer():
-    for name in graph():
+def test_every_module_has_a_layer(graph):
+    for name in graph:
         package_of(name)
 
 
-def test_imports_point_down_the_layers():
+def test_imports_point_down_the_layers(graph):
     wrong = []
-    for src, targets in graph().items():
+    for src, targets in graph.items():
         a = package_of(src)
         for dst in targets:
             if dst.startswith(SUBPACKAGES):
@@ -99,8 +101,8 @@ def test_imports_point_down_the_layers():
     assert not wrong, "imports against the layering:\n" + "\n".join(sorted(wrong))
 
 
-def test_no_import_cycle():
-    full = graph()
+def test_no_import_cycle(graph):
+    full = graph
     g = {k: {d for d in v if d in full} for k, v in full.items()}
     state: dict[str, int] = {}
 
@@ -119,8 +121,8 @@ def test_no_import_cycle():
             visit(node, [node])
 
 
-def test_research_and_tools_are_imported_by_the_cli_only():
-    wrong = [f"{src} -> {dst}" for src, targets in graph().items() for dst in targets
+def test_research_and_tools_are_imported_by_the_cli_only(graph):
+    wrong = [f"{src} -> {dst}" for src, targets in graph.items() for dst in targets
              if dst.startswith(RESEARCH) and not src.startswith(RESEARCH) and src not in ("l1_pneumatic_cosim.cli",)]
     assert not wrong, "\n".join(wrong)
     experimental = [f"{p}" for p in [*ROOT.joinpath("controller").rglob("*.py"), *ROOT.joinpath("plant").rglob("*.py")]

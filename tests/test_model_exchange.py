@@ -153,6 +153,7 @@ def me_run(path):
                         relative_tolerance=1e-8, input=held_inputs(), output=["y", "v", "p_P", "p_N", "y_true"])
 
 
+@pytest.mark.slow
 def test_fmpy_model_exchange_matches_the_python_reference(fmu_dir, version, reference):
     result = me_run(plant_path(fmu_dir, version))
     y_ref = np.interp(result["time"], reference["t"], reference["y"])

@@ -50,6 +50,7 @@ def open_loop(plant_fmu):
     return fmu, ref
 
 
+@pytest.mark.slow
 def test_fmu_matches_reference_at_every_point(open_loop):
     fmu, ref = open_loop
     assert np.allclose(fmu[:, 0], ref["t"], atol=1e-12)
@@ -59,6 +60,7 @@ def test_fmu_matches_reference_at_every_point(open_loop):
     assert np.max(np.abs(fmu[:, 5] - ref["p_N"])) <= 10.0
 
 
+@pytest.mark.slow
 def test_open_loop_profile_reaches_the_end_stop(open_loop):
     fmu, _ = open_loop
     par = plant.PlantParams()
@@ -492,6 +494,7 @@ def derivative_runs(plant_fmu):
     }
 
 
+@pytest.mark.slow
 def test_a_derivative_per_step_equals_fine_steps(derivative_runs):
     """h = 1 ms with dF/dt (order 1) or with dF/dt and d2F/dt2 (order 2) against h/100 with F_ext
     refreshed every 0.01 ms; a 0.04 m stroke driven by a 250 + 100 N two-tone force."""
