@@ -102,8 +102,7 @@ def test_imports_point_down_the_layers(graph):
 
 
 def test_no_import_cycle(graph):
-    full = graph
-    g = {k: {d for d in v if d in full} for k, v in full.items()}
+    g = {k: {d for d in v if d in graph} for k, v in graph.items()}
     state: dict[str, int] = {}
 
     def visit(node, path):
