@@ -55,15 +55,18 @@ def test_the_bench_rows_name_each_controllers_own_misses():
     from l1_pneumatic_cosim.study.bench_sensing import README_BEGIN as BENCH_BEGIN, README_END as BENCH_END
     text = (ROOT / "README.md").read_text()
     block = text.split(BENCH_BEGIN, 1)[1].split(BENCH_END, 1)[0]
-    verdict = next(line for line in block.splitlines() if "robustness runs" in line)
-    default, fixed = verdict.split("; `l1-bench` in ", 1)
-    fixed = fixed.split(". Adaptation", 1)[0]
-    for part in (default, fixed):
+    lines = block.splitlines()
+    lead = next(i for i, line in enumerate(lines) if "robustness runs" in line)
+    items = [line for line in lines[lead + 1:] if line.startswith("- ")]
+    assert [item.split(":", 1)[0] for item in items] == ["- the default `l1`", "- `l1-bench`"], items
+    for part in items:
         counts = [(int(a), int(b)) for a, b in re.findall(r"\*\*(\d+) of (\d+)\*\*", part)]
         assert len(counts) == 2, part
         if counts[0][0] < counts[0][1]:          # bench sensing missed somewhere: say where
             listed = part.split("its misses with bench sensing: ", 1)[1]
             assert listed.count("✗") == counts[0][1] - counts[0][0], part
+        else:
+            assert "its misses" not in part, part
 
 
 def test_the_readme_is_a_five_minute_read():

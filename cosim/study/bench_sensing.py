@@ -269,16 +269,14 @@ def readme_rows(res: dict, rob: dict, adapt: dict) -> str:
     b = {t: res[("l1-bench", "bench", t)]["mean_abs_e"] / res[("pid", "bench", t)]["mean_abs_e"] for t in TRAJECTORIES}
     mine = {s: robustness("l1", s) for s in BENCH_SENSINGS}
 
-    def misses(runs: tuple) -> str:   # each controller's own misses under bench sensing, beside its counts
-        return " (its misses with bench sensing: " + "; ".join(runs[2]) + ")" if runs[2] else ""
-    rows += ["", f"`l1-bench` / PID under bench sensing: {b['0.2pi']:.3f} / {b['0.4pi']:.3f}. On the 24 robustness "
-             "runs (M x C_max grid, dry friction, payload and supply changes) the default `l1` is on target in "
-             + " and ".join(f"**{mine[s][0]} of {mine[s][1]}** ({s})" for s in BENCH_SENSINGS)
-             + misses(mine["bench"])
-             + "; `l1-bench` in "
-             + " and ".join(f"**{rob[s][0]} of {rob[s][1]}** with {SENSINGS[s].label}" for s in BENCH_SENSINGS)
-             + misses(rob["bench"])
-             + ". Adaptation against the best fixed law of its structure (gains by a sweep for the best worst case "
+    def on_target_line(name: str, runs: dict) -> str:   # each controller's counts, then its own misses
+        counts = " and ".join(f"**{runs[s][0]} of {runs[s][1]}** ({s})" for s in BENCH_SENSINGS)
+        misses = runs["bench"][2]
+        return f"- {name}: {counts}" + ("; its misses with bench sensing: " + "; ".join(misses) if misses else "")
+    rows += ["", f"Mean abs(e) of `l1-bench` over the PID's under bench sensing: {b['0.2pi']:.3f} / {b['0.4pi']:.3f}. "
+             "On target in the 24 robustness runs (M x C_max grid, dry friction, payload and supply changes):", "",
+             on_target_line("the default `l1`", mine), on_target_line("`l1-bench`", rob), "",
+             "Adaptation against the best fixed law of its structure (gains by a sweep for the best worst case "
              "over the grid, docs/tracking-study.md): with exact v and a "
              + ("**met**" if adapt["exact"][1] else "**missed**") + f" ({adapt['exact'][2]}); under bench sensing "
              + ("**met**" if adapt["bench"][1] else "**missed**") + f" for variant 5 ({adapt['bench'][2]}); the "
