@@ -467,9 +467,10 @@ def robustness_summary(rows, fmu_dir, sensing: str = "exact") -> str:
     ok = robustness.counts(rows, keys)
     labels = rob_labels(fmu_dir)
     n = next(iter(ok.values()))[1]
-    return (f"Of the {n} runs of the robustness scenarios (plant.M x plant.C_max grid, dry friction, payload "
-            f"17 -> 34 kg and supply 7 -> 5 bar at 7.5 s; both trajectories; {SENSINGS[sensing].label}), smooth and "
-            "within the paper's numbers: " + "; ".join(f"{labels[k]}: **{ok[k][0]}**" for k in keys) + ".")
+    return "\n".join([f"Smooth and within the paper's numbers, of the {n} runs of the robustness scenarios (plant.M x "
+                      "plant.C_max grid, dry friction, payload 17 -> 34 kg and supply 7 -> 5 bar at 7.5 s; both "
+                      f"trajectories; {SENSINGS[sensing].label}):", "",
+                      *(f"- {labels[k]}: **{ok[k][0]}**" for k in keys)])
 
 
 def robustness_controllers(fmu_dir) -> tuple[str, ...]:
