@@ -274,7 +274,8 @@ def readme_rows(res: dict, rob: dict, adapt: dict) -> str:
         misses = runs["bench"][2]
         return f"- {name}: {counts}" + ("; its misses with bench sensing: " + "; ".join(misses) if misses else "")
     rows += ["", f"Mean abs(e) of `l1-bench` over the PID's under bench sensing: {b['0.2pi']:.3f} / {b['0.4pi']:.3f}. "
-             "On target in the 24 robustness runs (M x C_max grid, dry friction, payload and supply changes):", "",
+             f"On target in the {mine['bench'][1]} robustness runs (M x C_max grid, dry friction, payload and "
+             "supply changes):", "",
              on_target_line("the default `l1`", mine), on_target_line("`l1-bench`", rob), "",
              "Adaptation against the best fixed law of its structure (gains by a sweep for the best worst case "
              "over the grid, docs/tracking-study.md): with exact v and a "

@@ -462,7 +462,7 @@ ROBUSTNESS_END = "<!-- end of robustness -->"
 
 
 def robustness_summary(rows, fmu_dir, sensing: str = "exact") -> str:
-    """The README's line on robustness: per controller, how many of the scenario runs are on target."""
+    """The README's block on robustness: what was run, then per controller how many of the runs are on target."""
     keys = robustness_controllers(fmu_dir)
     ok = robustness.counts(rows, keys)
     labels = rob_labels(fmu_dir)
