@@ -17,12 +17,18 @@ from matplotlib.figure import Figure
 DPI = 150
 
 
+def new(figsize: tuple[float, float] | None = None, **figure_kw) -> Figure:
+    """A Figure on its own Agg canvas; figure_kw (dpi, layout, ...) go to the Figure."""
+    fig = Figure(figsize=figsize, **figure_kw)
+    FigureCanvasAgg(fig)
+    return fig
+
+
 def subplots(rows: int = 1, cols: int = 1, figsize: tuple[float, float] | None = None, *, layout: str | None = None,
              **subplots_kw):
     """(figure, axes) as pyplot.subplots gives them, on an Agg canvas; subplots_kw (sharex, sharey,
     squeeze, ...) go to Figure.subplots, layout (e.g. "constrained") to the Figure."""
-    fig = Figure(figsize=figsize, layout=layout)
-    FigureCanvasAgg(fig)
+    fig = new(figsize, layout=layout)
     return fig, fig.subplots(rows, cols, **subplots_kw)
 
 

@@ -8,6 +8,7 @@ from pathlib import Path
 
 from PIL import Image
 
+from l1_pneumatic_cosim import figure
 from l1_pneumatic_cosim.cli import main
 from l1_pneumatic_cosim.report import diagram
 
@@ -21,7 +22,7 @@ def test_the_command_writes_the_diagram(tmp_path, capsys):
     assert f"wrote {out}" in capsys.readouterr().out
     with Image.open(out) as im, Image.open(COMMITTED) as committed:
         assert min(im.info["dpi"]) >= 149.9
-        assert im.size == committed.size == (diagram.WIDTH_IN * diagram.DPI, diagram.HEIGHT_IN * diagram.DPI), \
+        assert im.size == committed.size == (diagram.WIDTH_IN * figure.DPI, diagram.HEIGHT_IN * figure.DPI), \
             "docs/closed-loop.png is stale: run `python -m l1_pneumatic_cosim diagram --out docs/closed-loop.png`"
     assert [p.name for p in out.parent.iterdir()] == ["closed-loop.png"]      # no temporary file left
 

@@ -20,9 +20,7 @@ from __future__ import annotations
 import hashlib
 import html
 import json
-import os
 import re
-import tempfile
 import textwrap
 from dataclasses import dataclass
 from pathlib import Path
@@ -30,6 +28,7 @@ from typing import Callable
 
 from l1_pneumatic_cosim.cache import cache_dir
 from l1_pneumatic_cosim.errors import CosimError
+from l1_pneumatic_cosim.recording import atomic_path
 from l1_pneumatic_cosim.fmu import model_doc
 from l1_pneumatic_cosim import fmu_src as _fmu_src_package   # the C sources' folder, in a checkout or a wheel
 from l1_pneumatic_cosim.fmu.interface import ModelInterface
@@ -123,24 +122,16 @@ def run_example(iface: ModelInterface, folder: Path, fmi_version: int):
 # --- the pictures -------------------------------------------------------------------------------
 
 def _save(fig, path: Path) -> None:
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    FigureCanvasAgg(fig)
-    fd, tmp = tempfile.mkstemp(suffix=".png", dir=path.parent)
-    os.close(fd)
-    try:
+    with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png", metadata={"Software": None})
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
 
 
 def draw_reference(iface: ModelInterface, signals, result, path: Path, fmi_version: int) -> None:
-    from matplotlib.figure import Figure
+    from l1_pneumatic_cosim import figure
 
     ex = EXAMPLES[iface.name]
     units = {v.name: v.unit or "-" for v in iface.variables}
-    fig = Figure(figsize=(8.0, 1.7 * len(ex.panels) + 0.8), dpi=120, layout="constrained")
+    fig = figure.new((8.0, 1.7 * len(ex.panels) + 0.8), dpi=120, layout="constrained")
     axes = fig.subplots(len(ex.panels), 1, sharex=True, squeeze=False)[:, 0]
     for ax, panel in zip(axes, ex.panels):
         for name in panel:
@@ -157,10 +148,10 @@ def draw_reference(iface: ModelInterface, signals, result, path: Path, fmi_versi
 def draw_icon(iface: ModelInterface, path: Path) -> None:
     """A 200 x 200 px icon: the cylinder for the plant, a labelled block for a controller, with
     a tick per input on the left and per output on the right."""
-    from matplotlib.figure import Figure
     from matplotlib.patches import FancyBboxPatch, Rectangle
 
-    fig = Figure(figsize=(2.0, 2.0), dpi=100)
+    from l1_pneumatic_cosim import figure
+    fig = figure.new((2.0, 2.0), dpi=100)
     ax = fig.add_axes((0, 0, 1, 1))
     ax.set_xlim(0, 1)
     ax.set_ylim(0, 1)

@@ -8,13 +8,12 @@ v and a with its observer; the plant's exact v and a (`--sensing exact`) are the
 matplotlib patches and arrows only (Agg canvas, no pyplot state)."""
 from __future__ import annotations
 
-import os
 import sys
 from pathlib import Path
 
 DEFAULT_OUT = "docs/closed-loop.png"
 HELP = "draw the closed loop's block diagram (PNG, docs/closed-loop.png)"
-WIDTH_IN, HEIGHT_IN, DPI = 11.0, 6.0, 150      # 1650 x 900 px; one data unit is 0.1 in
+WIDTH_IN, HEIGHT_IN = 11.0, 6.0      # 1650 x 900 px at figure.DPI; one data unit is 0.1 in
 
 #: the signals the diagram names (tests/test_diagram.py checks they are drawn)
 SIGNALS = ("u", "y", "p_P", "p_N", "F_ext", "v", "a")
@@ -24,12 +23,10 @@ _BLUE, _GREEN, _GREY, _ORANGE = "#dbe8f6", "#dcefdc", "#f1f1f1", "#fbe3c9"
 
 def closed_loop_figure():
     """The diagram as a matplotlib Figure (attached to an Agg canvas)."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
     from matplotlib.patches import FancyArrowPatch, FancyBboxPatch
 
-    fig = Figure(figsize=(WIDTH_IN, HEIGHT_IN))
-    FigureCanvasAgg(fig)
+    from l1_pneumatic_cosim import figure
+    fig = figure.new((WIDTH_IN, HEIGHT_IN))
     ax = fig.add_axes((0, 0, 1, 1))
     ax.set_xlim(0, 110)
     ax.set_ylim(0, 62)
@@ -103,14 +100,11 @@ def closed_loop_figure():
 def draw_closed_loop(out: str | Path = DEFAULT_OUT) -> Path:
     """Write the diagram to `out` (PNG, 150 dpi); written under a temporary name, then renamed."""
     out = Path(out)
-    from l1_pneumatic_cosim.recording import check_writable
+    from l1_pneumatic_cosim import figure
+    from l1_pneumatic_cosim.recording import atomic_path, check_writable
     check_writable(out.parent)
-    tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp.png")
-    try:
-        closed_loop_figure().savefig(tmp, dpi=DPI, metadata={"Software": None})
-        os.replace(tmp, out)
-    finally:
-        tmp.unlink(missing_ok=True)
+    with atomic_path(out) as tmp:
+        closed_loop_figure().savefig(tmp, dpi=figure.DPI, format="png", metadata={"Software": None})
     return out
 
 

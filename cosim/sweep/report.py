@@ -6,11 +6,8 @@ renamed into place (`atomic_path`), so that an interrupted write never leaves a 
 """
 from __future__ import annotations
 
-import contextlib
 import csv
 import json
-import os
-import tempfile
 import textwrap
 from pathlib import Path
 from typing import Iterable, Mapping, Sequence
@@ -19,33 +16,7 @@ import numpy as np
 
 from l1_pneumatic_cosim.loop.metrics import HEALTH_COLUMNS
 from l1_pneumatic_cosim.loop.metrics import KEYS as METRIC_KEYS
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
-_UMASK = _umask()
-
-
-@contextlib.contextmanager
-def atomic_path(path: Path):
-    """A temporary path beside `path` to write to; renamed to `path` when the block ends
-    without an exception, deleted otherwise."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        os.chmod(tmp, 0o666 & ~_UMASK)       # as open() would have made it (mkstemp: 0600)
-        yield Path(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
+from l1_pneumatic_cosim.recording import atomic_path
 
 
 def write_csv(rows, path: Path, fields: Sequence[str]) -> None:

@@ -15,7 +15,8 @@ from collections import defaultdict
 from pathlib import Path
 from typing import Sequence
 
-from l1_pneumatic_cosim.sweep.report import atomic_path, parse_cell
+from l1_pneumatic_cosim.recording import atomic_path
+from l1_pneumatic_cosim.sweep.report import parse_cell
 from l1_pneumatic_cosim.sweep.runs import SweepError
 
 JOURNAL = "sweep.partial.csv"
