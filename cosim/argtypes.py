@@ -29,6 +29,17 @@ def positive_int(text: str) -> int:
     return n
 
 
+def seed(text: str) -> int:
+    """A random generator's seed: numpy's generators take an integer of 0 or more."""
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if n < 0:
+        raise argparse.ArgumentTypeError("must be 0 or more")
+    return n
+
+
 def fmu_options() -> argparse.ArgumentParser:
     """--fmu-dir and --no-build: where the FMUs are, and whether a command may build them."""
     p = argparse.ArgumentParser(add_help=False)

@@ -171,3 +171,6 @@ def test_bad_out_is_refused_before_any_run(fmu_dir, tmp_path, capsys, no_runs):
     with pytest.raises(SystemExit) as e:
         _sweep(fmu_dir, tmp_path / "w", "--grid", "plant.M=17", "--workers", "0")
     assert e.value.code == 1 and "must be at least 1" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as e:         # numpy's generators take no negative seed: say which option
+        _sweep(fmu_dir, tmp_path / "w", "--random", "plant.M=10:20", "--samples", "2", "--seed", "-1")
+    assert e.value.code == 1 and "argument --seed: must be 0 or more" in capsys.readouterr().err

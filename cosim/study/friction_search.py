@@ -135,7 +135,7 @@ def search_fixed(samples: int, seed: int, evaluations: int, workers: int = 2,
 
 
 def main(argv=None) -> int:
-    from l1_pneumatic_cosim.argtypes import positive_int
+    from l1_pneumatic_cosim.argtypes import positive_int, seed
     from l1_pneumatic_cosim.study.default_runs import fmu_defaults
     p = argparse.ArgumentParser(prog="python -m l1_pneumatic_cosim.study.friction_search",
                                 description=__doc__.split("\n\n")[0])
@@ -144,12 +144,10 @@ def main(argv=None) -> int:
     p.add_argument("--evaluations", type=positive_int, default=None,
                    help="how many sets of gains Nelder-Mead runs (default 220, or 500 with --law fixed)")
     p.add_argument("--samples", type=positive_int, default=3000, help="--law fixed: how many laws to draw")
-    p.add_argument("--seed", type=int, default=0, help="--law fixed: the draw's seed")
+    p.add_argument("--seed", type=seed, default=0, help="--law fixed: the draw's seed")
     p.add_argument("--workers", type=positive_int, default=2, help="--law fixed: processes for the draw")
     p.add_argument("--quiet", action="store_true", help="print only the result, not each evaluation")
     args = p.parse_args(argv)
-    if args.seed < 0:
-        p.error("argument --seed: must be 0 or more")     # numpy's generators take no negative seed
     progress = (lambda _: None) if args.quiet else print
     if args.law == "fixed":
         best, value, drawn = search_fixed(args.samples, args.seed, args.evaluations or 500, args.workers, progress)

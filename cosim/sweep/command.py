@@ -14,7 +14,7 @@ import time
 from pathlib import Path
 from typing import Callable
 
-from l1_pneumatic_cosim.argtypes import positive_float, positive_int
+from l1_pneumatic_cosim.argtypes import positive_float, positive_int, seed
 from l1_pneumatic_cosim.errors import CosimError
 from l1_pneumatic_cosim.fmu import store as fmu_store
 from l1_pneumatic_cosim.loop import CONTROLLERS, Scenario, controller_spec
@@ -312,7 +312,7 @@ def add_parser(subparsers, parents) -> None:
     g.add_argument("--grid", action="append", metavar="FMU.VAR=SPEC", help="a grid axis (repeatable), see above")
     g.add_argument("--random", action="append", metavar="FMU.VAR=LO:HI[:log]", help="a random axis (repeatable)")
     g.add_argument("--samples", type=int, default=None, help="number of random points")
-    g.add_argument("--seed", type=int, default=0, help="seed of the random points (default: %(default)s)")
+    g.add_argument("--seed", type=seed, default=0, help="seed of the random points (default: %(default)s)")
     g.add_argument("--trajectory", choices=TRAJECTORY_CHOICES, default=None, help="default: both")
     g.add_argument("--perturbation", choices=PERTURBATION_CHOICES, default=None, help="F_ext (default: on)")
     g.add_argument("--no-perturbation", action="store_true", help="same as --perturbation off")
