@@ -19,25 +19,23 @@ def positive_float(text: str) -> float:
     return x
 
 
-def positive_int(text: str) -> int:
+def _int_at_least(text: str, low: int, message: str) -> int:
     try:
         n = int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
-    if n < 1:
-        raise argparse.ArgumentTypeError("must be at least 1")
+    if n < low:
+        raise argparse.ArgumentTypeError(message)
     return n
+
+
+def positive_int(text: str) -> int:
+    return _int_at_least(text, 1, "must be at least 1")
 
 
 def seed(text: str) -> int:
     """A random generator's seed: numpy's generators take an integer of 0 or more."""
-    try:
-        n = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
-    if n < 0:
-        raise argparse.ArgumentTypeError("must be 0 or more")
-    return n
+    return _int_at_least(text, 0, "must be 0 or more")
 
 
 def fmu_options() -> argparse.ArgumentParser:
