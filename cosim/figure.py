@@ -13,6 +13,8 @@ import matplotlib
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from l1_pneumatic_cosim.recording import atomic_path
+
 #: the resolution of every figure the package writes (run, paper, sweep and study figures): fit for a report
 DPI = 150
 
@@ -37,9 +39,11 @@ def colormap(name: str):
     return matplotlib.colormaps[name]
 
 
-def save(fig: Figure, path: str | Path, dpi: float = DPI) -> Path:
-    """The figure as a PNG at `path` (its folder made if missing); returns the path."""
+def save(fig: Figure, path: str | Path, dpi: float | str = DPI, **savefig_kw) -> Path:
+    """The figure as a PNG at `path` (its folder made if missing), written all at once (a failed
+    or interrupted save leaves the file as it was); returns the path. dpi "figure" keeps the
+    figure's own; savefig_kw (metadata, ...) go to Figure.savefig."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=dpi)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=dpi, format="png", **savefig_kw)
     return path

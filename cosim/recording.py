@@ -1,4 +1,6 @@
-"""Results on disk: a structured array as CSV (header = field names), metrics as JSON.
+"""Results on disk: a structured array as CSV (header = field names), metrics as JSON, the
+generated blocks and sections of a document; every file is written all at once (atomic_path), a
+command's output folder too (StagedFolder).
 
 Values are written with repr precision (17 significant digits), so reading back gives the same
 floats bit for bit.
@@ -10,6 +12,7 @@ import json
 import math
 import os
 import shutil
+import stat
 import tempfile
 from pathlib import Path
 from typing import Mapping
@@ -70,11 +73,17 @@ def _jsonable(x):
     return x
 
 
-def write_json(data: Mapping, path: str | Path) -> Path:
+def write_text(path: str | Path, text: str) -> Path:
+    """`text` into the file `path` (its folder made if missing), all at once: an interrupted
+    write leaves the file as it was (atomic_path)."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(_jsonable(data), indent=2) + "\n")
+    with atomic_path(path) as tmp:
+        tmp.write_text(text, encoding="utf-8")
     return path
+
+
+def write_json(data: Mapping, path: str | Path) -> Path:
+    return write_text(path, json.dumps(_jsonable(data), indent=2) + "\n")
 
 
 def read_json(path: str | Path) -> dict:
@@ -85,13 +94,28 @@ def replace_block(path: str | Path, begin: str, end: str, text: str) -> Path:
     """Replaces what stands between the marker lines `begin` and `end` of a text file (a
     generated block of the README) with `text`."""
     path = Path(path)
-    content = path.read_text()
+    content = path.read_text(encoding="utf-8")
     if begin not in content or end not in content:
         raise ValueError(f"{path} has no block {begin} ... {end}")
     head, rest = content.split(begin, 1)
     _, tail = rest.split(end, 1)
-    path.write_text(f"{head}{begin}\n{text.rstrip()}\n{end}{tail}")
-    return path
+    return write_text(path, f"{head}{begin}\n{text.rstrip()}\n{end}{tail}")
+
+
+def write_section(path: str | Path, begin: str, end: str, section: str) -> Path:
+    """Puts `section`, which starts with the marker line `begin` and ends with `end`, in place of
+    the file's text from `begin` to `end` (a generated section of a document), or appends it to a
+    file that has none (or does not exist yet)."""
+    path = Path(path)
+    text = path.read_text(encoding="utf-8") if path.exists() else ""
+    if begin in text:
+        head, rest = text.split(begin, 1)
+        if end not in rest:
+            raise ValueError(f"{path} has {begin} but no {end} after it")
+        text = head + section + rest.split(end, 1)[1]
+    else:
+        text = text.rstrip("\n") + "\n\n" + section + "\n"
+    return write_text(path, text)
 
 
 def check_writable(folder: str | Path) -> Path:
@@ -113,7 +137,7 @@ def check_block(path: str | Path, begin: str, end: str) -> Path:
     before the work whose result replace_block writes there)."""
     path = Path(path)
     try:
-        content = path.read_text()
+        content = path.read_text(encoding="utf-8")
     except OSError as e:
         raise CosimError(f"cannot read {path}: {e.strerror or e}") from None
     if begin not in content or end not in content:
@@ -132,13 +156,18 @@ def _umask() -> int:
 @contextlib.contextmanager
 def atomic_path(path: str | Path):
     """A temporary path beside `path` to write to; renamed to `path` when the block ends
-    without an exception, deleted otherwise (an interrupted write never leaves a half file)."""
-    path = Path(path)
+    without an exception, deleted otherwise (an interrupted write never leaves a half file).
+    A symbolic link is followed (its target is replaced, the link kept)."""
+    path = Path(os.path.realpath(path))
     path.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        mode = stat.S_IMODE(path.stat().st_mode)    # as open() keeps an existing file's mode
+    except FileNotFoundError:
+        mode = 0o666 & ~_umask()                    # as open() would make it (mkstemp: 0600)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     os.close(fd)
     try:
-        os.chmod(tmp, 0o666 & ~_umask())       # as open() would have made it (mkstemp: 0600)
+        os.chmod(tmp, mode)
         yield Path(tmp)
         os.replace(tmp, path)
     except BaseException:

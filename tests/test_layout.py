@@ -17,7 +17,8 @@ SUBPACKAGES = ("l1_pneumatic_cosim.controller", "l1_pneumatic_cosim.plant", "l1_
 #: packages bottom up; a module may import its own package and lower layers only
 LAYERS = [
     {"l1_pneumatic_cosim.errors"},
-    {"l1_pneumatic_cosim.cache", "l1_pneumatic_cosim.recording", "l1_pneumatic_cosim.argtypes", "l1_pneumatic_cosim.figure"},
+    {"l1_pneumatic_cosim.cache", "l1_pneumatic_cosim.recording", "l1_pneumatic_cosim.argtypes"},
+    {"l1_pneumatic_cosim.figure"},                  # it saves through recording's atomic write
     {"l1_pneumatic_cosim.compiler"},
     {"l1_pneumatic_cosim.fmu"},
     {"l1_pneumatic_cosim.master"},

@@ -28,7 +28,6 @@ from typing import Callable
 
 from l1_pneumatic_cosim.cache import cache_dir
 from l1_pneumatic_cosim.errors import CosimError
-from l1_pneumatic_cosim.recording import atomic_path
 from l1_pneumatic_cosim.fmu import model_doc
 from l1_pneumatic_cosim import fmu_src as _fmu_src_package   # the C sources' folder, in a checkout or a wheel
 from l1_pneumatic_cosim.fmu.interface import ModelInterface
@@ -121,11 +120,6 @@ def run_example(iface: ModelInterface, folder: Path, fmi_version: int):
 
 # --- the pictures -------------------------------------------------------------------------------
 
-def _save(fig, path: Path) -> None:
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png", metadata={"Software": None})
-
-
 def draw_reference(iface: ModelInterface, signals, result, path: Path, fmi_version: int) -> None:
     from l1_pneumatic_cosim import figure
 
@@ -142,7 +136,7 @@ def draw_reference(iface: ModelInterface, signals, result, path: Path, fmi_versi
         ax.grid(alpha=0.3)
     axes[-1].set_xlabel("time [s]")
     fig.suptitle(f"{iface.name} (FMI {fmi_version}.0)\n" + textwrap.fill(ex.caption, 110), fontsize=9)
-    _save(fig, path)
+    figure.save(fig, path, dpi="figure", metadata={"Software": None})      # no version stamp: reproducible
 
 
 def draw_icon(iface: ModelInterface, path: Path) -> None:
@@ -172,7 +166,7 @@ def draw_icon(iface: ModelInterface, path: Path) -> None:
         label = "L1" if iface.name.startswith("L1") else "PID"
         ax.text(0.5, 0.55, label, ha="center", va="center", fontsize=38, weight="bold", color="#1f4e79")
         ax.text(0.5, 0.28, "u [V]", ha="center", va="center", fontsize=11, color="#1f4e79")
-    _save(fig, path)
+    figure.save(fig, path, dpi="figure", metadata={"Software": None})      # no version stamp: reproducible
 
 
 def _cached(key: str, suffix: str, make: Callable[[Path], None], dest: Path) -> None:

@@ -30,6 +30,7 @@ from decimal import Decimal
 from pathlib import Path
 
 from l1_pneumatic_cosim.fmu.interface import ModelInterface, Variable, load_interface
+from l1_pneumatic_cosim.recording import write_text
 
 #: the repository root (this file is cosim/fmu/model_doc.py); marker paths are relative to it
 ROOT = Path(__file__).resolve().parents[2]
@@ -304,7 +305,7 @@ def main(argv: list[str] | None = None, root: Path = ROOT) -> int:
         print(f"{doc}: out of date: {', '.join(changed)}; run `{COMMAND}`", file=sys.stderr)
         status = 1
     elif changed:
-        doc.write_text(new, encoding="utf-8")
+        write_text(doc, new)
         print(f"{doc}: regenerated {', '.join(changed)}")
     else:
         print(f"{doc}: {len(blocks(text))} generated tables up to date")

@@ -101,11 +101,9 @@ def draw_closed_loop(out: str | Path = DEFAULT_OUT) -> Path:
     """Write the diagram to `out` (PNG, 150 dpi); written under a temporary name, then renamed."""
     out = Path(out)
     from l1_pneumatic_cosim import figure
-    from l1_pneumatic_cosim.recording import atomic_path, check_writable
+    from l1_pneumatic_cosim.recording import check_writable
     check_writable(out.parent)
-    with atomic_path(out) as tmp:
-        closed_loop_figure().savefig(tmp, dpi=figure.DPI, format="png", metadata={"Software": None})
-    return out
+    return figure.save(closed_loop_figure(), out, metadata={"Software": None})
 
 
 def cmd_diagram(args) -> int:

@@ -137,9 +137,11 @@ README_END = "<!-- end of results -->"
 
 
 def render_summary(results: Mapping[str, Mapping[str, "RunResult"]]) -> str:
-    """The README's results table: mean |e| beside the paper's, the control effort, per run."""
+    """The README's results table: mean |e| beside the paper's, the control effort, per run; the
+    header names the metrics' window (the README's bench rows give du_rms over the whole run)."""
+    lo, hi = next(r.window for runs in results.values() for r in runs.values())
     lines = ["| trajectory | controller | it measures | mean abs(e) sim (m) | mean abs(e) paper (m) | sim / PID sim "
-             "| max abs(u) (V) | du_rms (V) |", "|---|---|---|---:|---:|---:|---:|---:|"]
+             f"| max abs(u) (V) | du_rms [{lo:g}, {hi:g}] s (V) |", "|---|---|---|---:|---:|---:|---:|---:|"]
     for traj in TABLE_NUMBER:
         runs = results.get(traj, {})
         for key in README_ROWS:

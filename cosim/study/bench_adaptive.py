@@ -19,16 +19,18 @@ recursive lock-in: a least-squares fit of a sine at the dither frequency to the 
 from __future__ import annotations
 
 import argparse
-import re
+import sys
 from pathlib import Path
 
 import numpy as np
 
+from l1_pneumatic_cosim.errors import CosimError
 from l1_pneumatic_cosim.loop.controllers import controller_spec
 from l1_pneumatic_cosim.loop.paper_values import TARGET_MEAN_ABS_E
 from l1_pneumatic_cosim.loop.sensing import SENSINGS
 from l1_pneumatic_cosim.plant.params import PlantParams
 from l1_pneumatic_cosim.plant.valve import valve_flows
+from l1_pneumatic_cosim.recording import check_writable, write_section
 from l1_pneumatic_cosim.study.bench_sensing import (BENCH_SENSINGS, CORNER, ORACLE_PLANTS, TRAJECTORIES, _cell, measure,
                                                     observer_gain_oracle, on_target, scenario_runs)
 from l1_pneumatic_cosim.study.bench_friction import friction_subsection
@@ -486,13 +488,9 @@ def section(img_dir: Path) -> tuple[str, dict]:
 
 
 def write(path: Path) -> str:
-    text = path.read_text() if path.exists() else ""
+    """Rewrite the section in `path` (appended if it has none), its figures beside it."""
     new, _ = section(path.parent)
-    if BEGIN in text:
-        text = re.sub(re.escape(BEGIN) + ".*?" + re.escape(END), lambda _: new, text, flags=re.S)
-    else:
-        text = text.rstrip("\n") + "\n\n" + new + "\n"
-    path.write_text(text)
+    write_section(path, BEGIN, END, new)
     return new
 
 
@@ -500,6 +498,11 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m l1_pneumatic_cosim.study.bench_adaptive", description=__doc__.split("\n\n")[0])
     p.add_argument("--out", type=Path, default=Path("docs/tracking-study.md"), help="the study file to update")
     args = p.parse_args(argv)
+    try:                                   # before the minutes of runs: a bad --out loses nothing
+        check_writable(args.out.parent)
+    except CosimError as e:
+        print(f"{p.prog}: {e}", file=sys.stderr)
+        return 2
     write(args.out)
     print(f"wrote the section \"The bench-adaptive default (variant 6)\" and its figures into {args.out.parent}")
     return 0

@@ -16,17 +16,18 @@ from __future__ import annotations
 import argparse
 import functools
 import itertools
-import re
+import sys
 from pathlib import Path
 
 import numpy as np
 
+from l1_pneumatic_cosim.errors import CosimError
 from l1_pneumatic_cosim.loop import Scenario, run_closed_loop
 from l1_pneumatic_cosim.loop.controllers import BENCH_GAINS
 from l1_pneumatic_cosim.loop.metrics import health
 from l1_pneumatic_cosim.loop.paper_values import TARGET_DU_RMS, TARGET_MEAN_ABS_E
 from l1_pneumatic_cosim.loop.sensing import SENSINGS
-from l1_pneumatic_cosim.recording import replace_block
+from l1_pneumatic_cosim.recording import check_block, check_writable, replace_block, write_section
 from l1_pneumatic_cosim.study.robustness import cases
 
 TRAJECTORIES = ("0.2pi", "0.4pi")
@@ -404,13 +405,8 @@ def section() -> tuple[str, str]:
 
 def write(path: Path, readme: Path | None = None) -> str:
     """Rewrite the section in `path` (appended if it has none) and, with readme, its rows there."""
-    text = path.read_text() if path.exists() else ""
     new, rows = section()
-    if BEGIN in text:
-        text = re.sub(re.escape(BEGIN) + ".*?" + re.escape(END), lambda _: new, text, flags=re.S)
-    else:
-        text = text.rstrip("\n") + "\n\n" + new + "\n"
-    path.write_text(text)
+    write_section(path, BEGIN, END, new)
     if readme is not None:
         replace_block(readme, README_BEGIN, README_END, rows)
     return new
@@ -421,6 +417,13 @@ def main(argv=None) -> int:
     p.add_argument("--out", type=Path, default=Path("docs/tracking-study.md"), help="the study file to update")
     p.add_argument("--readme", type=Path, default=None, help="also write the bench-sensing rows into this README")
     args = p.parse_args(argv)
+    try:                                   # before the minutes of runs: a bad --out or --readme loses nothing
+        check_writable(args.out.parent)
+        if args.readme is not None:
+            check_block(args.readme, README_BEGIN, README_END)
+    except CosimError as e:
+        print(f"{p.prog}: {e}", file=sys.stderr)
+        return 2
     write(args.out, args.readme)
     print(f"wrote the section \"What a bench measures\" into {args.out}")
     return 0

@@ -209,8 +209,7 @@ def plot_summary(rows: Sequence[dict], axes: Sequence[str], path: Path, title: s
         head += "\n" + textwrap.fill(subtitle, int(chars * 1.2))
     fig.suptitle(head, fontsize=11)
     fig.legend(handles=handles, loc="outside lower center", ncol=min(len(handles), 4), fontsize=8, frameon=False)
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=figure.DPI, format="png")
+    figure.save(fig, path)
 
 
 def _spans_decades(values) -> bool:
