@@ -276,7 +276,7 @@ def test_dask_lost_worker_runs_are_retried_once_each(fmu_dir, scheduler, tmp_pat
 @pytest.mark.slow
 def test_dask_cluster_without_workers_is_reported_in_time(fmu_dir, scheduler, tmp_path):
     """The only worker finishes one run, holds the next, and is killed when the first arrives."""
-    from l1_pneumatic_cosim.sweep.parallel import ClusterLost
+    from l1_pneumatic_cosim.sweep.parallel import DASK_TIMEOUT, ClusterLost
     address, workers = scheduler
     workers += _start_workers(address, 1, hold=f"1:{tmp_path}")
     _wait_for_workers(address, 1)
@@ -292,5 +292,6 @@ def test_dask_cluster_without_workers_is_reported_in_time(fmu_dir, scheduler, tm
         sweep_runs.run_grid(specs, dask=address, simulate=held_simulate, chunksize=1, on_result=on_result,
                             dask_timeout=2.0)
     waited = time.monotonic() - killed[0]
-    # at least the timeout; the upper bound only tells the given timeout from the 60 s default
-    assert len(arrived) == 1 and 2.0 <= waited < 30
+    # at least the timeout given; below the default (60 s), which would take at least that long
+    # however loaded the machine: no bound here that a slow machine could cross
+    assert len(arrived) == 1 and 2.0 <= waited < DASK_TIMEOUT
