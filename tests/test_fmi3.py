@@ -16,6 +16,8 @@ from fmpy import read_model_description, simulate_fmu
 from fmpy.validation import validate_fmu
 
 from l1_pneumatic_cosim.fmu import build, validate
+from l1_pneumatic_cosim.fmu.build import FMU_SRC
+from l1_pneumatic_cosim.fmu.interface import load_interface
 from fmu_util import SANITIZED, RawFMU, RawFMU3, vr_array
 
 OK, DISCARD, ERROR = 0, 2, 3
@@ -114,15 +116,23 @@ def excitation(names, k, rng_seed=0):
     return out
 
 
-@pytest.mark.parametrize("parameters", [{}, {"noise_std": 2e-4, "noise_seed": 9}, {"variant": 1}, {"variant": 4}],
-                         ids=["defaults", "noise", "variant1", "variant4"])
+PARAMETER_SETS = {"defaults": {}, "noise": {"noise_std": 2e-4, "noise_seed": 9}, "variant1": {"variant": 1},
+                  "variant4": {"variant": 4}}
+
+
+def _cases():
+    """(model, parameters) for each parameter set and each model that has all its variables
+    (its model.toml, the source of the FMU's interface)."""
+    names = {m: {v.name for v in load_interface(FMU_SRC / m).variables} for m in MODELS}
+    return [pytest.param(m, parameters, id=f"{m}-{key}") for key, parameters in PARAMETER_SETS.items()
+            for m in MODELS if set(parameters) <= names[m]]
+
+
+@pytest.mark.parametrize("model, parameters", _cases())
 def test_fmi3_equals_fmi2_step_for_step(fmu_dir, model, parameters):
     """Same inputs, same (variable) step sizes: every output and local agrees to 1e-12 (it is in
     fact bit for bit: the same model code)."""
     md = read_model_description(str(fmu_dir / f"{model}.fmu"))
-    names = {v.name for v in md.modelVariables}
-    if any(k not in names for k in parameters):
-        pytest.skip(f"{model} has not all of {sorted(parameters)}")
     f2, f3 = RawFMU(fmu_dir / f"{model}.fmu"), RawFMU3(fmu3(fmu_dir, model))
     c2, c3 = f2.instantiate(), f3.instantiate()
     assert f2.initialize(c2, **parameters) == OK and f3.initialize(c3, **parameters) == OK

@@ -142,17 +142,19 @@ def test_error_messages_arrive_with_logging_off(plant_fmu):
     assert any(cat == "logEvents" for _, cat, _ in loud.log)
 
 
-def test_input_derivatives_only_where_the_fmu_interpolates(any_fmu):
+@pytest.mark.parametrize("controller", ["l1", "pid"])
+def test_input_derivatives_only_where_the_fmu_interpolates(controller, l1_fmu, pid_fmu):
     """fmi2SetRealInputDerivatives: refused with a message naming the input for every input of
-    an FMU that does not interpolate inputs (canInterpolateInputs false), nothing changed."""
-    inst = Instance(any_fmu).initialize()
+    an FMU that does not interpolate inputs (the controllers: canInterpolateInputs false),
+    nothing changed. The plant's derivative rules: tests/test_plant_fmu.py."""
+    fmu = {"l1": l1_fmu, "pid": pid_fmu}[controller]
+    inst = Instance(fmu).initialize()
     inputs = [v.name for v in inst.md.modelVariables if v.causality == "input"]
-    if inst.md.coSimulation.canInterpolateInputs:
-        pytest.skip("the plant's derivative rules are tested in tests/test_plant_fmu.py")
+    assert not inst.md.coSimulation.canInterpolateInputs
     outputs = [v.name for v in inst.md.modelVariables if v.causality in ("output", "local")]
     for name in inputs:
         inst.set(**{name: 0.5})
-    fresh = Instance(any_fmu).initialize()
+    fresh = Instance(fmu).initialize()
     fresh.set(**{name: 0.5 for name in inputs})
     for name in inputs:
         assert call_status(inst.slave.setRealInputDerivatives, [inst.vr[name]], [1], [1e3]) == ERROR
