@@ -132,18 +132,36 @@ def check_writable(folder: str | Path) -> Path:
     return folder
 
 
-def check_block(path: str | Path, begin: str, end: str) -> Path:
-    """CosimError unless `path` is a writable text file with the block begin ... end (checked
-    before the work whose result replace_block writes there)."""
-    path = Path(path)
+def _writable_text(path: Path) -> str:
+    """The text of `path`; CosimError if it cannot be read, or written back."""
     try:
         content = path.read_text(encoding="utf-8")
     except OSError as e:
         raise CosimError(f"cannot read {path}: {e.strerror or e}") from None
-    if begin not in content or end not in content:
-        raise CosimError(f"{path} has no block {begin} ... {end}")
     if not os.access(path, os.W_OK):
         raise CosimError(f"cannot write {path}: permission denied")
+    return content
+
+
+def check_block(path: str | Path, begin: str, end: str) -> Path:
+    """CosimError unless `path` is a writable text file with the block begin ... end (checked
+    before the work whose result replace_block writes there)."""
+    path = Path(path)
+    content = _writable_text(path)
+    if begin not in content or end not in content:
+        raise CosimError(f"{path} has no block {begin} ... {end}")
+    return path
+
+
+def check_section(path: str | Path, begin: str, end: str) -> Path:
+    """CosimError unless write_section can write its section into `path` later: the folder
+    writable, and a section begun in the file also ended (checked before the section's work)."""
+    path = Path(path)
+    check_writable(path.parent)
+    if path.exists():
+        content = _writable_text(path)
+        if begin in content and end not in content.split(begin, 1)[1]:
+            raise CosimError(f"{path} has {begin} but no {end} after it")
     return path
 
 

@@ -142,3 +142,15 @@ def test_a_readme_without_the_rows_block_is_refused_before_any_run(tmp_path, mon
     assert err == [f"python -m l1_pneumatic_cosim.study.bench_sensing: {readme} has no block "
                    f"{bench_sensing.README_BEGIN} ... {bench_sensing.README_END}"]
     assert not doc.exists() and readme.read_text() == "a README whose generated rows were deleted\n"
+
+
+def test_a_study_whose_section_lost_its_end_marker_is_refused_before_any_run(tmp_path, monkeypatch, capsys):
+    from l1_pneumatic_cosim.study import bench_adaptive
+    monkeypatch.setattr(bench_adaptive, "section", lambda *_: pytest.fail("the runs started"))
+    doc = tmp_path / "study.md"
+    damaged = f"# study\n{bench_adaptive.BEGIN}\nrows, the end marker deleted by hand\n"
+    doc.write_text(damaged)
+    assert bench_adaptive.main(["--out", str(doc)]) == 2
+    assert capsys.readouterr().err.strip() == (f"python -m l1_pneumatic_cosim.study.bench_adaptive: {doc} has "
+                                               f"{bench_adaptive.BEGIN} but no {bench_adaptive.END} after it")
+    assert doc.read_text() == damaged and sorted(p.name for p in tmp_path.iterdir()) == ["study.md"]

@@ -30,7 +30,7 @@ from l1_pneumatic_cosim.loop.paper_values import TARGET_MEAN_ABS_E
 from l1_pneumatic_cosim.loop.sensing import SENSINGS
 from l1_pneumatic_cosim.plant.params import PlantParams
 from l1_pneumatic_cosim.plant.valve import valve_flows
-from l1_pneumatic_cosim.recording import check_writable, write_section
+from l1_pneumatic_cosim.recording import check_section, write_section
 from l1_pneumatic_cosim.study.bench_sensing import (BENCH_SENSINGS, CORNER, ORACLE_PLANTS, TRAJECTORIES, _cell, measure,
                                                     observer_gain_oracle, on_target, scenario_runs)
 from l1_pneumatic_cosim.study.bench_friction import friction_subsection
@@ -499,7 +499,7 @@ def main(argv=None) -> int:
     p.add_argument("--out", type=Path, default=Path("docs/tracking-study.md"), help="the study file to update")
     args = p.parse_args(argv)
     try:                                   # before the minutes of runs: a bad --out loses nothing
-        check_writable(args.out.parent)
+        check_section(args.out, BEGIN, END)
     except CosimError as e:
         print(f"{p.prog}: {e}", file=sys.stderr)
         return 2

@@ -27,7 +27,7 @@ from l1_pneumatic_cosim.loop.controllers import BENCH_GAINS
 from l1_pneumatic_cosim.loop.metrics import health
 from l1_pneumatic_cosim.loop.paper_values import TARGET_DU_RMS, TARGET_MEAN_ABS_E
 from l1_pneumatic_cosim.loop.sensing import SENSINGS
-from l1_pneumatic_cosim.recording import check_block, check_writable, replace_block, write_section
+from l1_pneumatic_cosim.recording import check_block, check_section, replace_block, write_section
 from l1_pneumatic_cosim.study.robustness import cases
 
 TRAJECTORIES = ("0.2pi", "0.4pi")
@@ -418,7 +418,7 @@ def main(argv=None) -> int:
     p.add_argument("--readme", type=Path, default=None, help="also write the bench-sensing rows into this README")
     args = p.parse_args(argv)
     try:                                   # before the minutes of runs: a bad --out or --readme loses nothing
-        check_writable(args.out.parent)
+        check_section(args.out, BEGIN, END)
         if args.readme is not None:
             check_block(args.readme, README_BEGIN, README_END)
     except CosimError as e:
