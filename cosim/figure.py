@@ -40,10 +40,11 @@ def colormap(name: str):
 
 
 def save(fig: Figure, path: str | Path, dpi: float | str = DPI, **savefig_kw) -> Path:
-    """The figure as a PNG at `path` (its folder made if missing), written all at once (a failed
-    or interrupted save leaves the file as it was); returns the path. dpi "figure" keeps the
-    figure's own; savefig_kw (metadata, ...) go to Figure.savefig."""
+    """The figure at `path` (its folder made if missing) in the format its suffix names, as
+    matplotlib reads it (.png for every figure the package writes; .pdf, .svg, ...), written all
+    at once (a failed or interrupted save leaves the file as it was); returns the path. dpi
+    "figure" keeps the figure's own; savefig_kw (metadata, ...) go to Figure.savefig."""
     path = Path(path)
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=dpi, format="png", **savefig_kw)
+    with atomic_path(path) as tmp:       # the temporary name ends in .tmp: the format is said
+        fig.savefig(tmp, dpi=dpi, format=path.suffix.lstrip(".").lower() or "png", **savefig_kw)
     return path

@@ -154,3 +154,12 @@ def test_a_study_whose_section_lost_its_end_marker_is_refused_before_any_run(tmp
     assert capsys.readouterr().err.strip() == (f"python -m l1_pneumatic_cosim.study.bench_adaptive: {doc} has "
                                                f"{bench_adaptive.BEGIN} but no {bench_adaptive.END} after it")
     assert doc.read_text() == damaged and sorted(p.name for p in tmp_path.iterdir()) == ["study.md"]
+
+
+def test_a_figure_is_saved_in_the_format_its_suffix_names(tmp_path):
+    fig, ax = figure.subplots(figsize=(2, 1))
+    ax.plot([0, 1], [0, 1])
+    assert figure.save(fig, tmp_path / "f.pdf").read_bytes()[:5] == b"%PDF-"
+    assert b"<svg" in figure.save(fig, tmp_path / "f.svg").read_bytes()[:500]
+    assert figure.save(fig, tmp_path / "f.PNG").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["f.PNG", "f.pdf", "f.svg"]
