@@ -7,6 +7,7 @@ a figure is drawn, so that importing a study or the sweep loads no matplotlib.
 """
 from __future__ import annotations
 
+import contextlib
 from pathlib import Path
 
 import matplotlib
@@ -39,12 +40,23 @@ def colormap(name: str):
     return matplotlib.colormaps[name]
 
 
-def save(fig: Figure, path: str | Path, dpi: float | str = DPI, **savefig_kw) -> Path:
+#: per format, the metadata that stamps a file with matplotlib's version or the date
+VERSION_STAMPS = {"png": ("Software",), "svg": ("Creator", "Date"), "pdf": ("Creator", "Producer", "CreationDate")}
+
+
+def save(fig: Figure, path: str | Path, dpi: float | str = DPI, *, reproducible: bool = False, **savefig_kw) -> Path:
     """The figure at `path` (its folder made if missing) in the format its suffix names, as
-    matplotlib reads it (.png for every figure the package writes; .pdf, .svg, ...), written all
+    matplotlib reads it (.png for every figure the package writes; .svg, .pdf, ...), written all
     at once (a failed or interrupted save leaves the file as it was); returns the path. dpi
-    "figure" keeps the figure's own; savefig_kw (metadata, ...) go to Figure.savefig."""
+    "figure" keeps the figure's own; reproducible leaves out VERSION_STAMPS (the same figure,
+    the same bytes, whatever the matplotlib version or the day); savefig_kw go to Figure.savefig."""
     path = Path(path)
-    with atomic_path(path) as tmp:       # the temporary name ends in .tmp: the format is said
-        fig.savefig(tmp, dpi=dpi, format=path.suffix.lstrip(".").lower() or "png", **savefig_kw)
+    fmt = path.suffix.lstrip(".").lower() or "png"
+    if reproducible:
+        savefig_kw["metadata"] = {**dict.fromkeys(VERSION_STAMPS.get(fmt, ())), **savefig_kw.get("metadata", {})}
+    # an SVG's clip-path ids are random unless salted; the setting is restored after the save
+    salted = (matplotlib.rc_context({"svg.hashsalt": "l1-pneumatic-cosim"}) if reproducible and fmt == "svg"
+              else contextlib.nullcontext())
+    with atomic_path(path) as tmp, salted:     # tmp ends in .tmp: the format is said
+        fig.savefig(tmp, dpi=dpi, format=fmt, **savefig_kw)
     return path

@@ -34,6 +34,24 @@ def test_save_writes_a_png_of_figsize_times_dpi_into_a_new_folder(tmp_path):
     assert _png_size(path) == (4 * figure.DPI, 3 * figure.DPI)
 
 
+@pytest.mark.parametrize("suffix", ["png", "svg", "pdf"])
+def test_a_reproducible_figure_has_the_same_bytes_at_every_save_and_no_version_stamp(tmp_path, suffix):
+    import matplotlib
+
+    def draw():
+        fig, ax = figure.subplots(figsize=(2, 1))
+        ax.plot([0, 1], [0, 1])
+        ax.set_clip_on(True)
+        return fig
+    first = figure.save(draw(), tmp_path / f"a.{suffix}", reproducible=True).read_bytes()
+    second = figure.save(draw(), tmp_path / f"b.{suffix}", reproducible=True).read_bytes()
+    assert first == second
+    assert matplotlib.__version__.encode() not in first
+    assert matplotlib.rcParams["svg.hashsalt"] is None            # the salt is the save's only
+    stamped = figure.save(draw(), tmp_path / f"c.{suffix}").read_bytes()
+    assert matplotlib.__version__.encode() in stamped               # what reproducible leaves out
+
+
 #: run in a fresh interpreter under a backend that is not Agg (svg: headless), as a user's would be
 MAKERS = """
 import json, sys

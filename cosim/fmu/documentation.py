@@ -136,7 +136,7 @@ def draw_reference(iface: ModelInterface, signals, result, path: Path, fmi_versi
         ax.grid(alpha=0.3)
     axes[-1].set_xlabel("time [s]")
     fig.suptitle(f"{iface.name} (FMI {fmi_version}.0)\n" + textwrap.fill(ex.caption, 110), fontsize=9)
-    figure.save(fig, path, dpi="figure", metadata={"Software": None})      # no version stamp: reproducible
+    figure.save(fig, path, dpi="figure", reproducible=True)
 
 
 def draw_icon(iface: ModelInterface, path: Path) -> None:
@@ -166,7 +166,7 @@ def draw_icon(iface: ModelInterface, path: Path) -> None:
         label = "L1" if iface.name.startswith("L1") else "PID"
         ax.text(0.5, 0.55, label, ha="center", va="center", fontsize=38, weight="bold", color="#1f4e79")
         ax.text(0.5, 0.28, "u [V]", ha="center", va="center", fontsize=11, color="#1f4e79")
-    figure.save(fig, path, dpi="figure", metadata={"Software": None})      # no version stamp: reproducible
+    figure.save(fig, path, dpi="figure", reproducible=True)
 
 
 def _cached(key: str, suffix: str, make: Callable[[Path], None], dest: Path) -> None:

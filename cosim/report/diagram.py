@@ -98,12 +98,13 @@ def closed_loop_figure():
 
 
 def draw_closed_loop(out: str | Path = DEFAULT_OUT) -> Path:
-    """Write the diagram to `out` (PNG, 150 dpi); written under a temporary name, then renamed."""
+    """Write the diagram to `out` (150 dpi; PNG, or the format of its suffix), the same bytes at
+    every run (figure.save's reproducible); written under a temporary name, then renamed."""
     out = Path(out)
     from l1_pneumatic_cosim import figure
     from l1_pneumatic_cosim.recording import check_writable
     check_writable(out.parent)
-    return figure.save(closed_loop_figure(), out, metadata={"Software": None})
+    return figure.save(closed_loop_figure(), out, reproducible=True)
 
 
 def cmd_diagram(args) -> int:
@@ -113,5 +114,5 @@ def cmd_diagram(args) -> int:
 
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser("diagram", help=HELP)
-    p.add_argument("--out", default=DEFAULT_OUT, help=f"the PNG file to write (default: {DEFAULT_OUT})")
+    p.add_argument("--out", default=DEFAULT_OUT, help=f"the file to write, in the format its suffix names: .png, .svg, .pdf (default: {DEFAULT_OUT})")
     p.set_defaults(func=cmd_diagram)
