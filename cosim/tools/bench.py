@@ -72,7 +72,7 @@ from l1_pneumatic_cosim.loop.metrics import compute_metrics
 from l1_pneumatic_cosim.loop.sensing import sensing as sensing_of
 from l1_pneumatic_cosim.master import CoSimulation, FMUDescription
 from l1_pneumatic_cosim.master import kernel as ckernel
-from l1_pneumatic_cosim.recording import replace_block
+from l1_pneumatic_cosim.recording import check_block, check_writable, replace_block, write_text
 from l1_pneumatic_cosim.tools import omsimulator as oms
 from l1_pneumatic_cosim.tools import scaling
 
@@ -655,9 +655,7 @@ def run_bench(out_dir: str | Path = ".", *, repeats: int = DEFAULT_REPEATS, stop
                                                memory["peak_rss_growth_per_run_mb"],
                                                memory["rss_growth_per_run_mb"]) < TARGETS["rss_growth_per_run_mb_max"],
     }
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "bench.json").write_text(json.dumps(result, indent=2, allow_nan=False) + "\n")
+    write_text(Path(out_dir) / "bench.json", json.dumps(result, indent=2, allow_nan=False) + "\n")
     return result
 
 
@@ -779,8 +777,7 @@ def cmd_scaling(args) -> int:
         scaling.print_scaling(report)
         reports.append(report)
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "scaling.json").write_text(json.dumps(reports if len(reports) > 1 else reports[0], indent=2) + "\n")
+    write_text(out / "scaling.json", json.dumps(reports if len(reports) > 1 else reports[0], indent=2) + "\n")
     print(f"wrote {out / 'scaling.json'}")
     return 0
 
@@ -818,7 +815,6 @@ def cli_help_time(repeats: int = 5, argv=("-m", "l1_pneumatic_cosim", "--help"))
 
 
 def cmd_bench(args) -> int:
-    from l1_pneumatic_cosim.recording import check_block, check_writable
     if args.readme and not args.scaling:      # before the measurements: a bad --readme or --out loses nothing
         check_block(args.readme, BENCH_BEGIN, BENCH_END)
     check_writable(args.out)
