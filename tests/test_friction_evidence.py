@@ -1,6 +1,7 @@
 """The dry-friction evidence of the study's section "The bench-adaptive default (variant 6)": the
 counts it is built on, checked on signals whose answer is known."""
 import numpy as np
+import pytest
 
 from l1_pneumatic_cosim.study.bench_friction import stick_events
 from l1_pneumatic_cosim.study.friction_oracle import reversals
@@ -54,3 +55,49 @@ def test_friction_summary_reads_the_trade_off_and_the_verdict_from_the_rows():
     text = friction_summary(_made_up_lever_runs({3: 0.9}, {3: 0.8}))
     assert "is at least 0.72 at 0.2pi and 0.72 at 0.4pi" in text
     assert text.endswith(f"On target in both trajectories: {FRICTION_LEVERS[3][0]}.")
+
+
+def test_stribeck_damping_is_the_slope_of_the_friction_curve():
+    """Against a central difference of the plant's friction law (docs/model.md section 1.3), written
+    here: (F_c + (F_s - F_c) exp(-(v/v_s)^2)) tanh(v/v_t), away from v = 0 where the tanh is 1."""
+    from l1_pneumatic_cosim.plant.params import PlantParams
+    from l1_pneumatic_cosim.study.bench_sensing import stribeck_damping, stribeck_pole
+    fr = {"F_c": 100.0, "F_s": 150.0, "v_s": 0.01}
+    v_t = 1e-3
+
+    def force(v):
+        return (fr["F_c"] + (fr["F_s"] - fr["F_c"]) * np.exp(-(v / fr["v_s"]) ** 2)) * np.tanh(v / v_t)
+    v = np.linspace(0.012, 0.03, 50)             # tanh(v/v_t) = 1 to 1e-10 here
+    h = 1e-7
+    slope = -(force(v + h) - force(v - h)) / (2 * h)
+    assert np.allclose([stribeck_damping(fr, x) for x in v], slope, rtol=1e-6, atol=1e-3)
+    # the steepest: the largest central-difference slope of the Stribeck term over a fine grid
+    grid = np.linspace(1e-4, 0.05, 200001)
+    stribeck = (fr["F_s"] - fr["F_c"]) * np.exp(-(grid / fr["v_s"]) ** 2)
+    assert stribeck_damping(fr) == pytest.approx(np.max(-np.gradient(stribeck, grid)), rel=1e-6)
+    plant = PlantParams()
+    assert stribeck_pole(fr) == (stribeck_damping(fr) - plant.b_v) / plant.M
+    assert stribeck_pole(fr, 0.05) < 0                  # far above v_s the viscous term wins: sliding holds
+
+
+def _speed_runs(du_nominal: dict, du_friction: dict) -> dict:
+    """observer_speed_table's runs with the given du_rms per obs_w0 (the same at both speeds), errors
+    within their target."""
+    from l1_pneumatic_cosim.study.bench_friction import OBSERVER_SPEEDS
+    return {(w, name, t): {"finite": True, "sat_after_1s": 0.0, "mean_abs_e": 1e-4,
+                           "du_rms_all": (du_nominal if name == "no friction" else du_friction)[w]}
+            for w in OBSERVER_SPEEDS for name in ("no friction", "dry friction") for t in ("0.2pi", "0.4pi")}
+
+
+def test_observer_speed_note_reads_the_crossing_and_the_verdict_from_the_runs():
+    from l1_pneumatic_cosim.study.bench_friction import observer_speed_note
+    rising = {100.0: 0.09, 150.0: 0.16, 200.0: 0.21, 300.0: 0.3, 400.0: 0.4}
+    text = observer_speed_note(_speed_runs({100.0: 0.008, 150.0: 0.02, 200.0: 0.04, 300.0: 0.12, 400.0: 0.25}, rising))
+    assert "takes du_rms above 0.05 V between 200 and 300 rad/s" in text
+    assert "rises at every faster observer in both trajectories (on target with friction: none)" in text
+    assert text.endswith("before its own noise costs more chatter than the target allows.")
+    # quiet up to 300 rad/s, above the 243 1/s pole, and one friction run on target: the verdict turns
+    text = observer_speed_note(_speed_runs({100.0: 0.008, 150.0: 0.02, 200.0: 0.04, 300.0: 0.045, 400.0: 0.25},
+                                           {**rising, 150.0: 0.04}))
+    assert "between 300 and 400 rad/s" in text and "(on target with friction: 150 (0.2pi), 150 (0.4pi))" in text
+    assert text.endswith("stays within the chatter target without friction here.")

@@ -15,7 +15,7 @@ from l1_pneumatic_cosim.loop.controllers import controller_spec
 from l1_pneumatic_cosim.loop.paper_values import TARGET_DU_RMS, TARGET_MEAN_ABS_E
 from l1_pneumatic_cosim.loop.sensing import SENSINGS
 from l1_pneumatic_cosim.study.bench_sensing import (BENCH_SENSINGS, TRAJECTORIES, _cell, measure, off_target, on_target,
-                                                    run_metrics, scenario_runs)
+                                                    run_metrics, scenario_runs, stribeck_pole)
 from l1_pneumatic_cosim.study.default_runs import DEFAULT, FIXED, fmu_defaults, trace
 from l1_pneumatic_cosim.study.friction_learned import (BENCH_LAWS, learned_figure, learned_note, learned_reversal_figure,
                                                        learned_table, reversal_note)
@@ -45,6 +45,10 @@ FIXED_SEARCH_WHAT = ("`l1-bench`'s law searched for dry friction alone (its eigh
 #: the floors of the default's model gain that the dry-friction table holds (Omega_lo); 40 is l1-bench's gain
 FLOORS_HELD = (20.0, 30.0, 40.0)
 FLOOR_WHAT = "the default, its model gain held at {:g} or above (Omega_lo {:g})"
+#: the observer speeds of observer_speed_table (obs_w0, rad/s; 100 is l1-bench's)
+OBSERVER_SPEEDS = (100.0, 150.0, 200.0, 300.0, 400.0)
+#: the sliding speeds at which observer_speed_note gives the Stribeck branch's unstable pole (m/s)
+SLIDING_SPEEDS = (0.002, 0.015, 0.02)
 #: dry friction, what each lever does (bench sensing): (what, controller, overrides)
 FRICTION_LEVERS = (
     ("the default (variant 6)", DEFAULT, {}),
@@ -213,6 +217,59 @@ def fixed_search_note(searched: dict, fixed: dict) -> str:
                if slow_off else "So a fixed law of this structure is on target with friction at both speeds."))
 
 
+def observer_speed_table() -> tuple[list[str], dict]:
+    """`l1-bench` with its observer at each of OBSERVER_SPEEDS, without and with dry friction (bench
+    sensing): the table's lines and the runs by (obs_w0, friction, trajectory)."""
+    cases = (("no friction", ()), ("dry friction", FRICTION))
+    lines = ["| `l1-bench`, obs_w0 (rad/s) | " + " | ".join(f"{name} {t.replace('pi', 'π')}: mean abs(e) / du_rms"
+                                                          for name, _ in cases for t in TRAJECTORIES) + " |",
+             "|---|" + "---|" * (len(cases) * len(TRAJECTORIES))]
+    runs = {}
+    for w in OBSERVER_SPEEDS:
+        cells = []
+        for name, plant in cases:
+            for t in TRAJECTORIES:
+                m = runs[(w, name, t)] = measure(FIXED, t, "bench", {"controller.obs_w0": w}, plant=plant)
+                cells.append(_cell(m, t))
+        lines.append(f"| {w:g} | " + " | ".join(cells) + " |")
+    return lines, runs
+
+
+def observer_speed_note(runs: dict) -> str:
+    """What the observer-speed table shows: where the quantiser's noise alone (no friction) takes
+    du_rms over its target, against the Stribeck branch's unstable pole, and what speed does with
+    friction."""
+    fr = dict(FRICTION)
+    noisy = [w for w in OBSERVER_SPEEDS if max(runs[(w, "no friction", t)]["du_rms_all"] for t in TRAJECTORIES)
+             > TARGET_DU_RMS]
+    quiet = [w for w in OBSERVER_SPEEDS if w not in noisy]
+    if noisy and quiet:
+        crossing = (f"between {max(quiet):g} and {min(noisy):g} rad/s" if max(quiet) < min(noisy)
+                    else f"from {min(noisy):g} rad/s on")
+        noise = f"the quantiser's noise alone (no friction) takes du_rms above {TARGET_DU_RMS:g} V {crossing}"
+    elif noisy:
+        noise = f"the quantiser's noise alone (no friction) takes du_rms above {TARGET_DU_RMS:g} V at every speed here"
+    else:
+        noise = f"the quantiser's noise alone (no friction) keeps du_rms within {TARGET_DU_RMS:g} V at every speed here"
+    rising = {t: all(runs[(a, "dry friction", t)]["du_rms_all"] < runs[(b, "dry friction", t)]["du_rms_all"]
+                     for a, b in zip(OBSERVER_SPEEDS, OBSERVER_SPEEDS[1:])) for t in TRAJECTORIES}
+    on = [f"{w:g} ({t})" for w in OBSERVER_SPEEDS for t in TRAJECTORIES if on_target(runs[(w, "dry friction", t)], t)]
+    steepest = fr["v_s"] / np.sqrt(2.0)
+    return ("How fast the observer would have to be. Sliding on the Stribeck branch leaves its speed at the rate "
+            "(negative damping - b_v) / M, on the nominal plant with the valve held: "
+            + ", ".join(f"{stribeck_pole(fr, v):.0f} 1/s at {1e3 * v:g} mm/s" for v in SLIDING_SPEEDS)
+            + f", {stribeck_pole(fr):.0f} 1/s at its steepest ({1e3 * steepest:.1f} mm/s); a loop that holds the "
+            "sliding must see the velocity and acceleration change faster than that. With the observer of `l1-bench` "
+            "made faster (obs_w0, the table), " + noise + "; with dry friction, du_rms "
+            + ("rises at every faster observer in both trajectories" if all(rising.values())
+               else "does not fall below its target" if not on else "falls within its target in some runs")
+            + " (on target with friction: " + (", ".join(on) if on else "none") + "). "
+            + ("So this observer cannot be made as fast as the Stribeck pole from the 1 µm position at 1 ms before "
+               "its own noise costs more chatter than the target allows."
+               if not [w for w in quiet if w >= stribeck_pole(fr)] else
+               "An observer as fast as the Stribeck pole stays within the chatter target without friction here."))
+
+
 def model_gain_note(runs: dict) -> str:
     """What dry friction does to the default's model gain (bench): Omega_hat over the metric window with
     and without friction, how much of the time the floor k_hf gain_hf sets it rather than the
@@ -274,6 +331,7 @@ def friction_subsection(res: dict, img_dir) -> list[str]:
     dry-friction runs it quotes; the figure goes into img_dir."""
     fr = {s: [res[s]["mine"][(FRICTION_CASE, t)] for t in TRAJECTORIES] for s in BENCH_SENSINGS}
     fr_lines, fr_runs = friction_table()
+    speed_lines, speed_runs = observer_speed_table()
     oracle_lines, oracle_runs = oracle_table()
     return [
         "### Dry friction", "",
@@ -289,6 +347,8 @@ def friction_subsection(res: dict, img_dir) -> list[str]:
         "reference):", "",
         *fr_lines, "",
         friction_summary(fr_runs), "",
+        *speed_lines, "",
+        observer_speed_note(speed_runs), "",
         retune_note({s: scenario_runs(DEFAULT, s, RETUNE_OVERRIDES) for s in BENCH_SENSINGS},
                     {s: res[s]["mine"] for s in BENCH_SENSINGS}, {s: res[s]["fixed"] for s in BENCH_SENSINGS}), "",
         fixed_search_note({s: scenario_runs(FIXED, s, FIXED_SEARCH_OVERRIDES) for s in BENCH_SENSINGS},

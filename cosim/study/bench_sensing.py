@@ -27,6 +27,7 @@ from l1_pneumatic_cosim.loop.controllers import BENCH_GAINS
 from l1_pneumatic_cosim.loop.metrics import health
 from l1_pneumatic_cosim.loop.paper_values import TARGET_DU_RMS, TARGET_MEAN_ABS_E
 from l1_pneumatic_cosim.loop.sensing import SENSINGS
+from l1_pneumatic_cosim.plant.params import PlantParams
 from l1_pneumatic_cosim.recording import check_block, check_section, replace_block, write_section
 from l1_pneumatic_cosim.study.robustness import cases
 
@@ -55,6 +56,22 @@ FIXED_SWEEPS = {
 #: the adaptive controller of the same structure under each sensing: (controller, its overrides)
 ADAPTIVE = {"bench": ("l1-v5", {f"controller.{k}": v for k, v in BENCH_GAINS.items() if k != "variant"}),
             "exact": ("l1-v5", {})}
+
+
+def stribeck_damping(friction: dict, v: float | None = None) -> float:
+    """The negative damping -dF/dv (N s/m) of the Stribeck term (F_s - F_c) exp(-(v/v_s)^2) at the
+    velocity v; v None: its steepest, sqrt(2/e) (F_s - F_c) / v_s at v = v_s / sqrt(2)."""
+    dF, v_s = friction["F_s"] - friction["F_c"], friction["v_s"]
+    if v is None:
+        return float(np.sqrt(2.0 / np.e) * dF / v_s)
+    return float(2.0 * dF * v / v_s ** 2 * np.exp(-(v / v_s) ** 2))
+
+
+def stribeck_pole(friction: dict, v: float | None = None) -> float:
+    """The rate (1/s) at which sliding at the velocity v leaves it, on the nominal plant with the
+    valve held: (stribeck_damping - b_v) / M; v None: the fastest."""
+    plant = PlantParams()
+    return (stribeck_damping(friction, v) - plant.b_v) / plant.M
 
 
 def measure(controller, trajectory, sensing, overrides=None, plant=(), events=()) -> dict:
@@ -342,13 +359,13 @@ def section() -> tuple[str, str]:
     out.append(f"- `l1-v5` (variant 5, the former exact-state default) with the bench gains and observer: **{rob_v5[0]} of {rob_v5[1]}**")
     friction = next(c for c in cases() if c.name.startswith("dry friction"))
     fp = dict(friction.plant)
-    # the steepest slope of the Stribeck term (F_s - F_c) exp(-(v/v_s)^2): sqrt(2/e) (F_s - F_c) / v_s
-    slope = np.sqrt(2.0 / np.e) * (fp["F_s"] - fp["F_c"]) / fp["v_s"]
+    slope, pole, plant = stribeck_damping(fp), stribeck_pole(fp), PlantParams()
     fr = [rob["bench"][3][(friction.name, t)] for t in TRAJECTORIES]
     ex = [measure("l1-v5", t, "exact", plant=friction.plant) for t in TRAJECTORIES]
     out += ["", f"Dry friction: the Stribeck branch (F_s {fp['F_s']:g} N falling to F_c {fp['F_c']:g} N within v_s = "
             f"{fp['v_s']:g} m/s) is a negative damping of up to sqrt(2/e) (F_s - F_c) / v_s = {slope:.0f} N s/m, an "
-            f"unstable pole near {slope / 17.0:.0f} 1/s at M = 17 kg, faster than the observer: near each reversal "
+            f"unstable pole near {pole:.0f} 1/s at M = {plant.M:g} kg (net of the viscous b_v = {plant.b_v:g} N s/m), "
+            "faster than the observer: near each reversal "
             f"the loop hunts (`l1-bench`, bench: du_rms {fr[0]['du_rms_all']:.3f} / {fr[1]['du_rms_all']:.3f} V). "
             f"With exact v and a variant 5 has the same trouble: du_rms {ex[0]['du_rms_all']:.3f} / "
             f"{ex[1]['du_rms_all']:.3f} V over the whole run.", ""]
