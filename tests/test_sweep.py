@@ -45,7 +45,7 @@ def _strip(rows):
 def _same_rows(a, b):
     assert len(a) == len(b)
     for x, y in zip(_strip(a), _strip(b)):
-        assert x.keys() == y.keys()
+        assert x.keys() == y.keys(), (x.get("error"), y.get("error"))     # a run that failed says why
         for k in x:
             if isinstance(x[k], float) and math.isnan(x[k]):
                 assert isinstance(y[k], float) and math.isnan(y[k]), k

@@ -6,9 +6,12 @@ of every instance's log messages to its own log.
 """
 from __future__ import annotations
 
+import contextlib
 import itertools
+import os
 import shutil
 import tempfile
+import threading
 from collections import deque
 from ctypes import byref, c_int, c_void_p
 from dataclasses import dataclass
@@ -26,6 +29,43 @@ STATUS_NAMES = FMI2.status_names
 #: FMI 3.0 type -> the FMI 2.0 type the master treats it as
 _TYPES = {"Float64": "Real", "Int32": "Integer", "Boolean": "Boolean", "String": "String",
           "Enumeration": "Enumeration"}
+
+
+# --- loading a shared library with fmpy --------------------------------------------------------
+#
+# fmpy loads an FMU's library with the process's working directory changed to the library's
+# folder and back (fmpy.fmi1._FMU.__init__): two threads loading at once (a Dask worker with
+# several threads) can leave the process in another instance's folder, deleted when that
+# instance closes, and a failed load leaves it there too. So loads take turns, and the working
+# directory is put back whatever happens.
+
+_LOADING = threading.Lock()
+
+
+def _reset_loading_lock() -> None:
+    """In a forked child: another thread may have held the lock at the fork."""
+    global _LOADING
+    _LOADING = threading.Lock()
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_reset_loading_lock)
+
+
+@contextlib.contextmanager
+def fmpy_loading():
+    """Holds the loading lock and restores the working directory at the end."""
+    with _LOADING:
+        try:
+            cwd = os.getcwd()
+        except OSError:                 # already gone: nothing to put back
+            cwd = None
+        try:
+            yield
+        finally:
+            if cwd is not None:
+                with contextlib.suppress(OSError):     # removed meanwhile: leave it
+                    os.chdir(cwd)
 
 
 # --- FMU log messages --------------------------------------------------------------------------
@@ -224,8 +264,9 @@ class FMUInstance(FMUDescription):
         interface = getattr(self.md, self.INTERFACE)
         if interface is None:
             raise CosimError(f"it has no {self.INTERFACE} interface")
-        self.slave = self.fmi.slaves[self.INTERFACE](guid=self.md.guid, unzipDirectory=self._unzipdir,
-                                                     instanceName=role, modelIdentifier=interface.modelIdentifier)
+        with fmpy_loading():
+            self.slave = self.fmi.slaves[self.INTERFACE](guid=self.md.guid, unzipDirectory=self._unzipdir,
+                                                         instanceName=role, modelIdentifier=interface.modelIdentifier)
         self._callbacks, self._log_key = self.fmi.instantiate(self.slave, lambda: _make_callbacks(self.log),
                                                               self._log_plain)
 
