@@ -94,11 +94,10 @@ def replace_block(path: str | Path, begin: str, end: str, text: str) -> Path:
     """Replaces what stands between the marker lines `begin` and `end` of a text file (a
     generated block of the README) with `text`."""
     path = Path(path)
-    content = path.read_text(encoding="utf-8")
-    if begin not in content or end not in content:
+    parts = _around(path.read_text(encoding="utf-8"), begin, end)
+    if parts is None:
         raise ValueError(f"{path} has no block {begin} ... {end}")
-    head, rest = content.split(begin, 1)
-    _, tail = rest.split(end, 1)
+    head, tail = parts
     return write_text(path, f"{head}{begin}\n{text.rstrip()}\n{end}{tail}")
 
 
@@ -108,14 +107,26 @@ def write_section(path: str | Path, begin: str, end: str, section: str) -> Path:
     file that has none (or does not exist yet)."""
     path = Path(path)
     text = path.read_text(encoding="utf-8") if path.exists() else ""
-    if begin in text:
-        head, rest = text.split(begin, 1)
-        if end not in rest:
-            raise ValueError(f"{path} has {begin} but no {end} after it")
-        text = head + section + rest.split(end, 1)[1]
-    else:
-        text = text.rstrip("\n") + "\n\n" + section + "\n"
-    return write_text(path, text)
+    if begin not in text:
+        return write_text(path, text.rstrip("\n") + "\n\n" + section + "\n")
+    parts = _around(text, begin, end)
+    if parts is None:
+        raise ValueError(_unended(path, begin, end))
+    head, tail = parts
+    return write_text(path, head + section + tail)
+
+
+def _around(text: str, begin: str, end: str) -> tuple[str, str] | None:
+    """The text before the marker `begin` and after the first `end` that follows it; None when
+    there is no such pair (the one reading of a block or section, for writing and for checking)."""
+    head, found, rest = text.partition(begin)
+    if not found or end not in rest:
+        return None
+    return head, rest.split(end, 1)[1]
+
+
+def _unended(path: Path, begin: str, end: str) -> str:
+    return f"{path} has {begin} but no {end} after it"
 
 
 def check_writable(folder: str | Path) -> Path:
@@ -147,8 +158,7 @@ def check_block(path: str | Path, begin: str, end: str) -> Path:
     """CosimError unless `path` is a writable text file with the block begin ... end (checked
     before the work whose result replace_block writes there)."""
     path = Path(path)
-    content = _writable_text(path)
-    if begin not in content or end not in content:
+    if _around(_writable_text(path), begin, end) is None:
         raise CosimError(f"{path} has no block {begin} ... {end}")
     return path
 
@@ -160,8 +170,8 @@ def check_section(path: str | Path, begin: str, end: str) -> Path:
     check_writable(path.parent)
     if path.exists():
         content = _writable_text(path)
-        if begin in content and end not in content.split(begin, 1)[1]:
-            raise CosimError(f"{path} has {begin} but no {end} after it")
+        if begin in content and _around(content, begin, end) is None:
+            raise CosimError(_unended(path, begin, end))
     return path
 
 

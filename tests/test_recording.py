@@ -163,3 +163,22 @@ def test_a_figure_is_saved_in_the_format_its_suffix_names(tmp_path):
     assert b"<svg" in figure.save(fig, tmp_path / "f.svg").read_bytes()[:500]
     assert figure.save(fig, tmp_path / "f.PNG").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["f.PNG", "f.pdf", "f.svg"]
+
+
+def test_the_check_before_the_runs_reads_a_block_as_the_write_after_them(tmp_path):
+    """An end marker only before its begin marker is no block: check_block refuses what
+    replace_block would refuse (check_block used to pass it, and replace_block then failed)."""
+    from l1_pneumatic_cosim.errors import CosimError
+    from l1_pneumatic_cosim.recording import check_block, check_section
+    readme = tmp_path / "README.md"
+    swapped = f"intro\n{END}\nold\n{BEGIN}\noutro\n"
+    readme.write_text(swapped)
+    with pytest.raises(CosimError, match="has no block"):
+        check_block(readme, BEGIN, END)
+    with pytest.raises(ValueError, match="has no block"):
+        replace_block(readme, BEGIN, END, "new")
+    with pytest.raises(CosimError, match="but no <!-- end of s --> after it"):
+        check_section(readme, BEGIN, END)
+    with pytest.raises(ValueError, match="but no <!-- end of s --> after it"):
+        write_section(readme, BEGIN, END, f"{BEGIN}\nnew\n{END}")
+    assert readme.read_text() == swapped
