@@ -16,7 +16,7 @@ import numpy as np
 
 from l1_pneumatic_cosim.loop.metrics import HEALTH_COLUMNS
 from l1_pneumatic_cosim.loop.metrics import KEYS as METRIC_KEYS
-from l1_pneumatic_cosim.recording import atomic_path
+from l1_pneumatic_cosim.recording import atomic_path, write_text
 
 
 def write_csv(rows, path: Path, fields: Sequence[str]) -> None:
@@ -76,9 +76,7 @@ def write_table(rows: Sequence[dict], fields: Sequence[str], out: Path, metadata
     write_csv(rows, out / "sweep.csv", fields)
     files = [out / "sweep.csv"]
     if metadata:
-        with atomic_path(out / "sweep.json") as tmp:
-            tmp.write_text(json.dumps(metadata, default=str, indent=2) + "\n")
-        files.append(out / "sweep.json")
+        files.append(write_text(out / "sweep.json", json.dumps(metadata, default=str, indent=2) + "\n"))
     try:
         import pyarrow.parquet as pq
     except ImportError:
