@@ -243,22 +243,22 @@ def observer_speed_note(runs: dict) -> str:
     noisy = [w for w in OBSERVER_SPEEDS if max(runs[(w, "no friction", t)]["du_rms_all"] for t in TRAJECTORIES)
              > TARGET_DU_RMS]
     quiet = [w for w in OBSERVER_SPEEDS if w not in noisy]
-    if noisy and quiet:
-        crossing = (f"between {max(quiet):g} and {min(noisy):g} rad/s" if max(quiet) < min(noisy)
-                    else f"from {min(noisy):g} rad/s on")
-        noise = f"the quantiser's noise alone (no friction) takes du_rms above {TARGET_DU_RMS:g} V {crossing}"
-    elif noisy:
-        noise = f"the quantiser's noise alone (no friction) takes du_rms above {TARGET_DU_RMS:g} V at every speed here"
+    if not noisy:
+        where = f"keeps du_rms within {TARGET_DU_RMS:g} V at every speed here"
+    elif not quiet:
+        where = f"takes du_rms above {TARGET_DU_RMS:g} V at every speed here"
     else:
-        noise = f"the quantiser's noise alone (no friction) keeps du_rms within {TARGET_DU_RMS:g} V at every speed here"
+        where = f"takes du_rms above {TARGET_DU_RMS:g} V " + (
+            f"between {max(quiet):g} and {min(noisy):g} rad/s" if max(quiet) < min(noisy) else f"from {min(noisy):g} rad/s on")
+    noise = "the quantiser's noise alone (no friction) " + where
     rising = {t: all(runs[(a, "dry friction", t)]["du_rms_all"] < runs[(b, "dry friction", t)]["du_rms_all"]
                      for a, b in zip(OBSERVER_SPEEDS, OBSERVER_SPEEDS[1:])) for t in TRAJECTORIES}
     on = [f"{w:g} ({t})" for w in OBSERVER_SPEEDS for t in TRAJECTORIES if on_target(runs[(w, "dry friction", t)], t)]
-    steepest = fr["v_s"] / np.sqrt(2.0)
+    steepest, pole = fr["v_s"] / np.sqrt(2.0), stribeck_pole(fr)
     return ("How fast the observer would have to be. Sliding on the Stribeck branch leaves its speed at the rate "
             "(negative damping - b_v) / M, on the nominal plant with the valve held: "
             + ", ".join(f"{stribeck_pole(fr, v):.0f} 1/s at {1e3 * v:g} mm/s" for v in SLIDING_SPEEDS)
-            + f", {stribeck_pole(fr):.0f} 1/s at its steepest ({1e3 * steepest:.1f} mm/s); a loop that holds the "
+            + f", {pole:.0f} 1/s at its steepest ({1e3 * steepest:.1f} mm/s); a loop that holds the "
             "sliding must see the velocity and acceleration change faster than that. With the observer of `l1-bench` "
             "made faster (obs_w0, the table), " + noise + "; with dry friction, du_rms "
             + ("rises at every faster observer in both trajectories" if all(rising.values())
@@ -266,7 +266,7 @@ def observer_speed_note(runs: dict) -> str:
             + " (on target with friction: " + (", ".join(on) if on else "none") + "). "
             + ("So this observer cannot be made as fast as the Stribeck pole from the 1 µm position at 1 ms before "
                "its own noise costs more chatter than the target allows."
-               if not [w for w in quiet if w >= stribeck_pole(fr)] else
+               if not [w for w in quiet if w >= pole] else
                "An observer as fast as the Stribeck pole stays within the chatter target without friction here."))
 
 
