@@ -185,6 +185,22 @@ def test_the_quoted_draw_is_no_better_than_any_law_of_it():
     assert sum(b <= 1.0 for b in slow) <= FIXED_DRAW["on_target_slow"]
 
 
+@pytest.mark.parametrize("quiet", [False, True])
+def test_the_fixed_search_command_says_the_draw_once(quiet, monkeypatch, capsys):
+    # the draw's summary comes once: as a progress line, or (--quiet) with the result
+    from l1_pneumatic_cosim.study import friction_search as fs
+
+    def fake(samples, seed, evaluations, workers, progress):
+        progress("drawn: 1 of 7 on target at 0.2pi, the best at 0.9000")
+        progress("evaluation 1")
+        return {"lam": 12.0}, 0.9, {"samples": 7, "on_target_slow": 1, "best_slow": 0.9}
+    monkeypatch.setattr(fs, "search_fixed", fake)
+    assert fs.main(["--law", "fixed", *(["--quiet"] if quiet else [])]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert sum(line.startswith("drawn") for line in out) == 1
+    assert ("evaluation 1" in out) is not quiet and out[-1] == 'best score 0.9000: {"lam": 12.0}'
+
+
 @pytest.mark.parametrize("option, value, message", [("--samples", "0", "must be at least 1"),
                                                     ("--workers", "0", "must be at least 1"),
                                                     ("--evaluations", "0", "must be at least 1"),

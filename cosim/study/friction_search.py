@@ -151,8 +151,9 @@ def main(argv=None) -> int:
     progress = (lambda _: None) if args.quiet else print
     if args.law == "fixed":
         best, value, drawn = search_fixed(args.samples, args.seed, args.evaluations or 500, args.workers, progress)
-        print(f"drawn {drawn['samples']}: {drawn['on_target_slow']} on target at 0.2pi, the best at "
-              f"{drawn['best_slow']:.4f}")
+        if args.quiet:                     # else the progress lines have said it before the simplex ran
+            print(f"drawn {drawn['samples']}: {drawn['on_target_slow']} on target at 0.2pi, the best at "
+                  f"{drawn['best_slow']:.4f}")
     else:
         shipped = fmu_defaults()
         best, value = search({k: shipped[k] for k in GAINS}, args.evaluations or 220, progress)
