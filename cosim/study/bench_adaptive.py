@@ -265,7 +265,7 @@ def grid_figure(path: Path) -> dict:
     axes[1].legend(fontsize=6, ncol=2)
     fig.suptitle("bench sensing, 0.2 pi rad/s: the estimates on the nominal plant and the M x C_max grid", fontsize=9)
     fig.tight_layout()
-    figure.save(fig, path)
+    figure.save(fig, path, reproducible=True)   # committed to docs: the same bytes whatever the matplotlib version
     return out
 
 
@@ -326,7 +326,7 @@ def jump_figure(path: Path) -> dict:
     fig.suptitle("bench sensing: the estimates through the jumps at 7.5 s (dashed: the plant's true gain before "
                  "and after)", fontsize=9)
     fig.tight_layout()
-    figure.save(fig, path)
+    figure.save(fig, path, reproducible=True)   # committed to docs: the same bytes whatever the matplotlib version
     return out
 
 

@@ -264,7 +264,7 @@ def learned_figure(path, runs: dict, law: str = "l1-bench") -> None:
     axes[0].set_ylabel("F_c_hat (N)")
     axes[0].legend(fontsize=7)
     fig.tight_layout()
-    figure.save(fig, path)
+    figure.save(fig, path, reproducible=True)   # committed to docs: the same bytes whatever the matplotlib version
 
 
 def sign_change_indices(x) -> np.ndarray:

@@ -330,7 +330,7 @@ def finish_reversal_figure(fig, axes, path, title: str) -> None:
     axes[1, 0].legend(fontsize=7)
     fig.suptitle(title, fontsize=9)
     fig.tight_layout()
-    figure.save(fig, path)
+    figure.save(fig, path, reproducible=True)   # committed to docs: the same bytes whatever the matplotlib version
 
 
 def figure_note(fig: dict) -> str:

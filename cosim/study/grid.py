@@ -100,7 +100,7 @@ def finish_gamma_figure(fig, axes, path: Path, legends) -> None:
     for ax in legends:
         ax.legend(fontsize=7)
     fig.tight_layout()
-    figure.save(fig, path)
+    figure.save(fig, path, reproducible=True)   # committed to docs: the same bytes whatever the matplotlib version
 
 
 def plot_grid(rows, refs, variant: int, path: Path) -> None:

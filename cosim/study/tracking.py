@@ -102,7 +102,7 @@ def _trace_plot(specs_rows, path: Path):
     axes[0].legend(fontsize=7)
     axes[0].set_title("w = 0.2 pi rad/s, perturbation on")
     fig.tight_layout()
-    figure.save(fig, path)
+    figure.save(fig, path, reproducible=True)   # committed to docs: the same bytes whatever the matplotlib version
 
 
 def run_study(fmu_dir: Path, doc: Path, grid_dir: Path | None, workers: int = 2, readme: Path | None = None,
