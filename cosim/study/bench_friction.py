@@ -21,6 +21,7 @@ from l1_pneumatic_cosim.study.friction_learned import (BENCH_LAWS, learned_figur
                                                        learned_table, reversal_note)
 from l1_pneumatic_cosim.study.friction_oracle import (PERTURBATIONS, figure_note, oracle_note, oracle_table,
                                                       reversal_figure, reversals)
+from l1_pneumatic_cosim.study.friction_stops import force_rate_run, stop_cost_note
 from l1_pneumatic_cosim.study.robustness import FRICTION, FRICTION_CASE
 
 FIGURE_FRICTION = "tracking-study-friction-reversal.png"
@@ -326,6 +327,13 @@ def fast_summary(runs: dict) -> str:
     return f"Away from the reversals, for {what}: " + "; ".join(parts) + "."
 
 
+def stop_runs(runs: dict) -> dict:
+    """The rows of friction_table's runs that stop_cost_note prices: the default and `l1-bench` as
+    shipped (the levers without overrides), keyed by (label, trajectory)."""
+    shipped = [what for what, _, overrides in FRICTION_LEVERS if not overrides]
+    return {(what.split(" (")[0], t): runs[(what, t)] for what in shipped for t in TRAJECTORIES}
+
+
 def friction_subsection(res: dict, img_dir) -> list[str]:
     """The subsection's Markdown lines; res: sensing -> study.bench_adaptive.comparison(sensing), whose
     dry-friction runs it quotes; the figure goes into img_dir."""
@@ -349,6 +357,8 @@ def friction_subsection(res: dict, img_dir) -> list[str]:
         friction_summary(fr_runs), "",
         *speed_lines, "",
         observer_speed_note(speed_runs), "",
+        stop_cost_note({t: force_rate_run(t) for t in TRAJECTORIES}, stop_runs(fr_runs),
+                       round(Scenario().stop / Scenario().step), Scenario().step), "",
         retune_note({s: scenario_runs(DEFAULT, s, RETUNE_OVERRIDES) for s in BENCH_SENSINGS},
                     {s: res[s]["mine"] for s in BENCH_SENSINGS}, {s: res[s]["fixed"] for s in BENCH_SENSINGS}), "",
         fixed_search_note({s: scenario_runs(FIXED, s, FIXED_SEARCH_OVERRIDES) for s in BENCH_SENSINGS},
