@@ -78,7 +78,7 @@ def test_the_stop_note_prices_each_stop_against_the_budget():
     assert "Q = 50 N / G = 0.100 V s" in text and "15.0 V^2 over 20 ms" in text and "= 4.0 mm" in text
     # 0.1 V over 15000 steps = 150 V^2 over 25 stops, 6 a stop, x4 the 37.5 V^2; 1.5 V^2 a stop allowed:
     # (12 x 0.01 x 1e-3 / 1.5)^(1/3) = 43 ms
-    assert "spends 150 V^2 over 25 stops (6.0 V^2 a stop, x4.0 the budget)" in text
+    assert "spends 150 V^2 and stops 25 times (6.0 V^2 a stop, x4.0 the budget)" in text
     assert "allows 1.50 V^2 a stop: a pulse of at least 43 ms" in text
     assert "more than the whole budget" in text
     within = stop_cost_note(fits, _stop_runs(0.04, 25), 15000, 1e-3)

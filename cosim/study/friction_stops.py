@@ -96,7 +96,7 @@ def stop_cost_note(fits: dict, runs: dict, steps: int, h: float) -> str:
     for (label, t), m in runs.items():
         total, stops = m["du_rms_all"] ** 2 * steps, max(m["stick_events"], 1)
         shortest = shortest_affordable_pulse(area, budget / stops, h)
-        spent.append(f"{label} at {t} spends {total:.0f} V^2 over {m['stick_events']} stops ({total / stops:.1f} V^2 "
+        spent.append(f"{label} at {t} spends {total:.0f} V^2 and stops {m['stick_events']} times ({total / stops:.1f} V^2 "
                      f"a stop, x{total / budget:.1f} the budget), where the budget allows {budget / stops:.2f} V^2 a "
                      f"stop: a pulse of at least {1e3 * shortest:.0f} ms")
         faster.append(total > budget)
