@@ -57,8 +57,9 @@ def force_rate_run(trajectory: str, settle: float = 1.0) -> dict:
 
 def smoothest_pulse_cost(area: float, duration: float, h: float) -> float:
     """The least sum(du^2) (V^2) of a command sampled at h that starts and ends at zero and holds
-    `area` (V s) over `duration` (s): the parabola 6 area t (T - t) / T^3, whose slope's square
-    integrates to 12 area^2 / T^3, times h (du = u' h, summed over T / h samples)."""
+    `area` (V s) over `duration` (s), in the limit of fine sampling: the parabola 6 area t (T - t) / T^3,
+    whose slope's square integrates to 12 area^2 / T^3, times h (du = u' h, summed over T / h
+    samples). The sampled optimum costs more, by a share of order (h / T)^2: a lower bound."""
     return 12.0 * area ** 2 * h / duration ** 3
 
 
