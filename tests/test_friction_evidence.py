@@ -101,3 +101,19 @@ def test_observer_speed_note_reads_the_crossing_and_the_verdict_from_the_runs():
                                            {**rising, 150.0: 0.04}))
     assert "between 300 and 400 rad/s" in text and "(on target with friction: 150 (0.2pi), 150 (0.4pi))" in text
     assert text.endswith("stays within the chatter target without friction here.")
+
+
+def test_t4_note_names_the_nearest_row_and_the_price_of_a_stop(monkeypatch):
+    from l1_pneumatic_cosim.study import bench_friction as bf
+    # row 5 is 1.3x off in its worse trajectory (e), row 2 1.4x (du): row 5 is the nearest
+    runs = _made_up_lever_runs({5: 1.3, 2: 0.5}, {5: 0.9, 2: 1.4})
+    shipped = [what for what, _, ov in bf.FRICTION_LEVERS if not ov]
+    for k, what in enumerate(shipped):        # 10 stops; 0.1 / 0.2 V over 15000 steps: 150 / 600 V^2
+        for t in ("0.2pi", "0.4pi"):
+            runs[(what, t)].update(du_rms_all=0.1 * (k + 1), stick_events=10)
+    monkeypatch.setattr(bf, "friction_table", lambda: ([], runs))
+    text = bf.t4_note()
+    assert text.startswith(f"the nearest to target of the dry-friction table's rows in both trajectories is "
+                           f"{bf.FRICTION_LEVERS[5][0]}: x1.30 / x1.30 of its targets")
+    # 150 / 10 = 15 and 600 / 10 = 60 V^2 a stop; 37.5 / 10 = 3.75 allowed for both
+    assert "spend 15.0-60.0 V^2 of du^2 a stop where the run's budget allows 3.75-3.75 V^2 a stop" in text

@@ -92,3 +92,14 @@ def test_the_fit_on_the_plant_explains_the_force_rate():
     from l1_pneumatic_cosim.study.friction_stops import force_rate_run
     fit = force_rate_run("0.4pi")
     assert fit["G"] > 0 and fit["K"] > 0 and fit["r2"] > 0.95
+
+
+def test_stop_prices_divide_the_run_by_its_stops():
+    from l1_pneumatic_cosim.study.friction_stops import stop_prices
+    prices = stop_prices({"a": {"du_rms_all": 0.1, "stick_events": 25}, "b": {"du_rms_all": 0.02, "stick_events": 0}},
+                         15000)
+    # 0.1^2 x 15000 = 150 V^2 against the 0.05^2 x 15000 = 37.5 V^2 budget
+    assert prices["a"] == pytest.approx({"spent": 150.0, "stops": 25, "per_stop": 6.0, "allowed": 1.5,
+                                         "over_budget": 4.0})
+    # a run that never stops counts as one stop
+    assert prices["b"]["per_stop"] == pytest.approx(6.0) and prices["b"]["allowed"] == pytest.approx(37.5)

@@ -33,7 +33,7 @@ from l1_pneumatic_cosim.plant.valve import valve_flows
 from l1_pneumatic_cosim.recording import check_section, write_section
 from l1_pneumatic_cosim.study.bench_sensing import (BENCH_SENSINGS, CORNER, ORACLE_PLANTS, TRAJECTORIES, _cell, measure,
                                                     observer_gain_oracle, on_target, scenario_runs)
-from l1_pneumatic_cosim.study.bench_friction import friction_subsection
+from l1_pneumatic_cosim.study.bench_friction import friction_subsection, t4_note
 from l1_pneumatic_cosim.study.default_runs import DEFAULT, FIXED, fmu_defaults, trace
 from l1_pneumatic_cosim.study.robustness import CHANGE_AT, FRICTION_CASE, cases
 
@@ -468,7 +468,7 @@ def section(img_dir: Path) -> tuple[str, dict]:
          + ": the 2 µm of noise on y is larger than the dither's response once the payload has halved the gain, "
          "so gain_hf wanders by more than 10 % of its value after it; Omega_hat follows the velocity gain there "
          "and is not moved by it.",
-         f"- T4 (dry friction on target from bench signals): {met(t4)} (above).",
+         f"- T4 (dry friction on target from bench signals): {met(t4)} (above)" + ("." if t4 else f": {t4_note()}."),
          "- T5 (the ablation): the table above; the estimate is credited where freezing it costs accuracy, the "
          "dither where switching it off brings chatter at the high-gain corner; the fuzzy approximator is not in "
          "the default (its ablation on the bench observer is in \"Ablation of the estimator and the gains\": "

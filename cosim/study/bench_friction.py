@@ -14,14 +14,14 @@ from l1_pneumatic_cosim.loop import Scenario, run_closed_loop
 from l1_pneumatic_cosim.loop.controllers import controller_spec
 from l1_pneumatic_cosim.loop.paper_values import TARGET_DU_RMS, TARGET_MEAN_ABS_E
 from l1_pneumatic_cosim.loop.sensing import SENSINGS
-from l1_pneumatic_cosim.study.bench_sensing import (BENCH_SENSINGS, TRAJECTORIES, _cell, measure, off_target, on_target,
-                                                    run_metrics, scenario_runs, stribeck_pole)
+from l1_pneumatic_cosim.study.bench_sensing import (BENCH_SENSINGS, TRAJECTORIES, _cell, badness, measure, off_target,
+                                                    on_target, run_metrics, scenario_runs, stribeck_pole)
 from l1_pneumatic_cosim.study.default_runs import DEFAULT, FIXED, fmu_defaults, trace
 from l1_pneumatic_cosim.study.friction_learned import (BENCH_LAWS, learned_figure, learned_note, learned_reversal_figure,
                                                        learned_table, reversal_note)
 from l1_pneumatic_cosim.study.friction_oracle import (PERTURBATIONS, figure_note, oracle_note, oracle_table,
                                                       reversal_figure, reversals)
-from l1_pneumatic_cosim.study.friction_stops import force_rate_run, stop_cost_note
+from l1_pneumatic_cosim.study.friction_stops import force_rate_run, stop_cost_note, stop_prices
 from l1_pneumatic_cosim.study.robustness import FRICTION, FRICTION_CASE
 
 FIGURE_FRICTION = "tracking-study-friction-reversal.png"
@@ -332,6 +332,23 @@ def stop_runs(runs: dict) -> dict:
     shipped (the levers without overrides), keyed by (label, trajectory)."""
     shipped = [what for what, _, overrides in FRICTION_LEVERS if not overrides]
     return {(what.split(" (")[0], t): runs[(what, t)] for what in shipped for t in TRAJECTORIES}
+
+
+def t4_note() -> str:
+    """What the T4 line of the targets says after "missed": the row of the lever table nearest its
+    targets in both trajectories (the smaller of the two trajectories' worst badness), by how much,
+    and what the default and `l1-bench` spend per stop against what the budget allows (stop_prices)."""
+    _, runs = friction_table()
+    worst = {what: max(badness(runs[(what, t)], t) for t in TRAJECTORIES) for what, _, _ in FRICTION_LEVERS}
+    nearest = min(worst, key=worst.get)
+    prices = stop_prices(stop_runs(runs), round(Scenario().stop / Scenario().step)).values()
+    spans = {k: (min(p[k] for p in prices), max(p[k] for p in prices)) for k in ("per_stop", "allowed")}
+    return (f"the nearest to target of the dry-friction table's rows in both trajectories is {nearest}: "
+            + " / ".join(f"x{badness(runs[(nearest, t)], t):.2f}" for t in TRAJECTORIES)
+            + f" of its targets ({' / '.join(t.replace('pi', 'π') for t in TRAJECTORIES)}, the larger of mean abs(e) and "
+            f"du_rms over its target); the default and `l1-bench` spend {spans['per_stop'][0]:.1f}-"
+            f"{spans['per_stop'][1]:.1f} V^2 of du^2 a stop where the run's budget allows {spans['allowed'][0]:.2f}-"
+            f"{spans['allowed'][1]:.2f} V^2 a stop (\"What each stop costs\")")
 
 
 def friction_subsection(res: dict, img_dir) -> list[str]:

@@ -79,6 +79,19 @@ def stable_sliding_speed(friction: dict, b_v: float) -> float:
     return float(brentq(lambda v: stribeck_damping(friction, v) - b_v, steepest, 20.0 * friction["v_s"], xtol=1e-9))
 
 
+def stop_prices(runs: dict, steps: int) -> dict:
+    """Per run of `runs` ({key: metrics with du_rms_all and stick_events}): its whole sum(du^2) over
+    `steps` samples ("spent"), its stops, that sum per stop and what a run at du_rms TARGET_DU_RMS
+    may spend per stop ("allowed"); a run that never stops counts as one stop."""
+    budget = TARGET_DU_RMS ** 2 * steps
+    out = {}
+    for key, m in runs.items():
+        spent, stops = m["du_rms_all"] ** 2 * steps, m["stick_events"]
+        out[key] = {"spent": spent, "stops": stops, "per_stop": spent / max(stops, 1),
+                    "allowed": budget / max(stops, 1), "over_budget": spent / budget}
+    return out
+
+
 def stop_cost_note(fits: dict, runs: dict, steps: int, h: float) -> str:
     """The paragraph: the valve's force rate and the air spring as fitted (fits: trajectory ->
     force_rate_fit), what a pulse that takes the Stribeck excess back costs, and what the laws of
@@ -93,14 +106,11 @@ def stop_cost_note(fits: dict, runs: dict, steps: int, h: float) -> str:
     fitted = "; ".join(f"{t}: G {f['G']:.0f} N/s per V, K {f['K'] / 1e3:.1f} kN/m, explaining {100 * f['r2']:.1f} % of "
                        "the rate's variance" for t, f in fits.items())
     costs = ", ".join(f"{smoothest_pulse_cost(area, T, h):.1f} V^2 over {1e3 * T:g} ms" for T in PULSE_DURATIONS)
-    spent, faster = [], []
-    for (label, t), m in runs.items():
-        total, stops = m["du_rms_all"] ** 2 * steps, max(m["stick_events"], 1)
-        shortest = shortest_affordable_pulse(area, budget / stops, h)
-        spent.append(f"{label} at {t} spends {total:.0f} V^2 and stops {m['stick_events']} times ({total / stops:.1f} V^2 "
-                     f"a stop, x{total / budget:.1f} the budget), where the budget allows {budget / stops:.2f} V^2 a "
-                     f"stop: a pulse of at least {1e3 * shortest:.0f} ms")
-        faster.append(total > budget)
+    prices = stop_prices(runs, steps)
+    spent = [f"{label} at {t} spends {p['spent']:.0f} V^2 and stops {p['stops']} times ({p['per_stop']:.1f} V^2 a stop, "
+             f"x{p['over_budget']:.1f} the budget), where the budget allows {p['allowed']:.2f} V^2 a stop: a pulse of "
+             f"at least {1e3 * shortest_affordable_pulse(area, p['allowed'], h):.0f} ms"
+             for (label, t), p in prices.items()]
     slide = stable_sliding_speed(fr, float(plant["b_v"]))
     return ("What each stop costs. When the stuck piston breaks away, the friction falls by F_s - F_c = "
             f"{excess:g} N and the piston runs unless the valve takes that force back; the valve sets the force's "
@@ -114,7 +124,7 @@ def stop_cost_note(fits: dict, runs: dict, steps: int, h: float) -> str:
             f"du_rms {TARGET_DU_RMS:g} V a run of {steps} steps may spend {budget:.1f} V^2 in all: "
             + "; ".join(spent) + ". "
             + ("Each law spends more than that a stop, and more than the whole budget. "
-               if all(faster) else "")
+               if all(p["over_budget"] > 1.0 for p in prices.values()) else "")
             + f"Sliding is stable only above {1e3 * slide:.1f} mm/s, where the Stribeck branch's negative damping "
             "falls below b_v; below that speed every loop here stops the piston again and again (the table above). "
             "At as many stops as these loops make, an answer cheap enough for the budget lasts at least the durations "
