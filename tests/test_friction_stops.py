@@ -90,8 +90,11 @@ def test_the_fit_on_the_plant_explains_the_force_rate():
     # l1-bench's dry-friction run: the valve's force rate per volt and the air spring are positive and
     # the three terms explain the force's rate (the fit is the study's premise, not a tuning)
     from l1_pneumatic_cosim.study.friction_stops import force_rate_run
+    from l1_pneumatic_cosim.study.friction_oracle import FORCE_RATE_GAINS
     fit = force_rate_run("0.4pi")
     assert fit["G"] > 0 and fit["K"] > 0 and fit["r2"] > 0.95
+    # the upper bound's sweep starts at about the plant's own force rate, as the study says
+    assert min(FORCE_RATE_GAINS) == pytest.approx(fit["G"], rel=0.03)
 
 
 def test_stop_prices_divide_the_run_by_its_stops():

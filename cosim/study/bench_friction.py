@@ -383,7 +383,7 @@ def friction_subsection(res: dict, img_dir) -> list[str]:
         "**An upper bound for friction compensation.** Whatever learns the friction (the fuzzy approximator on the "
         "velocity, an adaptive Coulomb/Stribeck model) can at best learn the plant's own curve. Here that curve is "
         "given, as the force rate it needs: u_ff = F_fric'(v) a / (M Omega), M Omega the valve's force rate per "
-        "volt (swept), added to the law's command, which the law and its observer see (unless a row says the observer "
+        "volt (swept upward from about the plant's own, the G fitted above), added to the law's command, which the law and its observer see (unless a row says the observer "
         "is told). v and a are the plant's exact states (an oracle no bench has) or the reference's derivatives "
         "(l1_pneumatic_cosim.study.friction_oracle; "
         "the Python reference of each law, the FMU's law, in the loop with the plant FMU):", "",

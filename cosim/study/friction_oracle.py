@@ -37,6 +37,9 @@ from l1_pneumatic_cosim.study.bench_sensing import _cell, on_target, signal_metr
 from l1_pneumatic_cosim.study.loops import StepLoop, loop_metrics, run_loop
 from l1_pneumatic_cosim.study.robustness import FRICTION, TRAJECTORIES
 
+#: the force-rate gains M Omega (N/s per V) the compensation is tried at: from about the plant's own,
+#: the valve's force rate per volt that study.friction_stops fits on l1-bench's runs (476-481), upward
+FORCE_RATE_GAINS = (475.0, 550.0, 800.0, 1100.0)
 #: the laws compensated: key -> (what, the reference's parameters, sensing, force-rate gains M Omega
 #: in N/s per V tried, velocity sources tried). "plant": the plant's exact v and a (an oracle);
 #: "plant-told": the same, and the bench observer's known input is the command without the
@@ -44,14 +47,14 @@ from l1_pneumatic_cosim.study.robustness import FRICTION, TRAJECTORIES
 #: no friction, sees no effect of it); "reference": y_r' and y_r''
 LAWS = {
     "l1-v5": ("`l1-v5` (variant 5), exact v and a", {**EXACT_REFERENCE, "variant": 5}, "exact",
-              (550.0, 800.0, 1100.0), ("plant",)),
+              FORCE_RATE_GAINS, ("plant",)),
     "l1-linear": ("`l1-linear` (variant 4), exact v and a", {**EXACT_REFERENCE, "variant": 4}, "exact",
-                  (550.0, 800.0, 1100.0), ("plant",)),
-    "l1": ("the default (variant 6), bench sensing", {}, "bench", (550.0, 800.0, 1100.0),
+                  FORCE_RATE_GAINS, ("plant",)),
+    "l1": ("the default (variant 6), bench sensing", {}, "bench", FORCE_RATE_GAINS,
            ("plant", "plant-told", "reference")),
     "l1-bench": ("`l1-bench` (variant 4), bench sensing",
                  reference_parameters(BENCH_GAINS), "bench",
-                 (550.0, 800.0, 1100.0), ("plant", "plant-told", "reference")),
+                 FORCE_RATE_GAINS, ("plant", "plant-told", "reference")),
 }
 SOURCE_LABELS = {"plant": "the plant's exact v, a",
                  "plant-told": "the plant's exact v, a, the observer taking the command without it",
