@@ -106,3 +106,10 @@ def test_stop_prices_divide_the_run_by_its_stops():
                                          "over_budget": 4.0})
     # a run that never stops counts as one stop
     assert prices["b"]["per_stop"] == pytest.approx(6.0) and prices["b"]["allowed"] == pytest.approx(37.5)
+
+
+def test_a_run_is_counted_in_its_steps():
+    from l1_pneumatic_cosim.loop import Scenario
+    from l1_pneumatic_cosim.study.friction_stops import run_grid
+    assert run_grid() == (15000, 1e-3)                         # 15 s at 1 ms
+    assert run_grid(Scenario(stop=2.0, step=2e-3)) == (1000, 2e-3)

@@ -21,7 +21,7 @@ from l1_pneumatic_cosim.study.friction_learned import (BENCH_LAWS, learned_figur
                                                        learned_table, reversal_note)
 from l1_pneumatic_cosim.study.friction_oracle import (PERTURBATIONS, figure_note, oracle_note, oracle_table,
                                                       reversal_figure, reversals)
-from l1_pneumatic_cosim.study.friction_stops import force_rate_run, stop_cost_note, stop_prices
+from l1_pneumatic_cosim.study.friction_stops import force_rate_run, run_grid, stop_cost_note, stop_prices
 from l1_pneumatic_cosim.study.robustness import FRICTION, FRICTION_CASE
 
 FIGURE_FRICTION = "tracking-study-friction-reversal.png"
@@ -341,7 +341,7 @@ def t4_note() -> str:
     _, runs = friction_table()
     worst = {what: max(badness(runs[(what, t)], t) for t in TRAJECTORIES) for what, _, _ in FRICTION_LEVERS}
     nearest = min(worst, key=worst.get)
-    prices = stop_prices(stop_runs(runs), round(Scenario().stop / Scenario().step)).values()
+    prices = stop_prices(stop_runs(runs), run_grid()[0]).values()
     spans = {k: (min(p[k] for p in prices), max(p[k] for p in prices)) for k in ("per_stop", "allowed")}
     return (f"the nearest to target of the dry-friction table's rows in both trajectories is {nearest}: "
             + " / ".join(f"x{badness(runs[(nearest, t)], t):.2f}" for t in TRAJECTORIES)
@@ -374,8 +374,7 @@ def friction_subsection(res: dict, img_dir) -> list[str]:
         friction_summary(fr_runs), "",
         *speed_lines, "",
         observer_speed_note(speed_runs), "",
-        stop_cost_note({t: force_rate_run(t) for t in TRAJECTORIES}, stop_runs(fr_runs),
-                       round(Scenario().stop / Scenario().step), Scenario().step), "",
+        stop_cost_note({t: force_rate_run(t) for t in TRAJECTORIES}, stop_runs(fr_runs), *run_grid()), "",
         retune_note({s: scenario_runs(DEFAULT, s, RETUNE_OVERRIDES) for s in BENCH_SENSINGS},
                     {s: res[s]["mine"] for s in BENCH_SENSINGS}, {s: res[s]["fixed"] for s in BENCH_SENSINGS}), "",
         fixed_search_note({s: scenario_runs(FIXED, s, FIXED_SEARCH_OVERRIDES) for s in BENCH_SENSINGS},

@@ -65,8 +65,8 @@ def smoothest_pulse_cost(area: float, duration: float, h: float) -> float:
 
 def shortest_affordable_pulse(area: float, budget: float, h: float) -> float:
     """The shortest duration (s) over which a command of `area` (V s) costs no more than `budget`
-    (V^2) of sum(du^2): smoothest_pulse_cost solved for the duration."""
-    return (12.0 * area ** 2 * h / budget) ** (1.0 / 3.0)
+    (V^2) of sum(du^2): smoothest_pulse_cost, which falls as 1 / T^3, solved for the duration."""
+    return (smoothest_pulse_cost(area, 1.0, h) / budget) ** (1.0 / 3.0)
 
 
 def stable_sliding_speed(friction: dict, b_v: float) -> float:
@@ -77,6 +77,13 @@ def stable_sliding_speed(friction: dict, b_v: float) -> float:
     if stribeck_damping(friction) <= b_v:
         return float(steepest)
     return float(brentq(lambda v: stribeck_damping(friction, v) - b_v, steepest, 20.0 * friction["v_s"], xtol=1e-9))
+
+
+def run_grid(scenario: Scenario | None = None) -> tuple[int, float]:
+    """The steps of a run (of Scenario() by default) and their length (s): what the du^2 budget
+    and the pulses are counted over."""
+    scenario = scenario or Scenario()
+    return len(scenario.times()) - 1, scenario.step          # the points t_0 .. t_n bound n steps
 
 
 def stop_prices(runs: dict, steps: int) -> dict:
