@@ -164,6 +164,14 @@ def test_libcosim_refuses_fmi3_before_loading(fmu_dir):
         importers.run_libcosim(setup, Scenario(stop=0.01))
 
 
+def test_libcosim_refuses_a_step_of_no_whole_nanoseconds_before_loading(fmu_dir):
+    """libcosim's clock counts nanoseconds: a step it would round is refused, with or without libcosimpy."""
+    paths = fmus(fmu_dir, 2)
+    setup = importers.loop_setup("pid", paths[store.PLANT], paths[store.PID])
+    with pytest.raises(importers.ImporterError, match="whole nanoseconds; 2.5e-10 s"):
+        importers.run_libcosim(setup, Scenario(stop=0.01, step=2.5e-10))
+
+
 @pytest.mark.slow
 @needs("libcosim")
 def test_libcosim_fmi3_limit_still_holds(fmu_dir):

@@ -160,21 +160,21 @@ def _result(scenario: Scenario, columns: Mapping[str, np.ndarray]) -> np.ndarray
 
 def run_libcosim(setup: LoopSetup, scenario: Scenario) -> np.ndarray:
     """The loop in libcosim's fixed-step algorithm; one row per communication point."""
+    # what libcosim cannot take is refused before its package is asked for: installing it would not help
+    for role, desc in setup.descriptions.items():
+        if desc.fmi_version != 2:
+            raise ImporterError(f"libcosim loads FMI 1.0/2.0 only; {setup.fmus[role].name} is FMI {desc.fmi_version}")
+    step_ns = int(round(scenario.step * 1e9))
+    if abs(step_ns * 1e-9 - scenario.step) > 1e-15:
+        raise ImporterError(f"libcosim steps in whole nanoseconds; {scenario.step} s is not one")
     require("libcosim")
-    from libcosimpy.CosimEnums import CosimVariableType
     from libcosimpy.CosimExecution import CosimExecution
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
     from libcosimpy.CosimManipulator import CosimManipulator
     from libcosimpy.CosimObserver import CosimObserver
     from libcosimpy.CosimSlave import CosimLocalSlave
 
-    for role, desc in setup.descriptions.items():
-        if desc.fmi_version != 2:
-            raise ImporterError(f"libcosim loads FMI 1.0/2.0 only; {setup.fmus[role].name} is FMI {desc.fmi_version}")
     log_output_level(CosimLogLevel.WARNING)
-    step_ns = int(round(scenario.step * 1e9))
-    if abs(step_ns * 1e-9 - scenario.step) > 1e-15:
-        raise ImporterError(f"libcosim steps in whole nanoseconds; {scenario.step} s is not one")
     ex = CosimExecution.from_step_size(step_ns)
     index = {role: ex.add_local_slave(CosimLocalSlave(fmu_path=str(path), instance_name=role))
              for role, path in setup.fmus.items()}
