@@ -166,7 +166,10 @@ def _warning_format(command: str, default):
 def main(argv: list[str] | None = None) -> int:
     import warnings
     argv = sys.argv[1:] if argv is None else list(argv)
-    args = make_parser(argv).parse_args(argv)
+    args, unknown = make_parser(argv).parse_known_args(argv)
+    if unknown:     # named by the command they were given to, like its other usage errors
+        Parser(prog=f"cosim {args.command}").error(f"unrecognized arguments: {' '.join(unknown)}")
+    args.argv = argv
     default_format = warnings.formatwarning
     warnings.formatwarning = _warning_format(args.command, default_format)
     try:

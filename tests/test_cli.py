@@ -61,8 +61,10 @@ def test_run_set_parameters(tmp_path, fmu_dir):
     (["--controller", "l1-v5", "--set", "controller.Gamma=1e4"],
      "controller.Gamma: variant 5 (gain_adaptive) does not use Gamma; it uses Omega_rate instead"),
     # the default needs bench sensing
-    (["--sensing", "exact"], "l1: variant 6 (bench_adaptive) measures what a bench measures and needs bench sensing; "
-                             "with --sensing exact take an exact-state preset, e.g. --controller l1-v5"),
+    (["--sensing", "exact"], "l1: variant 6 (bench_adaptive) measures what a bench measures and needs bench sensing, "
+                             "which --sensing exact takes away; for exact v and a take an exact-state preset, e.g. "
+                             "--sensing exact --controller l1-v5"),
+    (["--set", "controller.sensing=0"], "needs bench sensing, which --set controller.sensing takes away"),
     (["--controller", "l1-linear", "--set", "controller.theta_rate=3"],
      "controller.theta_rate: variant 4 (linear) does not use theta_rate; the parameters it uses are in docs/model.md"),
     (["--set", "controller.variant=7"], "controller.variant = '7' is not an item: choose from 0 (paper_literal)"),
@@ -83,8 +85,10 @@ def test_missing_fmu_is_one_line(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("args", [["run", "--controller", "foo"], ["run", "--trajectory", "1pi"],
-                                  ["run", "--stop", "-1"], ["paper", "--stop", "x"]])
+                                  ["run", "--stop", "-1"], ["paper", "--stop", "x"],
+                                  ["run", "--typo", "1"], ["sweep", "--typo"]])
 def test_bad_choices_are_one_line_errors_with_exit_code_1(args, capsys):
+    """Bad values and unknown options alike are named by their command: "cosim run: error: ..."."""
     with pytest.raises(SystemExit) as info:
         main(args)
     assert info.value.code == 1

@@ -40,6 +40,15 @@ def test_constant_error_and_empty_window():
         compute_metrics(t, t, t, t, t, window=(20.0, 30.0))
 
 
+@pytest.mark.parametrize("start, stop, window", [(0.0, 15.0, (5.0, 15.0)), (0.0, 6.0, (5.0, 6.0)),
+                                                  (0.0, 5.0, (0.0, 5.0)), (0.0, 1.0, (0.0, 1.0)),
+                                                  (15.0, 20.0, (15.0, 20.0)), (6.0, 20.0, (6.0, 15.0))])
+def test_the_metric_window_is_clipped_to_the_run_and_never_one_sample(start, stop, window):
+    """A run to 5 s ends where the window starts: its metrics are the whole run's, not one sample's."""
+    from l1_pneumatic_cosim.loop import Scenario
+    assert Scenario(start=start, stop=stop).metric_window() == window
+
+
 def test_csv_round_trip(tmp_path):
     rng = np.random.default_rng(0)
     data = np.empty(50, dtype=[("time", "f8"), ("y", "f8"), ("plant.q_P", "f8")])

@@ -73,6 +73,16 @@ def test_a_runs_label_names_every_override_and_event(tmp_path, fmu_dir, capsys, 
     assert " with " not in read_json(tmp_path / "d" / "metrics.json")["label"]
 
 
+def test_a_label_with_events_alone_reads_at_not_with_at():
+    """--at without --set: ", at 7.5 s plant.M = 34", where it used to read ", with at 7.5 s ..."."""
+    from l1_pneumatic_cosim.loop.controllers import controller_spec
+    spec = controller_spec("pid")
+    plain = spec.describe({})
+    assert spec.describe({}, events=[(7.5, "plant.M", 34.0)]) == plain + ", at 7.5 s plant.M = 34"
+    assert (spec.describe({}, {"plant.M": 25.0, "controller.Kp": 100.0}, [(7.5, "plant.M", 34.0)])
+            == plain + ", with plant.M = 25, controller.Kp = 100, at 7.5 s plant.M = 34")
+
+
 @pytest.mark.slow       # over a second: an end-to-end run
 def test_paper_labels_and_header_name_the_overrides(tmp_path, fmu_dir, capsys):
     assert main(["paper", "--stop", "0.2", "--set", "plant.M=25", "--at", "0.1:plant.p_s=6e5", "--no-progress",

@@ -112,6 +112,8 @@ def test_sweep_table_says_what_every_run_was_and_marks_unhealthy_runs(fmu_dir, t
     assert len({r["run_id"] for r in rows}) == 2
     shared = json.loads((out / "sweep.json").read_text())       # written with or without pyarrow
     assert shared["at"] == ["5.5:plant.M=34"] and shared["set"] == {"plant.F_c": 20}
+    # the command line as given (the command named once), whoever called main()
+    assert shared["command"].startswith("cosim sweep --controller l1 --grid controller.K_pc=15,60 --set plant.F_c=20 ")
     pq = pytest.importorskip("pyarrow.parquet")
     meta = json.loads(pq.read_schema(out / "sweep.parquet").metadata[b"l1_pneumatic_cosim.sweep"])
     assert meta == shared

@@ -27,8 +27,8 @@ class ControllerSpec:
                  events=(), swept=()) -> str:
         """The label with the preset's parameter values (its own over the FMU's defaults;
         {structure}: what the L1 variant computes, in a few words), then what the run changes:
-        ", with plant.M = 25, controller.K_pc = 12, at 7.5 s plant.M = 34" (overrides:
-        "role.name" -> value; events: (t, "role.name", value)). swept: "role.name" of swept
+        ", with plant.M = 25, controller.K_pc = 12, at 7.5 s plant.M = 34", or with events alone
+        ", at 7.5 s plant.M = 34" (overrides: "role.name" -> value; events: (t, "role.name", value)). swept: "role.name" of swept
         parameters, whose placeholders read "swept"; a placeholder without a value reads "?"."""
         values = {k: _short(v) for k, v in {**defaults, **self.parameters}.items()}
         values.update({ref.split(".", 1)[1]: "swept" for ref in swept if ref.startswith("controller.")})
@@ -36,9 +36,10 @@ class ControllerSpec:
             v = values["variant"]
             values["structure"] = v if v == "swept" else variant_label(v)
         label = self.label.format_map(_Unknown(values))
-        changes = [f"{ref} = {_short(v)}" for ref, v in (overrides or {}).items()]
+        changes = [f"with {ref} = {_short(v)}" if i == 0 else f"{ref} = {_short(v)}"
+                   for i, (ref, v) in enumerate((overrides or {}).items())]
         changes += [f"at {_short(t)} s {ref} = {_short(v)}" for t, ref, v in events]
-        return label + (", with " + ", ".join(changes) if changes else "")
+        return ", ".join([label, *changes])
 
 
 class _Unknown(dict):

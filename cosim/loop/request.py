@@ -241,8 +241,11 @@ def check_set_parameters(spec: ControllerSpec, controller, scenario: Scenario, o
     check_used(spec, mine, values)
     variant = int(float(values.get("variant", -1)))
     if spec.model == L1_MODEL and refuses_sensing(variant, values["sensing"]):
+        given = ("--set controller.sensing" if f"{CONTROLLER}.sensing" in mine
+                 else f"--sensing {scenario.sensing}")
         raise CosimError(f"{spec.key}: variant {variant} (bench_adaptive) measures what a bench measures and needs bench "
-                         f"sensing; with --sensing {scenario.sensing} take an exact-state preset, e.g. --controller l1-v5")
+                         f"sensing, which {given} takes away; for exact v and a take an exact-state preset, e.g. "
+                         "--sensing exact --controller l1-v5")
 
 
 def _restore(kind, value):

@@ -113,9 +113,10 @@ class Scenario:
         return self.F_amp if self.perturbation else 0.0
 
     def metric_window(self) -> tuple[float, float]:
-        """The metric window clipped to the run; a run ending before it uses the whole run."""
+        """The metric window clipped to the run; a run that ends before it or at its start (whose
+        clipped window would be one sample) uses the whole run."""
         lo, hi = max(self.window[0], self.start), min(self.window[1], self.stop)
-        return (lo, hi) if lo <= hi else (self.start, self.stop)
+        return (lo, hi) if lo < hi else (self.start, self.stop)
 
     def signals(self) -> dict[str, Callable[[np.ndarray], np.ndarray]]:
         """Vectorised functions of t: the reference, its exact derivatives, and F_ext."""

@@ -239,7 +239,7 @@ RESULT_KEYS = (*METRIC_KEYS, *HEALTH_COLUMNS, "finite", "wall_s", "error")
 
 def _settings(args, controller: str, fixed: dict, paths: dict) -> dict:
     """What every run of the sweep shares, for sweep.parquet's metadata."""
-    return {"command": "cosim sweep " + " ".join(shlex.quote(a) for a in (sys.argv[1:] if sys.argv else [])),
+    return {"command": "cosim " + shlex.join(args.argv),
             "controller": controller, "set": dict(fixed), "at": list(args.at or []), "fmi_version": args.fmi,
             "plant_interface": args.plant_interface, "me_tolerance": args.me_tolerance, "stop": args.stop,
             "step": args.step, "input_derivatives": not args.no_input_derivatives, "seed": args.seed,
