@@ -358,7 +358,7 @@ def run_study(fmu_dir: Path, doc: Path, grid_dir: Path | None, workers: int = 2,
                     r[key] = float(r[key])
             r["variant"] = int(r["variant"]) if r.get("variant") not in (None, "") else None
             r["finite"] = r.get("finite") == "True"
-        w("## Gamma x K grid (`python -m l1_pneumatic_cosim sweep`)")
+        w("## Gamma x K grid (`python -m l1_pneumatic_cosim study --grid-only`)")
         w("")
         w("Best Gamma per filter gain (criterion above), perturbation on, mean |e| (m) and du_rms (V):")
         w("")
