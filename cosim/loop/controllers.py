@@ -28,8 +28,9 @@ class ControllerSpec:
         """The label with the preset's parameter values (its own over the FMU's defaults;
         {structure}: what the L1 variant computes, in a few words), then what the run changes:
         ", with plant.M = 25, controller.K_pc = 12, at 7.5 s plant.M = 34", or with events alone
-        ", at 7.5 s plant.M = 34" (overrides: "role.name" -> value; events: (t, "role.name", value)). swept: "role.name" of swept
-        parameters, whose placeholders read "swept"; a placeholder without a value reads "?"."""
+        ", at 7.5 s plant.M = 34" (overrides: "role.name" -> value; events: (t, "role.name",
+        value)). swept: "role.name" of swept parameters, whose placeholders read "swept"; a
+        placeholder without a value reads "?"."""
         values = {k: _short(v) for k, v in {**defaults, **self.parameters}.items()}
         values.update({ref.split(".", 1)[1]: "swept" for ref in swept if ref.startswith("controller.")})
         if "variant" in values:
