@@ -168,8 +168,14 @@ def test_the_wheel_runs_without_a_c_compiler(tmp_path):
         assert not [n for n in names if "__pycache__" in n or n.endswith("variables.h") or n.startswith("tests/")]
 
     env_dir = tmp_path / "venv"
-    venv.create(env_dir, system_site_packages=True, with_pip=True)   # numpy, scipy, fmpy from the test environment
+    venv.create(env_dir, with_pip=True)
     python = env_dir / "bin" / "python"
+    # numpy, scipy, fmpy from the test environment, behind the venv's own site-packages: its folders
+    # in a .pth file (system_site_packages would give the base interpreter's, which a venv's lack)
+    inner = subprocess.run([str(python), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
+                           check=True, capture_output=True, text=True).stdout.strip()
+    outer = [p for p in sys.path if Path(p).name in ("site-packages", "dist-packages")]
+    Path(inner, "test_environment.pth").write_text("".join(f"{p}\n" for p in outer))
     subprocess.run([str(python), "-m", "pip", "install", "-q", "--no-deps", "--ignore-installed", str(wheel)],
                    check=True, cwd=tmp_path)
     env = _no_compiler_env(tmp_path, env_dir / "bin")
