@@ -1,6 +1,7 @@
 """The subsection "Dry friction" of the study's bench-adaptive section (study.bench_adaptive): what
 friction does to the default and its model gain, what each lever available does (a table of runs,
-bench sensing), the default retuned for friction alone (study.friction_search), and the upper bound
+bench sensing), the default retuned for friction alone (study.friction_search) and switched to that retune
+by an ideal friction detector (study.friction_switch), and the upper bound
 for friction compensation (study.friction_oracle) with its figure of one reversal, and the Coulomb level
 learned from bench signals with what compensating it does (study.friction_learned).
 """
@@ -22,6 +23,8 @@ from l1_pneumatic_cosim.study.friction_learned import (BENCH_LAWS, learned_figur
 from l1_pneumatic_cosim.study.friction_oracle import (PERTURBATIONS, figure_note, oracle_note, oracle_table,
                                                       reversal_figure, reversals)
 from l1_pneumatic_cosim.study.friction_stops import force_rate_run, run_grid, stop_cost_note, stop_prices
+from l1_pneumatic_cosim.study.friction_switch import TRAJECTORY as SWITCH_TRAJECTORY
+from l1_pneumatic_cosim.study.friction_switch import switch_note
 from l1_pneumatic_cosim.study.robustness import FRICTION, FRICTION_CASE
 
 FIGURE_FRICTION = "tracking-study-friction-reversal.png"
@@ -377,6 +380,8 @@ def friction_subsection(res: dict, img_dir) -> list[str]:
         stop_cost_note({t: force_rate_run(t) for t in TRAJECTORIES}, stop_runs(fr_runs), *run_grid()), "",
         retune_note({s: scenario_runs(DEFAULT, s, RETUNE_OVERRIDES) for s in BENCH_SENSINGS},
                     {s: res[s]["mine"] for s in BENCH_SENSINGS}, {s: res[s]["fixed"] for s in BENCH_SENSINGS}), "",
+        switch_note(FRICTION_RETUNE, {s: scenario_runs(DEFAULT, s, RETUNE_OVERRIDES)[(FRICTION_CASE, SWITCH_TRAJECTORY)]
+                                      for s in BENCH_SENSINGS}), "",
         fixed_search_note({s: scenario_runs(FIXED, s, FIXED_SEARCH_OVERRIDES) for s in BENCH_SENSINGS},
                           {s: res[s]["fixed"] for s in BENCH_SENSINGS}), "",
         "**An upper bound for friction compensation.** Whatever learns the friction (the fuzzy approximator on the "
