@@ -122,3 +122,14 @@ def test_sweep_scaling_report(fmu_dir, tmp_path, capsys):
     assert [r["workers"] for r in report["results"]] == [1, 2]
     assert all(r["identical_to_first"] and r["runs"] == 4 and r["runs_per_s"] > 0 for r in report["results"])
     assert "runs/s" in capsys.readouterr().out
+
+
+def test_a_busy_machine_is_said_and_an_idle_one_is_not():
+    """noise_note on made-up rounds: the spread is slowest / fastest of the loops that enter a ratio."""
+    quiet = {"master_s": [0.024, 0.025, 0.026], "c_loop_s": [0.0245, 0.0250], "fmpy_loop_s": [0.4, 0.9]}
+    spread = bench.round_spread(quiet)
+    assert spread == pytest.approx({"master_s": 0.026 / 0.024, "c_loop_s": 0.0250 / 0.0245})   # fmpy: in no ratio
+    assert bench.noise_note({"samples": quiet, "round_spread": spread}) is None
+    busy = {**quiet, "c_loop_s": [0.0247, 0.0535, 0.0251]}
+    note = bench.noise_note({"samples": busy, "round_spread": bench.round_spread(busy)})
+    assert note.startswith("noise: the rounds of c_loop_s range 24.7-53.5 ms (x2.17, above x1.3)")

@@ -83,6 +83,10 @@ DEFAULT_REPEATS = 7
 TARGETS = {"master_over_c_loop_max": 3.0, "real_time_factor_min": 100.0, "rss_growth_per_run_mb_max": 10.0,
            "me_over_master_max": 5.0, "me_y_diff_max_m": 1e-7, "default_over_l1_bench_max": 1.2}
 ME_TOLERANCE = 1e-10      # the master's default for a Model Exchange plant
+#: the loops whose medians enter a ratio target, and the spread of their rounds (slowest / fastest)
+#: above which the report says the machine was busy: a ratio near its target may then read either way
+RATIO_LOOPS = ("master_s", "master_l1_bench_s", "master_fmi3_s", "master_me_s", "c_loop_s", "c_loop_l1_bench_s")
+QUIET_SPREAD_MAX = 1.3
 
 
 class BenchError(CosimError):
@@ -454,6 +458,23 @@ def measure_memory(sim_factory: Callable[[], CoSimulation], runs: int) -> dict:
 
 # --- the benchmark ----------------------------------------------------------------------------
 
+def round_spread(samples: dict) -> dict[str, float]:
+    """Slowest over fastest round of each timed loop of RATIO_LOOPS that has samples (1: all alike)."""
+    return {k: max(samples[k]) / min(samples[k]) for k in RATIO_LOOPS if samples.get(k) and min(samples[k]) > 0}
+
+
+def noise_note(result: dict) -> str | None:
+    """One line when a loop's rounds spread wider than QUIET_SPREAD_MAX (the machine was busy), else None."""
+    spread = result.get("round_spread") or {}
+    if not spread or max(spread.values()) <= QUIET_SPREAD_MAX:
+        return None
+    worst = max(spread, key=spread.get)
+    times = result["samples"][worst]
+    return (f"noise: the rounds of {worst} range {min(times) * 1e3:.1f}-{max(times) * 1e3:.1f} ms "
+            f"(x{spread[worst]:.2f}, above x{QUIET_SPREAD_MAX:g}): the machine was busy, so a ratio near its target "
+            "may read either way; rerun when it is idle or with more --repeats")
+
+
 def _max_abs_diff(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.max(np.abs(np.asarray(a) - np.asarray(b)))) if len(a) else 0.0
 
@@ -621,6 +642,7 @@ def run_bench(out_dir: str | Path = ".", *, repeats: int = DEFAULT_REPEATS, stop
         "memory": memory,
         "verification": verification,
         "samples": {k: v for k, v in samples.items() if v},
+        "round_spread": round_spread(samples),
         "definitions": {
             "master_s": "CoSimulation.run() stepping loop (RunInfo.wall_time_s), default kernel",
             "master_total_s": "the whole CoSimulation.run(): unzip, load, instantiate, initialise, loop, free",
@@ -638,6 +660,8 @@ def run_bench(out_dir: str | Path = ".", *, repeats: int = DEFAULT_REPEATS, stop
             "step_us": "master_s per step (us): the default's cost per step; l1_bench_step_us: "
                        f"{BASELINE}'s; c_loop_*: the same in the C loop",
             "medians": "every figure is the median of its samples, the rounds interleaved in one process",
+            "round_spread": f"slowest / fastest round of each loop of a ratio target; above {QUIET_SPREAD_MAX:g} "
+                            "the report warns that the machine was busy",
         },
         "machine": {"python": platform.python_version(), "platform": platform.platform(),
                     "cpus": os.cpu_count(), "processor": platform.processor() or platform.machine()},
@@ -761,6 +785,9 @@ def print_report(r: dict) -> None:
         print(f"         OMSimulator: L1 metrics within {v['omsimulator_l1']['metrics_max_rel_diff']:.1e} of the master")
     t = r["targets"]
     print("  targets: " + ", ".join(f"{k} {'met' if ok else ('n/a' if ok is None else 'MISSED')}" for k, ok in t.items()))
+    note = noise_note(r)
+    if note:
+        print("  " + note)
 
 
 def cmd_scaling(args) -> int:
