@@ -37,8 +37,9 @@ class ControllerSpec:
             v = values["variant"]
             values["structure"] = v if v == "swept" else variant_label(v)
         label = self.label.format_map(_Unknown(values))
-        changes = [f"with {ref} = {_short(v)}" if i == 0 else f"{ref} = {_short(v)}"
-                   for i, (ref, v) in enumerate((overrides or {}).items())]
+        changes = [f"{ref} = {_short(v)}" for ref, v in (overrides or {}).items()]
+        if changes:
+            changes[0] = "with " + changes[0]
         changes += [f"at {_short(t)} s {ref} = {_short(v)}" for t, ref, v in events]
         return ", ".join([label, *changes])
 

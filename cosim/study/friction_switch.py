@@ -25,6 +25,7 @@ from l1_pneumatic_cosim.loop.controllers import reference_parameters
 from l1_pneumatic_cosim.loop.paper_values import TARGET_DU_RMS
 from l1_pneumatic_cosim.study.bench_sensing import BENCH_SENSINGS, on_target
 from l1_pneumatic_cosim.study.friction_oracle import friction_loop, friction_metrics
+from l1_pneumatic_cosim.study.friction_stops import run_grid
 from l1_pneumatic_cosim.study.loops import StepLoop
 
 #: the switch times the note measures (s): from soon after the start to after the first second
@@ -76,21 +77,21 @@ def du_squared(run: dict, until: float) -> float:
 def switch_note(gains: dict, from_start: dict) -> str:
     """The paragraph: the switched runs at TRAJECTORY under each bench sensing against the retune
     from the start (from_start: sensing -> its FMU run's metrics) and the budget it leaves."""
-    steps = len(switched_run(gains, TRAJECTORY, "bench", float("inf"))["u"]) - 1
+    steps, _ = run_grid(Scenario(trajectory=TRAJECTORY))
     budget = TARGET_DU_RMS ** 2 * steps
+    spent = {s: m["du_rms_all"] ** 2 * steps for s, m in from_start.items()}
     parts = []
     for s in BENCH_SENSINGS:
         runs = {t: switched_run(gains, TRAJECTORY, s, t) for t in SWITCH_TIMES}
         hits = [t for t, m in runs.items() if on_target(m, TRAJECTORY)]
-        spent = from_start[s]["du_rms_all"] ** 2 * steps
         parts.append(f"{s}: from the start {from_start[s]['mean_abs_e']:.2e} m / {from_start[s]['du_rms_all']:.4f} V "
-                     f"(du^2 {spent:.1f} of the {budget:.1f} V^2 budget); switched at "
+                     f"(du^2 {spent[s]:.1f} of the {budget:.1f} V^2 budget); switched at "
                      + ", ".join(f"{t:g} s {m['mean_abs_e']:.2e} m / {m['du_rms_all']:.4f} V" for t, m in runs.items())
                      + (f" (on target at {', '.join(f'{t:g} s' for t in hits)})" if hits else ", none on target"))
     first = SWITCH_TIMES[0]
     shipped = switched_run(gains, TRAJECTORY, "bench", float("inf"))
     retuned = switched_run(gains, TRAJECTORY, "bench", 0.0)
-    left = budget - from_start["bench"]["du_rms_all"] ** 2 * steps
+    left = budget - spent["bench"]
     return ("**Switching to the retune when friction shows** (l1_pneumatic_cosim.study.friction_switch). The retune "
             f"above is on target at {TRAJECTORY.replace('pi', 'π')} only when it runs from the start. A default that "
             "kept its shipped gains and changed to the retune on detecting friction would keep their accuracy "
