@@ -361,6 +361,7 @@ def friction_subsection(res: dict, img_dir) -> list[str]:
     fr_lines, fr_runs = friction_table()
     speed_lines, speed_runs = observer_speed_table()
     oracle_lines, oracle_runs = oracle_table()
+    retune = {s: scenario_runs(DEFAULT, s, RETUNE_OVERRIDES) for s in BENCH_SENSINGS}
     return [
         "### Dry friction", "",
         f"{FRICTION_CASE}: the default gives "
@@ -378,10 +379,9 @@ def friction_subsection(res: dict, img_dir) -> list[str]:
         *speed_lines, "",
         observer_speed_note(speed_runs), "",
         stop_cost_note({t: force_rate_run(t) for t in TRAJECTORIES}, stop_runs(fr_runs), *run_grid()), "",
-        retune_note({s: scenario_runs(DEFAULT, s, RETUNE_OVERRIDES) for s in BENCH_SENSINGS},
-                    {s: res[s]["mine"] for s in BENCH_SENSINGS}, {s: res[s]["fixed"] for s in BENCH_SENSINGS}), "",
-        switch_note(FRICTION_RETUNE, {s: scenario_runs(DEFAULT, s, RETUNE_OVERRIDES)[(FRICTION_CASE, SWITCH_TRAJECTORY)]
-                                      for s in BENCH_SENSINGS}), "",
+        retune_note(retune, {s: res[s]["mine"] for s in BENCH_SENSINGS}, {s: res[s]["fixed"] for s in BENCH_SENSINGS}),
+        "",
+        switch_note(FRICTION_RETUNE, {s: runs[(FRICTION_CASE, SWITCH_TRAJECTORY)] for s, runs in retune.items()}), "",
         fixed_search_note({s: scenario_runs(FIXED, s, FIXED_SEARCH_OVERRIDES) for s in BENCH_SENSINGS},
                           {s: res[s]["fixed"] for s in BENCH_SENSINGS}), "",
         "**An upper bound for friction compensation.** Whatever learns the friction (the fuzzy approximator on the "
