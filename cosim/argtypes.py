@@ -8,6 +8,17 @@ from __future__ import annotations
 import argparse
 import math
 
+#: exit codes (docs/usage.md, "The FMU folder and errors")
+EXIT_ERROR, EXIT_INTERRUPTED = 1, 130
+
+
+class Parser(argparse.ArgumentParser):
+    """An argparse parser whose usage errors follow the error policy: one line, exit code 1."""
+
+    def error(self, message: str):
+        text = " ".join(message.split())
+        self.exit(EXIT_ERROR, f"{self.prog}: error: {text} (see {self.prog} --help)\n")
+
 
 def positive_float(text: str) -> float:
     try:

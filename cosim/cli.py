@@ -9,7 +9,8 @@ import argparse
 import os
 import sys
 
-from l1_pneumatic_cosim.argtypes import fmu_options, interface_options, parameter_options
+from l1_pneumatic_cosim.argtypes import (EXIT_ERROR, EXIT_INTERRUPTED, Parser, fmu_options, interface_options,
+                                         parameter_options)
 from l1_pneumatic_cosim.errors import CosimError
 
 DESCRIPTION = """\
@@ -23,9 +24,6 @@ the folder, `cosim fmus --copy-to DIR` copies the FMU files for another tool).
 
 Errors, bad arguments included, are one line on stderr ("cosim COMMAND: error: ...") and exit
 code 1; an interrupted command exits with 130. Nothing half-written is left behind."""
-
-#: exit codes (docs/usage.md, "The FMU folder and errors")
-EXIT_ERROR, EXIT_INTERRUPTED = 1, 130
 
 #: command -> (the module whose add_parser defines it, the shared option groups it takes, one-line
 #: help). The help is repeated here so that the top-level help imports no command
@@ -50,14 +48,6 @@ COMMANDS = {
     "omsimulator-build": ("l1_pneumatic_cosim.tools.omsimulator", None,
                           "build OMSimulator from the vendored source into the cache (for the SSP tests)"),
 }
-
-
-class Parser(argparse.ArgumentParser):
-    """An argparse parser whose usage errors follow the error policy: one line, exit code 1."""
-
-    def error(self, message: str):
-        text = " ".join(message.split())
-        self.exit(EXIT_ERROR, f"{self.prog}: error: {text} (see {self.prog} --help)\n")
 
 
 class _Version(argparse.Action):
@@ -166,7 +156,13 @@ def _warning_format(command: str, default):
 def main(argv: list[str] | None = None) -> int:
     import warnings
     argv = sys.argv[1:] if argv is None else list(argv)
-    args, unknown = make_parser(argv).parse_known_args(argv)
+    parser = make_parser(argv)
+    before = argv[:next((i for i, word in enumerate(argv) if not word.startswith("-")), len(argv))]
+    stray = [word for word in before if word != "-h" and not (word.startswith("--") and len(word) > 2 and
+             any(option.startswith(word) for option in ("--help", "--version")))]   # argparse takes prefixes
+    if stray:       # argparse would first say that COMMAND is missing, hiding the option it did not know
+        parser.error(f"unrecognized arguments: {' '.join(stray)}")
+    args, unknown = parser.parse_known_args(argv)
     if unknown:     # named by the command they were given to, like its other usage errors
         Parser(prog=f"cosim {args.command}").error(f"unrecognized arguments: {' '.join(unknown)}")
     args.argv = argv

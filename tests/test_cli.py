@@ -96,6 +96,23 @@ def test_bad_choices_are_one_line_errors_with_exit_code_1(args, capsys):
     assert err.count("\n") == 1 and err.startswith(f"cosim {args[0]}: error: ") and "--help" in err
 
 
+
+@pytest.mark.parametrize("args, stray", [(["--bogus"], "--bogus"), (["--typo", "run"], "--typo"),
+                                         (["-x", "--vers"], "-x")])
+def test_an_unknown_option_before_the_command_is_named(args, stray, capsys):
+    """argparse would say that COMMAND is missing, and not which option it did not know."""
+    with pytest.raises(SystemExit) as info:
+        main(args)
+    assert info.value.code == 1
+    assert capsys.readouterr().err == f"cosim: error: unrecognized arguments: {stray} (see cosim --help)\n"
+
+
+@pytest.mark.parametrize("args", [["--vers"], ["--version"]])
+def test_the_version_option_and_its_prefix_still_work(args, capsys):
+    with pytest.raises(SystemExit) as info:
+        main(args)
+    assert info.value.code == 0 and capsys.readouterr().out.startswith("cosim ")
+
 @pytest.mark.slow       # over a second: an end-to-end run
 def test_entry_point_prints_no_traceback(tmp_path, fmu_dir):
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))

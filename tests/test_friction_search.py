@@ -209,5 +209,7 @@ def test_the_search_command_refuses_bad_counts_in_one_line(option, value, messag
     from l1_pneumatic_cosim.study.friction_search import main
     with pytest.raises(SystemExit) as stop:
         main(["--law", "fixed", option, value])
-    assert stop.value.code == 2
-    assert capsys.readouterr().err.strip().splitlines()[-1].endswith(f"argument {option}: {message}")
+    assert stop.value.code == 1                      # the command line's error policy: one line, exit 1
+    prog = "python -m l1_pneumatic_cosim.study.friction_search"
+    assert capsys.readouterr().err.strip().splitlines() == [
+        f"{prog}: error: argument {option}: {message} (see {prog} --help)"]

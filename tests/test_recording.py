@@ -137,9 +137,9 @@ def test_a_readme_without_the_rows_block_is_refused_before_any_run(tmp_path, mon
     monkeypatch.setattr(bench_sensing, "section", lambda: pytest.fail("the runs started"))
     doc, readme = tmp_path / "study.md", tmp_path / "README.md"
     readme.write_text("a README whose generated rows were deleted\n")
-    assert bench_sensing.main(["--out", str(doc), "--readme", str(readme)]) == 2
+    assert bench_sensing.main(["--out", str(doc), "--readme", str(readme)]) == 1
     err = capsys.readouterr().err.strip().splitlines()
-    assert err == [f"python -m l1_pneumatic_cosim.study.bench_sensing: {readme} has no block "
+    assert err == [f"python -m l1_pneumatic_cosim.study.bench_sensing: error: {readme} has no block "
                    f"{bench_sensing.README_BEGIN} ... {bench_sensing.README_END}"]
     assert not doc.exists() and readme.read_text() == "a README whose generated rows were deleted\n"
 
@@ -150,8 +150,8 @@ def test_a_study_whose_section_lost_its_end_marker_is_refused_before_any_run(tmp
     doc = tmp_path / "study.md"
     damaged = f"# study\n{bench_adaptive.BEGIN}\nrows, the end marker deleted by hand\n"
     doc.write_text(damaged)
-    assert bench_adaptive.main(["--out", str(doc)]) == 2
-    assert capsys.readouterr().err.strip() == (f"python -m l1_pneumatic_cosim.study.bench_adaptive: {doc} has "
+    assert bench_adaptive.main(["--out", str(doc)]) == 1
+    assert capsys.readouterr().err.strip() == (f"python -m l1_pneumatic_cosim.study.bench_adaptive: error: {doc} has "
                                                f"{bench_adaptive.BEGIN} but no {bench_adaptive.END} after it")
     assert doc.read_text() == damaged and sorted(p.name for p in tmp_path.iterdir()) == ["study.md"]
 

@@ -18,12 +18,12 @@ recursive lock-in: a least-squares fit of a sine at the dither frequency to the 
 """
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
 import numpy as np
 
+from l1_pneumatic_cosim.argtypes import EXIT_ERROR, Parser
 from l1_pneumatic_cosim.errors import CosimError
 from l1_pneumatic_cosim.loop.controllers import controller_spec
 from l1_pneumatic_cosim.loop.paper_values import TARGET_MEAN_ABS_E
@@ -495,14 +495,14 @@ def write(path: Path) -> str:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m l1_pneumatic_cosim.study.bench_adaptive", description=__doc__.split("\n\n")[0])
+    p = Parser(prog="python -m l1_pneumatic_cosim.study.bench_adaptive", description=__doc__.split("\n\n")[0])
     p.add_argument("--out", type=Path, default=Path("docs/tracking-study.md"), help="the study file to update")
     args = p.parse_args(argv)
     try:                                   # before the minutes of runs: a bad --out loses nothing
         check_section(args.out, BEGIN, END)
     except CosimError as e:
-        print(f"{p.prog}: {e}", file=sys.stderr)
-        return 2
+        print(f"{p.prog}: error: {e}", file=sys.stderr)
+        return EXIT_ERROR
     write(args.out)
     print(f"wrote the section \"The bench-adaptive default (variant 6)\" and its figures into {args.out.parent}")
     return 0

@@ -13,7 +13,6 @@ mean |e| over [5, 15] s, du_rms and the saturation over the whole run [0, 15] s.
 """
 from __future__ import annotations
 
-import argparse
 import functools
 import itertools
 import sys
@@ -21,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from l1_pneumatic_cosim.argtypes import EXIT_ERROR, Parser
 from l1_pneumatic_cosim.errors import CosimError
 from l1_pneumatic_cosim.loop import Scenario, run_closed_loop
 from l1_pneumatic_cosim.loop.controllers import BENCH_GAINS
@@ -430,7 +430,7 @@ def write(path: Path, readme: Path | None = None) -> str:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m l1_pneumatic_cosim.study.bench_sensing", description=__doc__.split("\n\n")[0])
+    p = Parser(prog="python -m l1_pneumatic_cosim.study.bench_sensing", description=__doc__.split("\n\n")[0])
     p.add_argument("--out", type=Path, default=Path("docs/tracking-study.md"), help="the study file to update")
     p.add_argument("--readme", type=Path, default=None, help="also write the bench-sensing rows into this README")
     args = p.parse_args(argv)
@@ -439,8 +439,8 @@ def main(argv=None) -> int:
         if args.readme is not None:
             check_block(args.readme, README_BEGIN, README_END)
     except CosimError as e:
-        print(f"{p.prog}: {e}", file=sys.stderr)
-        return 2
+        print(f"{p.prog}: error: {e}", file=sys.stderr)
+        return EXIT_ERROR
     write(args.out, args.readme)
     print(f"wrote the section \"What a bench measures\" into {args.out}")
     return 0

@@ -25,7 +25,6 @@ which the study keeps as bench_friction.FRICTION_FIXED and measures again on all
 """
 from __future__ import annotations
 
-import argparse
 import json
 import math
 from concurrent.futures import ProcessPoolExecutor
@@ -135,10 +134,10 @@ def search_fixed(samples: int, seed: int, evaluations: int, workers: int = 2,
 
 
 def main(argv=None) -> int:
-    from l1_pneumatic_cosim.argtypes import positive_int, seed
+    from l1_pneumatic_cosim.argtypes import Parser, positive_int, seed
     from l1_pneumatic_cosim.study.default_runs import fmu_defaults
-    p = argparse.ArgumentParser(prog="python -m l1_pneumatic_cosim.study.friction_search",
-                                description=__doc__.split("\n\n")[0])
+    p = Parser(prog="python -m l1_pneumatic_cosim.study.friction_search",
+               description=__doc__.split("\n\n")[0])
     p.add_argument("--law", choices=("default", "fixed"), default="default",
                    help="retune the default's gains (its 24 runs per evaluation) or search the fixed law's for friction")
     p.add_argument("--evaluations", type=positive_int, default=None,
