@@ -4,6 +4,7 @@ its own text. The study commands, the README blocks, the model document and ever
 through these."""
 from __future__ import annotations
 
+import json
 import os
 import stat
 
@@ -182,3 +183,25 @@ def test_the_check_before_the_runs_reads_a_block_as_the_write_after_them(tmp_pat
     with pytest.raises(ValueError, match="but no <!-- end of s --> after it"):
         write_section(readme, BEGIN, END, f"{BEGIN}\nnew\n{END}")
     assert readme.read_text() == swapped
+
+
+def test_the_variant5_ablation_command_runs_on_the_named_folder_and_writes_its_runs(tmp_path, fmu_dir, monkeypatch,
+                                                                                     capsys):
+    from l1_pneumatic_cosim.study import gain_ablation
+    seen = []
+    res = {"table": [{"case": "nominal", "mean_abs_e": 1e-4}], "reference": {"reference": []}}
+    monkeypatch.setattr(gain_ablation, "run_study", lambda folder: seen.append(folder) or res)
+    monkeypatch.setattr(gain_ablation, "report", lambda r: ["| the table |"] if r is res else pytest.fail("other runs"))
+    assert gain_ablation.main([str(fmu_dir), str(tmp_path / "runs.json")]) == 0
+    assert seen == [fmu_dir] and json.loads((tmp_path / "runs.json").read_text()) == res
+    assert capsys.readouterr().out == "| the table |\n"
+
+
+def test_the_variant5_ablation_command_refuses_a_folder_it_cannot_make_in_one_line(tmp_path, monkeypatch, capsys):
+    from l1_pneumatic_cosim.study import gain_ablation
+    monkeypatch.setattr(gain_ablation, "run_study", lambda folder: pytest.fail("the runs started"))
+    (tmp_path / "a-file").write_text("")
+    assert gain_ablation.main([str(tmp_path / "a-file" / "fmus")]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("python -m l1_pneumatic_cosim.study.gain_ablation: error: cannot create the FMU folder ")
+    assert err.count("\n") == 1

@@ -1,5 +1,5 @@
 """The ablation of variant 5, the L1 FMU's gain-adaptive default (docs/model.md section 2.7), on the
-robustness scenarios of l1_pneumatic_cosim.study.robustness (`python -m l1_pneumatic_cosim.study.gain_ablation FMU_DIR [JSON]`),
+robustness scenarios of l1_pneumatic_cosim.study.robustness (`python -m l1_pneumatic_cosim.study.gain_ablation [FMU_DIR [JSON]]`),
 for the section "Ablation of the gain-adaptive controller's parts" of docs/tracking-study.md.
 
 Parts the FMU has a parameter for are switched with it (the probe, theta_hat's law, Omega_rate); the
@@ -10,11 +10,16 @@ with the options of the Python reference (controller.L1Options) in the loop with
 from __future__ import annotations
 
 import math
+import sys
 from pathlib import Path
 
+from l1_pneumatic_cosim.argtypes import EXIT_ERROR, Parser
 from l1_pneumatic_cosim.controller import L1FuzzyController, L1Options, L1Params
+from l1_pneumatic_cosim.errors import CosimError
+from l1_pneumatic_cosim.fmu.store import L1, MODELS, ensure_fmus
 from l1_pneumatic_cosim.loop import Scenario
 from l1_pneumatic_cosim.loop.controllers import EXACT_REFERENCE
+from l1_pneumatic_cosim.recording import write_json
 from l1_pneumatic_cosim.study import robustness as R
 from l1_pneumatic_cosim.study.loops import StepLoop, loop_metrics, run_loop
 from l1_pneumatic_cosim.study.runs import run_specs
@@ -107,12 +112,23 @@ def report(res: dict) -> list[str]:
     return out
 
 
-if __name__ == "__main__":
-    import json
-    import sys
-    fmu_dir = sys.argv[1]
-    res = run_study(fmu_dir)
-    if len(sys.argv) > 2:
-        with open(sys.argv[2], "w") as f:
-            json.dump(res, f, default=str)
+def main(argv=None) -> int:
+    p = Parser(prog="python -m l1_pneumatic_cosim.study.gain_ablation", description=__doc__.split("\n\n")[0])
+    p.add_argument("fmu_dir", nargs="?", type=Path, default=None, metavar="FMU_DIR",
+                   help="the FMU folder (default: the one every command uses, built there on first use)")
+    p.add_argument("json", nargs="?", type=Path, default=None, metavar="JSON", help="also write the runs here")
+    args = p.parse_args(argv)
+    try:
+        folder = ensure_fmus(MODELS, args.fmu_dir)[L1].parent
+        res = run_study(folder)
+        if args.json is not None:
+            write_json(res, args.json)
+    except (CosimError, OSError) as e:
+        print(f"{p.prog}: error: {e}", file=sys.stderr)
+        return EXIT_ERROR
     print("\n".join(report(res)))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
