@@ -10,9 +10,7 @@ from typing import Mapping
 from l1_pneumatic_cosim.errors import CosimError
 from l1_pneumatic_cosim.fmu.interface import Enumeration, ModelInterface, source_interface
 from l1_pneumatic_cosim.fmu.store import L1 as L1_MODEL
-from l1_pneumatic_cosim.fmu.store import MODELS
 from l1_pneumatic_cosim.fmu.store import PID as PID_MODEL
-from l1_pneumatic_cosim.fmu.store import PLANT as PLANT_MODEL
 
 
 @dataclass(frozen=True)

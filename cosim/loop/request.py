@@ -19,8 +19,7 @@ from typing import Mapping
 
 from l1_pneumatic_cosim.errors import CosimError
 from l1_pneumatic_cosim.fmu import store as fmu_store
-from l1_pneumatic_cosim.loop.controllers import (L1_MODEL, PLANT_MODEL, ControllerSpec, check_used, controller_spec,
-                                                 refuses_sensing)
+from l1_pneumatic_cosim.loop.controllers import L1_MODEL, ControllerSpec, check_used, controller_spec, refuses_sensing
 from l1_pneumatic_cosim.loop.scenario import EXTERNAL_SIGNALS, Scenario
 from l1_pneumatic_cosim.loop.sensing import sensing as sensing_of
 from l1_pneumatic_cosim.loop.wiring import CONTROLLER, PLANT, PLANT_OUTPUTS
@@ -217,12 +216,12 @@ def resolve_request(controller: str = "l1", scenario: Scenario | None = None, *,
                          "--sensing exact with an exact-state preset (e.g. --controller l1-v5)")
     pairs = _normal_overrides(overrides)
     check_run_size(spec, scenario, record)       # before the build
-    paths = dict(fmu_paths) if fmu_paths else fmu_store.ensure_fmus([PLANT_MODEL, spec.model], fmu_dir, build=build,
+    paths = dict(fmu_paths) if fmu_paths else fmu_store.ensure_fmus([fmu_store.PLANT, spec.model], fmu_dir, build=build,
                                                                     log=log, fmi_version=fmi_version)
-    for model in (PLANT_MODEL, spec.model):
+    for model in (fmu_store.PLANT, spec.model):
         if model not in paths:
             raise CosimError(f"fmu_paths has no {model}")
-    descriptions = {PLANT: FMUDescription(PLANT, paths[PLANT_MODEL]),
+    descriptions = {PLANT: FMUDescription(PLANT, paths[fmu_store.PLANT]),
                     CONTROLLER: FMUDescription(CONTROLLER, paths[spec.model])}
     check_set_parameters(spec, descriptions[CONTROLLER], scenario, pairs)
     fmus = tuple(FMURecord(role, d.model_name, str(Path(d.path).resolve()), str(d.md.guid))
