@@ -163,12 +163,14 @@ def test_fixed_search_note_states_the_miss_and_the_price():
 
 
 @pytest.mark.slow
+@pytest.mark.filterwarnings("error:This process .* is multi-threaded:DeprecationWarning")   # Python 3.12: no fork
 def test_the_fixed_search_starts_from_the_best_drawn_law():
-    # three laws at 0.2 pi, one Nelder-Mead evaluation: its start, the best of the draw, is the result
+    # three laws at 0.2 pi drawn on two processes, one Nelder-Mead evaluation: its start, the best
+    # of the draw, is the result
     from l1_pneumatic_cosim.study.friction_search import draw_laws, fixed_badness, fixed_evaluate, search_fixed
     laws = draw_laws(3, seed=0)
     slow = [fixed_badness(g, "0.2pi") for g in laws]
-    best, value, drawn = search_fixed(3, 0, 1, workers=1, progress=lambda _: None)
+    best, value, drawn = search_fixed(3, 0, 1, workers=2, progress=lambda _: None)
     assert drawn == {"samples": 3, "on_target_slow": sum(b <= 1.0 for b in slow), "best_slow": min(slow)}
     assert best == pytest.approx(laws[int(np.argmin(slow))], rel=1e-12)
     assert value == pytest.approx(fixed_evaluate(best))

@@ -27,11 +27,11 @@ from __future__ import annotations
 
 import json
 import math
-from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
 from l1_pneumatic_cosim.study.robustness import FRICTION_CASE
+from l1_pneumatic_cosim.sweep.parallel import map_runs
 
 #: the gains searched, in the order of the search vector
 GAINS = ("k_hf", "Omega_lo", "z_D", "K_pc", "lambda", "obs_w0", "k_vel")
@@ -124,8 +124,7 @@ def search_fixed(samples: int, seed: int, evaluations: int, workers: int = 2,
     fixed_evaluate() from the best of them. Returns the best gains, their value and what the draw
     found: how many laws, how many on target at 0.2 pi, and the best 0.2 pi badness."""
     laws = draw_laws(samples, seed)
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        slow = list(pool.map(_slow_badness, laws, chunksize=16))
+    slow = map_runs(_slow_badness, laws, workers=workers, chunksize=16)     # the sweeps' pool: no fork of threads
     best = int(np.argmin(slow))
     drawn = {"samples": samples, "on_target_slow": int(sum(b <= 1.0 for b in slow)), "best_slow": float(slow[best])}
     progress(f"drawn: {drawn['on_target_slow']} of {samples} on target at 0.2pi, the best at {drawn['best_slow']:.4f}")
