@@ -246,6 +246,14 @@ def test_badness_is_the_larger_ratio_to_target_and_infinite_when_saturated():
     assert badness({**m, "finite": False}, "0.4pi") == math.inf
 
 
+
+@pytest.mark.parametrize("share, shown", [(0.0, None), (0.00034, "sat 0.03 %"), (0.0049, "sat 0.5 %"),
+                                          (0.063, "sat 6 %")])
+def test_a_cell_says_a_brief_saturation_without_rounding_it_to_zero(share, shown):
+    from l1_pneumatic_cosim.study.bench_sensing import _cell
+    cell = _cell({"finite": True, "mean_abs_e": 2.1e-4, "du_rms_all": 0.01, "sat_after_1s": share}, "0.2pi")
+    assert cell == "2.10e-04 m / 0.010 V" if shown is None else cell == f"2.10e-04 m / 0.010 V, {shown} ✗"
+
 def test_best_fixed_takes_the_best_worst_case_over_the_grid_under_every_sensing(monkeypatch):
     """best_fixed ranks every combination by its worst run over the nominal plant and the grid
     under each of its sensings (a synthetic loop: the error is |K_pc - 4| + |obs_w0 - 100|/100,

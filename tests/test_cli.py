@@ -243,7 +243,7 @@ def test_the_commands_of_the_controller_issue(tmp_path, fmu_dir, capsys):
 
 @pytest.mark.parametrize("args,msg", [
     (["--out", "FILE"], "output folder FILE is a file"),
-    (["--readme", "NOBLOCK"], "has no block <!-- robustness"),
+    (["--readme", "NOBLOCK"], "has no block <!-- bench-rows"),
     (["--docs", "--out", "x"], "not allowed with argument"),
     (["--workers", "0"], "--workers: must be at least 1"),
     (["--grid", "g"], "ambiguous option: --grid"),    # the grid's folder is --grid-dir; --grid is sweep's axis
@@ -262,12 +262,6 @@ def test_study_refuses_bad_options_before_any_run(tmp_path, fmu_dir, monkeypatch
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and msg in err, err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["FILE", "NOBLOCK"]     # nothing created
-
-
-def test_the_study_marker_names_the_command_that_writes_the_docs_it_cites():
-    from l1_pneumatic_cosim.study.tracking import ROBUSTNESS_BEGIN
-    readme = (Path(__file__).resolve().parent.parent / "README.md").read_text()
-    assert ROBUSTNESS_BEGIN in readme and "`python -m l1_pneumatic_cosim study --docs --readme README.md`" in ROBUSTNESS_BEGIN
 
 
 @pytest.mark.parametrize("argv,msg", [

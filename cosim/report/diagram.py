@@ -63,10 +63,10 @@ def closed_loop_figure():
     box(1, 30, 23, 42, _GREY, "reference generator", "$y_r = 50\\,\\sin(\\omega t)$ mm,\n"
         "$\\omega$ = 0.2π or 0.4π rad/s,\nand its three derivatives")
 
-    # controller FMU: the L1 law and the observer
+    # controller FMU: the law (the default's: docs/model.md section 2.9) and the observer
     box(31, 8, 63, 51, _BLUE, "controller FMU\nL1FuzzyController.fmu, Ts = 1 ms", top=True)
-    box(34, 29, 60, 40, "white", "L1 law", "predictor, adaptation,\nlow-pass filter → u")
-    box(34, 13, 60, 23, "white", "observer", "estimates $\\hat v$, $\\hat a$\n(bench sensing: sensing = 1)")
+    box(34, 29, 60, 40, "white", "control law", "default (variant 6): fixed linear\nlaw on $s$, plus a 50 mV dither → u")
+    box(34, 13, 60, 23, "white", "observer", "estimates $\\hat v$, $\\hat a$; its model gain\nadapts to the plant (sensing = 1)")
     arrow([(40, 29), (40, 23)], "$u$", at=(40.8, 26), ha="left", va="center")
     arrow([(54, 23), (54, 29)], "$\\hat v$, $\\hat a$", at=(54.8, 26), ha="left", va="center")
 
@@ -80,11 +80,11 @@ def closed_loop_figure():
     box(86, 53.5, 106, 58, _GREY, "perturbation force $F_{ext}(t)$", title_size=9.5)
     arrow([(101.5, 53.5), (101.5, 40)], "$F_{ext}$, $dF_{ext}/dt$", at=(100.7, 42.4), ha="right", va="center")
 
-    # reference -> L1 law, u -> plant
+    # reference -> the law, u -> plant
     arrow([(23, 36), (34, 36)], "$y_{ref}$ and\nderivatives", at=(28.5, 36.6), size=9)
     arrow([(60, 35.5), (76, 35.5)], "$u$ (V)", at=(68, 36.1), size=10.5)
 
-    # the measurements back to the controller: into the observer and the L1 law
+    # the measurements back to the controller: into the observer and the law
     arrow([(76, 17.5), (60, 17.5)], "measured $y$, $p_P$, $p_N$", at=(68, 16.7), va="top")
     arrow([(66, 17.5), (66, 31.5), (60, 31.5)])
     ax.plot([66], [17.5], "o", color="0.1", ms=4)

@@ -123,8 +123,13 @@ def _cell(m: dict, trajectory: str) -> str:
     if not m["finite"]:
         return "diverged"
     mark = "" if on_target(m, trajectory) else " ✗"
-    sat = f", sat {100 * m['sat_after_1s']:.0f} %" if m["sat_after_1s"] else ""
+    sat = f", sat {_percent(m['sat_after_1s'])}" if m["sat_after_1s"] else ""       # saturated after 1 s
     return f"{m['mean_abs_e']:.2e} m / {m['du_rms_all']:.3f} V{sat}{mark}"
+
+
+def _percent(share: float) -> str:
+    """A share as a percentage that a brief saturation does not round to 0 %."""
+    return f"{100 * share:.0f} %" if share >= 0.01 else f"{100 * share:.1g} %"
 
 
 def main_table() -> tuple[list[str], dict]:
@@ -270,37 +275,30 @@ def _fmt(ov: dict) -> str:
     return ", ".join(f"{k.split('.', 1)[1]} {v:g}" for k, v in ov.items())
 
 
-def readme_rows(res: dict, rob: dict, adapt: dict) -> str:
-    """The README's bench-sensing rows and their verdicts (README_BEGIN ... README_END)."""
+def readme_rows(res: dict, rob: dict) -> str:
+    """The README's bench-sensing rows and their verdicts (README_BEGIN ... README_END): the default
+    and `l1-bench` under both bench sensings, du_rms over the whole run as the targets count it,
+    and each one's robustness runs on target with its own misses."""
     def pair(key, sensing, what):
         return " / ".join(f"{res[(key, sensing, t)][what]:.2e}" if what == "mean_abs_e" else
                           f"{res[(key, sensing, t)][what]:.3f}" for t in TRAJECTORIES)
     rows = ["| controller | sensing | mean abs(e) 0.2π / 0.4π (m) | du_rms [0, 15] s 0.2π / 0.4π (V) |",
             "|---|---|---:|---:|"]
-    for key, what in (("l1", dict(CONTROLLERS)["l1"]), ("l1-bench", dict(CONTROLLERS)["l1-bench"]),
-                      ("pid", "velocity from the same kind of observer")):
+    for key in ("l1", "l1-bench"):
         for s in BENCH_SENSINGS:
             ok = all(on_target(res[(key, s, t)], t) for t in TRAJECTORIES)
-            rows.append(f"| `{key}` ({what}) | {SENSINGS[s].label} | {pair(key, s, 'mean_abs_e')} | "
+            rows.append(f"| `{key}` ({dict(CONTROLLERS)[key]}) | `{s}` | {pair(key, s, 'mean_abs_e')} | "
                         f"{pair(key, s, 'du_rms_all')}{'' if ok else ' ✗'} |")
-    rows.append("| paper (measured on its bench): L1 ; PID | | 4.19e-04 / 7.22e-04 ; 3.4e-03 / 5.7e-03 | |")
-    b = {t: res[("l1-bench", "bench", t)]["mean_abs_e"] / res[("pid", "bench", t)]["mean_abs_e"] for t in TRAJECTORIES}
     mine = {s: robustness("l1", s) for s in BENCH_SENSINGS}
 
     def on_target_line(name: str, runs: dict) -> str:   # each controller's counts, then its own misses
         counts = " and ".join(f"**{runs[s][0]} of {runs[s][1]}** ({s})" for s in BENCH_SENSINGS)
         misses = runs["bench"][2]
         return f"- {name}: {counts}" + ("; its misses with bench sensing: " + "; ".join(misses) if misses else "")
-    rows += ["", f"Mean abs(e) of `l1-bench` over the PID's under bench sensing: {b['0.2pi']:.3f} / {b['0.4pi']:.3f}. "
-             f"On target in the {mine['bench'][1]} robustness runs (M x C_max grid, dry friction, payload and "
-             "supply changes):", "",
-             on_target_line("the default `l1`", mine), on_target_line("`l1-bench`", rob), "",
-             "Adaptation against the best fixed law of its structure (gains by a sweep for the best worst case "
-             "over the grid, docs/tracking-study.md): with exact v and a "
-             + ("**met**" if adapt["exact"][1] else "**missed**") + f" ({adapt['exact'][2]}); under bench sensing "
-             + ("**met**" if adapt["bench"][1] else "**missed**") + f" for variant 5 ({adapt['bench'][2]}); the "
-             "default adapts the observer's model gain instead: docs/tracking-study.md, \"The bench-adaptive default "
-             "(variant 6)\"."]
+    rows += ["", f"On target (mean abs(e) within the paper's L1 values, du_rms <= {TARGET_DU_RMS:g} V over the whole "
+             f"run, no saturation after 1 s) in the {mine['bench'][1]} robustness runs (M x C_max grid, dry friction, "
+             "payload and supply changes):", "",
+             on_target_line("the default `l1`", mine), on_target_line("`l1-bench`", rob)]
     return "\n".join(rows)
 
 
@@ -417,7 +415,7 @@ def section() -> tuple[str, str]:
             "bench-adaptive default (variant 6)\"); exact sensing is `--sensing exact`, with the exact-state presets "
             "(`l1-v5`, the former default).",
             "", END]
-    return "\n".join(out), readme_rows(res, rob, adapt)
+    return "\n".join(out), readme_rows(res, rob)
 
 
 def write(path: Path, readme: Path | None = None) -> str:
