@@ -2,6 +2,8 @@
 (bench_friction.retune_note), and the fixed law's search for friction (--law fixed) and its note
 (bench_friction.fixed_search_note), checked on made-up badness and runs whose answer is known."""
 import math
+import threading
+import warnings
 
 import numpy as np
 import pytest
@@ -163,14 +165,23 @@ def test_fixed_search_note_states_the_miss_and_the_price():
 
 
 @pytest.mark.slow
-@pytest.mark.filterwarnings("error:This process .* is multi-threaded:DeprecationWarning")   # Python 3.12: no fork
 def test_the_fixed_search_starts_from_the_best_drawn_law():
     # three laws at 0.2 pi drawn on two processes, one Nelder-Mead evaluation: its start, the best
     # of the draw, is the result
     from l1_pneumatic_cosim.study.friction_search import draw_laws, fixed_badness, fixed_evaluate, search_fixed
     laws = draw_laws(3, seed=0)
     slow = [fixed_badness(g, "0.2pi") for g in laws]
-    best, value, drawn = search_fixed(3, 0, 1, workers=2, progress=lambda _: None)
+    release = threading.Event()
+    waiting = threading.Thread(target=release.wait)     # the caller has a thread, as under pytest-xdist
+    waiting.start()
+    try:
+        with warnings.catch_warnings(record=True) as caught:   # Python 3.12+ warns of a fork with threads
+            warnings.simplefilter("always")
+            best, value, drawn = search_fixed(3, 0, 1, workers=2, progress=lambda _: None)
+    finally:
+        release.set()
+        waiting.join()
+    assert not [w for w in caught if "multi-threaded" in str(w.message)]
     assert drawn == {"samples": 3, "on_target_slow": sum(b <= 1.0 for b in slow), "best_slow": min(slow)}
     assert best == pytest.approx(laws[int(np.argmin(slow))], rel=1e-12)
     assert value == pytest.approx(fixed_evaluate(best))
