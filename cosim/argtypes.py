@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 
 #: exit codes (docs/usage.md, "The FMU folder and errors")
 EXIT_ERROR, EXIT_INTERRUPTED = 1, 130
@@ -18,6 +19,25 @@ class Parser(argparse.ArgumentParser):
     def error(self, message: str):
         text = " ".join(message.split())
         self.exit(EXIT_ERROR, f"{self.prog}: error: {text} (see {self.prog} --help)\n")
+
+    def report(self, error: BaseException) -> int:
+        """A failure of the command itself (not of its arguments) as its one line on stderr; returns
+        the exit code."""
+        print(f"{self.prog}: error: {one_line(error)}", file=sys.stderr)
+        return EXIT_ERROR
+
+
+def one_line(e: BaseException) -> str:
+    """An error as the policy's one line: an OSError as "file: reason", a failed FMU build as the
+    compiler's first error, any other message with its lines joined."""
+    if isinstance(e, OSError) and e.strerror and e.filename:     # not "[Errno 17] File exists: 'out'"
+        return f"{e.filename}: {e.strerror}" + (f" (-> {e.filename2})" if e.filename2 else "")
+    text = str(e).strip() or type(e).__name__
+    lines = [ln.strip() for ln in text.splitlines() if ln.strip()]
+    if type(e).__name__ == "BuildError" and len(lines) > 1:   # the compiler's first error
+        first = next((ln for ln in lines[1:] if "error" in ln.lower()), lines[1])
+        return f"building an FMU failed: {first}"
+    return " ".join(lines)
 
 
 def positive_float(text: str) -> float:

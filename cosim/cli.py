@@ -131,17 +131,6 @@ def make_parser(argv: list[str] | None = None, *, every_command: bool = False) -
     return parser
 
 
-def _one_line(e: BaseException) -> str:
-    if isinstance(e, OSError) and e.strerror and e.filename:     # not "[Errno 17] File exists: 'out'"
-        return f"{e.filename}: {e.strerror}" + (f" (-> {e.filename2})" if e.filename2 else "")
-    text = str(e).strip() or type(e).__name__
-    lines = [ln.strip() for ln in text.splitlines() if ln.strip()]
-    if type(e).__name__ == "BuildError" and len(lines) > 1:   # the compiler's first error
-        first = next((ln for ln in lines[1:] if "error" in ln.lower()), lines[1])
-        return f"building an FMU failed: {first}"
-    return " ".join(lines)
-
-
 def _warning_format(command: str, default):
     """warnings.formatwarning for a command: the project's own warnings (e.g. the master's
     KernelWarning on a machine without a C compiler) as one line "cosim COMMAND: warning: ...",
@@ -174,8 +163,7 @@ def main(argv: list[str] | None = None) -> int:
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return EXIT_ERROR
     except (CosimError, OSError, ValueError) as e:
-        print(f"cosim {args.command}: error: {_one_line(e)}", file=sys.stderr)
-        return EXIT_ERROR
+        return Parser(prog=f"cosim {args.command}").report(e)
     except KeyboardInterrupt:
         print(f"cosim {args.command}: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED

@@ -18,12 +18,11 @@ recursive lock-in: a least-squares fit of a sine at the dither frequency to the 
 """
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import numpy as np
 
-from l1_pneumatic_cosim.argtypes import EXIT_ERROR, Parser
+from l1_pneumatic_cosim.argtypes import Parser
 from l1_pneumatic_cosim.errors import CosimError
 from l1_pneumatic_cosim.loop.controllers import controller_spec
 from l1_pneumatic_cosim.loop.paper_values import TARGET_MEAN_ABS_E
@@ -501,8 +500,7 @@ def main(argv=None) -> int:
     try:                                   # before the minutes of runs: a bad --out loses nothing
         check_section(args.out, BEGIN, END)
     except CosimError as e:
-        print(f"{p.prog}: error: {e}", file=sys.stderr)
-        return EXIT_ERROR
+        return p.report(e)
     write(args.out)
     print(f"wrote the section \"The bench-adaptive default (variant 6)\" and its figures into {args.out.parent}")
     return 0

@@ -15,12 +15,11 @@ from __future__ import annotations
 
 import functools
 import itertools
-import sys
 from pathlib import Path
 
 import numpy as np
 
-from l1_pneumatic_cosim.argtypes import EXIT_ERROR, Parser
+from l1_pneumatic_cosim.argtypes import Parser
 from l1_pneumatic_cosim.errors import CosimError
 from l1_pneumatic_cosim.loop import Scenario, run_closed_loop
 from l1_pneumatic_cosim.loop.controllers import BENCH_GAINS
@@ -437,8 +436,7 @@ def main(argv=None) -> int:
         if args.readme is not None:
             check_block(args.readme, README_BEGIN, README_END)
     except CosimError as e:
-        print(f"{p.prog}: error: {e}", file=sys.stderr)
-        return EXIT_ERROR
+        return p.report(e)
     write(args.out, args.readme)
     print(f"wrote the section \"What a bench measures\" into {args.out}")
     return 0

@@ -10,10 +10,9 @@ with the options of the Python reference (controller.L1Options) in the loop with
 from __future__ import annotations
 
 import math
-import sys
 from pathlib import Path
 
-from l1_pneumatic_cosim.argtypes import EXIT_ERROR, Parser
+from l1_pneumatic_cosim.argtypes import Parser
 from l1_pneumatic_cosim.controller import L1FuzzyController, L1Options, L1Params
 from l1_pneumatic_cosim.errors import CosimError
 from l1_pneumatic_cosim.fmu.store import L1, MODELS, ensure_fmus
@@ -124,8 +123,7 @@ def main(argv=None) -> int:
         if args.json is not None:
             write_json(res, args.json)
     except (CosimError, OSError) as e:
-        print(f"{p.prog}: error: {e}", file=sys.stderr)
-        return EXIT_ERROR
+        return p.report(e)
     print("\n".join(report(res)))
     return 0
 
