@@ -86,11 +86,16 @@ def run_grid(scenario: Scenario | None = None) -> tuple[int, float]:
     return len(scenario.times()) - 1, scenario.step          # the points t_0 .. t_n bound n steps
 
 
+def du_budget(steps: int) -> float:
+    """The sum(du^2) (V^2) a run of `steps` samples may spend at du_rms TARGET_DU_RMS."""
+    return TARGET_DU_RMS ** 2 * steps
+
+
 def stop_prices(runs: dict, steps: int) -> dict:
     """Per run of `runs` ({key: metrics with du_rms_all and stick_events}): its whole sum(du^2) over
     `steps` samples ("spent"), its stops, that sum per stop and what a run at du_rms TARGET_DU_RMS
     may spend per stop ("allowed"); a run that never stops counts as one stop."""
-    budget = TARGET_DU_RMS ** 2 * steps
+    budget = du_budget(steps)
     out = {}
     for key, m in runs.items():
         spent, stops = m["du_rms_all"] ** 2 * steps, m["stick_events"]
@@ -109,7 +114,7 @@ def stop_cost_note(fits: dict, runs: dict, steps: int, h: float) -> str:
     G = float(np.mean([f["G"] for f in fits.values()]))
     K = float(np.mean([f["K"] for f in fits.values()]))
     area = excess / G
-    budget = TARGET_DU_RMS ** 2 * steps
+    budget = du_budget(steps)
     fitted = "; ".join(f"{t}: G {f['G']:.0f} N/s per V, K {f['K'] / 1e3:.1f} kN/m, explaining {100 * f['r2']:.1f} % of "
                        "the rate's variance" for t, f in fits.items())
     costs = ", ".join(f"{smoothest_pulse_cost(area, T, h):.1f} V^2 over {1e3 * T:g} ms" for T in PULSE_DURATIONS)

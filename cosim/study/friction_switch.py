@@ -22,10 +22,9 @@ from l1_pneumatic_cosim.controller import L1FuzzyController, L1Params
 from l1_pneumatic_cosim.controller.observer import current_estimator_gain
 from l1_pneumatic_cosim.loop import Scenario
 from l1_pneumatic_cosim.loop.controllers import reference_parameters
-from l1_pneumatic_cosim.loop.paper_values import TARGET_DU_RMS
 from l1_pneumatic_cosim.study.bench_sensing import BENCH_SENSINGS, on_target
 from l1_pneumatic_cosim.study.friction_oracle import friction_loop, friction_metrics
-from l1_pneumatic_cosim.study.friction_stops import run_grid
+from l1_pneumatic_cosim.study.friction_stops import du_budget, run_grid
 from l1_pneumatic_cosim.study.loops import StepLoop
 
 #: the switch times the note measures (s): from soon after the start to after the first second
@@ -78,7 +77,7 @@ def switch_note(gains: dict, from_start: dict) -> str:
     """The paragraph: the switched runs at TRAJECTORY under each bench sensing against the retune
     from the start (from_start: sensing -> its FMU run's metrics) and the budget it leaves."""
     steps, _ = run_grid(Scenario(trajectory=TRAJECTORY))
-    budget = TARGET_DU_RMS ** 2 * steps
+    budget = du_budget(steps)
     spent = {s: m["du_rms_all"] ** 2 * steps for s, m in from_start.items()}
     parts = []
     for s in BENCH_SENSINGS:
