@@ -16,6 +16,7 @@ a cache folder. It imports nothing from cosim but the error type, so every layer
 """
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import os
 import re
@@ -170,3 +171,20 @@ def cached_build(source: Path, folder: Path, *, suffix: str = ".so", shared: boo
     except OSError:  # the folder cannot be written
         path = Path(tempfile.mkdtemp(prefix="cosim-build-")) / name
         return path, compile_c([source, *sources], path, **kw)
+
+
+@contextlib.contextmanager
+def quiet_stdout():
+    """The process's fd 1 to /dev/null for the block: C code that prints there (CMake's
+    configure step, OMSimulator's log-file notices) stays quiet; Python's buffered output is
+    flushed on both sides, so none of it is lost or silenced."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 1)
+            yield
+    finally:
+        sys.stdout.flush()
+        os.dup2(saved, 1)
+        os.close(saved)

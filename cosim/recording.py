@@ -34,15 +34,16 @@ def project_version() -> str:
 
 
 def write_csv(result: np.ndarray, path: str | Path, columns=None) -> Path:
-    """Writes the fields `columns` (default: all) of a structured array, one row per sample."""
+    """Writes the fields `columns` (default: all) of a structured array, one row per sample, all
+    at once (atomic_path)."""
     path = Path(path)
     names = list(columns or result.dtype.names)
     for n in names:
         if "," in n or '"' in n:
             raise ValueError(f"column name {n!r} cannot be written to CSV")
     table = np.column_stack([np.asarray(result[n], dtype=float) for n in names])
-    path.parent.mkdir(parents=True, exist_ok=True)
-    np.savetxt(path, table, delimiter=",", header=",".join(names), comments="", fmt="%.17g")
+    with atomic_path(path) as tmp:
+        np.savetxt(tmp, table, delimiter=",", header=",".join(names), comments="", fmt="%.17g")
     return path
 
 

@@ -125,9 +125,25 @@ def test_research_and_tools_are_imported_by_the_cli_only(graph):
     wrong = [f"{src} -> {dst}" for src, targets in graph.items() for dst in targets
              if dst.startswith(RESEARCH) and not src.startswith(RESEARCH) and src not in ("l1_pneumatic_cosim.cli",)]
     assert not wrong, "\n".join(wrong)
-    experimental = [f"{p}" for p in [*ROOT.joinpath("controller").rglob("*.py"), *ROOT.joinpath("plant").rglob("*.py")]
-                    if "experimental" in p.read_text() or "l1_pneumatic_cosim" in imports_of(p)]
-    assert not experimental, experimental
+    references = [*ROOT.joinpath("controller").rglob("*.py"), *ROOT.joinpath("plant").rglob("*.py")]
+    wrong = {str(p): foreign_imports(p) for p in references if "experimental" in p.read_text() or foreign_imports(p)}
+    assert not wrong, wrong
+
+
+REFERENCES = ("l1_pneumatic_cosim.controller", "l1_pneumatic_cosim.plant")
+
+
+def foreign_imports(path: Path) -> list[str]:
+    """What a Python reference imports of the project beyond the references themselves (they
+    stand alone: nothing of the master or its tools)."""
+    return sorted(m for m in imports_of(path) if m.split(".")[0] == "l1_pneumatic_cosim" and not m.startswith(REFERENCES))
+
+
+def test_foreign_imports_sees_a_reference_importing_the_master(tmp_path):
+    src = tmp_path / "model.py"
+    src.write_text("from .params import PlantParams\n"
+                   "def f():\n    from l1_pneumatic_cosim.study import tracking\n    import l1_pneumatic_cosim\n")
+    assert foreign_imports(src) == ["l1_pneumatic_cosim", "l1_pneumatic_cosim.study.tracking"]
 
 
 def test_the_public_api():

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -63,6 +64,24 @@ def test_csv_round_trip(tmp_path):
     for n in data.dtype.names:
         np.testing.assert_array_equal(back[n], data[n])
     assert write_csv(data, tmp_path / "two.csv", columns=["y", "time"]).read_text().startswith("y,time\n")
+
+
+
+def test_csv_written_all_at_once(tmp_path, monkeypatch):
+    """A write that fails half way (a full disk) leaves the file as it was, and no temporary file."""
+    from l1_pneumatic_cosim import recording
+    data = np.zeros(3, dtype=[("time", float), ("y", float)])
+    path = write_csv(data, tmp_path / "result.csv")
+    before = path.read_bytes()
+
+    def disk_full(fname, *args, **kwargs):
+        Path(fname).write_text("time,y\n0,")
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(recording.np, "savetxt", disk_full)
+    with pytest.raises(OSError):
+        write_csv(data, path)
+    assert path.read_bytes() == before and [p.name for p in tmp_path.iterdir()] == ["result.csv"]
 
 
 def test_json_round_trip(tmp_path):

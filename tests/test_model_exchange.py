@@ -79,6 +79,18 @@ class Plant:
     def set_states(self, x):
         return self.call("SetContinuousStates", (c_double * 4)(*x), 4)
 
+    def event(self):
+        """An event in Continuous-Time Mode: the relations taken anew at the state (a host does
+        this where an event indicator changes sign); back in Continuous-Time Mode."""
+        assert self.call("EnterEventMode") == OK
+        if self.version == 2:
+            info = fmi2EventInfo()
+            assert self.f.fmi2NewDiscreteStates(self.c, byref(info)) == OK and not info.newDiscreteStatesNeeded
+        else:
+            flags = [c_bool() for _ in range(5)] + [c_double()]
+            assert self.f.fmi3UpdateDiscreteStates(self.c, *map(byref, flags)) == OK and not flags[0].value
+        assert self.call("EnterContinuousTimeMode") == OK
+
     def states(self):
         x = (c_double * 4)()
         assert self.call("GetContinuousStates", x, 4) == OK
@@ -229,6 +241,8 @@ def test_model_exchange_jacobian_equals_central_differences(fmu_dir, version, fr
     for trial in range(25):
         x, inputs = random_point(rng)
         point = dict(zip(STATES, x), **inputs)
+        assert p.set_states(x) == OK
+        p.event()  # the end-stop relation of the point, frozen over the differences
 
         def values_at(pt):
             return me_values(p, [pt[s] for s in STATES], {k: pt[k] for k in INPUTS}, unknowns)
@@ -277,6 +291,8 @@ def test_declared_dependencies_hold_every_known_that_moves_an_unknown(fmu_dir, v
     for _ in range(20):
         x, inputs = random_point(rng)
         point = dict(zip(STATES, x), **inputs)
+        assert p.set_states(x) == OK
+        p.event()  # the end-stop relation of the point, frozen over the differences
         fd = central_differences(lambda pt: me_values(p, [pt[s] for s in STATES], {k: pt[k] for k in INPUTS},
                                                       unknowns), point, knowns)
         for i, u in enumerate(unknowns):
@@ -416,6 +432,52 @@ def test_fmpy_stops_at_the_end_stop_where_the_indicator_says(fmu_dir, version):
     assert 1.0 < events[0] < 1.3 and np.all(np.abs(at - y_stop) < 1e-8), (events, at)
 
 
+def test_end_stop_relation_is_frozen_between_events(fmu_dir, version):
+    """FMI: relations change only in Event Mode. In Continuous-Time Mode the end-stop force stays
+    what the last event took, whichever side of the stop the state is set to; an event takes it
+    anew from the state (exactly at a stop the velocity decides); an FMU state carries it."""
+    p = Plant(fmu_dir, version, me=True)
+    y_stop, k_stop, d_stop, M = p.get("y_stop", "k_stop", "d_stop", "M")
+
+    def at(y, v):
+        assert p.set_states([y, v, 4e5, 3e5]) == OK
+        status, dx = p.derivatives()
+        assert status == OK
+        return p.get("F_stop")[0], dx[1]
+
+    free_force, free_accel = at(0.0, 0.0)
+    assert free_force == 0.0
+    _, no_stop = at(y_stop + 1e-3, 0.1)          # past the stop, the relation still the free one
+    assert p.get("F_stop")[0] == 0.0
+    p.event()
+    force, accel = at(y_stop + 1e-3, 0.1)
+    assert force == pytest.approx(-k_stop * 1e-3 - d_stop * 0.1, rel=1e-12)
+    assert accel - no_stop == pytest.approx(force / M, rel=1e-9)
+    status, state = p.f.get_state(p.c)
+    assert status == OK
+    _, blob = p.f.serialize(p.c, state)
+    # back inside, still in contact until the next event: the contact law pulls
+    force, _ = at(y_stop - 1e-3, -0.1)
+    assert force == pytest.approx(k_stop * 1e-3 + d_stop * 0.1, rel=1e-12)
+    p.event()
+    assert at(y_stop - 1e-3, -0.1)[0] == 0.0
+    # exactly at a stop: in contact when moving into it
+    for y, v, in_contact in [(y_stop, 0.1, True), (y_stop, -0.1, False), (-y_stop, -0.1, True), (-y_stop, 0.1, False)]:
+        assert p.set_states([y, v, 4e5, 3e5]) == OK
+        p.event()
+        assert (at(y, v)[0] != 0.0) == in_contact, (y, v)
+    # the relation is part of the FMU state: restored, and deserialized in a fresh instance
+    assert p.call("SetFMUstate" if version == 2 else "SetFMUState", state) == OK
+    assert p.get("F_stop")[0] == pytest.approx(-k_stop * 1e-3 - d_stop * 0.1, rel=1e-12)
+    q = Plant(fmu_dir, version, me=True)
+    status, restored = q.f.deserialize(q.c, blob)
+    assert status == OK
+    assert q.call("SetFMUstate" if version == 2 else "SetFMUState", restored) == OK
+    assert q.get("F_stop")[0] == p.get("F_stop")[0]
+    for x in (p, q):
+        x.free()
+
+
 def test_event_mode_and_time(fmu_dir, version):
     p = Plant(fmu_dir, version, me=True)
     f = p.f
@@ -549,6 +611,37 @@ def test_master_dopri5_agrees_with_cvode(fmu_dir, stop):
         dopri = _me_loop(fmu_dir, 2, stop, derivatives, integrator="dopri5").run()
         cvode = _me_loop(fmu_dir, 2, stop, derivatives, integrator="cvode").run()
         assert np.max(np.abs(dopri["plant.y"] - cvode["plant.y"])) < 1e-7, derivatives
+
+
+@pytest.mark.parametrize("integrator", ["dopri5", "cvode"])
+def test_master_model_exchange_locates_the_end_stop_events(fmu_dir, version, integrator):
+    """With y_stop 40 mm the 50 mm reference drives the piston onto the stop (at 1.56 s). The
+    master locates the indicator's crossings and takes the FMU through Event Mode there, so the
+    Model Exchange plant, whose relation is frozen between events, follows the co-simulation
+    plant, whose integrator takes the relation at every trial point (measured: at most 4.4e-8 m;
+    with the events left unhandled the piston passes through the stop, 1.2e-2 m)."""
+    from l1_pneumatic_cosim.loop import CONTROLLERS, PLANT, Scenario, closed_loop
+    from l1_pneumatic_cosim.master import ModelExchange
+    folder = fmu_dir if version == 2 else fmu_dir / "fmi3"
+    spec = CONTROLLERS["l1-v5"]
+    runs = {}
+    for me in (False, True):
+        sim = closed_loop(spec, Scenario(stop=2.0, input_derivatives=False, sensing="exact"),
+                          (folder if me else fmu_dir) / "PneumaticActuator.fmu", folder / f"{spec.model}.fmu",
+                          overrides={"plant.y_stop": 0.04}, record=("plant.F_stop",),
+                          plant_me_tolerance=1e-10 if me else None)
+        if me:
+            sim.model_exchange[PLANT] = ModelExchange(1e-10, integrator)
+        with sim:
+            runs[me] = sim.run()
+            if me:
+                events = sim._inst[PLANT].statistics["events"]
+    cs, me = runs[False], runs[True]
+    assert cs["plant.F_stop"].min() < -10.0 and cs["plant.y"].max() > 0.04   # the stop is hit
+    assert events >= 2, events                                             # onto the stop and off it
+    assert np.max(np.abs(me["plant.y"] - cs["plant.y"])) < 1e-7
+    assert np.array_equal(me["plant.F_stop"] != 0.0, cs["plant.F_stop"] != 0.0)    # on the stop at the same samples
+    assert np.max(np.abs(me["plant.F_stop"] - cs["plant.F_stop"])) < 0.1          # k_stop times 1e-7 m
 
 
 def test_master_model_exchange_reruns_and_kernels_give_the_same_bits(fmu_dir):

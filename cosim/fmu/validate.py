@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import NamedTuple
 from xml.etree import ElementTree
 
+from l1_pneumatic_cosim import compiler
 from l1_pneumatic_cosim.fmu import build as fmu_build
 from l1_pneumatic_cosim.fmu import store as fmu_store
 
@@ -591,7 +592,7 @@ def check_sources_compile(report: Report, folder: Path) -> None:
         shutil.copytree(folder, src)
         shutil.rmtree(src / "binaries")
         try:
-            with _quiet():
+            with compiler.quiet_stdout():   # CMake writes to the process's stdout
                 build_platform_binary(src, _mkdir(Path(tmp) / "build"))
         except Exception as e:  # the compiler's output went to the terminal
             report.add("the source FMU compiles with fmpy (CMake)", False, str(e))
@@ -623,24 +624,6 @@ def excitation(folder: Path, stop: float):
         unit = v.declaredType.unit if v.declaredType else v.unit
         signal[v.name] = float(v.start) + _SCALES.get(unit, 0.1) * np.sin(2 * np.pi * (3.0 + i) * t)
     return signal
-
-
-class _quiet:
-    """Sends the compiler's chatter (CMake writes to the process's stdout) to /dev/null."""
-
-    def __enter__(self):
-        import os
-        import sys
-        sys.stdout.flush()
-        self._saved = os.dup(1)
-        self._null = os.open(os.devnull, os.O_WRONLY)
-        os.dup2(self._null, 1)
-
-    def __exit__(self, *exc):
-        import os
-        os.dup2(self._saved, 1)
-        os.close(self._saved)
-        os.close(self._null)
 
 
 def _mkdir(p: Path) -> Path:

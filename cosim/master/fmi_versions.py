@@ -28,7 +28,9 @@ class Fmi2:
     me_calls = {"set_time": "fmi2SetTime", "get_states": "fmi2GetContinuousStates",
                 "set_states": "fmi2SetContinuousStates", "get_derivatives": "fmi2GetDerivatives",
                 "get_real": "fmi2GetReal", "set_real": "fmi2SetReal",
-                "completed_step": "fmi2CompletedIntegratorStep"}
+                "completed_step": "fmi2CompletedIntegratorStep", "get_event_indicators": "fmi2GetEventIndicators",
+                "enter_event_mode": "fmi2EnterEventMode", "update_discrete_states": "fmi2NewDiscreteStates",
+                "enter_continuous_time_mode": "fmi2EnterContinuousTimeMode"}
     slaves = {"coSimulation": FMU2Slave, "modelExchange": FMU2Model}
 
     def status_name(self, status: int) -> str:
@@ -84,7 +86,9 @@ class Fmi3(Fmi2):
     me_calls = {"set_time": "fmi3SetTime", "get_states": "fmi3GetContinuousStates",
                 "set_states": "fmi3SetContinuousStates", "get_derivatives": "fmi3GetContinuousStateDerivatives",
                 "get_real": "fmi3GetFloat64", "set_real": "fmi3SetFloat64",
-                "completed_step": "fmi3CompletedIntegratorStep"}
+                "completed_step": "fmi3CompletedIntegratorStep", "get_event_indicators": "fmi3GetEventIndicators",
+                "enter_event_mode": "fmi3EnterEventMode", "update_discrete_states": "fmi3UpdateDiscreteStates",
+                "enter_continuous_time_mode": "fmi3EnterContinuousTimeMode"}
     slaves = {"coSimulation": FMU3Slave, "modelExchange": FMU3Model}
 
     def interpolates_inputs(self, md) -> bool:

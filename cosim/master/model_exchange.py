@@ -7,11 +7,11 @@ FMU's own fmi2GetReal / fmi2SetReal (fmi3GetFloat64 / fmi3SetFloat64); its "step
 fmi2DoStep's signature (so the C kernel calls it as it calls fmi2DoStep) and integrates the
 continuous states from t_k to t_k + h with the inputs held; "der" stores first-order input
 derivatives as fmi2SetRealInputDerivatives does, and the integration then follows
-x(t_k) + x'(t_k) (t - t_k), as the co-simulation plant integrates them. The FMU must need no
-event handling: no time events and no discrete states that change at a state event. The plant
-has none; its event indicators only mark where its right-hand side switches (the end stops),
-and the master steps across them with its error control, as the co-simulation plant's own
-integrator does, without locating them.
+x(t_k) + x'(t_k) (t - t_k), as the co-simulation plant integrates them. State events are
+handled: the FMU keeps the relations behind its event indicators frozen between events (the
+plant's end stops), so both integrators locate each sign change of an indicator, take the FMU
+through Event Mode there and go on from the crossing. Time events and step events are not
+handled (an FMU that asks for one stops the run with that reason).
 
 Two integrators (ModelExchange.integrator):
 - "dopri5": the C stepper of l1_pneumatic_cosim.master.kernel (me_step.c): Dormand-Prince 5(4) with adaptive
@@ -97,9 +97,11 @@ class MEInstance(FMUInstance):
         self.integrator = _choose(settings.integrator)
         self._solver = None
         self._me = None
+        self._cvode_events = 0
         self._derivatives: dict[int, float] = {}      # cvode: input vr -> its derivative for the next step
         super().__init__(role, path, log_size, md)
         self.nx = self.md.numberOfContinuousStates
+        self.ni = self.md.numberOfEventIndicators
         self.can_interpolate_inputs = True
         # the Real inputs that may get a derivative, by value reference
         self._real_inputs = sorted(v.vr for v in self.variables.values() if v.causality == "input" and v.type == "Real")
@@ -115,14 +117,15 @@ class MEInstance(FMUInstance):
     # -- the C stepper (me_step.c)
     def _make_c_stepper(self) -> None:
         lib = ckernel.library()
-        nx, ni = self.nx, len(self._real_inputs)
+        nx, ni, nz = self.nx, len(self._real_inputs), max(1, self.ni)
         me = ckernel.ModelExchange()
         for field, name in self.fmi.me_calls.items():
             setattr(me, field, ckernel.function_address(self._raw_function(name)))
         me.component = self.slave.component
-        me.fmi_version, me.nx = self.fmi.version, nx
+        me.fmi_version, me.nx, me.ni = self.fmi.version, nx, self.ni
         # the arrays live as long as the instance (me only points at them)
-        self._arrays = {"x": (c_double * nx)(), "nominal": (c_double * nx)(),
+        self._arrays = {"x": (c_double * nx)(), "x_start": (c_double * nx)(), "x_cross": (c_double * nx)(),
+                        "z": (c_double * nz)(), "z_trial": (c_double * nz)(), "nominal": (c_double * nx)(),
                         "work": (c_double * ckernel.me_work_size(nx))(),
                         "input_vrs": (c_uint * max(1, ni))(*self._real_inputs),
                         "derivative": (c_double * max(1, ni))(), "has_derivative": (c_int * max(1, ni))(),
@@ -146,10 +149,12 @@ class MEInstance(FMUInstance):
 
     @property
     def statistics(self) -> dict[str, int]:
-        """The Dormand-Prince stepper's accepted and rejected steps and derivative evaluations
-        since the set-up (empty with CVode)."""
+        """The Dormand-Prince stepper's accepted and rejected steps, derivative evaluations and
+        state events since the set-up (with CVode: the state events only)."""
         me = self._me
-        return {} if me is None else {"accepted": me.accepted, "rejected": me.rejected, "evaluations": me.evaluations}
+        if me is None:
+            return {"events": self._cvode_events}
+        return {"accepted": me.accepted, "rejected": me.rejected, "evaluations": me.evaluations, "events": me.events}
 
     # -- set-up: initialisation, then continuous-time mode and a fresh integrator
     def setup(self, start: float, stop: float | None, parameters) -> None:
@@ -164,13 +169,14 @@ class MEInstance(FMUInstance):
                        lambda: s.getNominalsOfContinuousStates(self._arrays["nominal"], self.nx), t=start)
             me = self._me
             me.h_next = 0.0                    # no step-size proposal yet
-            me.accepted = me.rejected = me.evaluations = 0
+            me.accepted = me.rejected = me.evaluations = me.events = 0
             me.message = b""
             for i in range(len(self._real_inputs)):
                 self._arrays["has_derivative"][i] = 0
             return
-        self._solver = CVodeSolver(nx=self.nx, nz=0, get_x=s.getContinuousStates, set_x=s.setContinuousStates,
-                                   get_dx=self.fmi.get_derivatives(s), get_z=lambda z, n: None,
+        self._cvode_events = 0
+        self._solver = CVodeSolver(nx=self.nx, nz=self.ni, get_x=s.getContinuousStates, set_x=s.setContinuousStates,
+                                   get_dx=self.fmi.get_derivatives(s), get_z=s.getEventIndicators,
                                    get_nominals=s.getNominalsOfContinuousStates, set_time=self._set_time,
                                    input=_NoInputs(), startTime=start, relativeTolerance=self.rtol,
                                    maxNumSteps=self.max_steps)
@@ -191,7 +197,7 @@ class MEInstance(FMUInstance):
         for _ in range(100):
             if not self.fmi.update_discrete_states(self.slave):
                 return 0
-        raise CosimError(f"{self.label}: the discrete states do not settle after initialisation")
+        raise CosimError(f"{self.label}: the discrete states do not settle after initialisation or an event")
 
     # -- CVode: Python callbacks
     def _set_time(self, t: float) -> None:
@@ -225,7 +231,14 @@ class MEInstance(FMUInstance):
                 self._held = dict(zip(vrs, self.fmi.get_values(self.slave)(vrs)))
             self.slave.setTime(t)
             self._solver.reset(t)           # the inputs jump at t_k: restart the multistep method
-            _, _, t_end = self._solver.step(t, t + h)
+            t_end = t
+            for _ in range(100):            # segments from state event to state event
+                state_event, _, t_end = self._solver.step(t_end, t + h)
+                if not state_event:
+                    break
+                self._set_time(t_end)       # CVode stopped at a located crossing (state set there)
+                self._cvode_event(t_end)
+                self._solver.reset(t_end)
             if abs(t_end - (t + h)) > 1e-12 * max(1.0, abs(t + h)):
                 self.log.append((3, "logStatusError", f"CVode stopped at t = {t_end} before {t + h}"))
                 return 3
@@ -238,6 +251,13 @@ class MEInstance(FMUInstance):
         except Exception as e:  # noqa: BLE001
             self.log.append((3, "logStatusError", " ".join(str(e).split())))
             return 3
+
+    def _cvode_event(self, t: float) -> None:
+        """A state event CVode located: Event Mode, the discrete-state update, back."""
+        self.slave.enterEventMode()
+        self._event_iteration()
+        self.slave.enterContinuousTimeMode()
+        self._cvode_events += 1
 
     def close(self) -> None:
         self._solver = None

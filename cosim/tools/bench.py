@@ -37,15 +37,14 @@ the controller as in the benchmark.
 All measurements are interleaved round by round in this one process (the C program is a
 child process timing itself), and every figure is the median over the rounds (default 7), so
 the ratios are meaningful on a noisy machine. Before the timings, the peak RSS growth of a run
-and the RSS growth over repeated runs are measured (resource.getrusage, /proc/self/statm,
-tracemalloc). After them, the trajectories are cross-checked: the C kernel against the Python
+and the RSS growth over repeated runs are measured (resource.getrusage, VmRSS and VmHWM of
+/proc/self/status, tracemalloc). After them, the trajectories are cross-checked: the C kernel against the Python
 kernel and the fmpy loop (bit for bit), the C program against the master (the default L1,
 l1-bench and PID: the same signal values and calls, bit for bit), and OMSimulator against the
 master.
 """
 from __future__ import annotations
 
-import contextlib
 import json
 import os
 import platform
@@ -297,21 +296,6 @@ class FmpyLoop:
         return loop, rec.view(np.dtype([(col, np.float64) for col in self.columns])).reshape(n + 1)
 
 
-@contextlib.contextmanager
-def _quiet_stdout():
-    """fd 1 to /dev/null (OMSimulator prints its log-file notices from C)."""
-    sys.stdout.flush()
-    saved = os.dup(1)
-    try:
-        with open(os.devnull, "w") as null:
-            os.dup2(null.fileno(), 1)
-            yield
-    finally:
-        sys.stdout.flush()
-        os.dup2(saved, 1)
-        os.close(saved)
-
-
 def ssp_bindings(parameters: dict, defaults: dict) -> dict[str, dict[str, object]]:
     """component -> {name: value} to bind in the .ssp so that it runs the master's loop:
     parameters ("role.name" -> value: the sensing's, the plant's sensors and the controller's
@@ -346,10 +330,6 @@ class OMSimulatorLoop:
         self.source: str | None = None       # "pypi" or "vendored": which OMSimulator ran
         self.scenario = scenario
         try:
-            self.oms = oms
-            for name in ("source", "load_capi", "simulate_closed_loop"):
-                if not hasattr(oms, name):
-                    raise BenchError(f"l1_pneumatic_cosim.tools.omsimulator has no {name}() yet")
             if ssp_mod.COMPONENTS.get("controller") != CONTROLLERS[CONTROLLER].model:
                 raise BenchError(f"the .ssp's controller is {ssp_mod.COMPONENTS.get('controller')}")
             # the pip package when importable, else the vendored build (made here if allowed)
@@ -360,7 +340,7 @@ class OMSimulatorLoop:
                 oms.find_tarball()   # no tarball: skipped with its message
                 log("building OMSimulator from the vendored source (once, a few minutes) ...")
                 oms.build_omsimulator(log=lambda m: print(m, file=sys.stderr))
-            with _quiet_stdout():
+            with compiler.quiet_stdout():
                 self.version = oms.version()
             self.source = oms.loaded_from[0] if oms.loaded_from else None
             self.ssp = ssp_mod.build_ssp(fmu_dir, workdir / "ssp", parameters=self.bindings)
@@ -370,8 +350,8 @@ class OMSimulatorLoop:
     def run(self, stop: float | None = None) -> tuple[float, np.ndarray]:
         sc = self.scenario
         t0 = time.perf_counter()
-        with _quiet_stdout():
-            data = self.oms.simulate_closed_loop(self.ssp, scenario=sc, stop=stop or sc.stop)
+        with compiler.quiet_stdout():
+            data = oms.simulate_closed_loop(self.ssp, scenario=sc, stop=stop or sc.stop)
         return time.perf_counter() - t0, data
 
 

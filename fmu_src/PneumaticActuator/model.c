@@ -76,10 +76,19 @@ static double rest_pressure(const Plant *p) {
 
 /* --- motion ----------------------------------------------------------------------------------- */
 
-static double end_stop_force(double y, double v, const Plant *p) {
-    if (y > p->y_stop) return -p->k_stop * (y - p->y_stop) - p->d_stop * v;
-    if (y < -p->y_stop) return -p->k_stop * (y + p->y_stop) - p->d_stop * v;
-    return 0.0;
+/* The end-stop relation: +1 against the upper stop, -1 against the lower, 0 free. Exactly at a
+ * stop the velocity decides (moving into it: in contact), so that the relation taken at an event
+ * located on the crossing is the one the motion enters. Co-simulation evaluates it at every
+ * point; Model Exchange keeps it frozen between events (ModelState.stop_contact). */
+static int stop_contact(double y, double v, const Plant *p) {
+    if (y > p->y_stop || (y == p->y_stop && v > 0.0)) return 1;
+    if (y < -p->y_stop || (y == -p->y_stop && v < 0.0)) return -1;
+    return 0;
+}
+
+static double end_stop_force(double y, double v, int contact, const Plant *p) {
+    if (contact == 0) return 0.0;
+    return -p->k_stop * (y - contact * p->y_stop) - p->d_stop * v;
 }
 
 /* Dry friction: Coulomb level F_c, Stribeck peak F_s at rest, sign(v) regularised by tanh(v/v_t).
@@ -90,17 +99,17 @@ static double friction_force(double v, const Plant *p) {
     return (p->F_c + (p->F_s - p->F_c) * exp(-r * r)) * tanh(v / p->v_t);
 }
 
-static double acceleration(const double x[N_STATES], double F_ext, const Plant *p) {
+static double acceleration(const double x[N_STATES], double F_ext, int contact, const Plant *p) {
     return (p->S * (x[PP] - x[PN]) - p->b_v * x[VEL] - friction_force(x[VEL], p) - F_ext +
-            end_stop_force(x[Y], x[VEL], p)) / p->M;
+            end_stop_force(x[Y], x[VEL], contact, p)) / p->M;
 }
 
-static void rhs(const double x[N_STATES], double u, double F_ext, const Plant *p, double dx[N_STATES]) {
+static void rhs(const double x[N_STATES], double u, double F_ext, int contact, const Plant *p, double dx[N_STATES]) {
     double qP, qN, rT = p->r * p->T;
     double VP = p->V0 + p->S * x[Y], VN = p->V0 - p->S * x[Y];
     valve_flows(u, x[PP], x[PN], p, &qP, &qN);
     dx[Y] = x[VEL];
-    dx[VEL] = acceleration(x, F_ext, p);
+    dx[VEL] = acceleration(x, F_ext, contact, p);
     dx[PP] = p->k * rT / VP * (qP - p->S * x[PP] * x[VEL] / rT);
     dx[PN] = p->k * rT / VN * (qN + p->S * x[PN] * x[VEL] / rT);
 }
@@ -160,10 +169,9 @@ static void valve_flows_d(Dual u, Dual pP, Dual pN, const Plant *p, Dual *qP, Du
     *qN = d_sub(orifice_flow_d(B, ps, pN, p), orifice_flow_d(A, pN, pe, p));
 }
 
-static Dual end_stop_force_d(Dual y, Dual v, const Plant *p) {
-    if (y.v > p->y_stop) return d_sub(d_scale(-p->k_stop, d_sub(y, dual(p->y_stop, 0.0))), d_scale(p->d_stop, v));
-    if (y.v < -p->y_stop) return d_sub(d_scale(-p->k_stop, d_add(y, dual(p->y_stop, 0.0))), d_scale(p->d_stop, v));
-    return dual(0.0, 0.0);
+static Dual end_stop_force_d(Dual y, Dual v, int contact, const Plant *p) {
+    if (contact == 0) return dual(0.0, 0.0);
+    return d_sub(d_scale(-p->k_stop, d_sub(y, dual(contact * p->y_stop, 0.0))), d_scale(p->d_stop, v));
 }
 
 static Dual friction_force_d(Dual v, const Plant *p) {
@@ -175,18 +183,19 @@ static Dual friction_force_d(Dual v, const Plant *p) {
     return d_mul(level, sign);
 }
 
-static Dual acceleration_d(const Dual x[N_STATES], Dual F_ext, const Plant *p) {
+static Dual acceleration_d(const Dual x[N_STATES], Dual F_ext, int contact, const Plant *p) {
     Dual force = d_sub(d_scale(p->S, d_sub(x[PP], x[PN])), d_scale(p->b_v, x[VEL]));
-    force = d_add(d_sub(d_sub(force, friction_force_d(x[VEL], p)), F_ext), end_stop_force_d(x[Y], x[VEL], p));
+    force = d_add(d_sub(d_sub(force, friction_force_d(x[VEL], p)), F_ext), end_stop_force_d(x[Y], x[VEL], contact, p));
     return d_scale(1.0 / p->M, force);
 }
 
-static void rhs_d(const Dual x[N_STATES], Dual u, Dual F_ext, const Plant *p, Dual dx[N_STATES], Dual *qP, Dual *qN) {
+static void rhs_d(const Dual x[N_STATES], Dual u, Dual F_ext, int contact, const Plant *p, Dual dx[N_STATES], Dual *qP,
+                  Dual *qN) {
     double rT = p->r * p->T;
     Dual VP = d_add(dual(p->V0, 0.0), d_scale(p->S, x[Y])), VN = d_sub(dual(p->V0, 0.0), d_scale(p->S, x[Y]));
     valve_flows_d(u, x[PP], x[PN], p, qP, qN);
     dx[Y] = x[VEL];
-    dx[VEL] = acceleration_d(x, F_ext, p);
+    dx[VEL] = acceleration_d(x, F_ext, contact, p);
     dx[PP] = d_div(d_scale(p->k * rT, d_sub(*qP, d_scale(p->S / rT, d_mul(x[PP], x[VEL])))), VP);
     dx[PN] = d_div(d_scale(p->k * rT, d_add(*qN, d_scale(p->S / rT, d_mul(x[PN], x[VEL])))), VN);
 }
@@ -215,8 +224,9 @@ typedef struct {
 
 static void plant_rhs(void *context, double s, const double *x, double *dx) {
     const PlantInputs *in = context;
-    /* the integrator runs on the time since the communication point, s in [0, h] */
-    rhs(x, input_at(&in->u, s), input_at(&in->F_ext, s), in->plant, dx);
+    /* the integrator runs on the time since the communication point, s in [0, h]; its error
+     * control steps across an end stop, the relation taken at every trial point */
+    rhs(x, input_at(&in->u, s), input_at(&in->F_ext, s), stop_contact(x[Y], x[VEL], in->plant), in->plant, dx);
 }
 
 /* Integrates the state over [t0, t0 + h]; the last step lands exactly on t0 + h and the
@@ -317,6 +327,7 @@ FmuStatus model_initialize(FmuInstance *inst) {
     s->x[VEL] = V(v_0);
     s->x[PP] = V(p_P0) > 0.0 ? V(p_P0) : V(p_rest);
     s->x[PN] = V(p_N0) > 0.0 ? V(p_N0) : V(p_rest);
+    s->stop_contact = stop_contact(s->x[Y], s->x[VEL], &p);
     s->h_next = 0.0;
     s->rng = (uint64_t)V(noise_seed);
     s->noise = gaussian(&s->rng);
@@ -325,25 +336,41 @@ FmuStatus model_initialize(FmuInstance *inst) {
     return FMU_OK;
 }
 
+/* The end-stop relation the equations use now: in Model Exchange the one frozen at the last
+ * event (FMI: relations change only in Event Mode), in co-simulation the state's own. */
+static int current_contact(const FmuInstance *inst, const Plant *p) {
+    const ModelState *s = &inst->data.model;
+    return fmu_is_model_exchange(inst) ? s->stop_contact : stop_contact(s->x[Y], s->x[VEL], p);
+}
+
+int model_update_relations(FmuInstance *inst) {
+    ModelState *s = &inst->data.model;
+    Plant p = plant_from(inst);
+    int before = s->stop_contact;
+    s->stop_contact = stop_contact(s->x[Y], s->x[VEL], &p);
+    return s->stop_contact != before;
+}
+
 void model_update_outputs(FmuInstance *inst) {
     const ModelState *s = &inst->data.model;
     Plant p = plant_from(inst);
+    const int contact = current_contact(inst, &p);
     double qP, qN;
     valve_flows(V(u), s->x[PP], s->x[PN], &p, &qP, &qN);
     V(y_true) = s->x[Y];
     V(y) = measured_position(inst, s->x[Y], s->noise);
     V(v) = s->x[VEL];
-    V(a) = acceleration(s->x, V(F_ext), &p);
+    V(a) = acceleration(s->x, V(F_ext), contact, &p);
     V(p_P_true) = s->x[PP];
     V(p_N_true) = s->x[PN];
     V(p_P) = s->x[PP] + V(p_noise_std) * s->p_noise[0];
     V(p_N) = s->x[PN] + V(p_noise_std) * s->p_noise[1];
     V(q_P) = qP;
     V(q_N) = qN;
-    V(F_stop) = end_stop_force(s->x[Y], s->x[VEL], &p);
+    V(F_stop) = end_stop_force(s->x[Y], s->x[VEL], contact, &p);
     V(F_fric) = friction_force(s->x[VEL], &p);
     double dx[N_STATES];
-    rhs(s->x, V(u), V(F_ext), &p, dx);
+    rhs(s->x, V(u), V(F_ext), contact, &p, dx);
     V(der_y_true) = dx[Y];
     V(der_v) = dx[VEL];
     V(der_p_P) = dx[PP];
@@ -386,7 +413,8 @@ void model_directional_derivative(FmuInstance *inst, const double seed[N_VARIABL
     Dual xd[N_STATES] = {dual(x[Y], seed[VR_y_true]), dual(x[VEL], seed[VR_v]), dual(x[PP], seed[VR_p_P_true]),
                          dual(x[PN], seed[VR_p_N_true])};
     Dual dx[N_STATES], qP, qN;
-    rhs_d(xd, dual(V(u), seed[VR_u]), dual(V(F_ext), seed[VR_F_ext]), &p, dx, &qP, &qN);
+    const int contact = current_contact(inst, &p);
+    rhs_d(xd, dual(V(u), seed[VR_u]), dual(V(F_ext), seed[VR_F_ext]), contact, &p, dx, &qP, &qN);
     /* Model Exchange has no sensor noise or quantisation: the measured outputs are the states */
     sensitivity[VR_y_true] = sensitivity[VR_y] = xd[Y].d;
     sensitivity[VR_v] = xd[VEL].d;
@@ -395,7 +423,7 @@ void model_directional_derivative(FmuInstance *inst, const double seed[N_VARIABL
     sensitivity[VR_p_N_true] = sensitivity[VR_p_N] = xd[PN].d;
     sensitivity[VR_q_P] = qP.d;
     sensitivity[VR_q_N] = qN.d;
-    sensitivity[VR_F_stop] = end_stop_force_d(xd[Y], xd[VEL], &p).d;
+    sensitivity[VR_F_stop] = end_stop_force_d(xd[Y], xd[VEL], contact, &p).d;
     sensitivity[VR_F_fric] = friction_force_d(xd[VEL], &p).d;
     sensitivity[VR_der_y_true] = dx[Y].d;
     sensitivity[VR_der_v] = dx[VEL].d;

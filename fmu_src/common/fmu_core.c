@@ -1050,8 +1050,14 @@ FmuStatus fmu_enter_continuous_time_mode(FmuInstance *inst, const char *function
 FmuStatus fmu_update_discrete_states(FmuInstance *inst, const char *function, unsigned allowed, FmuEventInfo *info) {
     if (fmu_me_check(inst, function, allowed) != FMU_OK || check_pointer(inst, function, info, "eventInfo") != FMU_OK)
         return FMU_ERROR;
+#if N_EVENT_INDICATORS > 0
+    if (model_update_relations(inst)) {
+        inst->outputs_stale = 1; /* the right-hand side switched: derivatives and outputs anew */
+        fmu_log(inst, FMU_OK, "logEvents", "%s: a relation switched at t = %.17g", function, inst->data.time);
+    }
+#endif
     if (refresh_outputs(inst, function) != FMU_OK) return FMU_ERROR;
-    memset(info, 0, sizeof *info); /* no discrete states, no time events, no re-initialized states */
+    memset(info, 0, sizeof *info); /* settled at once: no re-initialized states, no time events */
     return FMU_OK;
 }
 

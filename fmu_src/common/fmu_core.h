@@ -35,8 +35,9 @@
  * generated FMU_STATE_VRS; the state derivatives are variables of the table (FMU_DERIVATIVE_VRS),
  * computed by model_update_outputs like every other output, and so are the event indicators
  * (FMU_EVENT_INDICATOR_VRS: locals whose sign change marks where the right-hand side switches,
- * so that the host's integrator stops there). There are no discrete states and no time events:
- * Event Mode only hands over to Continuous-Time Mode.
+ * so that the host's integrator stops there). The relations behind them stay frozen in
+ * Continuous-Time Mode and are taken anew from the state at each discrete-state update
+ * (model_update_relations); there are no other discrete states and no time events.
  */
 #ifndef FMU_CORE_H
 #define FMU_CORE_H
@@ -319,7 +320,8 @@ FmuStatus fmu_number_of(FmuInstance *inst, const char *function, unsigned allowe
 FmuStatus fmu_enter_event_mode(FmuInstance *inst, const char *function, unsigned allowed);
 FmuStatus fmu_enter_continuous_time_mode(FmuInstance *inst, const char *function, unsigned allowed);
 
-/* What an event update reports: nothing ever changes here (no time or state events). */
+/* What an event update reports: no discrete state needs another update, no state is
+ * re-initialized and there are no time events (a state event only switches relations). */
 typedef struct {
     int discrete_states_need_update, terminate, nominals_changed, values_changed, next_event_time_defined;
     double next_event_time;
@@ -364,6 +366,13 @@ double *model_continuous_states(FmuInstance *inst);
 /* Model Exchange: FMU_OK if the model's equations are defined at the current state, else a
  * message and FMU_DISCARD (the integrator should try a smaller step). */
 FmuStatus model_check_state(FmuInstance *inst);
+#endif
+
+#if N_EVENT_INDICATORS > 0
+/* Model Exchange, Event Mode: takes anew from the current state the relations that the event
+ * indicators watch and that stay frozen in Continuous-Time Mode (FMI: the right-hand side may
+ * switch only at an event); nonzero if one changed. */
+int model_update_relations(FmuInstance *inst);
 #endif
 
 #if MODEL_PROVIDES_DIRECTIONAL_DERIVATIVES

@@ -68,14 +68,19 @@ class ModelExchange(Structure):
     owned by the Python side, l1_pneumatic_cosim.master.model_exchange)."""
     _fields_ = [("set_time", c_void_p), ("get_states", c_void_p), ("set_states", c_void_p),
                 ("get_derivatives", c_void_p), ("get_real", c_void_p), ("set_real", c_void_p),
-                ("completed_step", c_void_p), ("component", c_void_p), ("fmi_version", c_int), ("nx", c_int),
-                ("x", POINTER(c_double)), ("nominal", POINTER(c_double)), ("work", POINTER(c_double)),
+                ("completed_step", c_void_p), ("get_event_indicators", c_void_p), ("enter_event_mode", c_void_p),
+                ("update_discrete_states", c_void_p), ("enter_continuous_time_mode", c_void_p),
+                ("component", c_void_p), ("fmi_version", c_int), ("nx", c_int), ("ni", c_int),
+                ("x", POINTER(c_double)), ("x_start", POINTER(c_double)), ("x_cross", POINTER(c_double)),
+                ("z", POINTER(c_double)), ("z_trial", POINTER(c_double)),
+                ("nominal", POINTER(c_double)), ("work", POINTER(c_double)),
                 ("rel_tol", c_double), ("h_init", c_double), ("max_steps", c_long), ("h_next", c_double),
                 ("n_inputs", c_size_t), ("input_vrs", POINTER(c_uint)), ("derivative", POINTER(c_double)),
                 ("has_derivative", POINTER(c_int)), ("n_active", c_size_t), ("active_vrs", POINTER(c_uint)),
                 ("active_held", POINTER(c_double)), ("active_der", POINTER(c_double)),
                 ("active_values", POINTER(c_double)), ("t0", c_double), ("status", c_int),
-                ("accepted", c_long), ("rejected", c_long), ("evaluations", c_long), ("message", c_char * 256)]
+                ("accepted", c_long), ("rejected", c_long), ("evaluations", c_long), ("events", c_long),
+                ("message", c_char * 256)]
 
 
 #: doubles of work space me_step.c's integrator needs for n states (ODE_DOPRI5_WORK)

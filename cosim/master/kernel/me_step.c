@@ -14,6 +14,12 @@
  * derivatives, and is set back to x(t_k) at the end of the step (as the co-simulation plant
  * holds its input variables).
  *
+ * State events: the FMU keeps the relations behind its event indicators frozen between events
+ * (FMI's Continuous-Time Mode), so a step integrates from event to event. Where an indicator
+ * changes sign over a segment, the crossing is located by bisection on re-integrations from the
+ * segment's start (to 1e-9 of the communication step); there, just past it, the FMU goes
+ * through Event Mode (its discrete-state update) and back, and the step goes on from there.
+ *
  * Status: an evaluation the FMU discards (a trial state outside its domain) rejects the trial
  * step, which the integrator retries smaller; an error stops the step with the FMU's status; an
  * integrator failure returns fmi2Error with the reason in `message`. No global state: everything
@@ -23,6 +29,7 @@
 #include <stdbool.h>
 #include <stddef.h>
 #include <stdio.h>
+#include <string.h>
 
 #include "integrator.h"
 
@@ -35,6 +42,13 @@ typedef int (*get_float64_fn)(void *, const unsigned *, size_t, double *, size_t
 typedef int (*set_float64_fn)(void *, const unsigned *, size_t, const double *, size_t);
 typedef int (*completed2_fn)(void *, int, int *, int *);
 typedef int (*completed3_fn)(void *, bool, bool *, bool *);
+typedef int (*instance_fn)(void *);
+typedef struct { /* fmi2EventInfo */
+    int new_discrete_states_needed, terminate_simulation, nominals_changed, values_changed, next_event_time_defined;
+    double next_event_time;
+} event_info2;
+typedef int (*update2_fn)(void *, event_info2 *);
+typedef int (*update3_fn)(void *, bool *, bool *, bool *, bool *, bool *, double *);
 
 typedef union {
     void *object;
@@ -47,6 +61,9 @@ typedef union {
     set_float64_fn set_float64;
     completed2_fn completed2;
     completed3_fn completed3;
+    instance_fn on_instance;
+    update2_fn update2;
+    update3_fn update3;
 } any_fn;
 
 enum { ME_OK = 0, ME_DISCARD = 2, ME_ERROR = 3 };
@@ -54,10 +71,16 @@ enum { ME_OK = 0, ME_DISCARD = 2, ME_ERROR = 3 };
 typedef struct {
     /* the FMU's functions (FMI 2.0 or 3.0 by fmi_version) and its instance */
     void *set_time, *get_states, *set_states, *get_derivatives, *get_real, *set_real, *completed_step;
+    void *get_event_indicators, *enter_event_mode, *update_discrete_states, *enter_continuous_time_mode;
     void *component;
     int fmi_version;
     int nx;
+    int ni;                 /* event indicators */
     double *x;              /* nx: the state during a step */
+    double *x_start;        /* nx: the state where the segment under way started (event location) */
+    double *x_cross;        /* nx: the state just past a located crossing */
+    double *z;              /* ni: the indicators where the segment under way started */
+    double *z_trial;        /* ni: the indicators at a trial end */
     const double *nominal;  /* nx: the states' nominal values, the absolute floor of the error scale */
     double *work;           /* ODE_DOPRI5_WORK(nx) */
     double rel_tol, h_init;
@@ -77,7 +100,7 @@ typedef struct {
     double t0;
     int status;             /* the worst FMU status met by an evaluation */
     /* totals since the set-up */
-    long accepted, rejected, evaluations;
+    long accepted, rejected, evaluations, events;
     char message[256];
 } cosim_me;
 
@@ -167,6 +190,111 @@ static int fail(cosim_me *me, int status, const char *what, double t) {
     return status;
 }
 
+/* Integrates x over [from, from + span] (offsets from t_k), counting the steps. */
+static OdeStatus integrate(cosim_me *me, double from, double span, OdeReport *report) {
+    const OdeProblem problem = {me->nx, rhs, me, me->nominal, me->rel_tol, me->h_init, me->max_steps};
+    OdeStatus ode = ode_dopri5(&problem, from, span, me->x, &me->h_next, me->work, report);
+    me->accepted += report->accepted;
+    me->rejected += report->rejected;
+    return ode;
+}
+
+/* A failed integration from `from`: the FMU's failure, else the integrator's. */
+static int integrator_failure(cosim_me *me, OdeStatus ode, const OdeReport *report, double from) {
+    double reached = me->t0 + from + report->reached;
+    if (me->status >= ME_ERROR) return fail(me, me->status, "the FMU failed evaluating its derivatives", reached);
+    snprintf(me->message, sizeof me->message,
+             "the integrator (Dormand-Prince 5(4)) cannot meet rel_tol = %g near t = %.17g (%s, step %g)",
+             me->rel_tol, reached, ode == ODE_TOO_MANY_STEPS ? "too many steps" : "step too small",
+             report->step);
+    return ME_ERROR;
+}
+
+/* The event indicators at time t and state x (into z). */
+static int indicators_at(cosim_me *me, double t, const double *x, double *z) {
+    any_fn f;
+    int status = set_time(me, t);
+    if (status <= 1) status = set_states(me, x);
+    if (status <= 1) {
+        f.object = me->get_event_indicators;
+        status = f.get_vector(me->component, z, (size_t)me->ni);
+    }
+    return status;
+}
+
+/* FMI's state event: an indicator changed from > 0 to <= 0 or back. */
+static bool crossed(const cosim_me *me, const double *before, const double *after) {
+    for (int j = 0; j < me->ni; j++)
+        if ((before[j] > 0.0) != (after[j] > 0.0)) return true;
+    return false;
+}
+
+/* The event at the FMU's current time and state: Event Mode, the discrete-state update until it
+ * settles, Continuous-Time Mode; the state read back if the update re-initialized it. */
+static int handle_event(cosim_me *me, double t) {
+    any_fn f;
+    int status, values_changed = 0, terminate = 0, needed = 1;
+    f.object = me->enter_event_mode;
+    if ((status = f.on_instance(me->component)) > 1) return fail(me, status, "EnterEventMode failed", t);
+    for (int i = 0; needed && i < 100; i++) {
+        f.object = me->update_discrete_states;
+        if (me->fmi_version == 3) {
+            bool need = false, term = false, nominals = false, values = false, defined = false;
+            double next = 0.0;
+            status = f.update3(me->component, &need, &term, &nominals, &values, &defined, &next);
+            needed = need, terminate |= term, values_changed |= values;
+        } else {
+            event_info2 info = {0, 0, 0, 0, 0, 0.0};
+            status = f.update2(me->component, &info);
+            needed = info.new_discrete_states_needed, terminate |= info.terminate_simulation;
+            values_changed |= info.values_changed;
+        }
+        if (status > 1) return fail(me, status, "the discrete-state update failed", t);
+    }
+    if (needed) return fail(me, ME_ERROR, "the discrete states do not settle after a state event", t);
+    if (terminate) return fail(me, ME_ERROR, "the FMU asks to end the simulation at a state event", t);
+    f.object = me->enter_continuous_time_mode;
+    if ((status = f.on_instance(me->component)) > 1) return fail(me, status, "EnterContinuousTimeMode failed", t);
+    f.object = me->get_states;
+    if (values_changed && (status = f.get_vector(me->component, me->x, (size_t)me->nx)) > 1)
+        return fail(me, status, "reading the continuous states after an event", t);
+    me->events++;
+    return ME_OK;
+}
+
+#define MAX_EVENTS_PER_STEP 100
+/* the crossing is located to this fraction of the communication step */
+#define EVENT_TIME_TOLERANCE 1e-9
+
+/* Where in (0, span] past `from` an indicator first crosses, to EVENT_TIME_TOLERANCE h, and in
+ * x the state just past it: bisection on the end of a fresh integration from x_start, each with
+ * the same step-size proposal h_next (so the result does not depend on the trials before). On
+ * entry x is the state at from + span, past the crossing. */
+static int locate_crossing(cosim_me *me, double from, double span, double h_next, double h, double *where) {
+    double lo = 0.0, hi = span;
+    OdeReport report;
+    memcpy(me->x_cross, me->x, (size_t)me->nx * sizeof *me->x);
+    while (hi - lo > EVENT_TIME_TOLERANCE * h) {
+        double mid = 0.5 * (lo + hi);
+        if (mid <= lo || mid >= hi) break;
+        memcpy(me->x, me->x_start, (size_t)me->nx * sizeof *me->x);
+        me->h_next = h_next;
+        OdeStatus ode = integrate(me, from, mid, &report);
+        if (ode != ODE_OK || me->status >= ME_ERROR) return integrator_failure(me, ode, &report, from);
+        int status = indicators_at(me, me->t0 + from + mid, me->x, me->z_trial);
+        if (status > 1) return fail(me, status, "reading the event indicators", me->t0 + from + mid);
+        if (crossed(me, me->z, me->z_trial)) {
+            hi = mid;
+            memcpy(me->x_cross, me->x, (size_t)me->nx * sizeof *me->x);
+        } else {
+            lo = mid;
+        }
+    }
+    memcpy(me->x, me->x_cross, (size_t)me->nx * sizeof *me->x);
+    *where = hi;
+    return ME_OK;
+}
+
 int cosim_me_do_step(cosim_me *me, double t, double h, int no_set_prior) {
     int status;
     any_fn f;
@@ -189,18 +317,30 @@ int cosim_me_do_step(cosim_me *me, double t, double h, int no_set_prior) {
         return fail(me, status, "reading the continuous states", t);
     me->t0 = t;
     me->status = ME_OK;
-    const OdeProblem problem = {me->nx, rhs, me, me->nominal, me->rel_tol, me->h_init, me->max_steps};
-    OdeStatus ode = ode_dopri5(&problem, 0.0, h, me->x, &me->h_next, me->work, &report);
-    me->accepted += report.accepted;
-    me->rejected += report.rejected;
-    if (me->status >= ME_ERROR)
-        return fail(me, me->status, "the FMU failed evaluating its derivatives", t + report.reached);
-    if (ode != ODE_OK) {
-        snprintf(me->message, sizeof me->message,
-                 "the integrator (Dormand-Prince 5(4)) cannot meet rel_tol = %g near t = %.17g (%s, step %g)",
-                 me->rel_tol, t + report.reached, ode == ODE_TOO_MANY_STEPS ? "too many steps" : "step too small",
-                 report.step);
-        return ME_ERROR;
+    if (me->ni > 0 && (status = indicators_at(me, t, me->x, me->z)) > 1)
+        return fail(me, status, "reading the event indicators", t);
+    /* segments from event to event: the FMU keeps its relations frozen in between */
+    double from = 0.0;
+    for (int events = 0;; events++) {
+        if (events > MAX_EVENTS_PER_STEP)
+            return fail(me, ME_ERROR, "more than 100 state events in one communication step", t);
+        double span = h - from, h_next = me->h_next;
+        memcpy(me->x_start, me->x, (size_t)me->nx * sizeof *me->x);
+        OdeStatus ode = integrate(me, from, span, &report);
+        if (ode != ODE_OK || me->status >= ME_ERROR) return integrator_failure(me, ode, &report, from);
+        if (me->ni == 0) break;
+        if ((status = indicators_at(me, t + h, me->x, me->z_trial)) > 1)
+            return fail(me, status, "reading the event indicators", t + h);
+        if (!crossed(me, me->z, me->z_trial)) break;
+        double where = span;
+        if ((status = locate_crossing(me, from, span, h_next, h, &where)) != ME_OK) return status;
+        from = where < span ? from + where : h;
+        if ((status = set_time(me, t + from)) > 1 || (status = set_states(me, me->x)) > 1)
+            return fail(me, status, "setting the state at a state event", t + from);
+        if ((status = handle_event(me, t + from)) != ME_OK) return status;
+        if ((status = indicators_at(me, t + from, me->x, me->z)) > 1)
+            return fail(me, status, "reading the event indicators", t + from);
+        if (from >= h) break;
     }
     /* the state at t_k+1, the inputs back at the values set at t_k */
     if ((status = set_time(me, t + h)) > 1 || (status = set_states(me, me->x)) > 1)
@@ -218,7 +358,7 @@ int cosim_me_do_step(cosim_me *me, double t, double h, int no_set_prior) {
         if (status <= 1 && (enter || terminate)) status = -1;
     }
     if (status == -1)
-        return fail(me, ME_ERROR, "the FMU asks for an event or the end of the simulation, which the master's "
+        return fail(me, ME_ERROR, "the FMU asks for a step event or the end of the simulation, which the master's "
                     "integration does not handle", t + h);
     if (status > 1)
         return fail(me, status, "CompletedIntegratorStep failed", t + h);
