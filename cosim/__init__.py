@@ -5,7 +5,7 @@ as FMUs, and the fmpy co-simulation master that runs them together.
     result = run_closed_loop("l1", Scenario(trajectory="0.4pi"), overrides={"plant.M": 25.0})
 
 The packages, bottom up (each imports only those below it): l1_pneumatic_cosim.errors, l1_pneumatic_cosim.cache,
-l1_pneumatic_cosim.recording; l1_pneumatic_cosim.fmu (interface, build, FMU folder, validation); l1_pneumatic_cosim.master (fmpy
+l1_pneumatic_cosim.recording, l1_pneumatic_cosim.argtypes; l1_pneumatic_cosim.figure; l1_pneumatic_cosim.compiler; l1_pneumatic_cosim.fmu (interface, build, FMU folder, validation); l1_pneumatic_cosim.master (fmpy
 instances, call order, the master, its C kernel); l1_pneumatic_cosim.loop (the closed loop, defined once);
 l1_pneumatic_cosim.report, l1_pneumatic_cosim.sweep, l1_pneumatic_cosim.exchange (run/paper outputs, sweeps, SSP and cross-check);
 l1_pneumatic_cosim.study and l1_pneumatic_cosim.tools (research and measuring tools, used by the command line only);

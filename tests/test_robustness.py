@@ -594,7 +594,6 @@ CS3_STATES = ["Instantiated", "InitializationMode", "StepMode", "Terminated", "E
 # instantiation (tested in tests/test_fmi3.py), freeing and the version inquiry have no state
 UNTESTABLE3 = {"fmi3GetVersion", "fmi3InstantiateModelExchange", "fmi3InstantiateCoSimulation",
                "fmi3InstantiateScheduledExecution", "fmi3FreeInstance"}
-CS3_ALL = set(CS3_STATES)
 
 
 @pytest.fixture(params=MODELS)

@@ -12,7 +12,8 @@ from l1_pneumatic_cosim.study import remedies as study_remedies
 from l1_pneumatic_cosim.loop import Scenario, run_closed_loop
 from l1_pneumatic_cosim.loop.closed_loop import parameters_by_role, sensing_parameters
 from l1_pneumatic_cosim.loop.controllers import EXACT_FMU_PARAMETERS, EXACT_REFERENCE
-from l1_pneumatic_cosim.study.loops import MeasurementNoise, SPILoop, StepLoop, loop_metrics, run_loop, simulate_special
+from l1_pneumatic_cosim.loop.metrics import loop_metrics
+from l1_pneumatic_cosim.study.loops import MeasurementNoise, SPILoop, StepLoop, run_loop, simulate_special
 
 pytestmark = pytest.mark.slow
 

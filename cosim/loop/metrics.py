@@ -38,6 +38,15 @@ def compute_metrics(t, e, u, p_P, p_N, window=WINDOW) -> dict[str, float]:
     }
 
 
+def loop_metrics(signals, window=WINDOW) -> dict:
+    """compute_metrics of a run's signals (t, y_ref, y, u, p_P, p_N; e = y_ref - y, y the true
+    position) over `window`, plus finite: every e in the window is finite."""
+    e = np.asarray(signals["y_ref"], dtype=float) - np.asarray(signals["y"], dtype=float)
+    out = compute_metrics(signals["t"], e, signals["u"], signals["p_P"], signals["p_N"], window)
+    out["finite"] = bool(np.all(np.isfinite(e[window_mask(signals["t"], window)])))
+    return out
+
+
 #: a run is unhealthy when u sits at its limit on more than this share of the samples ...
 SATURATION_LIMIT = 0.01
 #: ... or chatters: du_rms above this (V), 10-100 times a smooth u's at 1 ms (the presets that

@@ -1,6 +1,6 @@
 """How plant and controller are connected (docs/model.md section 4): the roles, the signals
-that cross, and the connections. The master, the SSP package and the cross-check files all
-wire the loop with `default_connections`.
+that cross, and the connections. The closed loop (l1_pneumatic_cosim.loop.closed_loop), the
+SSP package and the cross-check files all wire it with `default_connections`.
 """
 from __future__ import annotations
 

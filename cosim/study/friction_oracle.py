@@ -34,7 +34,8 @@ from l1_pneumatic_cosim.loop.controllers import BENCH_GAINS, EXACT_REFERENCE, re
 from l1_pneumatic_cosim.loop.sensing import SENSINGS
 from l1_pneumatic_cosim.plant.params import PlantParams
 from l1_pneumatic_cosim.study.bench_sensing import _cell, on_target, signal_metrics
-from l1_pneumatic_cosim.study.loops import StepLoop, loop_metrics, run_loop
+from l1_pneumatic_cosim.loop.metrics import loop_metrics
+from l1_pneumatic_cosim.study.loops import StepLoop, run_loop
 from l1_pneumatic_cosim.study.robustness import FRICTION, TRAJECTORIES
 
 #: the force-rate gains M Omega (N/s per V) the compensation is tried at: from about the plant's own,

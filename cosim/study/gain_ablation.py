@@ -20,7 +20,8 @@ from l1_pneumatic_cosim.loop import Scenario
 from l1_pneumatic_cosim.loop.controllers import EXACT_REFERENCE
 from l1_pneumatic_cosim.recording import write_json
 from l1_pneumatic_cosim.study import robustness as R
-from l1_pneumatic_cosim.study.loops import StepLoop, loop_metrics, run_loop
+from l1_pneumatic_cosim.loop.metrics import loop_metrics
+from l1_pneumatic_cosim.study.loops import StepLoop, run_loop
 from l1_pneumatic_cosim.study.runs import run_specs
 from l1_pneumatic_cosim.sweep.parallel import local_fmu, map_runs
 

@@ -26,7 +26,7 @@ loop (the sweeps, `cosim run`, `cosim paper`) goes through l1_pneumatic_cosim.ma
 section 4's: at t_k set F_ext(t_k), read the plant, set the controller's inputs, read u_k, set
 the plant's u, step both. The FMUs are loaded with l1_pneumatic_cosim.master.FMUInstance; the error is taken
 on the true position (plant.y_true), as in l1_pneumatic_cosim.sweep.runs, so noise perturbs the controller only;
-`loop_metrics` gives the metrics of l1_pneumatic_cosim.loop.metrics.
+l1_pneumatic_cosim.loop.metrics.loop_metrics gives the metrics of a result.
 """
 from __future__ import annotations
 
@@ -38,7 +38,6 @@ import numpy as np
 
 from l1_pneumatic_cosim.controller import SPIController
 from l1_pneumatic_cosim.loop import PLANT_OUTPUTS, REFERENCE_SIGNALS, Scenario
-from l1_pneumatic_cosim.loop.metrics import compute_metrics, window_mask
 from l1_pneumatic_cosim.master import FMUInstance
 
 #: the inputs a Python controller gets at each communication point (controller.L1_INPUTS' order)
@@ -175,15 +174,6 @@ def run_loop(scenario: Scenario, plant_fmu, plant_params: Mapping | None = None,
             ctrl.close()
     return {"t": t, "y_ref": np.asarray(sig["y_ref"]), "y": y, "u": u, "F_ext": np.asarray(sig["F_ext"]),
             "p_P": pP, "p_N": pN, "wall_s": wall}
-
-
-def loop_metrics(sig: Mapping, window) -> dict:
-    """l1_pneumatic_cosim.loop.metrics.compute_metrics of a run_loop result over `window` (e = y_ref - y_true),
-    plus finite: every e in the window is finite."""
-    e = sig["y_ref"] - sig["y"]
-    out = compute_metrics(sig["t"], e, sig["u"], sig["p_P"], sig["p_N"], window)
-    out["finite"] = bool(np.all(np.isfinite(e[window_mask(sig["t"], window)])))
-    return out
 
 
 def simulate_special(scenario: Scenario, plant_fmu, plant_params: dict, *, spi_params: dict | None = None,

@@ -26,7 +26,8 @@ from l1_pneumatic_cosim.controller import L1FuzzyController, L1Options, L1Params
 from l1_pneumatic_cosim.loop.controllers import EXACT_FMU_PARAMETERS, EXACT_REFERENCE
 from l1_pneumatic_cosim.loop import Scenario, trajectory_of
 from l1_pneumatic_cosim.study.grid import W_FAST, W_SLOW, best_of, run_tracking_grid
-from l1_pneumatic_cosim.study.loops import MeasurementNoise, StepLoop, loop_metrics, run_loop
+from l1_pneumatic_cosim.loop.metrics import loop_metrics
+from l1_pneumatic_cosim.study.loops import MeasurementNoise, StepLoop, run_loop
 from l1_pneumatic_cosim.sweep.parallel import local_fmu, map_runs
 
 #: the Gammas over which a remedy on variant 0 gets its best (criterion of l1_pneumatic_cosim.study.grid.best_gamma)
@@ -61,7 +62,7 @@ def _scenario(spec: LoopSpec) -> Scenario:
 
 def simulate_loop(spec: LoopSpec) -> dict:
     """Runs one closed loop (l1_pneumatic_cosim.study.loops.run_loop); returns the metrics of docs/model.md section 4
-    (l1_pneumatic_cosim.study.loops.loop_metrics, as l1_pneumatic_cosim.sweep.runs.simulate) plus, for the reference, the
+    (l1_pneumatic_cosim.loop.metrics.loop_metrics, as l1_pneumatic_cosim.sweep.runs.simulate) plus, for the reference, the
     fraction of law evaluations at which the clamp or the projection acted."""
     fmu_dir = Path(spec.fmu_dir)
     scenario = _scenario(spec)

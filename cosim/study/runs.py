@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from l1_pneumatic_cosim.fmu import store as fmu_store
 from l1_pneumatic_cosim.loop import controller_spec
 from l1_pneumatic_cosim.loop.closed_loop import parameters_by_role, sensing_parameters
+from l1_pneumatic_cosim.loop.metrics import loop_metrics
 from l1_pneumatic_cosim.study.loops import simulate_special
 from l1_pneumatic_cosim.sweep import runs as sweep_runs
 from l1_pneumatic_cosim.sweep.runs import RunSpec, SweepError
@@ -64,7 +65,7 @@ def simulate(spec: RunSpec, record: bool = False) -> dict:
                   controller_params={**sensing["controller"], **cspec.parameters, **params})
     sig = simulate_special(scenario, spec.fmu_path(fmu_store.PLANT), {**sensing["plant"], **spec.plant_parameters()},
                            f_substeps=spec.f_substeps, **kw)
-    out = sweep_runs.loop_metrics(sig, scenario)
+    out = loop_metrics(sig, scenario.metric_window())
     out["wall_s"] = sig.pop("wall_s")
     if record:
         out["signals"] = {**sig, "e": sig["y_ref"] - sig["y"]}

@@ -22,13 +22,11 @@ from functools import partial
 from pathlib import Path
 from typing import Callable, Iterable, Sequence
 
-import numpy as np
-
 from l1_pneumatic_cosim.errors import CosimError
 from l1_pneumatic_cosim.fmu import store as fmu_store
-from l1_pneumatic_cosim.loop import CONTROLLERS, PLANT, Scenario, closed_loop, compute_metrics, controller_spec
+from l1_pneumatic_cosim.loop import CONTROLLERS, PLANT, Scenario, closed_loop, controller_spec
 from l1_pneumatic_cosim.loop.closed_loop import sensing_parameters
-from l1_pneumatic_cosim.loop.metrics import HEALTH_COLUMNS, health, health_columns
+from l1_pneumatic_cosim.loop.metrics import HEALTH_COLUMNS, health, health_columns, loop_metrics
 from l1_pneumatic_cosim.loop.metrics import KEYS as METRIC_KEYS
 from l1_pneumatic_cosim.master import FMUDescription
 from l1_pneumatic_cosim.sweep import parallel
@@ -122,15 +120,6 @@ def format_value(value) -> str:
 
 # --- one run ---------------------------------------------------------------------------------
 
-def loop_metrics(signals: dict, scenario: Scenario) -> dict:
-    """The metrics of a run's signals (t, y_ref, y, u, p_P, p_N) over the scenario's window,
-    and whether they are finite."""
-    e = signals["y_ref"] - signals["y"]
-    out = compute_metrics(signals["t"], e, signals["u"], signals["p_P"], signals["p_N"], scenario.metric_window())
-    out["finite"] = bool(np.all(np.isfinite([out["mean_abs_e"], out["max_e"], out["min_e"]])))
-    return out
-
-
 def _simulate_master(spec: RunSpec, record: bool) -> dict:
     """The run through l1_pneumatic_cosim.master, on this process's kept instance set for these FMUs."""
     cspec = controller_spec(spec.controller)
@@ -156,7 +145,7 @@ def _simulate_master(spec: RunSpec, record: bool) -> dict:
     y = raw["plant.y_true"] if extra else raw["plant.y"]
     sig = {"t": raw["time"], "y_ref": raw["y_ref"], "y": y, "u": raw["controller.u"], "F_ext": raw["F_ext"],
            "p_P": raw["plant.p_P"], "p_N": raw["plant.p_N"]}
-    out = loop_metrics(sig, scenario)
+    out = loop_metrics(sig, scenario.metric_window())
     u_max = float(parameters.get("controller.u_max", description("controller", str(ctrl_fmu)).defaults()["u_max"]))
     out.update(health_columns(health(sig["t"], sig["y_ref"] - y, sig["u"], u_max, scenario.metric_window(),
                                      e_limit=scenario.amplitude)))
