@@ -55,9 +55,15 @@ def read_csv(path: str | Path) -> np.ndarray:
     table = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
     if table.shape[1] != len(names):
         raise ValueError(f"{path}: {table.shape[1]} columns but {len(names)} names in the header")
-    out = np.empty(table.shape[0], dtype=[(n, np.float64) for n in names])
-    for i, n in enumerate(names):
-        out[n] = table[:, i]
+    return float_table(dict(zip(names, table.T)))
+
+
+def float_table(columns: Mapping[str, np.ndarray]) -> np.ndarray:
+    """The structured array (every field float64, in the mapping's order) of equal-length columns."""
+    n = len(next(iter(columns.values())))
+    out = np.empty(n, dtype=[(name, np.float64) for name in columns])
+    for name, values in columns.items():
+        out[name] = values
     return out
 
 

@@ -39,6 +39,7 @@ from l1_pneumatic_cosim.loop import (CONTROLLER, EXTERNAL_SIGNALS, PLANT, PLANT_
 from l1_pneumatic_cosim.loop.closed_loop import sensing_parameters
 from l1_pneumatic_cosim.loop.controllers import refuses_sensing
 from l1_pneumatic_cosim.loop.sensing import SENSINGS
+from l1_pneumatic_cosim.recording import float_table
 
 NAMES = {"l1": "L1PneumaticLoop", "pid": "PIDPneumaticLoop"}
 #: container output -> the component variable it shows
@@ -203,17 +204,13 @@ def _token(paths: Mapping[str, Path], name: str) -> str:
 def simulate(container: str | Path, scenario: Scenario):
     """fmpy.simulate_fmu of the container over the scenario at its step, with the scenario's
     signals at every communication point as input; returns fmpy's result (time, y, u, ...)."""
-    import numpy as np
     from fmpy import read_model_description, simulate_fmu
 
     md = read_model_description(str(container))
     inputs = [v.name for v in md.modelVariables if v.causality == "input"]
     times = scenario.times()
     sig = scenario.sampled(times)
-    table = np.empty(len(times), dtype=[("time", np.float64)] + [(n, np.float64) for n in inputs])
-    table["time"] = times
-    for n in inputs:
-        table[n] = sig[n]
+    table = float_table({"time": times, **{n: sig[n] for n in inputs}})
     return simulate_fmu(str(container), start_time=scenario.start, stop_time=scenario.stop,
                         output_interval=scenario.step, input=table, output=list(OUTPUTS))
 

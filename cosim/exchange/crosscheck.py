@@ -79,6 +79,7 @@ except ModuleNotFoundError:  # Python 3.10
 
 from l1_pneumatic_cosim.errors import CosimError
 from l1_pneumatic_cosim.fmu import store as fmu_store
+from l1_pneumatic_cosim.recording import float_table
 from l1_pneumatic_cosim.loop import PLANT_OUTPUTS, Scenario, closed_loop, controller_spec
 from l1_pneumatic_cosim.loop.sensing import SENSINGS
 
@@ -207,16 +208,8 @@ def record_inputs(fmu_paths: Mapping[str, Path], scenarios: Mapping[str, Scenari
             if source not in names:
                 raise CrossCheckError(f"{source} was not recorded in the {case.loop} loop")
             columns[name] = np.asarray(data[source], dtype=float)
-        out[model] = _structured(columns)
+        out[model] = float_table(columns)
     return out
-
-
-def _structured(columns: Mapping[str, np.ndarray]) -> np.ndarray:
-    n = len(next(iter(columns.values())))
-    arr = np.empty(n, dtype=[(name, np.float64) for name in columns])
-    for name, values in columns.items():
-        arr[name] = values
-    return arr
 
 
 # --- CSV ------------------------------------------------------------------------------------------

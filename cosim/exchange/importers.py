@@ -48,6 +48,7 @@ from l1_pneumatic_cosim.loop import CONTROLLER, PLANT, PLANT_OUTPUTS, Scenario, 
 from l1_pneumatic_cosim.loop.closed_loop import sensing_parameters
 from l1_pneumatic_cosim.loop.request import check_set_parameters
 from l1_pneumatic_cosim.master import FMUDescription
+from l1_pneumatic_cosim.recording import float_table
 
 IMPORTERS = ("libcosim", "ecos")
 #: the Python package that brings each importer
@@ -148,12 +149,7 @@ def loop_setup(controller: str, plant_fmu, controller_fmu, overrides: Mapping[st
 def _result(scenario: Scenario, columns: Mapping[str, np.ndarray]) -> np.ndarray:
     times = scenario.times()
     signals = scenario.sampled(times)
-    names = ["time", *signals, *columns]
-    out = np.empty(len(times), dtype=[(n, np.float64) for n in names])
-    out["time"] = times
-    for n, v in {**signals, **columns}.items():
-        out[n] = v
-    return out
+    return float_table({"time": times, **signals, **columns})
 
 
 # --- libcosim -------------------------------------------------------------------------------------

@@ -11,6 +11,7 @@ from typing import Mapping
 import numpy as np
 
 from l1_pneumatic_cosim.loop.controllers import ControllerSpec
+from l1_pneumatic_cosim.recording import float_table
 from l1_pneumatic_cosim.loop.metrics import compute_metrics, health
 from l1_pneumatic_cosim.loop.request import RunRequest, recorded_columns, resolve_request
 from l1_pneumatic_cosim.loop.scenario import REFERENCE_SIGNALS, Scenario
@@ -86,10 +87,7 @@ def tidy(raw: np.ndarray, spec: ControllerSpec, extra=()) -> np.ndarray:
     for ref in extra:
         if ref not in cols:
             cols[ref] = raw[ref]
-    out = np.empty(raw.shape[0], dtype=[(n, np.float64) for n in cols])
-    for n, v in cols.items():
-        out[n] = v
-    return out
+    return float_table(cols)
 
 
 @dataclass
