@@ -430,6 +430,11 @@ def test_fmpy_stops_at_the_end_stop_where_the_indicator_says(fmu_dir, version):
     assert len(events) == 1, events
     at = result["y"][np.flatnonzero(t == events[0])]
     assert 1.0 < events[0] < 1.3 and np.all(np.abs(at - y_stop) < 1e-8), (events, at)
+    # the event switched the frozen relation: the piston rests on the stop as in co-simulation
+    # (measured 2e-11 m apart), where without the switch it would run on through the stop
+    cs = simulate_fmu(str(plant_path(fmu_dir, version)), fmi_type="CoSimulation", stop_time=2.0, output_interval=0.01,
+                      start_values={"u": 10.0, "noise_std": 0.0, "y_resolution": 0.0}, output=["y", "F_stop"])
+    assert cs["F_stop"][-1] < -1e3 and abs(result["y"][-1] - cs["y"][-1]) < 1e-8
 
 
 def test_end_stop_relation_is_frozen_between_events(fmu_dir, version):

@@ -28,6 +28,7 @@
 #include <string.h>
 
 #include "fmu_core.h"
+#include "fmu_core_shared.h"
 
 static const char *const CATEGORY_NAMES[] = {"logEvents", "logStatusWarning", "logStatusError", "logAll"};
 #define N_CATEGORIES (sizeof CATEGORY_NAMES / sizeof CATEGORY_NAMES[0])
@@ -63,7 +64,6 @@ void fmu_log(const FmuInstance *inst, FmuStatus status, const char *category, co
     inst->host.emit(inst, status, category, message);
 }
 
-#define LOG_ERROR(inst, ...) fmu_log((inst), FMU_ERROR, "logStatusError", __VA_ARGS__)
 
 const char *fmu_calling(const FmuInstance *inst) { return inst->calling ? inst->calling : "?"; }
 
@@ -82,7 +82,7 @@ void fmu_parameter_error(const FmuInstance *inst, const char *fmt, ...) {
     LOG_ERROR(inst, "%s: %s", inst->calling ? inst->calling : inst->names->exit_initialization, message);
 }
 
-static const char *phase_name(const FmuInstance *inst, FmuPhase phase) {
+const char *core_phase_name(const FmuInstance *inst, FmuPhase phase) {
     switch (phase) {
     case PHASE_INSTANTIATED: return "Instantiated";
     case PHASE_INITIALIZATION_MODE: return "InitializationMode";
@@ -95,13 +95,13 @@ static const char *phase_name(const FmuInstance *inst, FmuPhase phase) {
     return "invalid";
 }
 
-static const char *type_name(const FmuInstance *inst, FmuType type) { return inst->names->types[type]; }
+const char *core_type_name(const FmuInstance *inst, FmuType type) { return inst->names->types[type]; }
 
 /* --- checks shared by the entry points ---------------------------------------------------- */
 
 FmuStatus fmu_check_phase(const FmuInstance *inst, const char *function, unsigned allowed) {
     if (inst->data.phase & allowed) return FMU_OK;
-    LOG_ERROR(inst, "%s must not be called in state %s", function, phase_name(inst, inst->data.phase));
+    LOG_ERROR(inst, "%s must not be called in state %s", function, core_phase_name(inst, inst->data.phase));
     return FMU_ERROR;
 }
 
@@ -119,14 +119,14 @@ static FmuStatus check_array(const FmuInstance *inst, const char *function, size
     return FMU_OK;
 }
 
-static FmuStatus check_pointer(const FmuInstance *inst, const char *function, const void *p, const char *what) {
+FmuStatus core_check_pointer(const FmuInstance *inst, const char *function, const void *p, const char *what) {
     if (p) return FMU_OK;
     LOG_ERROR(inst, "%s: %s is NULL", function, what);
     return FMU_ERROR;
 }
 
 /* The value references of FMI 3.0's independent variable (time), one past the table. */
-static int is_independent(unsigned vr) {
+int core_is_independent(unsigned vr) {
 #ifdef FMU_INDEPENDENT_VR
     return vr == FMU_INDEPENDENT_VR;
 #else
@@ -136,11 +136,11 @@ static int is_independent(unsigned vr) {
 }
 
 static FmuStatus check_reference(const FmuInstance *inst, const char *function, unsigned vr, FmuType type) {
-    if (is_independent(vr) && type == FMU_REAL) return FMU_OK;
+    if (core_is_independent(vr) && type == FMU_REAL) return FMU_OK;
     if (vr >= N_VARIABLES) {
-        if (is_independent(vr))
+        if (core_is_independent(vr))
             LOG_ERROR(inst, "%s: variable time (value reference %u) is of type %s, not %s", function, vr,
-                      type_name(inst, FMU_REAL), type_name(inst, type));
+                      core_type_name(inst, FMU_REAL), core_type_name(inst, type));
         else
             LOG_ERROR(inst, "%s: unknown value reference %u", function, vr);
         return FMU_ERROR;
@@ -148,14 +148,14 @@ static FmuStatus check_reference(const FmuInstance *inst, const char *function, 
     FmuType own = FMU_VARIABLES[vr].type;
     if (own != type && !(own == FMU_ENUMERATION && type == FMU_INTEGER && inst->names->integer_enumerations)) {
         LOG_ERROR(inst, "%s: variable %s (value reference %u) is of type %s, not %s", function,
-                  FMU_VARIABLES[vr].name, vr, type_name(inst, FMU_VARIABLES[vr].type), type_name(inst, type));
+                  FMU_VARIABLES[vr].name, vr, core_type_name(inst, FMU_VARIABLES[vr].type), core_type_name(inst, type));
         return FMU_ERROR;
     }
     return FMU_OK;
 }
 
 /* The index of vr in the continuous state vector, or -1. */
-static int state_index(unsigned vr) {
+int core_state_index(unsigned vr) {
 #if N_CONTINUOUS_STATES > 0
     for (int i = 0; i < N_CONTINUOUS_STATES; i++)
         if (FMU_STATE_VRS[i] == vr) return i;
@@ -171,7 +171,7 @@ static int state_index(unsigned vr) {
  * steps and in Event Mode, fixed parameters before initialization only, and in Model Exchange
  * the continuous states in Continuous-Time Mode. */
 static FmuStatus check_settable(const FmuInstance *inst, const char *function, unsigned vr) {
-    if (is_independent(vr)) {
+    if (core_is_independent(vr)) {
         LOG_ERROR(inst, "%s: time is the independent variable: it cannot be set", function);
         return FMU_ERROR;
     }
@@ -183,7 +183,7 @@ static FmuStatus check_settable(const FmuInstance *inst, const char *function, u
     } else if (var->causality == FMU_PARAMETER) {
         allowed = PHASE_INSTANTIATED | PHASE_INITIALIZATION_MODE;
         if (var->variability == FMU_TUNABLE) allowed |= PHASE_STEP_COMPLETE | PHASE_EVENT_MODE;
-    } else if (fmu_is_model_exchange(inst) && state_index(vr) >= 0) {
+    } else if (fmu_is_model_exchange(inst) && core_state_index(vr) >= 0) {
         allowed = PHASE_CONTINUOUS_TIME_MODE;
     }
     if (inst->data.phase & allowed) return FMU_OK;
@@ -195,7 +195,7 @@ static FmuStatus check_settable(const FmuInstance *inst, const char *function, u
                   inst->names->exit_initialization);
     else
         LOG_ERROR(inst, "%s: variable %s cannot be set in state %s", function, var->name,
-                  phase_name(inst, inst->data.phase));
+                  core_phase_name(inst, inst->data.phase));
     return FMU_ERROR;
 }
 
@@ -246,12 +246,12 @@ static FmuStatus check_parameters(FmuInstance *inst, const char *function) {
 
 /* Whether the model's equations are evaluated in the current phase (not in Instantiated,
  * Terminated or Error, where getters see the last values). */
-static int evaluates(const FmuInstance *inst) {
+int core_evaluates(const FmuInstance *inst) {
     return (inst->data.phase & (PHASE_INITIALIZATION_MODE | FMU_RUNNING)) != 0;
 }
 
 /* Brings outputs and locals up to date before a getter (function) reads them. */
-static FmuStatus refresh_outputs(FmuInstance *inst, const char *function) {
+FmuStatus core_refresh_outputs(FmuInstance *inst, const char *function) {
     if (!inst->outputs_stale) return FMU_OK;
     if (inst->data.phase == PHASE_INITIALIZATION_MODE) {
         /* initial outputs follow from the parameters set so far */
@@ -261,7 +261,7 @@ static FmuStatus refresh_outputs(FmuInstance *inst, const char *function) {
         inst->calling = NULL;
         if (status != FMU_OK) return FMU_ERROR;
     }
-    if (evaluates(inst)) model_update_outputs(inst);
+    if (core_evaluates(inst)) model_update_outputs(inst);
     inst->outputs_stale = 0;
     return FMU_OK;
 }
@@ -275,7 +275,7 @@ static size_t first_non_finite(const FmuData *data) {
 
 /* After the model computed: every value must be a finite number (a NaN would otherwise travel
  * silently into the host's other FMUs). */
-static FmuStatus check_results(const FmuInstance *inst, const char *function, FmuStatus failure) {
+FmuStatus core_check_results(const FmuInstance *inst, const char *function, FmuStatus failure) {
     size_t i = first_non_finite(&inst->data);
     if (i == N_VARIABLES) return FMU_OK;
     fmu_log(inst, failure, "logStatusError", "%s: the model computed %s = %g at t = %.17g (not a finite number)",
@@ -285,7 +285,7 @@ static FmuStatus check_results(const FmuInstance *inst, const char *function, Fm
 
 /* The status of a call that met a value the model computed as inf or NaN: in Model Exchange
  * the host's integrator may retry at another state (discard); in co-simulation it is an error. */
-static FmuStatus non_finite_status(const FmuInstance *inst) {
+FmuStatus core_non_finite_status(const FmuInstance *inst) {
     return fmu_is_model_exchange(inst) ? FMU_DISCARD : FMU_ERROR;
 }
 
@@ -428,7 +428,7 @@ FmuStatus fmu_exit_initialization_mode(FmuInstance *inst, const char *function, 
     inst->calling = NULL;
     if (status == FMU_OK) {
         model_update_outputs(inst);
-        status = check_results(inst, function, FMU_ERROR);
+        status = core_check_results(inst, function, FMU_ERROR);
     }
     if (status != FMU_OK) { /* the data as before the call, in the error state */
         memcpy(&inst->data, &before, sizeof before);
@@ -444,7 +444,7 @@ FmuStatus fmu_exit_initialization_mode(FmuInstance *inst, const char *function, 
 
 FmuStatus fmu_terminate(FmuInstance *inst, const char *function, unsigned allowed) {
     if (fmu_check_phase(inst, function, allowed) != FMU_OK) return FMU_ERROR;
-    if (refresh_outputs(inst, function) != FMU_OK) return FMU_ERROR; /* getters stay valid after terminate */
+    if (core_refresh_outputs(inst, function) != FMU_OK) return FMU_ERROR; /* getters stay valid after terminate */
     inst->data.phase = PHASE_TERMINATED;
     return FMU_OK;
 }
@@ -495,16 +495,16 @@ FmuStatus fmu_get_values(FmuInstance *inst, const char *function, unsigned allow
         return FMU_ERROR;
     for (size_t i = 0; i < n; i++)
         if (check_reference(inst, function, vr[i], type) != FMU_OK) return FMU_ERROR;
-    if (refresh_outputs(inst, function) != FMU_OK) return FMU_ERROR;
+    if (core_refresh_outputs(inst, function) != FMU_OK) return FMU_ERROR;
     for (size_t i = 0; i < n; i++) /* no inf or NaN reaches the host with an OK */
-        if (!is_independent(vr[i]) && !isfinite(inst->data.values[vr[i]])) {
-            fmu_log(inst, non_finite_status(inst), "logStatusError",
+        if (!core_is_independent(vr[i]) && !isfinite(inst->data.values[vr[i]])) {
+            fmu_log(inst, core_non_finite_status(inst), "logStatusError",
                     "%s: the model computes %s = %g at t = %.17g (not a finite number) from the current values",
                     function, FMU_VARIABLES[vr[i]].name, inst->data.values[vr[i]], inst->data.time);
-            return non_finite_status(inst);
+            return core_non_finite_status(inst);
         }
     for (size_t i = 0; i < n; i++)
-        put_value(type, ctype, values, i, is_independent(vr[i]) ? inst->data.time : inst->data.values[vr[i]]);
+        put_value(type, ctype, values, i, core_is_independent(vr[i]) ? inst->data.time : inst->data.values[vr[i]]);
     return FMU_OK;
 }
 
@@ -535,7 +535,7 @@ FmuStatus fmu_set_values(FmuInstance *inst, const char *function, unsigned allow
         if (FMU_VARIABLES[vr[i]].causality == FMU_INPUT)
             memset(inst->data.input_derivatives[vr[i]], 0, sizeof inst->data.input_derivatives[vr[i]]);
 #if N_CONTINUOUS_STATES > 0
-        int k = state_index(vr[i]);
+        int k = core_state_index(vr[i]);
         if (k >= 0 && FMU_VARIABLES[vr[i]].causality != FMU_INPUT && FMU_VARIABLES[vr[i]].causality != FMU_PARAMETER)
             model_continuous_states(inst)[k] = x; /* a state set by value (Continuous-Time Mode) */
 #endif
@@ -546,7 +546,7 @@ FmuStatus fmu_set_values(FmuInstance *inst, const char *function, unsigned allow
          * inputs already give such values, the parameters are not what is wrong) */
         if (status == FMU_OK && first_non_finite(&before) == N_VARIABLES) {
             model_update_outputs(inst);
-            status = check_results(inst, function, FMU_ERROR);
+            status = core_check_results(inst, function, FMU_ERROR);
         }
         if (status != FMU_OK) {
             memcpy(&inst->data, &before, sizeof before);
@@ -566,221 +566,13 @@ FmuStatus fmu_no_such_type(FmuInstance *inst, const char *function, unsigned all
     if (n == 0) return FMU_OK;
     if (vr[0] < N_VARIABLES)
         LOG_ERROR(inst, "%s: variable %s (value reference %u) is of type %s, not %s", function,
-                  FMU_VARIABLES[vr[0]].name, vr[0], type_name(inst, FMU_VARIABLES[vr[0]].type), wanted);
-    else if (is_independent(vr[0]))
+                  FMU_VARIABLES[vr[0]].name, vr[0], core_type_name(inst, FMU_VARIABLES[vr[0]].type), wanted);
+    else if (core_is_independent(vr[0]))
         LOG_ERROR(inst, "%s: variable time (value reference %u) is of type %s, not %s", function, vr[0],
-                  type_name(inst, FMU_REAL), wanted);
+                  core_type_name(inst, FMU_REAL), wanted);
     else
         LOG_ERROR(inst, "%s: unknown value reference %u (this model has no %s variables)", function, vr[0], wanted);
     return FMU_ERROR;
-}
-
-/* --- FMU state ------------------------------------------------------------------------------ */
-
-/* Serialized layout: magic, token (so a state of another model or FMI version is refused),
- * payload size, the FmuData bytes, and an FNV-1a checksum over all that precedes it (so
- * corruption is caught). */
-#define STATE_MAGIC "L1PCST01"
-#define TOKEN_FIELD 48
-#define STATE_HEADER (8 + TOKEN_FIELD + 8)
-#define SERIALIZED_SIZE (STATE_HEADER + sizeof(FmuData) + 8)
-
-static uint64_t fnv1a(const unsigned char *bytes, size_t n) {
-    uint64_t h = 1469598103934665603ull;
-    for (size_t i = 0; i < n; i++) h = (h ^ bytes[i]) * 1099511628211ull;
-    return h;
-}
-
-/* The tag of an in-memory FMU state of this model (a state of another model has another). */
-static uint64_t state_tag(void) {
-    return fnv1a((const unsigned char *)MODEL_TOKEN, strlen(MODEL_TOKEN)) ^ 0x4C31504353543031ull;
-}
-
-/* The host's FMU state as a state of this model, or NULL (logged) if it is not one. */
-static FmuStoredState *stored_state(const FmuInstance *inst, const char *function, void *state) {
-    FmuStoredState *s = state;
-    if (!s) {
-        LOG_ERROR(inst, "%s: FMUstate is NULL", function);
-        return NULL;
-    }
-    if (s->tag != state_tag() || !s->owner) {
-        LOG_ERROR(inst, "%s: FMUstate is not a state of %s (another model, or already freed)", function,
-                  MODEL_IDENTIFIER);
-        return NULL;
-    }
-    return s;
-}
-
-/* Whether a state in this phase belongs to an instance of this one's interface. */
-static FmuStatus check_state_phase(const FmuInstance *inst, const char *function, FmuPhase phase) {
-    unsigned foreign = fmu_is_model_exchange(inst) ? PHASE_STEP_COMPLETE
-                                                   : (PHASE_EVENT_MODE | PHASE_CONTINUOUS_TIME_MODE);
-    if (!(phase & foreign)) return FMU_OK;
-    LOG_ERROR(inst, "%s: the state was taken in phase %s of a %s instance and cannot be set in a %s instance",
-              function, phase_name(inst, phase), fmu_is_model_exchange(inst) ? "co-simulation" : "Model Exchange",
-              fmu_is_model_exchange(inst) ? "Model Exchange" : "co-simulation");
-    return FMU_ERROR;
-}
-
-static void unlink_state(FmuStoredState *s) {
-    if (s->prev) s->prev->next = s->next;
-    else s->owner->states = s->next;
-    if (s->next) s->next->prev = s->prev;
-    s->prev = s->next = NULL;
-}
-
-static void link_state(FmuInstance *inst, FmuStoredState *s) {
-    s->owner = inst;
-    s->prev = NULL;
-    s->next = inst->states;
-    if (inst->states) inst->states->prev = s;
-    inst->states = s;
-}
-
-static void release_state(FmuStoredState *s) {
-    FmuInstance *owner = s->owner;
-    unlink_state(s);
-    s->tag = 0;
-    owner->host.release(s);
-}
-
-/* Stores data in *state: a new state if *state is NULL, else the host's earlier state in place.
- * A state of another instance is not reused in place: its memory is that instance's (FMI 2.0:
- * its host callbacks, which may go with it), so it is freed and *state becomes a new state of
- * this instance. */
-static FmuStatus store_state(FmuInstance *inst, const char *function, void **state, const FmuData *data) {
-    if (!state) {
-        LOG_ERROR(inst, "%s: FMUstate pointer is NULL", function);
-        return FMU_ERROR;
-    }
-    FmuStoredState *s = NULL;
-    if (*state && !(s = stored_state(inst, function, *state))) return FMU_ERROR;
-    if (!s || s->owner != inst) {
-        FmuStoredState *fresh = inst->host.allocate(1, sizeof *fresh);
-        if (!fresh) {
-            LOG_ERROR(inst, "%s: out of memory", function);
-            return FMU_ERROR;
-        }
-        memset(fresh, 0, sizeof *fresh);
-        fresh->tag = state_tag();
-        link_state(inst, fresh);
-        if (s) release_state(s);
-        *state = s = fresh;
-    }
-    memcpy(&s->data, data, sizeof(FmuData));
-    return FMU_OK;
-}
-
-/* A state holds only finite values, so that its serialization can be read back: outputs left
- * stale by a state set since (Model Exchange) are brought up to date first. */
-FmuStatus fmu_get_state(FmuInstance *inst, const char *function, unsigned allowed, void **state) {
-    if (fmu_check_phase(inst, function, allowed) != FMU_OK) return FMU_ERROR;
-    if (fmu_is_running(inst) && refresh_outputs(inst, function) != FMU_OK) return FMU_ERROR;
-    FmuStatus finite = check_results(inst, function, non_finite_status(inst)); /* ME: a trial state, discard */
-    if (finite != FMU_OK) return finite;
-    return store_state(inst, function, state, &inst->data);
-}
-
-FmuStatus fmu_set_state(FmuInstance *inst, const char *function, unsigned allowed, void *state) {
-    if (fmu_check_phase(inst, function, allowed) != FMU_OK) return FMU_ERROR;
-    const FmuStoredState *s = stored_state(inst, function, state);
-    if (!s || check_state_phase(inst, function, s->data.phase) != FMU_OK) return FMU_ERROR;
-    memcpy(&inst->data, &s->data, sizeof(FmuData));
-    inst->outputs_stale = 1;
-    return FMU_OK;
-}
-
-FmuStatus fmu_free_state(FmuInstance *inst, const char *function, unsigned allowed, void **state) {
-    if (fmu_check_phase(inst, function, allowed) != FMU_OK) return FMU_ERROR;
-    if (!state) {
-        LOG_ERROR(inst, "%s: FMUstate pointer is NULL", function);
-        return FMU_ERROR;
-    }
-    if (!*state) return FMU_OK; /* like free(NULL) */
-    FmuStoredState *s = stored_state(inst, function, *state);
-    if (!s) return FMU_ERROR;
-    release_state(s); /* through its owner: usually inst, but a state may be freed through another instance */
-    *state = NULL;
-    return FMU_OK;
-}
-
-FmuStatus fmu_serialized_state_size(FmuInstance *inst, const char *function, unsigned allowed, void *state,
-                                    size_t *size) {
-    if (fmu_check_phase(inst, function, allowed) != FMU_OK) return FMU_ERROR;
-    if (!size) {
-        LOG_ERROR(inst, "%s: size is NULL", function);
-        return FMU_ERROR;
-    }
-    if (!stored_state(inst, function, state)) return FMU_ERROR;
-    *size = SERIALIZED_SIZE;
-    return FMU_OK;
-}
-
-FmuStatus fmu_serialize_state(FmuInstance *inst, const char *function, unsigned allowed, void *state,
-                              unsigned char *out, size_t size) {
-    if (fmu_check_phase(inst, function, allowed) != FMU_OK) return FMU_ERROR;
-    const FmuStoredState *s = stored_state(inst, function, state);
-    if (!s) return FMU_ERROR;
-    if (!out) {
-        LOG_ERROR(inst, "%s: serializedState is NULL", function);
-        return FMU_ERROR;
-    }
-    if (size < SERIALIZED_SIZE) {
-        LOG_ERROR(inst, "%s: buffer of %zu bytes is smaller than the %zu needed", function, size,
-                  (size_t)SERIALIZED_SIZE);
-        return FMU_ERROR;
-    }
-    uint64_t payload = sizeof(FmuData);
-    memset(out, 0, STATE_HEADER);
-    memcpy(out, STATE_MAGIC, 8);
-    memcpy(out + 8, MODEL_TOKEN, strlen(MODEL_TOKEN));
-    memcpy(out + 8 + TOKEN_FIELD, &payload, 8);
-    memcpy(out + STATE_HEADER, &s->data, sizeof(FmuData));
-    uint64_t sum = fnv1a(out, STATE_HEADER + sizeof(FmuData));
-    memcpy(out + STATE_HEADER + sizeof(FmuData), &sum, 8);
-    return FMU_OK;
-}
-
-FmuStatus fmu_deserialize_state(FmuInstance *inst, const char *function, unsigned allowed, const unsigned char *in,
-                                size_t size, void **state) {
-    if (fmu_check_phase(inst, function, allowed) != FMU_OK) return FMU_ERROR;
-    if (!in) {
-        LOG_ERROR(inst, "%s: serializedState is NULL", function);
-        return FMU_ERROR;
-    }
-    char token[TOKEN_FIELD + 1] = {0};
-    uint64_t payload = 0, sum = 0;
-    if (size != SERIALIZED_SIZE || memcmp(in, STATE_MAGIC, 8) != 0) {
-        LOG_ERROR(inst, "%s: not a serialized %s state (%zu bytes)", function, MODEL_IDENTIFIER, size);
-        return FMU_ERROR;
-    }
-    memcpy(token, in + 8, TOKEN_FIELD);
-    memcpy(&payload, in + 8 + TOKEN_FIELD, 8);
-    memcpy(&sum, in + STATE_HEADER + sizeof(FmuData), 8);
-    if (strcmp(token, MODEL_TOKEN) != 0 || payload != sizeof(FmuData)) {
-        LOG_ERROR(inst, "%s: the state belongs to another model or build (token %.40s)", function, token);
-        return FMU_ERROR;
-    }
-    if (sum != fnv1a(in, STATE_HEADER + sizeof(FmuData))) {
-        LOG_ERROR(inst, "%s: the serialized state is corrupted (checksum mismatch)", function);
-        return FMU_ERROR;
-    }
-    FmuData data;
-    memcpy(&data, in + STATE_HEADER, sizeof data);
-    if (!(data.phase & FMU_ANY_PHASE) || (data.phase & (data.phase - 1))) {
-        LOG_ERROR(inst, "%s: the serialized state is corrupted (phase %d)", function, (int)data.phase);
-        return FMU_ERROR;
-    }
-    if (check_state_phase(inst, function, data.phase) != FMU_OK) return FMU_ERROR;
-    for (size_t i = 0; i < N_VARIABLES; i++) {
-        int finite = isfinite(data.values[i]) && isfinite(data.time);
-        for (size_t k = 0; k < FMU_DERIVATIVE_SLOTS; k++) finite = finite && isfinite(data.input_derivatives[i][k]);
-        if (!finite) {
-            LOG_ERROR(inst, "%s: the serialized state is corrupted (%s is not finite)", function, FMU_VARIABLES[i].name);
-            return FMU_ERROR;
-        }
-    }
-    return store_state(inst, function, state, &data);
 }
 
 /* --- co-simulation ------------------------------------------------------------------------- */
@@ -806,9 +598,9 @@ FmuStatus fmu_set_input_derivatives(FmuInstance *inst, const char *function, uns
     }
     for (size_t i = 0; i < n; i++) {
         if (check_reference(inst, function, vr[i], FMU_REAL) != FMU_OK) return FMU_ERROR;
-        if (is_independent(vr[i]) || FMU_VARIABLES[vr[i]].causality != FMU_INPUT) {
+        if (core_is_independent(vr[i]) || FMU_VARIABLES[vr[i]].causality != FMU_INPUT) {
             LOG_ERROR(inst, "%s: %s is not an input (only inputs take derivatives)", function,
-                      is_independent(vr[i]) ? "time" : FMU_VARIABLES[vr[i]].name);
+                      core_is_independent(vr[i]) ? "time" : FMU_VARIABLES[vr[i]].name);
             return FMU_ERROR;
         }
         const FmuVariable *var = &FMU_VARIABLES[vr[i]];
@@ -886,7 +678,7 @@ FmuStatus fmu_do_step(FmuInstance *inst, const char *function, unsigned allowed,
     if (status == FMU_OK) {
         inst->data.time = t + h; /* the host's clock, so rounding never accumulates */
         model_update_outputs(inst);
-        status = check_results(inst, function, FMU_ERROR);
+        status = core_check_results(inst, function, FMU_ERROR);
     }
     if (status != FMU_OK) {
         memcpy(&inst->data, &before, sizeof before);
@@ -902,271 +694,3 @@ FmuStatus fmu_do_step(FmuInstance *inst, const char *function, unsigned allowed,
 }
 
 long fmu_step_samples(const FmuInstance *inst) { return inst->step_samples; }
-
-/* --- Model Exchange ---------------------------------------------------------------------- */
-
-FmuStatus fmu_me_check(FmuInstance *inst, const char *function, unsigned allowed) {
-    if (!fmu_is_model_exchange(inst)) {
-        LOG_ERROR(inst, "%s: not a Model Exchange instance (instantiated for co-simulation)", function);
-        return FMU_ERROR;
-    }
-    return fmu_check_phase(inst, function, allowed);
-}
-
-static FmuStatus check_state_count(const FmuInstance *inst, const char *function, size_t n, const void *array) {
-    if (n != (size_t)N_CONTINUOUS_STATES) {
-        LOG_ERROR(inst, "%s: nx = %zu, but the model has %d continuous states", function, n, N_CONTINUOUS_STATES);
-        return FMU_ERROR;
-    }
-    if (n > 0 && !array) {
-        LOG_ERROR(inst, "%s: the state vector is NULL while nx = %zu", function, n);
-        return FMU_ERROR;
-    }
-    return FMU_OK;
-}
-
-FmuStatus fmu_set_time(FmuInstance *inst, const char *function, unsigned allowed, double t) {
-    if (fmu_me_check(inst, function, allowed) != FMU_OK) return FMU_ERROR;
-    if (!isfinite(t)) {
-        LOG_ERROR(inst, "%s: time = %g is not a finite number", function, t);
-        return FMU_ERROR;
-    }
-    /* not refused past the stop time: integrators evaluate beyond their last output point (fmpy's
-     * CVODE fails if this refuses), and the equations do not depend on time */
-    inst->data.time = t;
-    inst->outputs_stale = 1;
-    return FMU_OK;
-}
-
-FmuStatus fmu_set_continuous_states(FmuInstance *inst, const char *function, unsigned allowed, const double x[],
-                                    size_t n) {
-    if (fmu_me_check(inst, function, allowed) != FMU_OK || check_state_count(inst, function, n, x) != FMU_OK)
-        return FMU_ERROR;
-#if N_CONTINUOUS_STATES > 0
-    for (size_t i = 0; i < n; i++) {
-        if (!isfinite(x[i])) {
-            LOG_ERROR(inst, "%s: %s = %g is not a finite number", function, FMU_VARIABLES[FMU_STATE_VRS[i]].name, x[i]);
-            return FMU_ERROR;
-        }
-    }
-    memcpy(model_continuous_states(inst), x, n * sizeof *x);
-    inst->outputs_stale = 1;
-#endif
-    return FMU_OK;
-}
-
-FmuStatus fmu_get_continuous_states(FmuInstance *inst, const char *function, unsigned allowed, double x[], size_t n) {
-    if (fmu_me_check(inst, function, allowed) != FMU_OK || check_state_count(inst, function, n, x) != FMU_OK)
-        return FMU_ERROR;
-    if (refresh_outputs(inst, function) != FMU_OK) return FMU_ERROR; /* in Initialization Mode: the initial state */
-#if N_CONTINUOUS_STATES > 0
-    memcpy(x, model_continuous_states(inst), n * sizeof *x);
-#endif
-    return FMU_OK;
-}
-
-#if N_CONTINUOUS_STATES > 0
-/* Copies the values of vrs (the n derivatives or event indicators) into out. Freshly evaluated
- * ones must be finite: else FMU_DISCARD with a message, out untouched (the integrator may try a
- * smaller step); in Terminated and Error the values of the last evaluation, for debugging. */
-static FmuStatus copy_evaluated(const FmuInstance *inst, const char *function, const char *what, const unsigned vrs[],
-                                size_t n, double out[]) {
-    for (size_t i = 0; i < n && evaluates(inst); i++) {
-        double x = inst->data.values[vrs[i]];
-        if (!isfinite(x)) {
-            fmu_log(inst, FMU_DISCARD, "logStatusError", "%s: the %s %s = %g at t = %.17g is not a finite number",
-                    function, what, FMU_VARIABLES[vrs[i]].name, x, inst->data.time);
-            return FMU_DISCARD;
-        }
-    }
-    for (size_t i = 0; i < n; i++) out[i] = inst->data.values[vrs[i]];
-    return FMU_OK;
-}
-#endif
-
-FmuStatus fmu_get_derivatives(FmuInstance *inst, const char *function, unsigned allowed, double dx[], size_t n) {
-    if (fmu_me_check(inst, function, allowed) != FMU_OK || check_state_count(inst, function, n, dx) != FMU_OK)
-        return FMU_ERROR;
-    if (refresh_outputs(inst, function) != FMU_OK) return FMU_ERROR;
-#if N_CONTINUOUS_STATES > 0
-    /* Terminated and Error: the values of the last evaluation (for debugging), no new one */
-    inst->calling = function;
-    FmuStatus status = evaluates(inst) ? model_check_state(inst) : FMU_OK;
-    inst->calling = NULL;
-    if (status != FMU_OK) return status;
-    return copy_evaluated(inst, function, "derivative", FMU_DERIVATIVE_VRS, n, dx);
-#else
-    return FMU_OK;
-#endif
-}
-
-FmuStatus fmu_get_nominals(FmuInstance *inst, const char *function, unsigned allowed, double nominal[], size_t n) {
-    if (fmu_me_check(inst, function, allowed) != FMU_OK || check_state_count(inst, function, n, nominal) != FMU_OK)
-        return FMU_ERROR;
-#if N_CONTINUOUS_STATES > 0
-    memcpy(nominal, FMU_STATE_NOMINALS, n * sizeof *nominal);
-#endif
-    return FMU_OK;
-}
-
-FmuStatus fmu_get_event_indicators(FmuInstance *inst, const char *function, unsigned allowed, double z[], size_t n) {
-    if (fmu_me_check(inst, function, allowed) != FMU_OK) return FMU_ERROR;
-    if (n != (size_t)N_EVENT_INDICATORS) {
-        LOG_ERROR(inst, "%s: ni = %zu, but the model has %d event indicators", function, n, N_EVENT_INDICATORS);
-        return FMU_ERROR;
-    }
-    if (n > 0 && !z) {
-        LOG_ERROR(inst, "%s: the event indicator array is NULL while ni = %zu", function, n);
-        return FMU_ERROR;
-    }
-#if N_EVENT_INDICATORS > 0
-    if (refresh_outputs(inst, function) != FMU_OK) return FMU_ERROR;
-    return copy_evaluated(inst, function, "event indicator", FMU_EVENT_INDICATOR_VRS, n, z);
-#else
-    (void)z;
-    return FMU_OK;
-#endif
-}
-
-FmuStatus fmu_number_of(FmuInstance *inst, const char *function, unsigned allowed, size_t *n, size_t value) {
-    if (fmu_me_check(inst, function, allowed) != FMU_OK || check_pointer(inst, function, n, "the result pointer") != FMU_OK)
-        return FMU_ERROR;
-    *n = value;
-    return FMU_OK;
-}
-
-FmuStatus fmu_enter_event_mode(FmuInstance *inst, const char *function, unsigned allowed) {
-    if (fmu_me_check(inst, function, allowed) != FMU_OK) return FMU_ERROR;
-    inst->data.phase = PHASE_EVENT_MODE;
-    return FMU_OK;
-}
-
-FmuStatus fmu_enter_continuous_time_mode(FmuInstance *inst, const char *function, unsigned allowed) {
-    if (fmu_me_check(inst, function, allowed) != FMU_OK) return FMU_ERROR;
-    inst->data.phase = PHASE_CONTINUOUS_TIME_MODE;
-    return FMU_OK;
-}
-
-FmuStatus fmu_update_discrete_states(FmuInstance *inst, const char *function, unsigned allowed, FmuEventInfo *info) {
-    if (fmu_me_check(inst, function, allowed) != FMU_OK || check_pointer(inst, function, info, "eventInfo") != FMU_OK)
-        return FMU_ERROR;
-#if N_EVENT_INDICATORS > 0
-    if (model_update_relations(inst)) {
-        inst->outputs_stale = 1; /* the right-hand side switched: derivatives and outputs anew */
-        fmu_log(inst, FMU_OK, "logEvents", "%s: a relation switched at t = %.17g", function, inst->data.time);
-    }
-#endif
-    if (refresh_outputs(inst, function) != FMU_OK) return FMU_ERROR;
-    memset(info, 0, sizeof *info); /* settled at once: no re-initialized states, no time events */
-    return FMU_OK;
-}
-
-FmuStatus fmu_completed_integrator_step(FmuInstance *inst, const char *function, unsigned allowed,
-                                        int *enter_event_mode, int *terminate) {
-    if (fmu_me_check(inst, function, allowed) != FMU_OK ||
-        check_pointer(inst, function, enter_event_mode, "enterEventMode") != FMU_OK ||
-        check_pointer(inst, function, terminate, "terminateSimulation") != FMU_OK)
-        return FMU_ERROR;
-    *enter_event_mode = 0; /* no step events */
-    *terminate = 0;
-    return FMU_OK;
-}
-
-/* --- partial derivatives ------------------------------------------------------------------ */
-
-#if MODEL_PROVIDES_DIRECTIONAL_DERIVATIVES
-static FmuStatus check_unknown(const FmuInstance *inst, const char *function, unsigned vr) {
-    if (vr < N_VARIABLES && FMU_VARIABLES[vr].type == FMU_REAL &&
-        (FMU_VARIABLES[vr].causality == FMU_OUTPUT || FMU_VARIABLES[vr].causality == FMU_LOCAL))
-        return FMU_OK;
-    if (vr < N_VARIABLES)
-        LOG_ERROR(inst, "%s: %s cannot be an unknown (only outputs, state derivatives and locals of type %s)",
-                  function, FMU_VARIABLES[vr].name, type_name(inst, FMU_REAL));
-    else
-        LOG_ERROR(inst, "%s: unknown value reference %u among the unknowns", function, vr);
-    return FMU_ERROR;
-}
-
-static FmuStatus check_known(const FmuInstance *inst, const char *function, unsigned vr) {
-    if (is_independent(vr)) return FMU_OK;
-    if (vr >= N_VARIABLES) {
-        LOG_ERROR(inst, "%s: unknown value reference %u among the knowns", function, vr);
-        return FMU_ERROR;
-    }
-    const FmuVariable *var = &FMU_VARIABLES[vr];
-    if (var->type == FMU_REAL && var->causality == FMU_INPUT) return FMU_OK;
-    if (var->type == FMU_REAL && state_index(vr) >= 0 && fmu_is_model_exchange(inst) &&
-        inst->data.phase != PHASE_INITIALIZATION_MODE)
-        return FMU_OK;
-    LOG_ERROR(inst, "%s: %s cannot be a known: the knowns are the inputs%s", function, var->name,
-              fmu_is_model_exchange(inst) ? " and, after initialization, the continuous states"
-                                          : " (in co-simulation the states are internal)");
-    return FMU_ERROR;
-}
-#endif
-
-FmuStatus fmu_partial_derivatives(FmuInstance *inst, const char *function, unsigned allowed, int adjoint,
-                                  const unsigned unknowns[], size_t n_unknowns, const unsigned knowns[],
-                                  size_t n_knowns, const double seed[], size_t n_seed, double sensitivity[],
-                                  size_t n_sensitivity) {
-#if MODEL_PROVIDES_DIRECTIONAL_DERIVATIVES
-    if (fmu_check_phase(inst, function, allowed) != FMU_OK) return FMU_ERROR;
-    if ((n_unknowns > 0 && !unknowns) || (n_knowns > 0 && !knowns) || (n_seed > 0 && !seed) ||
-        (n_sensitivity > 0 && !sensitivity)) {
-        LOG_ERROR(inst, "%s: an array (unknowns, knowns, seed or sensitivity) is NULL while its size is not 0", function);
-        return FMU_ERROR;
-    }
-    size_t want_seed = adjoint ? n_unknowns : n_knowns, want_sensitivity = adjoint ? n_knowns : n_unknowns;
-    if (n_seed != want_seed || n_sensitivity != want_sensitivity) {
-        LOG_ERROR(inst, "%s: nSeed = %zu and nSensitivity = %zu, but %zu and %zu were expected (every variable is a scalar)",
-                  function, n_seed, n_sensitivity, want_seed, want_sensitivity);
-        return FMU_ERROR;
-    }
-    for (size_t i = 0; i < n_unknowns; i++)
-        if (check_unknown(inst, function, unknowns[i]) != FMU_OK) return FMU_ERROR;
-    for (size_t j = 0; j < n_knowns; j++)
-        if (check_known(inst, function, knowns[j]) != FMU_OK) return FMU_ERROR;
-    for (size_t k = 0; k < n_seed; k++) {
-        if (!isfinite(seed[k])) {
-            LOG_ERROR(inst, "%s: seed[%zu] = %g is not a finite number", function, k, seed[k]);
-            return FMU_ERROR;
-        }
-    }
-    if (refresh_outputs(inst, function) != FMU_OK) return FMU_ERROR;
-    double tangent[N_VARIABLES], result[N_VARIABLES];
-    /* directional: one forward sweep with the seed on the knowns; adjoint: one sweep per known
-     * (column j of J), each contracted with the seed over the unknowns */
-    size_t sweeps = adjoint ? n_knowns : (n_knowns > 0 || n_unknowns > 0);
-    for (size_t j = 0; j < sweeps; j++) {
-        memset(tangent, 0, sizeof tangent);
-        if (adjoint) {
-            if (!is_independent(knowns[j])) tangent[knowns[j]] = 1.0;
-        } else {
-            for (size_t k = 0; k < n_knowns; k++)
-                if (!is_independent(knowns[k])) tangent[knowns[k]] += seed[k];
-        }
-        memset(result, 0, sizeof result);
-        model_directional_derivative(inst, tangent, result);
-        if (adjoint) {
-            double sum = 0.0;
-            for (size_t i = 0; i < n_unknowns; i++) sum += seed[i] * result[unknowns[i]];
-            sensitivity[j] = sum;
-        } else {
-            for (size_t i = 0; i < n_unknowns; i++) sensitivity[i] = result[unknowns[i]];
-        }
-    }
-    for (size_t i = 0; i < n_sensitivity; i++) {
-        if (!isfinite(sensitivity[i])) {
-            fmu_log(inst, FMU_DISCARD, "logStatusError", "%s: sensitivity[%zu] = %g is not a finite number at t = %.17g",
-                    function, i, sensitivity[i], inst->data.time);
-            return FMU_DISCARD;
-        }
-    }
-    return FMU_OK;
-#else
-    (void)allowed, (void)adjoint, (void)unknowns, (void)n_unknowns, (void)knowns, (void)n_knowns, (void)seed;
-    (void)n_seed, (void)sensitivity, (void)n_sensitivity;
-    return fmu_not_provided(inst, function, "partial derivatives are not provided by this model "
-                            "(its capability flags for directional and adjoint derivatives are false)");
-#endif
-}

@@ -3,7 +3,9 @@
  * Everything an FMU does apart from the C signatures of one FMI version lives here: the variable
  * table and its checks, the phases of the state machine and the transitions between them,
  * logging, getting and setting values, the FMU state (copies and serialization), the
- * co-simulation step, the Model Exchange functions and partial derivatives. The API layers
+ * co-simulation step, the Model Exchange functions and partial derivatives: defined in
+ * fmu_core.c (checks, lifecycle, values, the step), fmu_state.c (FMU states) and fmu_me.c (Model
+ * Exchange, partial derivatives), which share fmu_core_shared.h. The API layers
  * fmu_src/fmi2/fmi2_layer.c and fmu_src/fmi3/fmi3_layer.c are thin: each entry point converts
  * its arguments and calls one fmu_* function below with its own name (for messages) and the set
  * of phases its version's state table allows it in.
