@@ -269,21 +269,12 @@ static double high_pass(double *in_prev, double *out_prev, double c, double in) 
     return *out_prev;
 }
 
-/* Variant 6: takes the fresh sample (y, y_ref, and u_k, the command applied over the sample) into
- * the two gain estimates and moves the model gain Omega_hat towards its target (docs/model.md
- * section 2.9). cos_t, sin_t: the dither's phasor at this sample. */
-static void estimate_gains(FmuInstance *inst, double u, double cos_t, double sin_t) {
-    ModelState *st = &inst->data.model;
-    GainEstimator *g = &st->est;
-    const double Ts = V(Ts), y = V(y);
-    const double x[2] = {y - V(y_ref), u};
-    if (g->n_fresh == 0) { /* the filters start at the first sample's values: no start-up step */
-        for (int i = 0; i < 2; i++) g->hp_in[i][0] = x[i];
-        g->y_prev = y;
-    }
-    /* the high-frequency gain: lock-in of y - y_ref and u at the dither frequency; lockin_comb = 1
-     * adds a third high-pass and averages the demodulated products over one dither period, whose
-     * zeros at the dither's harmonics cancel what the slow motion leaks through the high-passes */
+/* Variant 6's high-frequency gain: lock-in of y - y_ref and u at the dither frequency (cos_t,
+ * sin_t: the dither's phasor at this sample); lockin_comb = 1 adds a third high-pass and
+ * averages the demodulated products over one dither period, whose zeros at the dither's
+ * harmonics cancel what the slow motion leaks through the high-passes. */
+static void lock_in_gain(FmuInstance *inst, const double x[2], double cos_t, double sin_t) {
+    GainEstimator *g = &inst->data.model.est;
     const int comb = (int)V(lockin_comb) == 1, n_hp = comb ? 3 : 2, N = (int)V(dither_N);
     double mag[2];
     for (int i = 0; i < 2; i++) {
@@ -307,12 +298,16 @@ static void estimate_gains(FmuInstance *inst, double u, double cos_t, double sin
     }
     if (comb) g->comb_pos = (g->comb_pos + 1) % N;
     if (V(dither_A) > 0.0 && mag[1] > 0.0) {
-        const double w = TWO_PI / (V(dither_N) * Ts);
+        const double w = TWO_PI / (V(dither_N) * V(Ts));
         g->gain_hf = ((w * w) * w) * (mag[0] / mag[1]);
     }
-    /* the velocity gain: regression of the measured velocity on u (and on the pressure rate), all
-     * band-passed */
-    const double dp = (V(p_P) - V(p_N)) / PA_PER_BAR;
+}
+
+/* Variant 6's velocity gain: regression of the measured velocity on u (and on the pressure
+ * rate), all band-passed. */
+static void velocity_gain(FmuInstance *inst, double y, double u) {
+    GainEstimator *g = &inst->data.model.est;
+    const double Ts = V(Ts), dp = (V(p_P) - V(p_N)) / PA_PER_BAR;
     if (g->n_fresh == 0) g->dp_prev = dp;
     const int pressure = (int)V(vel_pressure) == 1, n_signals = pressure ? 3 : 2;
     const double vm[3] = {(y - g->y_prev) / Ts, u, (dp - g->dp_prev) / Ts};
@@ -339,10 +334,25 @@ static void estimate_gains(FmuInstance *inst, double u, double cos_t, double sin
     else if (g->P_uu > 0.0)
         g->gain_vel = g->P_vu / g->P_uu;
     g->dp_prev = dp;
+}
+
+/* Variant 6: takes the fresh sample (y, y_ref, and u_k, the command applied over the sample) into
+ * the two gain estimates and moves the model gain Omega_hat towards its target (docs/model.md
+ * section 2.9): what the accuracy asks for, never below the chatter floor, within bounds. */
+static void estimate_gains(FmuInstance *inst, double u, double cos_t, double sin_t) {
+    ModelState *st = &inst->data.model;
+    GainEstimator *g = &st->est;
+    const double y = V(y);
+    const double x[2] = {y - V(y_ref), u};
+    if (g->n_fresh == 0) { /* the filters start at the first sample's values: no start-up step */
+        for (int i = 0; i < 2; i++) g->hp_in[i][0] = x[i];
+        g->y_prev = y;
+    }
+    lock_in_gain(inst, x, cos_t, sin_t);
+    velocity_gain(inst, y, u);
     g->y_prev = y;
     g->n_fresh++;
-    /* the model gain: what the accuracy asks for, never below the chatter floor, within bounds */
-    if ((double)g->n_fresh * Ts > V(gain_warmup)) {
+    if ((double)g->n_fresh * V(Ts) > V(gain_warmup)) {
         double target = clamp(fmax(V(k_vel) * g->gain_vel, V(k_hf) * g->gain_hf), V(Omega_lo), V(Omega_hi));
         st->Omega_hat = low_pass(&st->Omega_hat, g->c_model, target);
     }
