@@ -32,7 +32,8 @@ class Batch:
         return f"{self.kind} {self.role}.{{{', '.join(self.names)}}}"
 
 
-def _split(ref: str) -> tuple[str, str]:
+def split_ref(ref: str) -> tuple[str, str]:
+    """("role", "variable") of "role.variable" (CosimError for anything else)."""
     role, sep, name = ref.partition(".")
     if not sep or not role or not name:
         raise CosimError(f"{ref!r} is neither an external signal nor 'role.variable'")
@@ -70,11 +71,11 @@ def evaluation_order(feedthrough: Mapping[str, Mapping[str, Sequence[str]]],
     source: dict[tuple[str, str], str] = {}       # connected input -> its source
     wanted: list[tuple[str, str]] = []            # outputs to read
     for src, dst in connections:
-        source[_split(dst)] = src
-        if src not in signals and _split(src) not in wanted:
-            wanted.append(_split(src))
+        source[split_ref(dst)] = src
+        if src not in signals and split_ref(src) not in wanted:
+            wanted.append(split_ref(src))
     for ref in record:
-        role, name = _split(ref)
+        role, name = split_ref(ref)
         if name in feedthrough.get(role, {}) and (role, name) not in wanted:
             wanted.append((role, name))
     for role, name in wanted:
@@ -122,7 +123,7 @@ def _residual_cycle(feedthrough, source, wanted, signals) -> list[str]:
     preds.update({("out", *o): set() for o in wanted})
     for i, src in source.items():
         if src not in signals:
-            preds[("in", *i)].add(("out", *_split(src)))
+            preds[("in", *i)].add(("out", *split_ref(src)))
     for role, name in wanted:
         preds[("out", role, name)].update(("in", role, i) for i in feedthrough[role][name]
                                           if (role, i) in source)
