@@ -77,7 +77,9 @@ def cmd_build(args) -> int:
                                                            f"installation ({folder}) without one"
                                                            if origin == "package" else ""))
     out = check_writable(fmu_store.build_dir(args.fmu_dir or args.out))    # before compiling; never the package
-    for fmu in fmu_build.build_all(out, sanitize=args.sanitize):
+    with fmu_store.build_lock(out):            # a build of another process into the folder waits
+        built = fmu_build.build_all(out, sanitize=args.sanitize)
+    for fmu in built:
         print(f"built {fmu.path}  (GUID {fmu.guid})")
         if fmu.compiler_output.strip():
             print(fmu.compiler_output, file=sys.stderr)

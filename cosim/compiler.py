@@ -135,10 +135,11 @@ def compile_c(sources: Iterable[str | os.PathLike], output: str | os.PathLike, *
 
 
 def compiler_id(cc: str) -> str:
-    """The first line of `cc --version` (the compiler and its version), else cc itself."""
+    """The first line of `cc --version` (the compiler and its version), else cc itself (a compiler
+    that cannot run). No timeout: a busy machine must not change the answer."""
     try:
-        out = subprocess.run([cc, "--version"], capture_output=True, text=True, timeout=30).stdout
-    except (OSError, subprocess.SubprocessError):
+        out = subprocess.run([cc, "--version"], capture_output=True, text=True).stdout
+    except OSError:
         out = ""
     return out.splitlines()[0] if out else cc
 

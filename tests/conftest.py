@@ -1,6 +1,7 @@
 """Shared fixtures: the FMUs, built once for every test session with the same sources (fmu_dir)."""
 from __future__ import annotations
 
+import fcntl
 import json
 import os
 import shutil
@@ -25,7 +26,8 @@ def fmu_dir():
     (l1_pneumatic_cosim.cache: ~/.cache/l1-pneumatic-cosim/test-fmus/) under the digest of
     everything they are made from (build.inputs_digest), so a session whose sources and
     compilers are those of an earlier one reuses its build, and any change builds afresh. The
-    pytest-xdist workers and concurrent sessions wait on a lock, not on a clock, while one builds."""
+    pytest-xdist workers and concurrent sessions wait on a lock, not on a clock, while one builds;
+    a build a running session uses is never pruned (it holds a shared lock on it)."""
     if os.environ.get("COSIM_FMU_DIR"):  # prebuilt FMUs, e.g. the --sanitize build of tests/test_sanitizers.py
         return Path(os.environ["COSIM_FMU_DIR"])
     root = cache_dir("test-fmus")
@@ -41,12 +43,36 @@ def fmu_dir():
             shutil.rmtree(out, ignore_errors=True)
             scratch.rename(out)          # complete or not there: a build cut short is never used
         os.utime(out)
+        in_use = _hold(out)              # for the whole session: no other session prunes it meanwhile
         for stale in sorted((d for d in root.iterdir() if d.is_dir()), key=lambda d: d.stat().st_mtime)[:-KEEP]:
-            shutil.rmtree(stale, ignore_errors=True)
+            if not _held_elsewhere(stale):
+                shutil.rmtree(stale, ignore_errors=True)
     warnings = json.loads((out / WARNINGS).read_text())
     for name, output in warnings.items():
         assert output.strip() == "", f"compiler warnings for {name}:\n{output}"
-    return out
+    yield out
+    in_use.close()
+
+
+def _hold(folder: Path):
+    """A shared lock on folder/.in-use, held as long as the returned file stays open."""
+    f = open(folder / ".in-use", "a")
+    fcntl.flock(f, fcntl.LOCK_SH)
+    return f
+
+
+def _held_elsewhere(folder: Path) -> bool:
+    """Whether a running session holds folder's build (a shared lock on its .in-use)."""
+    marker = folder / ".in-use"
+    if not marker.is_file():
+        return False
+    with open(marker, "a") as f:
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            return True
+        fcntl.flock(f, fcntl.LOCK_UN)
+    return False
 
 
 @pytest.fixture(scope="session")

@@ -156,6 +156,34 @@ def test_generation_date_is_reproducible(tmp_path, fmu_dir):
 
 # --- runtime rules ------------------------------------------------------------------------------
 
+def _build_at_the_barrier(barrier, out, name):
+    from l1_pneumatic_cosim.fmu import build
+    barrier.wait()
+    build.build_fmu(name, Path(out), win64=False)
+
+
+@pytest.mark.slow
+def test_two_builds_into_one_folder_both_succeed(tmp_path):
+    """Two processes building the same FMU into one folder at the same moment (two `cosim build`,
+    or a build beside a command rebuilding a stale FMU): each writes its archive to a temporary
+    file of its own, so both succeed and the FMU is whole (with one shared temporary name, 4 of 8
+    such pairs failed)."""
+    import multiprocessing
+    ctx = multiprocessing.get_context("spawn")
+    for trial in range(3):
+        out = tmp_path / str(trial)
+        barrier = ctx.Barrier(2)
+        procs = [ctx.Process(target=_build_at_the_barrier, args=(barrier, str(out), "PIDController")) for _ in range(2)]
+        for p in procs:
+            p.start()
+        for p in procs:
+            p.join()
+        assert [p.exitcode for p in procs] == [0, 0]
+        with zipfile.ZipFile(out / "PIDController.fmu") as z:
+            assert z.testzip() is None
+        assert [p.name for p in out.iterdir()] == ["PIDController.fmu"]
+
+
 def test_types_platform_and_version(fmu):
     f = RawFMU(fmu)
     assert f.fmi2GetTypesPlatform() == b"default"

@@ -77,13 +77,15 @@ def sanitizer_env(**extra) -> dict[str, str]:
 
 def test_fmu_suite_under_asan_and_ubsan(sanitized_dir):
     env = sanitizer_env(COSIM_FMU_DIR=str(sanitized_dir), COSIM_SANITIZED="1")
-    # two xdist workers: the outer session waits here, so the inner run may have both cores; a
-    # sanitizer error ends its worker with exit code 86 / 87, which fails the run (returncode below).
-    # -s: the sanitizer writes its report to fd 2 as the worker dies; with pytest's capture on, that
-    # report went down with the worker, and the stderr checks below could never see it
+    # two xdist workers of its own (the outer session's other worker keeps running tests beside
+    # them); a sanitizer error ends its worker with exit code 86 / 87, which fails the run
+    # (returncode below). -s: the sanitizer writes its report to fd 2 as the worker dies; with
+    # pytest's capture on, that report went down with the worker, and the stderr checks below
+    # could never see it. No wall-clock limit (measured 630 s on a loaded machine, 3 busy loops on
+    # 2 cores): a hung test dumps its stacks after 600 s instead (faulthandler_timeout)
     proc = subprocess.run([sys.executable, "-m", "pytest", "-q", "-s", "-p", "no:cacheprovider", "-n", "2",
-                           *[str(HERE / f) for f in SUITE]],
-                          cwd=ROOT, env=env, capture_output=True, text=True, timeout=1800)
+                           "-o", "faulthandler_timeout=600", *[str(HERE / f) for f in SUITE]],
+                          cwd=ROOT, env=env, capture_output=True, text=True)
     tail = (proc.stdout[-4000:] + "\n" + proc.stderr[-6000:])
     assert "ERROR: AddressSanitizer" not in proc.stderr and "runtime error:" not in proc.stderr, tail
     assert proc.returncode == 0, tail

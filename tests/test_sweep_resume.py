@@ -131,6 +131,9 @@ def test_runs_are_matched_by_their_parameters_not_their_place(fmu_dir, tmp_path,
 
 
 HELD_AT = 11             # the finished runs when the interrupt arrives (of 60: 30 masses x 2 trajectories)
+#: `python -m l1_pneumatic_cosim ARGS` with Python's own SIGINT handler, even where SIGINT came ignored
+SWEEP_WITH_SIGINT = ("import runpy, signal; signal.signal(signal.SIGINT, signal.default_int_handler); "
+                     "runpy.run_module('l1_pneumatic_cosim', run_name='__main__', alter_sys=True)")
 
 
 @pytest.mark.slow
@@ -144,11 +147,11 @@ def test_ctrl_c_on_a_pool_keeps_the_finished_runs(fmu_dir, tmp_path):
             "--no-progress", "--fmu-dir", str(fmu_dir), "--no-build", "--out", str(out)]
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parent.parent)}
     env.pop(TEST_HOLD_ENV, None)
-    # SIGINT back to its default in the sweep: a test runner started as a background job inherits
-    # it ignored, and an ignored SIGINT would never reach the sweep's Python
-    p = subprocess.Popen([sys.executable, "-m", "l1_pneumatic_cosim", *args], start_new_session=True, text=True,
+    # Python's SIGINT handler in the sweep: a test runner started as a background job passes
+    # SIGINT on ignored, and an ignored SIGINT would never reach the sweep's Python. The child sets
+    # it itself (a preexec_fn is unsafe in this threaded process: the child could deadlock)
+    p = subprocess.Popen([sys.executable, "-c", SWEEP_WITH_SIGINT, *args], start_new_session=True, text=True,
                          env={**env, TEST_HOLD_ENV: f"{HELD_AT}:{held}"},
-                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     journal = out / JOURNAL
     try:
@@ -269,7 +272,7 @@ def scheduler():
 def _wait_for_workers(address, n):
     import distributed
     with distributed.Client(address, set_as_default=False) as c:
-        c.wait_for_workers(n, timeout=60)
+        c.wait_for_workers(n)                          # however long the workers take to start
 
 
 @pytest.mark.slow
@@ -284,16 +287,20 @@ def test_dask_lost_worker_runs_are_retried_once_each(fmu_dir, scheduler, tmp_pat
     want = sweep_runs.run_grid(specs, workers=1)
     arrived = []
 
-    def kill_once_it_holds_a_run():
-        deadline = time.monotonic() + 120              # only against a hang: the run waits for the kill
-        while not any(held.iterdir()) and time.monotonic() < deadline:
+    finished = threading.Event()
+
+    def kill_once_it_holds_a_run():                    # however long that takes: the run waits for the kill
+        while not any(held.iterdir()) and not finished.is_set():
             time.sleep(0.01)
         workers[1].kill()                              # a worker process dies while it holds a run
     killer = threading.Thread(target=kill_once_it_holds_a_run, daemon=True)
     killer.start()
-    got = sweep_runs.run_grid(specs, dask=address, simulate=held_simulate, chunksize=1,
-                              on_result=lambda i, row: arrived.append(i))
-    killer.join(timeout=120)
+    try:
+        got = sweep_runs.run_grid(specs, dask=address, simulate=held_simulate, chunksize=1,
+                                  on_result=lambda i, row: arrived.append(i))
+    finally:
+        finished.set()
+    killer.join()
     assert any(held.iterdir()), "worker 1 never held a run"
     assert workers[1].wait(timeout=60) != 0
     assert sorted(arrived) == list(range(16))          # every run reported exactly once

@@ -47,6 +47,7 @@ from l1_pneumatic_cosim import compiler
 from l1_pneumatic_cosim import fmu_src as _fmu_src_package   # the C sources' folder, in a checkout or a wheel
 from l1_pneumatic_cosim.errors import CosimError
 from l1_pneumatic_cosim.fmu import description3, documentation
+from l1_pneumatic_cosim.recording import atomic_path
 from l1_pneumatic_cosim.fmu.interface import interface_guid, load_interface, render_header, render_model_description, render_table
 
 FMU_SRC = Path(_fmu_src_package.__file__).resolve().parent
@@ -128,10 +129,12 @@ def generation_date(model_dir: Path, fmi_version: int = 2) -> str:
     files = [f for f in source_files(model_dir, fmi_version) if f.is_relative_to(FMU_SRC)]
     stamp = os.environ.get("SOURCE_DATE_EPOCH")
     if not stamp:
+        # no timeout: a busy machine must not change the answer (git missing or no repository:
+        # the fallback below)
         try:
             stamp = subprocess.run(["git", "log", "-1", "--format=%ct", "--", *map(str, files)], cwd=FMU_SRC,
-                                   capture_output=True, text=True, timeout=10).stdout.strip()
-        except (OSError, subprocess.SubprocessError):
+                                   capture_output=True, text=True).stdout.strip()
+        except OSError:
             stamp = ""
     if not stamp:
         stamp = max(f.stat().st_mtime for f in files)
@@ -205,15 +208,15 @@ def compile_win64_library(sources: Path, output: Path, cc: str | None = None) ->
 
 
 def _zip_dir(folder: Path, target: Path, date: str) -> None:
+    """The FMU archive, all at once (atomic_path: never a half-written FMU, and two builds into
+    one folder each write a temporary file of their own)."""
     stamp = time.strptime(date, "%Y-%m-%dT%H:%M:%SZ")[:6]
-    tmp = target.with_suffix(".fmu.tmp")
-    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
+    with atomic_path(target) as tmp, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
         for f in sorted(p for p in folder.rglob("*") if p.is_file()):
             info = zipfile.ZipInfo(f.relative_to(folder).as_posix(), date_time=stamp)
             info.compress_type = zipfile.ZIP_DEFLATED
             info.external_attr = 0o644 << 16
             zf.writestr(info, f.read_bytes())
-    tmp.replace(target)  # never leave a half-written FMU behind
 
 
 def _leave_header_beside_sources(header: Path, model_dir: Path) -> None:

@@ -194,7 +194,7 @@ def ensure_fmus(names: Iterable[str], fmu_dir: str | os.PathLike | None = None, 
         folder.mkdir(parents=True, exist_ok=True)
     except OSError as e:
         raise FMUNotFoundError(f"cannot create the FMU folder {folder}: {e.strerror or e}") from e
-    with FileLock(str(folder / ".build.lock")):
+    with build_lock(folder):
         for n, p in paths.items():
             if not needs_build(p, n, fmi_version):   # another process may have built it meanwhile
                 continue
@@ -205,6 +205,11 @@ def ensure_fmus(names: Iterable[str], fmu_dir: str | os.PathLike | None = None, 
                 log(f"building {n}.fmu into {folder} ...")
             _fmu_build().build_fmu(n, folder, log=log, fmi_version=fmi_version)
     return paths
+
+
+def build_lock(folder: Path) -> FileLock:
+    """The lock every build into the FMU folder `folder` holds (builds of other processes wait)."""
+    return FileLock(str(Path(folder) / ".build.lock"))
 
 
 # --- the FMUs of a wheel ------------------------------------------------------------------------
@@ -220,7 +225,9 @@ def build_packaged(folder: str | os.PathLike, version: str = "", log: Callable[[
     Raises l1_pneumatic_cosim.fmu.build.BuildError (e.g. no C compiler)."""
     from l1_pneumatic_cosim import compiler
     folder = Path(folder)
-    built = _fmu_build().build_all(folder, log=log)
+    folder.mkdir(parents=True, exist_ok=True)
+    with build_lock(folder):
+        built = _fmu_build().build_all(folder, log=log)
     cc = compiler.find_compiler()
     mingw = compiler.find_mingw()
     manifest = {
