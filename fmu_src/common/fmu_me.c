@@ -21,16 +21,23 @@ FmuStatus fmu_me_check(FmuInstance *inst, const char *function, unsigned allowed
     return fmu_check_phase(inst, function, allowed);
 }
 
-static FmuStatus check_state_count(const FmuInstance *inst, const char *function, size_t n, const void *array) {
-    if (n != (size_t)N_CONTINUOUS_STATES) {
-        LOG_ERROR(inst, "%s: nx = %zu, but the model has %d continuous states", function, n, N_CONTINUOUS_STATES);
+/* The host's array size n (named n_name) is the model's count of `things`, and the array is
+ * there when n > 0. */
+static FmuStatus check_count(const FmuInstance *inst, const char *function, size_t n, const void *array, int count,
+                             const char *n_name, const char *things, const char *array_name) {
+    if (n != (size_t)count) {
+        LOG_ERROR(inst, "%s: %s = %zu, but the model has %d %s", function, n_name, n, count, things);
         return FMU_ERROR;
     }
     if (n > 0 && !array) {
-        LOG_ERROR(inst, "%s: the state vector is NULL while nx = %zu", function, n);
+        LOG_ERROR(inst, "%s: %s is NULL while %s = %zu", function, array_name, n_name, n);
         return FMU_ERROR;
     }
     return FMU_OK;
+}
+
+static FmuStatus check_state_count(const FmuInstance *inst, const char *function, size_t n, const void *array) {
+    return check_count(inst, function, n, array, N_CONTINUOUS_STATES, "nx", "continuous states", "the state vector");
 }
 
 FmuStatus fmu_set_time(FmuInstance *inst, const char *function, unsigned allowed, double t) {
@@ -118,15 +125,10 @@ FmuStatus fmu_get_nominals(FmuInstance *inst, const char *function, unsigned all
 }
 
 FmuStatus fmu_get_event_indicators(FmuInstance *inst, const char *function, unsigned allowed, double z[], size_t n) {
-    if (fmu_me_check(inst, function, allowed) != FMU_OK) return FMU_ERROR;
-    if (n != (size_t)N_EVENT_INDICATORS) {
-        LOG_ERROR(inst, "%s: ni = %zu, but the model has %d event indicators", function, n, N_EVENT_INDICATORS);
+    if (fmu_me_check(inst, function, allowed) != FMU_OK ||
+        check_count(inst, function, n, z, N_EVENT_INDICATORS, "ni", "event indicators", "the event indicator array") !=
+            FMU_OK)
         return FMU_ERROR;
-    }
-    if (n > 0 && !z) {
-        LOG_ERROR(inst, "%s: the event indicator array is NULL while ni = %zu", function, n);
-        return FMU_ERROR;
-    }
 #if N_EVENT_INDICATORS > 0
     if (core_refresh_outputs(inst, function) != FMU_OK) return FMU_ERROR;
     return copy_evaluated(inst, function, "event indicator", FMU_EVENT_INDICATOR_VRS, n, z);

@@ -1,7 +1,7 @@
 /* The stepping kernel of l1_pneumatic_cosim.master: executes the master's precomputed call plan for many
  * communication points per call, so that no Python runs between the FMI calls.
  *
- * The plan is what l1_pneumatic_cosim.master.cosimulation._Plan builds for its pure-Python loop: for every point k a
+ * The plan is what l1_pneumatic_cosim.master.plan.RunPlan builds for its pure-Python loop: for every point k a
  * sequence of fmi2GetReal / fmi2SetReal calls (or fmi3GetFloat64 / fmi3SetFloat64, and
  * fmi2SetRealInputDerivatives) on one row of the record matrix (the call's
  * values are the `nvr` doubles at column `column` of row k: GetReal writes them, SetReal reads
