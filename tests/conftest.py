@@ -29,7 +29,8 @@ def fmu_dir():
     pytest-xdist workers and concurrent sessions wait on a lock, not on a clock, while one builds;
     a build a running session uses is never pruned (it holds a shared lock on it)."""
     if os.environ.get("COSIM_FMU_DIR"):  # prebuilt FMUs, e.g. the --sanitize build of tests/test_sanitizers.py
-        return Path(os.environ["COSIM_FMU_DIR"])
+        yield Path(os.environ["COSIM_FMU_DIR"])
+        return
     root = cache_dir("test-fmus")
     root.mkdir(parents=True, exist_ok=True)
     out = root / build.inputs_digest()[:20]
