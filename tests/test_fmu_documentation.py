@@ -94,7 +94,7 @@ def test_the_plant_example_moves_the_plant(fmu_dir, tmp_path):
     pressures apart (p_P above p_N) as a force balance needs."""
     folder = tmp_path / "plant"
     zipfile.ZipFile(fmu_dir / "PneumaticActuator.fmu").extractall(folder)
-    _, result = documentation.run_example(load_interface(fmu_build.FMU_SRC / "PneumaticActuator"), folder, 2)
+    _, result = documentation.run_example(load_interface(fmu_build.FMU_SRC / "PneumaticActuator"), folder)
     before = result["time"] < 2.0
     assert 5e-3 < np.abs(result["y"][before]).max() < 0.05
     assert result["p_P"][-1] - result["p_N"][-1] > 1e4

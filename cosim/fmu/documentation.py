@@ -89,7 +89,7 @@ EXAMPLES = {
 
 # --- the usage example ------------------------------------------------------------------------
 
-def example_code(iface: ModelInterface, fmu_path: str, fmi_version: int) -> str:
+def example_code(iface: ModelInterface, fmu_path: str) -> str:
     """A complete fmpy script that runs the model's Example and prints its last outputs."""
     ex = EXAMPLES[iface.name]
     inputs = [v for v in iface.variables if v.causality == "input"]
@@ -107,10 +107,10 @@ def example_code(iface: ModelInterface, fmu_path: str, fmi_version: int) -> str:
     return "\n".join(lines) + "\n"
 
 
-def run_example(iface: ModelInterface, folder: Path, fmi_version: int):
+def run_example(iface: ModelInterface, folder: Path):
     """Runs the usage example itself on the FMU unpacked in folder: (input signals, result)."""
     namespace: dict = {}
-    code = example_code(iface, str(folder), fmi_version).replace("print(", "(")
+    code = example_code(iface, str(folder)).replace("print(", "(")
     try:
         exec(compile(code, f"<usage example of {iface.name}>", "exec"), namespace)
     except Exception as e:
@@ -280,7 +280,7 @@ def render_index(iface: ModelInterface, fmi_version: int, token: str, platforms:
 </table>
 <h2 id="usage">Using it from Python (fmpy)</h2>
 <p>{esc(ex.caption[0].upper() + ex.caption[1:])}. This script made the plot below (with the FMU just built):</p>
-<pre><code class="language-python">{esc(example_code(iface, fmu_path, fmi_version))}</code></pre>
+<pre><code class="language-python">{esc(example_code(iface, fmu_path))}</code></pre>
 <p><img src="reference.png" alt="{esc(iface.name)}: the usage example's result" /></p>
 """
     return head + markdown_to_html(model_markdown(iface)) + "\n</body>\n</html>\n"
@@ -316,7 +316,7 @@ def write_documentation(root: Path, iface: ModelInterface, fmi_version: int, tok
     code = (root / "sources" / "all.c").read_bytes()
 
     def plot(path: Path) -> None:
-        signals, result = run_example(iface, root, fmi_version)
+        signals, result = run_example(iface, root)
         draw_reference(iface, signals, result, path, fmi_version)
 
     _cached(_key(code, str(fmi_version), repr(EXAMPLES[iface.name])), "-reference.png", plot, root / PLOT)

@@ -117,7 +117,7 @@ def run_study(fmu_dir: Path, doc: Path, grid_dir: Path | None, workers: int = 2,
     img = doc.parent
     img.mkdir(parents=True, exist_ok=True)
 
-    # 1. Gamma sweep of every variant at its filter gain, both trajectories, with and without F
+    # part 1: Gamma sweep of every variant at its filter gain, both trajectories, with and without F
     sweep = [_spec("l1-v5", w, F, _l1(v, g), fmu_dir=fmu_dir, tag=f"v{v}")
              for v in sorted(GAIN) for g in GAMMAS for w in (W_SLOW, W_FAST) for F in (200.0, 0.0)]
     refs = [_spec(c, w, F, p, fmu_dir=fmu_dir, tag=t)
@@ -136,7 +136,7 @@ def run_study(fmu_dir: Path, doc: Path, grid_dir: Path | None, workers: int = 2,
     def ref(tag, wp, F=200.0):
         return next(r for r in rrows if r["tag"] == tag and r["w_over_pi"] == wp and r["F_amp"] == F)
 
-    # 2. the default controller and the paper-literal law, at the FMU's default Gamma and at each best
+    # part 2: the default controller and the paper-literal law, at the FMU's default Gamma and at each best
     g0 = best[0][0]
     l1_fmu = fmu_store.fmu_path(fmu_store.L1, fmu_dir)
 
@@ -157,7 +157,7 @@ def run_study(fmu_dir: Path, doc: Path, grid_dir: Path | None, workers: int = 2,
     ]
     tspecs = [_spec(c, w, F, p, fmu_dir=fmu_dir, tag=lab) for lab, c, p in tab_specs
               for w in (W_SLOW, W_FAST) for F in (200.0, 0.0)]
-    # 3. the error floor: the force held over 1 ms, integrated with its derivative (the default),
+    # part 2: the error floor: the force held over 1 ms, integrated with its derivative (the default),
     #    or refreshed every 0.1 ms
     floor_cases = [("L1 variant 2 (no beta)", "l1-v5", _l1(2, best[2][0])),
                    ("L1 variant 3 (with beta)", "l1-v5", _l1(3, best[3][0])),
@@ -166,15 +166,15 @@ def run_study(fmu_dir: Path, doc: Path, grid_dir: Path | None, workers: int = 2,
     FLOOR_MODES = (("held", 1, False), ("derivative", 1, True), ("refreshed", 10, False))
     fspecs = [_spec(c, w, 200.0, p, fmu_dir=fmu_dir, tag=f"{lab}|{mode}", f_substeps=n, input_derivatives=ider)
               for lab, c, p in floor_cases for w in (W_SLOW, W_FAST) for mode, n, ider in FLOOR_MODES]
-    # 4. robustness: L1 variant 5 versus PID
+    # part 2: robustness: L1 variant 5 versus PID
     rspecs = []
     for lab, plant, kw, noise in ROBUSTNESS:
         for c in ("l1-v5", "pid"):
             for w in (W_SLOW, W_FAST):
                 rspecs.append(_spec(c, w, kw.get("F_amp", 200.0), {}, plant, noise, fmu_dir=fmu_dir,
                                     tag=f"{lab}|{c}"))
-    # 5. the scenarios where adaptation should matter (l1_pneumatic_cosim.study.robustness)
-    sspecs = robustness.specs(robustness_controllers(fmu_dir), fmu_dir, sensing=sensing)
+    # part 2: the scenarios where adaptation should matter (l1_pneumatic_cosim.study.robustness)
+    sspecs = robustness.specs(robustness.CONTROLLERS, fmu_dir, sensing=sensing)
     part(2, f"the tables, the error floor and the robustness scenarios, {len(tspecs + fspecs + rspecs + sspecs)} runs")
     more = run_specs(tspecs + fspecs + rspecs + sspecs, workers=workers)
     trows = more[:len(tspecs)]
@@ -186,10 +186,10 @@ def run_study(fmu_dir: Path, doc: Path, grid_dir: Path | None, workers: int = 2,
                  ("L1 paper-literal (variant 0)", _spec("l1-v5", W_SLOW, params={"variant": 0, "Gamma": g0},
                                                         fmu_dir=fmu_dir)),
                  ("PID", _spec("pid", W_SLOW, fmu_dir=fmu_dir))], img / "tracking-study-traces.png")
-    # 6. the ablation of the gain-adaptive default (cosim/study/gain_ablation.py)
+    # part 3: the ablation of the gain-adaptive default (cosim/study/gain_ablation.py)
     part(3, "the ablation of the gain-adaptive controller")
     gain = gain_ablation.run_study(fmu_dir, workers)
-    # 7. remedies, ablation, beta (cosim/study/remedies.py); re-runs the Gamma x K grid into grid_dir
+    # part 4: remedies, ablation, beta (cosim/study/remedies.py); re-runs the Gamma x K grid into grid_dir
     part(4, "the remedies and the Gamma x K grid")
     rem = study_remedies.run(fmu_dir, grid_dir, workers)
 
@@ -205,7 +205,7 @@ def run_study(fmu_dir: Path, doc: Path, grid_dir: Path | None, workers: int = 2,
     w("")
     w("## Summary")
     w("")
-    # 9. the default since bench sensing became it (cosim/study/bench_adaptive.py), quoted first
+    # part 5: the default since bench sensing became it (cosim/study/bench_adaptive.py), quoted first
     part(5, "the bench-adaptive default (variant 6) on the robustness runs, dry friction included")
     adaptive_section, adaptive = bench_adaptive.section(img)
     ad = adaptive["res"]["bench"]
@@ -250,7 +250,7 @@ def run_study(fmu_dir: Path, doc: Path, grid_dir: Path | None, workers: int = 2,
       f"{row(pid_lab, 0.2)['mean_abs_e'] / d2[0.2]['mean_abs_e']:.0f}x / "
       f"{row(pid_lab, 0.4)['mean_abs_e'] / d2[0.4]['mean_abs_e']:.0f}x better on the nominal plant (the paper "
       "measured about 8x on its bench).")
-    ok = robustness.counts(srows_rob, robustness_controllers(fmu_dir))
+    ok = robustness.counts(srows_rob, robustness.CONTROLLERS)
     w("- **Robustness** (section \"Scenarios where adaptation should matter\": the M x C_max grid, dry friction, "
       "payload and supply changes, both trajectories; on target = smooth and within the paper's numbers): "
       + "; ".join(f"{rob_labels(fmu_dir)[k]} {n}/{m}" for k, (n, m) in ok.items()) + ".")
@@ -418,11 +418,11 @@ def run_study(fmu_dir: Path, doc: Path, grid_dir: Path | None, workers: int = 2,
       f"measure here (`study --sensing {sensing}`): {SENSINGS[sensing].label}. The controllers:")
     w("")
     labels = rob_labels(fmu_dir)
-    for k in robustness_controllers(fmu_dir):
+    for k in robustness.CONTROLLERS:
         w(f"- `{k}`: {labels[k]}")
     w("")
-    L.extend(robustness.table(srows_rob, labels, robustness_controllers(fmu_dir)))
-    ok = robustness.counts(srows_rob, robustness_controllers(fmu_dir))
+    L.extend(robustness.table(srows_rob, labels, robustness.CONTROLLERS))
+    ok = robustness.counts(srows_rob, robustness.CONTROLLERS)
     w("On target (smooth and within the paper's numbers), of " + str(next(iter(ok.values()))[1]) + " runs each: "
       + ", ".join(f"`{k}` {n}" for k, (n, _) in ok.items()) + ".")
     w("")
@@ -444,7 +444,7 @@ def run_study(fmu_dir: Path, doc: Path, grid_dir: Path | None, workers: int = 2,
     for target, ok_, evidence in verdicts:
         w(f"| {target} | {'yes' if ok_ else '**no**'} | {evidence} |")
     w("")
-    counts_all = robustness.counts(srows_rob, robustness_controllers(fmu_dir))
+    counts_all = robustness.counts(srows_rob, robustness.CONTROLLERS)
     best_key = max(counts_all, key=lambda k: counts_all[k][0])
     if all(v for _, v, _ in verdicts):
         w("All targets are met by the exact-state gain-adaptive controller.")
@@ -457,7 +457,7 @@ def run_study(fmu_dir: Path, doc: Path, grid_dir: Path | None, workers: int = 2,
     w("### Ablation of the gain-adaptive controller's parts")
     w("")
     L.extend(gain_ablation.report(gain))
-    # 8. what a bench measures: every controller under the three sensings (cosim/study/bench_sensing.py)
+    # part 6: what a bench measures: every controller under the three sensings (cosim/study/bench_sensing.py)
     part(6, "what a bench measures: every controller under the three sensings")
     bench_section, bench_rows = bench_sensing.section()
     L += ["", bench_section, "", adaptive_section]
@@ -468,16 +468,11 @@ def run_study(fmu_dir: Path, doc: Path, grid_dir: Path | None, workers: int = 2,
     return text
 
 
-def robustness_controllers(fmu_dir) -> tuple[str, ...]:
-    """The robustness table's columns: the presets of l1_pneumatic_cosim.study.robustness."""
-    return robustness.CONTROLLERS
-
-
 def rob_labels(fmu_dir) -> dict[str, str]:
     l1 = fmu_store.fmu_path(fmu_store.L1, fmu_dir)
     pid = fmu_store.fmu_path(fmu_store.PID, fmu_dir)
     return {k: describe(CONTROLLERS[k], l1 if CONTROLLERS[k].model == fmu_store.L1 else pid)
-            for k in robustness_controllers(fmu_dir)}
+            for k in robustness.CONTROLLERS}
 
 
 def _floats(text: str) -> tuple[float, ...]:
