@@ -79,7 +79,7 @@ except ModuleNotFoundError:  # Python 3.10
 
 from l1_pneumatic_cosim.errors import CosimError
 from l1_pneumatic_cosim.fmu import store as fmu_store
-from l1_pneumatic_cosim.recording import float_table
+from l1_pneumatic_cosim.recording import float_table, write_text
 from l1_pneumatic_cosim.loop import PLANT_OUTPUTS, Scenario, closed_loop, controller_spec
 from l1_pneumatic_cosim.loop.sensing import SENSINGS
 
@@ -231,10 +231,10 @@ def write_csv(data: np.ndarray, path: Path, names: Sequence[str] | None = None) 
     cols = [data[n].tolist() for n in names]
     lines += [",".join(map(_number, row)) for row in zip(*cols)]
     text = "\n".join(lines) + "\n"
-    path.write_text(text)
     size = len(text.encode())
     if size > MAX_CSV_BYTES:
         raise CrossCheckError(f"{path.name} is {size} bytes; the cross-check rules allow at most {MAX_CSV_BYTES}")
+    write_text(path, text)               # all at once, and only a file the rules allow
     return size
 
 
