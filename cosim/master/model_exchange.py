@@ -10,7 +10,9 @@ derivatives as fmi2SetRealInputDerivatives does, and the integration then follow
 x(t_k) + x'(t_k) (t - t_k), as the co-simulation plant integrates them. State events are
 handled: the FMU keeps the relations behind its event indicators frozen between events (the
 plant's end stops), so both integrators locate each sign change of an indicator, take the FMU
-through Event Mode there and go on from the crossing. Time events and step events are not
+through Event Mode there and go on from the crossing (Dormand-Prince compares the signs at the
+ends of each communication step, so a sign change and back within one step goes unseen; CVode
+at each of its internal steps). Time events and step events are not
 handled (an FMU that asks for one stops the run with that reason).
 
 Two integrators (ModelExchange.integrator):

@@ -18,7 +18,9 @@
  * (FMI's Continuous-Time Mode), so a step integrates from event to event. Where an indicator
  * changes sign over a segment, the crossing is located by bisection on re-integrations from the
  * segment's start (to 1e-9 of the communication step); there, just past it, the FMU goes
- * through Event Mode (its discrete-state update) and back, and the step goes on from there.
+ * through Event Mode (its discrete-state update) and back, and the step goes on from there with
+ * the step-size proposal the segment started with. The signs are compared at the ends of the
+ * communication step: an indicator that changes sign and back within one step goes unseen.
  *
  * Status: an evaluation the FMU discards (a trial state outside its domain) rejects the trial
  * step, which the integrator retries smaller; an error stops the step with the FMU's status; an
@@ -291,6 +293,7 @@ static int locate_crossing(cosim_me *me, double from, double span, double h_next
         }
     }
     memcpy(me->x, me->x_cross, (size_t)me->nx * sizeof *me->x);
+    me->h_next = h_next;               /* not the last trial's: the segment's own */
     *where = hi;
     return ME_OK;
 }
