@@ -239,7 +239,7 @@ class MEInstance(FMUInstance):
                 if not state_event:
                     break
                 self._set_time(t_end)       # CVode stopped at a located crossing (state set there)
-                self._cvode_event(t_end)
+                self._cvode_event()
                 self._solver.reset(t_end)
             if abs(t_end - (t + h)) > 1e-12 * max(1.0, abs(t + h)):
                 self.log.append((3, "logStatusError", f"CVode stopped at t = {t_end} before {t + h}"))
@@ -254,7 +254,7 @@ class MEInstance(FMUInstance):
             self.log.append((3, "logStatusError", " ".join(str(e).split())))
             return 3
 
-    def _cvode_event(self, t: float) -> None:
+    def _cvode_event(self) -> None:
         """A state event CVode located: Event Mode, the discrete-state update, back."""
         self.slave.enterEventMode()
         self._event_iteration()
