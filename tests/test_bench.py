@@ -13,7 +13,7 @@ import pytest
 from l1_pneumatic_cosim.loop import CONTROLLERS, Scenario, closed_loop
 from l1_pneumatic_cosim.loop.sensing import BENCH_SENSORS
 from l1_pneumatic_cosim.master import FMUDescription
-from l1_pneumatic_cosim.tools import bench
+from l1_pneumatic_cosim.tools import bench, bench_loops
 from l1_pneumatic_cosim.cli import main
 
 FIGURES = ("master_s", "master_total_s", "master_python_s", "master_fmi3_s", "master_me_s", "c_loop_s", "fmpy_loop_s",
@@ -82,7 +82,7 @@ def test_the_loops_wire_bench_sensing_as_the_master(key, plant_fmu, l1_fmu):
     p_P and p_N (never v and a, which are read from the plant for the record only), the plant's
     sensors and the controller's mode are set, and the true position is read after u."""
     sim = closed_loop(CONTROLLERS[key], Scenario(input_derivatives=False, stop=0.05), plant_fmu, l1_fmu)
-    layout = bench.LoopLayout(sim)
+    layout = bench_loops.LoopLayout(sim)
     assert layout.meas == ["y", "p_P", "p_N"] and "v" in layout.plant_out and "a" in layout.plant_out
     assert [layout.plant_out[i] for i in layout.meas_index] == layout.meas
     assert layout.refs == ["y_ref", "y_ref_d", "y_ref_dd", "y_ref_ddd"] and layout.plant_rec == ["y_true"]
@@ -95,7 +95,7 @@ def test_the_loops_wire_bench_sensing_as_the_master(key, plant_fmu, l1_fmu):
     assert set_[("controller", "sensing")] == ("integer", 1)
     assert len(set_) == len(sim.parameters)
     # an exact-state run is wired with v and a, nothing read after u
-    exact = bench.LoopLayout(closed_loop(CONTROLLERS["l1-v5"], Scenario(sensing="exact", input_derivatives=False,
+    exact = bench_loops.LoopLayout(closed_loop(CONTROLLERS["l1-v5"], Scenario(sensing="exact", input_derivatives=False,
                                                                          stop=0.05), plant_fmu, l1_fmu))
     assert exact.meas == ["y", "v", "a", "p_P", "p_N"] and exact.plant_rec == []
 

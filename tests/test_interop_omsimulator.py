@@ -94,22 +94,22 @@ def test_load_capi_falls_back_to_the_vendored_build_or_says_what_to_do(stand_ins
 
 def test_bench_runs_the_pip_package_when_importable(stand_ins, monkeypatch, fmu_dir, tmp_path):
     from l1_pneumatic_cosim.loop import Scenario
-    from l1_pneumatic_cosim.tools import bench
+    from l1_pneumatic_cosim.tools import bench_loops
     pip, _ = stand_ins
     monkeypatch.syspath_prepend(str(pip))
     monkeypatch.setenv(omsimulator.CACHE_ENV_VAR, str(tmp_path / "empty-cache"))   # no vendored build needed
-    loop = bench.OMSimulatorLoop(fmu_dir, Scenario(stop=0.01), tmp_path, build=False, log=lambda m: None)
+    loop = bench_loops.OMSimulatorLoop(fmu_dir, Scenario(stop=0.01), tmp_path, build=False, log=lambda m: None)
     assert loop.skipped is None and (loop.version, loop.source) == ("pip-stand-in", "pypi")
 
 
 def test_bench_falls_back_to_the_vendored_build_or_says_why(stand_ins, monkeypatch, fmu_dir, tmp_path):
     from l1_pneumatic_cosim.loop import Scenario
-    from l1_pneumatic_cosim.tools import bench
-    loop = bench.OMSimulatorLoop(fmu_dir, Scenario(stop=0.01), tmp_path / "a", build=False, log=lambda m: None)
+    from l1_pneumatic_cosim.tools import bench_loops
+    loop = bench_loops.OMSimulatorLoop(fmu_dir, Scenario(stop=0.01), tmp_path / "a", build=False, log=lambda m: None)
     assert loop.skipped is None and (loop.version, loop.source) == ("vendored-stand-in", "vendored")
     monkeypatch.setattr(omsimulator, "_capi", None)
     monkeypatch.setenv(omsimulator.CACHE_ENV_VAR, str(tmp_path / "empty-cache"))
-    loop = bench.OMSimulatorLoop(fmu_dir, Scenario(stop=0.01), tmp_path / "b", build=False, log=lambda m: None)
+    loop = bench_loops.OMSimulatorLoop(fmu_dir, Scenario(stop=0.01), tmp_path / "b", build=False, log=lambda m: None)
     assert "not pip-installed and no build" in loop.skipped and loop.source is None
 
 

@@ -25,7 +25,7 @@ import l1_pneumatic_cosim.master.cosimulation as master
 from l1_pneumatic_cosim.master import kernel as ckernel
 from l1_pneumatic_cosim.master import CoSimulation, CosimError, KernelWarning
 from l1_pneumatic_cosim.loop import CONTROLLERS, Scenario, closed_loop
-from l1_pneumatic_cosim.tools import bench
+from l1_pneumatic_cosim.tools import bench_loops
 
 GET = CFUNCTYPE(c_int, c_void_p, POINTER(c_uint), c_size_t, POINTER(c_double))
 SET = CFUNCTYPE(c_int, c_void_p, POINTER(c_uint), c_size_t, POINTER(c_double))
@@ -231,7 +231,7 @@ def test_without_a_compiler_a_sweep_warns_once_and_its_workers_do_not(fmu_dir, m
     assert "cosim sweep: warning:" in err and "1 perturbation case)" in err
 
 
-@pytest.mark.parametrize("source", [ckernel.STEPPER_SOURCE, bench.BENCH_LOOP_SOURCE])
+@pytest.mark.parametrize("source", [ckernel.STEPPER_SOURCE, bench_loops.BENCH_LOOP_SOURCE])
 def test_c_sources_build_without_warnings(source: Path, tmp_path):
     import fmpy
     cc = ckernel.find_compiler()
