@@ -12,7 +12,8 @@ from pathlib import Path
 import pytest
 
 from l1_pneumatic_cosim.fmu.build import FMU_SRC
-from l1_pneumatic_cosim.fmu.interface import InterfaceError, load_interface, render_header, render_table
+from l1_pneumatic_cosim.fmu.c_tables import render_header, render_table
+from l1_pneumatic_cosim.fmu.interface import InterfaceError, load_interface
 from fmu_util import RawFMU, vr_array
 
 L1_DIR = FMU_SRC / "L1FuzzyController"

@@ -17,8 +17,9 @@ from fmpy import read_model_description
 
 from l1_pneumatic_cosim import compiler
 from l1_pneumatic_cosim.fmu import build
-from l1_pneumatic_cosim.fmu.interface import (InterfaceError, Variable, interface_guid, load_interface, render_header,
-                             render_model_description, render_table)
+from l1_pneumatic_cosim.fmu.c_tables import render_header, render_table
+from l1_pneumatic_cosim.fmu.description2 import interface_guid, render_model_description
+from l1_pneumatic_cosim.fmu.interface import InterfaceError, Variable, load_interface
 
 MODELS = build.model_names()
 

@@ -537,7 +537,8 @@ def _copy_with(tmp_path, old, new):
 
 def test_the_state_tables_come_from_model_toml():
     from l1_pneumatic_cosim.fmu import build
-    from l1_pneumatic_cosim.fmu.interface import load_interface, render_header, render_table
+    from l1_pneumatic_cosim.fmu.c_tables import render_header, render_table
+    from l1_pneumatic_cosim.fmu.interface import load_interface
     iface = load_interface(build.FMU_SRC / "PneumaticActuator")
     assert iface.states == STATES and iface.derivatives == DERIVATIVES and iface.directional_derivatives
     header, table = render_header(iface, "{x}", 2), render_table(iface)

@@ -48,7 +48,10 @@ from l1_pneumatic_cosim import fmu_src as _fmu_src_package   # the C sources' fo
 from l1_pneumatic_cosim.errors import CosimError
 from l1_pneumatic_cosim.fmu import description3, documentation
 from l1_pneumatic_cosim.recording import atomic_path
-from l1_pneumatic_cosim.fmu.interface import interface_guid, load_interface, render_header, render_model_description, render_table
+from l1_pneumatic_cosim.fmu import c_tables, description2, xml_parts
+from l1_pneumatic_cosim.fmu.c_tables import render_header, render_table
+from l1_pneumatic_cosim.fmu.description2 import interface_guid, render_model_description
+from l1_pneumatic_cosim.fmu.interface import load_interface
 
 FMU_SRC = Path(_fmu_src_package.__file__).resolve().parent
 FMI_VERSIONS = (2, 3)
@@ -116,7 +119,8 @@ def source_files(model_dir: Path, fmi_version: int = 2) -> list[Path]:
     """Everything an FMU is made from (for staleness checks and for sources/)."""
     files = [FMU_SRC / "units.toml", *hand_written_c(LAYER_DIRS[fmi_version]), *hand_written_c(COMMON_DIR),
              *hand_written_c(model_dir), model_dir / "model.toml", Path(__file__),
-             Path(__file__).with_name("interface.py"), GLIBC_BASELINE_HEADER, Path(compiler.__file__)]
+             Path(__file__).with_name("interface.py"), Path(c_tables.__file__), Path(xml_parts.__file__),
+             Path(description2.__file__), GLIBC_BASELINE_HEADER, Path(compiler.__file__)]
     if fmi_version == 3:
         files.append(Path(description3.__file__))
     return files + documentation.source_files()

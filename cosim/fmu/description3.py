@@ -19,14 +19,13 @@ FMI 2.0 description, so the two versions of an FMU cannot drift apart. What diff
 """
 from __future__ import annotations
 
-import hashlib
-import uuid
-
 from lxml import etree
 
-from l1_pneumatic_cosim.fmu.interface import (GENERATION_TOOL, LOG_CATEGORIES, XML_DECLARATION, ModelInterface, Variable,
-                                 _element, _items, _log_categories, _num, _start, _unit_definitions, _used_types,
-                                 dependencies, initial_unknowns, source_files, used_enumerations)
+from l1_pneumatic_cosim.fmu.interface import (GENERATION_TOOL, LOG_CATEGORIES, ModelInterface, Variable, dependencies,
+                                              initial_unknowns, used_enumerations)
+from l1_pneumatic_cosim.fmu.xml_parts import (XML_DECLARATION, bound, compiled_sources, description_guid, element,
+                                              enumeration_items, log_categories, start_value, unit_definitions,
+                                              used_types, xml_number)
 
 FMI_VERSION = "3.0"
 INDEPENDENT = "time"
@@ -44,12 +43,6 @@ def _derivatives(iface: ModelInterface) -> list[Variable]:
     return [iface.variable(n) for n in iface.derivatives]
 
 
-def _bound(v: Variable, b) -> str | None:
-    if b is None:
-        return None
-    return _num(float(b)) if v.vtype == "Real" else str(int(b))
-
-
 def _vrs(iface: ModelInterface, names) -> str:
     return " ".join(str(iface.variable(n).vr) for n in names)
 
@@ -57,61 +50,61 @@ def _vrs(iface: ModelInterface, names) -> str:
 def render_model_description(iface: ModelInterface, token: str, date: str) -> str:
     """modelDescription.xml (FMI 3.0) as text; instantiation_token hashes it rendered without
     token and date."""
-    units, types = _used_types(iface)
+    units, types = used_types(iface)
     de = iface.default_experiment
     me = iface.model_exchange
     directional = iface.directional_derivatives
     flag = {True: "true", False: None}  # capabilities are written only where true (false is the default)
-    root = _element(None, "fmiModelDescription", fmiVersion=FMI_VERSION, modelName=iface.name,
+    root = element(None, "fmiModelDescription", fmiVersion=FMI_VERSION, modelName=iface.name,
                     instantiationToken=token, description=iface.description, generationTool=GENERATION_TOOL,
                     generationDateAndTime=date, variableNamingConvention="flat")
     common = dict(modelIdentifier=iface.name, canGetAndSetFMUState="true", canSerializeFMUState="true",
                   providesDirectionalDerivatives=flag[directional], providesAdjointDerivatives=flag[directional])
     if me:
-        _element(root, "ModelExchange", **common)  # needsCompletedIntegratorStep: false (the default)
-    _element(root, "CoSimulation", **common,
+        element(root, "ModelExchange", **common)  # needsCompletedIntegratorStep: false (the default)
+    element(root, "CoSimulation", **common,
              canHandleVariableCommunicationStepSize=str(iface.can_handle_variable_step).lower())
-    _unit_definitions(root, units)
+    unit_definitions(root, units)
     enums = used_enumerations(iface)
     if types or enums:
-        type_defs = _element(root, "TypeDefinitions")
+        type_defs = element(root, "TypeDefinitions")
         for t in types:
-            _element(type_defs, "Float64Type", name=t["name"], quantity=t["quantity"], unit=t["unit"],
+            element(type_defs, "Float64Type", name=t["name"], quantity=t["quantity"], unit=t["unit"],
                      displayUnit=t.get("displayUnit"))
         for enum in enums:
-            _items(_element(type_defs, "EnumerationType", name=enum.name, description=enum.description or None), enum)
-    _log_categories(root, CATEGORIES)
-    _element(root, "DefaultExperiment", startTime=de["start"], stopTime=de["stop"], tolerance=de.get("tolerance"),
+            enumeration_items(element(type_defs, "EnumerationType", name=enum.name, description=enum.description or None), enum)
+    log_categories(root, CATEGORIES)
+    element(root, "DefaultExperiment", startTime=de["start"], stopTime=de["stop"], tolerance=de.get("tolerance"),
              stepSize=de["step"])
-    variables = _element(root, "ModelVariables")
-    _element(variables, "Float64", name=INDEPENDENT, valueReference=str(independent_vr(iface)),
+    variables = element(root, "ModelVariables")
+    element(variables, "Float64", name=INDEPENDENT, valueReference=str(independent_vr(iface)),
              description="simulation time", causality="independent", variability="continuous")
     for v in iface.variables:
         unit = v.unit if v.unit and not v.declared_type and v.vtype == "Real" else None
         real = v.vtype == "Real"
         derivative = v.derivative
-        _element(variables, _TYPE_ELEMENT[v.vtype], name=v.name, valueReference=str(v.vr),
+        element(variables, _TYPE_ELEMENT[v.vtype], name=v.name, valueReference=str(v.vr),
                  description=v.description or None, causality=v.causality, variability=v.variability,
                  initial=v.initial if v.causality != "input" else None,
-                 declaredType=v.declared_type if real or v.vtype == "Enumeration" else None, unit=unit, start=_start(v),
-                 min=_bound(v, v.min), max=_bound(v, v.max),
-                 nominal=_num(float(v.nominal)) if v.nominal is not None else None,
+                 declaredType=v.declared_type if real or v.vtype == "Enumeration" else None, unit=unit, start=start_value(v),
+                 min=bound(v, v.min), max=bound(v, v.max),
+                 nominal=xml_number(float(v.nominal)) if v.nominal is not None else None,
                  derivative=str(iface.variable(derivative).vr) if derivative else None)
-    structure = _element(root, "ModelStructure")
+    structure = element(root, "ModelStructure")
     for v in iface.variables:
         if v.causality == "output":
-            _element(structure, "Output", valueReference=str(v.vr),
+            element(structure, "Output", valueReference=str(v.vr),
                      dependencies=_vrs(iface, dependencies(iface, v, parameters=True)))
     for v in _derivatives(iface):
         deps = dependencies(iface, v, parameters=True)
-        _element(structure, "ContinuousStateDerivative", valueReference=str(v.vr),
+        element(structure, "ContinuousStateDerivative", valueReference=str(v.vr),
                  dependencies=_vrs(iface, deps) if deps is not None else None)
     for v in initial_unknowns(iface):
-        _element(structure, "InitialUnknown", valueReference=str(v.vr))
+        element(structure, "InitialUnknown", valueReference=str(v.vr))
     for name in iface.event_indicators:
         v = iface.variable(name)
         deps = dependencies(iface, v)
-        _element(structure, "EventIndicator", valueReference=str(v.vr),
+        element(structure, "EventIndicator", valueReference=str(v.vr),
                  dependencies=_vrs(iface, deps) if deps is not None else None)
     return XML_DECLARATION + "\n" + etree.tostring(root, encoding="unicode", pretty_print=True)
 
@@ -119,15 +112,14 @@ def render_model_description(iface: ModelInterface, token: str, date: str) -> st
 def instantiation_token(iface: ModelInterface) -> str:
     """Changes exactly when the FMI 3.0 interface changes (a hash of the description rendered
     without token and date); never equal to the FMI 2.0 GUID of the same model."""
-    text = render_model_description(iface, token="", date="")
-    return "{" + str(uuid.UUID(hashlib.sha256(text.encode()).hexdigest()[:32])) + "}"
+    return description_guid(render_model_description(iface, token="", date=""))
 
 
 def render_build_description(iface: ModelInterface) -> str:
     """sources/buildDescription.xml: one configuration, the amalgamation all.c in C99."""
-    root = _element(None, "fmiBuildDescription", fmiVersion=FMI_VERSION)
-    config = _element(root, "BuildConfiguration", modelIdentifier=iface.name)
-    files = _element(config, "SourceFileSet", language="C99")
-    for f in source_files():
-        _element(files, "SourceFile", name=f)
+    root = element(None, "fmiBuildDescription", fmiVersion=FMI_VERSION)
+    config = element(root, "BuildConfiguration", modelIdentifier=iface.name)
+    files = element(config, "SourceFileSet", language="C99")
+    for f in compiled_sources():
+        element(files, "SourceFile", name=f)
     return XML_DECLARATION + "\n" + etree.tostring(root, encoding="unicode", pretty_print=True)

@@ -1,12 +1,12 @@
 """The one source of truth of an FMU's interface.
 
-Each model folder under ``fmu_src/`` holds a ``model.toml`` with its variable table. From it this
-module renders the FMI 2.0 ``modelDescription.xml`` (l1_pneumatic_cosim.fmu.description3 the FMI 3.0 one) and
-the C files the version-independent core compiles against (``variables.h`` with the value
-references, the sizes of the ``count = N`` entries and the model's capabilities,
-``variables.c`` with the table the core checks calls against and, for Model Exchange, the state
-tables), so the interface is never written twice. modelDescription.xml is built as an lxml tree
-and pretty-printed.
+Each model folder under ``fmu_src/`` holds a ``model.toml`` with its variable table. This module
+reads it into a ModelInterface and checks it; from that come the FMI 2.0 ``modelDescription.xml``
+(l1_pneumatic_cosim.fmu.description2), the FMI 3.0 one (.description3), both built from the
+parts in .xml_parts, and the C files the version-independent core compiles against
+(.c_tables: ``variables.h`` with the value references, the sizes of the ``count = N`` entries and
+the model's capabilities, ``variables.c`` with the table the core checks calls against and, for
+Model Exchange, the state tables), so the interface is never written twice.
 
 Model Exchange: a model has continuous states when some variables of its table carry
 ``derivative = "<state>"``: each such variable is the time derivative of the named state
@@ -36,8 +36,6 @@ the items say, when all those parameters have those values.
 from __future__ import annotations
 
 import functools
-import hashlib
-import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -46,7 +44,6 @@ try:
 except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
-from lxml import etree
 
 GENERATION_TOOL = "l1-pneumatic-cosim codegen 1.0"
 LOG_CATEGORIES = {
@@ -61,8 +58,6 @@ _DEFAULT_VARIABILITY = {"parameter": "fixed", "calculatedParameter": "fixed", "i
                         "output": "continuous", "local": "continuous"}
 _DEFAULT_INITIAL = {"parameter": "exact", "calculatedParameter": "calculated", "input": None,
                     "output": "calculated", "local": "calculated"}
-_C_TYPES = {"Real": "FMU_REAL", "Integer": "FMU_INTEGER", "Boolean": "FMU_BOOLEAN",
-            "Enumeration": "FMU_ENUMERATION"}
 _VARIABILITIES = ("constant", "fixed", "tunable", "discrete", "continuous")
 #: the highest input-derivative order the FMI layer stores (fmi2SetRealInputDerivatives)
 MAX_INPUT_DERIVATIVE_ORDER = 2
@@ -407,131 +402,12 @@ def _check_variable(v: Variable) -> None:
         raise InterfaceError(f"{v.name}: only outputs, state derivatives and event indicators have depends")
 
 
-# --- modelDescription.xml -------------------------------------------------------------------
-
-XML_DECLARATION = '<?xml version="1.0" encoding="UTF-8"?>'  # lxml would write it with single quotes
-
-
-def _num(x) -> str:
-    return repr(float(x)) if isinstance(x, float) else str(x)
-
-
-def _element(parent, tag: str, **attrs) -> etree._Element:
-    """A child element (a root if parent is None) with the attributes that are not None, in order."""
-    el = etree.Element(tag) if parent is None else etree.SubElement(parent, tag)
-    for k, v in attrs.items():
-        if v is not None:
-            el.set(k, v if isinstance(v, str) else _num(v))
-    return el
-
-
-def _unit_definitions(root, units: list[dict]) -> None:
-    """<UnitDefinitions> (the same in FMI 2.0 and 3.0), where there are units: the schema wants at
-    least one child."""
-    if units:
-        unit_defs = _element(root, "UnitDefinitions")
-        for u in units:
-            unit = _element(unit_defs, "Unit", name=u["name"])
-            _element(unit, "BaseUnit", **u["base"])
-            for d in u.get("display", []):
-                _element(unit, "DisplayUnit", name=d["name"], factor=d["factor"])
-
-
-def _log_categories(root, categories: dict[str, str]) -> None:
-    """<LogCategories>: one <Category> per name and description."""
-    element = _element(root, "LogCategories")
-    for name, description in categories.items():
-        _element(element, "Category", name=name, description=description)
-
-
-def _used_types(iface: ModelInterface) -> tuple[list[dict], list[dict]]:
-    used_types = [t for t in iface.types if any(v.declared_type == t["name"] for v in iface.variables)]
-    used_units = {v.unit for v in iface.variables if v.unit} | {t["unit"] for t in used_types}
-    return [u for u in iface.units if u["name"] in used_units], used_types
-
-
-def _start(v: Variable) -> str | None:
-    if v.start is None:
-        return None
-    if v.vtype == "Boolean":
-        return "true" if v.start else "false"
-    return _num(float(v.start) if v.vtype == "Real" else int(v.start))
-
-
-def render_model_description(iface: ModelInterface, guid: str, date: str) -> str:
-    """modelDescription.xml as text (interface_guid hashes it, rendered without GUID and date)."""
-    units, types = _used_types(iface)
-    de = iface.default_experiment
-    root = _element(None, "fmiModelDescription", fmiVersion="2.0", modelName=iface.name, guid=guid,
-                    description=iface.description, generationTool=GENERATION_TOOL, generationDateAndTime=date,
-                    variableNamingConvention="flat", numberOfEventIndicators=str(len(iface.event_indicators)))
-    directional = str(iface.directional_derivatives).lower()
-    if iface.model_exchange:  # one binary for both interfaces, as the schema orders them
-        me = _element(root, "ModelExchange", modelIdentifier=iface.name, completedIntegratorStepNotNeeded="true",
-                      canGetAndSetFMUstate="true", canSerializeFMUstate="true",
-                      providesDirectionalDerivative=directional)
-        files = _element(me, "SourceFiles")
-        for f in source_files():
-            _element(files, "File", name=f)
-    cs = _element(root, "CoSimulation", modelIdentifier=iface.name,
-                  canHandleVariableCommunicationStepSize=str(iface.can_handle_variable_step).lower(),
-                  # only where true (the default is false): the other models' descriptions stay as they were
-                  canInterpolateInputs="true" if iface.can_interpolate_inputs else None,
-                  canGetAndSetFMUstate="true", canSerializeFMUstate="true", providesDirectionalDerivative=directional)
-    files = _element(cs, "SourceFiles")
-    for f in source_files():
-        _element(files, "File", name=f)
-    _unit_definitions(root, units)
-    enums = used_enumerations(iface)
-    if types or enums:
-        type_defs = _element(root, "TypeDefinitions")
-        for t in types:
-            simple = _element(type_defs, "SimpleType", name=t["name"])
-            _element(simple, "Real", quantity=t["quantity"], unit=t["unit"], displayUnit=t.get("displayUnit"))
-        for enum in enums:
-            simple = _element(type_defs, "SimpleType", name=enum.name, description=enum.description or None)
-            _items(_element(simple, "Enumeration"), enum)
-    _log_categories(root, LOG_CATEGORIES)
-    _element(root, "DefaultExperiment", startTime=de["start"], stopTime=de["stop"], stepSize=de["step"],
-             tolerance=de.get("tolerance"))
-    variables = _element(root, "ModelVariables")
-    for i, v in enumerate(iface.variables, 1):
-        variables.append(etree.Comment(f" {i} "))  # the index ModelStructure refers to
-        sv = _element(variables, "ScalarVariable", name=v.name, valueReference=str(v.vr),
-                      description=v.description or None, causality=v.causality, variability=v.variability,
-                      initial=v.initial)
-        unit = v.unit if v.unit and not v.declared_type else None
-        _element(sv, v.vtype, declaredType=v.declared_type, unit=unit, start=_start(v), min=_bound(v, v.min),
-                 max=_bound(v, v.max), nominal=_num(float(v.nominal)) if v.nominal is not None else None,
-                 derivative=str(iface.index(v.derivative)) if v.derivative else None)
-    structure = _element(root, "ModelStructure")
-    outputs = _element(structure, "Outputs")
-    for v in iface.variables:
-        if v.causality == "output":
-            _element(outputs, "Unknown", index=str(iface.index(v.name)),
-                     dependencies=" ".join(str(iface.index(d)) for d in dependencies(iface, v)))
-    if iface.model_exchange:
-        derivatives = _element(structure, "Derivatives")
-        for name in iface.derivatives:
-            deps = dependencies(iface, iface.variable(name))
-            _element(derivatives, "Unknown", index=str(iface.index(name)),
-                     dependencies=" ".join(str(iface.index(d)) for d in deps) if deps is not None else None)
-    initial = _element(structure, "InitialUnknowns")
-    for v in initial_unknowns(iface):
-        _element(initial, "Unknown", index=str(iface.index(v.name)))
-    return XML_DECLARATION + "\n" + etree.tostring(root, encoding="unicode", pretty_print=True)
-
+# --- queries both descriptions make ----------------------------------------------------------
 
 def used_enumerations(iface: ModelInterface) -> list[Enumeration]:
     """The enumeration types some variable is declared with (the descriptions list only those)."""
     used = {v.declared_type for v in iface.variables if v.vtype == "Enumeration"}
     return [e for name, e in iface.enumerations.items() if name in used]
-
-
-def _items(parent, enum: Enumeration) -> None:
-    """The <Item>s of an enumeration type (the same element in FMI 2.0 and 3.0)."""
-    for item in enum.items:
-        _element(parent, "Item", name=item.name, value=str(item.value), description=item.description)
 
 
 def dependencies(iface: ModelInterface, v: Variable, parameters: bool = False) -> list[str] | None:
@@ -551,109 +427,3 @@ def initial_unknowns(iface: ModelInterface) -> list[Variable]:
     return [v for v in iface.variables
             if (v.causality == "output" and v.initial in ("approx", "calculated")) or v.causality == "calculatedParameter"
             or (v.name in me and v.initial in ("approx", "calculated"))]
-
-
-def _bound(v: Variable, b):
-    if b is None:
-        return None
-    return _num(float(b)) if v.vtype == "Real" else str(int(b))
-
-
-def source_files() -> list[str]:
-    """The files of sources/ that a tool compiles (the amalgamation all.c includes the rest)."""
-    return ["all.c"]
-
-
-def interface_guid(iface: ModelInterface) -> str:
-    """A GUID that changes exactly when the interface changes: a hash of the description
-    rendered without its GUID and date."""
-    text = render_model_description(iface, guid="", date="")
-    return "{" + str(uuid.UUID(hashlib.sha256(text.encode()).hexdigest()[:32])) + "}"
-
-
-# --- C files --------------------------------------------------------------------------------
-
-def render_header(iface: ModelInterface, token: str, fmi_version: int = 2) -> str:
-    """variables.h for the FMI `fmi_version` build (token: its GUID / instantiationToken)."""
-    lines = ["/* Generated from model.toml by l1_pneumatic_cosim.fmu.interface: do not edit. */",
-             "#ifndef VARIABLES_H", "#define VARIABLES_H", "",
-             f'#define MODEL_IDENTIFIER "{iface.name}"',
-             f'#define MODEL_GUID "{token}"  /* the FMI {fmi_version}.0 GUID / instantiationToken */',
-             "#define MODEL_TOKEN MODEL_GUID",
-             f"#define N_VARIABLES {len(iface.variables)}",
-             f"#define MAX_INPUT_DERIVATIVE_ORDER {iface.max_input_derivative_order}",
-             f"#define N_CONTINUOUS_STATES {len(iface.states)}",
-             f"#define N_EVENT_INDICATORS {len(iface.event_indicators)}",
-             f"#define MODEL_PROVIDES_DIRECTIONAL_DERIVATIVES {int(iface.directional_derivatives)}"]
-    if iface.sample_period:
-        lines.append(f"#define MODEL_SAMPLE_PERIOD_VR VR_{iface.sample_period}")
-    if fmi_version >= 3:  # the independent variable time, one past the table
-        lines.append("#define FMU_INDEPENDENT_VR N_VARIABLES")
-    lines.append("")
-    lines += [f"#define VR_{v.name} {v.vr}" for v in iface.variables]
-    if iface.counts:  # the sizes of the `count = N` entries, so that C arrays cannot drift from the table
-        lines += ["", *(f"#define COUNT_{name} {n}" for name, n in iface.counts.items())]
-    bounded = [v for v in iface.variables if v.vtype == "Integer" and v.max is not None]
-    if bounded:  # the upper bounds of the Integer variables, so that an array sized by one cannot drift either
-        lines += ["", *(f"#define MAX_{v.name} {int(v.max)}" for v in bounded)]
-    for enum in iface.enumerations.values():
-        lines += _enum_header(enum)
-    lines += ["", "#endif", ""]
-    return "\n".join(lines)
-
-
-def _enum_header(enum: Enumeration) -> list[str]:
-    """The C enum of an enumeration type, its number of items and its dispatch table:
-    `<Type>_TABLE(f)` is an array initialiser of the functions f_<item>, indexed by value, so
-    that model code that dispatches on it fails to compile until it has a function per item."""
-    n = enum.name
-    items = [f"    {n}_{i.name} = {i.value},  /* {_c_comment(i.description)} */" for i in enum.items]
-    table = ", ".join(f"[{n}_{i.name}] = f##_{i.name}" for i in enum.items)
-    return ["", f"/* {n}: {_c_comment(enum.description)} (its items, by value) */", "typedef enum {", *items,
-            f"}} {n};", f"#define {n}_COUNT {len(enum.items)}", f"#define {n}_TABLE(f) {{{table}}}"]
-
-
-def _c_comment(text: str) -> str:
-    return text.replace("*/", "* /")
-
-
-def _c_string(text: str) -> str:
-    return '"' + text.replace("\\", "\\\\").replace('"', '\\"') + '"'
-
-
-def _c_double(x) -> str:
-    return repr(float(x)) if x is not None else "0.0"
-
-
-def render_table(iface: ModelInterface) -> str:
-    causality = {"parameter": "FMU_PARAMETER", "calculatedParameter": "FMU_CALCULATED_PARAMETER",
-                 "input": "FMU_INPUT", "output": "FMU_OUTPUT", "local": "FMU_LOCAL"}
-    variability = {"constant": "FMU_CONSTANT", "fixed": "FMU_FIXED", "tunable": "FMU_TUNABLE",
-                   "discrete": "FMU_DISCRETE", "continuous": "FMU_CONTINUOUS"}
-    rows = []
-    for v in iface.variables:
-        lo = _c_double(v.min) if v.min is not None else "-DBL_MAX"
-        hi = _c_double(v.max) if v.max is not None else "DBL_MAX"
-        start = _c_double(v.start if v.start is not None else 0.0)
-        enum = f"&FMU_ENUMERATION_{v.declared_type}" if v.vtype == "Enumeration" else "NULL"
-        rows.append(f'    {{"{v.name}", {_C_TYPES[v.vtype]}, {causality[v.causality]}, '
-                    f'{variability[v.variability]}, {start}, {lo}, {hi}, {v.max_derivative_order}, {enum}}},')
-    lines = ["/* Generated from model.toml by l1_pneumatic_cosim.fmu.interface: do not edit. */",
-             "#include <float.h>", "#include <stddef.h>", '#include "fmu_core.h"', ""]
-    for enum in iface.enumerations.values():  # the items the core accepts for its variables
-        items = ", ".join(f"{{{i.value}, {_c_string(i.name)}}}" for i in enum.items)
-        lines += [f"static const FmuItem ITEMS_{enum.name}[{enum.name}_COUNT] = {{{items}}};",
-                  f"static const FmuEnumeration FMU_ENUMERATION_{enum.name} = "
-                  f"{{{_c_string(enum.name)}, {enum.name}_COUNT, ITEMS_{enum.name}}};", ""]
-    lines += ["const FmuVariable FMU_VARIABLES[N_VARIABLES] = {", *rows, "};", ""]
-    if iface.model_exchange:  # the state vector: states, their derivatives, nominal values
-        states = [iface.variable(n) for n in iface.states]
-        lines += ["const unsigned FMU_STATE_VRS[N_CONTINUOUS_STATES] = {" + ", ".join(f"VR_{v.name}" for v in states) + "};",
-                  "const unsigned FMU_DERIVATIVE_VRS[N_CONTINUOUS_STATES] = {"
-                  + ", ".join(f"VR_{n}" for n in iface.derivatives) + "};",
-                  "const double FMU_STATE_NOMINALS[N_CONTINUOUS_STATES] = {"
-                  + ", ".join(_c_double(v.nominal) for v in states) + "};", ""]
-    if iface.event_indicators:
-        lines += ["const unsigned FMU_EVENT_INDICATOR_VRS[N_EVENT_INDICATORS] = {"
-                  + ", ".join(f"VR_{n}" for n in iface.event_indicators) + "};", ""]
-    return "\n".join(lines)
