@@ -114,7 +114,7 @@ int main(int argc, char **argv) {
         }
     }
     Trace trace = {problem->rhs, 0.0, 0.0};
-    const OdeProblem ode = {problem->n, traced, &trace, problem->nominal, rel_tol, 1e-4, max_steps};
+    const OdeProblem ode = {problem->n, traced, &trace, problem->nominal, rel_tol, 1e-4, max_steps, NULL};
     for (int k = 0; k < n_steps; k++) {
         for (long r = 0; r < repeats[k]; r++) {
             OdeReport report;

@@ -260,3 +260,12 @@ def test_kernel_build_is_cached_by_content(tmp_path, monkeypatch):
     with pytest.raises(ckernel.KernelUnavailable, match="compiling k.c failed: .*error"):
         ckernel.build(src, folder=tmp_path / "cache")
     assert not list((tmp_path / "cache").glob("*.tmp"))
+
+
+def test_the_model_exchange_stepper_layout_is_the_same_on_both_sides():
+    """kernel.ModelExchange (ctypes) and me_step.c's cosim_me are written twice: a field added to
+    one only shifts the other's, and load() refuses the kernel then (a test run with the C
+    stepper would fall back to Python)."""
+    import ctypes
+    lib = ckernel.library()
+    assert lib.cosim_me_size() == ctypes.sizeof(ckernel.ModelExchange)

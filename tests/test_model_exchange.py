@@ -438,9 +438,10 @@ def test_fmpy_stops_at_the_end_stop_where_the_indicator_says(fmu_dir, version):
 
 
 def test_end_stop_relation_is_frozen_between_events(fmu_dir, version):
-    """FMI: relations change only in Event Mode. In Continuous-Time Mode the end-stop force stays
-    what the last event took, whichever side of the stop the state is set to; an event takes it
-    anew from the state (exactly at a stop the velocity decides); an FMU state carries it."""
+    """FMI: relations change only at events. In Continuous-Time Mode the end-stop force stays what
+    it was when the mode was entered, whichever side of the stop the state is set to; in Event
+    Mode it follows the state at once (the getters of the event iteration see it); the relation
+    is the indicator's sign (exactly on a stop, z = 0: contact); an FMU state carries it."""
     p = Plant(fmu_dir, version, me=True)
     y_stop, k_stop, d_stop, M = p.get("y_stop", "k_stop", "d_stop", "M")
 
@@ -454,7 +455,9 @@ def test_end_stop_relation_is_frozen_between_events(fmu_dir, version):
     assert free_force == 0.0
     _, no_stop = at(y_stop + 1e-3, 0.1)          # past the stop, the relation still the free one
     assert p.get("F_stop")[0] == 0.0
-    p.event()
+    assert p.call("EnterEventMode") == OK        # Event Mode: the relation of the state, before any update
+    assert p.get("F_stop")[0] == pytest.approx(-k_stop * 1e-3 - d_stop * 0.1, rel=1e-12)
+    assert p.call("EnterContinuousTimeMode") == OK
     force, accel = at(y_stop + 1e-3, 0.1)
     assert force == pytest.approx(-k_stop * 1e-3 - d_stop * 0.1, rel=1e-12)
     assert accel - no_stop == pytest.approx(force / M, rel=1e-9)
@@ -466,11 +469,16 @@ def test_end_stop_relation_is_frozen_between_events(fmu_dir, version):
     assert force == pytest.approx(k_stop * 1e-3 + d_stop * 0.1, rel=1e-12)
     p.event()
     assert at(y_stop - 1e-3, -0.1)[0] == 0.0
-    # exactly at a stop: in contact when moving into it
-    for y, v, in_contact in [(y_stop, 0.1, True), (y_stop, -0.1, False), (-y_stop, -0.1, True), (-y_stop, 0.1, False)]:
-        assert p.set_states([y, v, 4e5, 3e5]) == OK
+    # exactly on a stop (indicator 0) the side the motion enters: contact moving into the stop or
+    # at rest pushed into it (p_P > p_N pushes up), free leaving it
+    for y, v, p_P, p_N, contact in [(y_stop, 0.1, 4e5, 3e5, True), (y_stop, -0.1, 4e5, 3e5, False),
+                                    (-y_stop, -0.1, 4e5, 3e5, True), (-y_stop, 0.1, 4e5, 3e5, False),
+                                    (y_stop, 0.0, 4e5, 3e5, True), (y_stop, 0.0, 3e5, 4e5, False),
+                                    (-y_stop, 0.0, 3e5, 4e5, True), (-y_stop, 0.0, 4e5, 3e5, False)]:
+        assert p.set_states([y, v, p_P, p_N]) == OK
         p.event()
-        assert (at(y, v)[0] != 0.0) == in_contact, (y, v)
+        assert p.set_states([0.0, 0.0, p_P, p_N]) == OK   # frozen: the contact law also away from the stop
+        assert (p.get("F_stop")[0] != 0.0) == contact, (y, v, p_P, p_N)
     # the relation is part of the FMU state: restored, and deserialized in a fresh instance
     assert p.call("SetFMUstate" if version == 2 else "SetFMUState", state) == OK
     assert p.get("F_stop")[0] == pytest.approx(-k_stop * 1e-3 - d_stop * 0.1, rel=1e-12)
@@ -648,6 +656,76 @@ def test_master_model_exchange_locates_the_end_stop_events(fmu_dir, version, int
     assert np.max(np.abs(me["plant.y"] - cs["plant.y"])) < 1e-7
     assert np.array_equal(me["plant.F_stop"] != 0.0, cs["plant.F_stop"] != 0.0)    # on the stop at the same samples
     assert np.max(np.abs(me["plant.F_stop"] - cs["plant.F_stop"])) < 0.1          # k_stop times 1e-7 m
+
+
+def _open_loop(fmu_dir, parameters, u_of_t, h, stop, integrator=None):
+    """y_true at the communication points of the FMI 2.0 plant driven by u(t_k) held over each
+    step h: the co-simulation FMU (integrator None) or the Model Exchange one stepped by the
+    master (its raw doStep, as the master's call plan makes it); and the ME statistics."""
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+    from l1_pneumatic_cosim.master import ModelExchange
+    from l1_pneumatic_cosim.master.model_exchange import MEInstance
+    path = str(plant_path(fmu_dir, 2))
+    md = read_model_description(path)
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    n = int(round(stop / h))
+    if integrator is None:
+        plant = FMU2Slave(guid=md.guid, unzipDirectory=extract(path), modelIdentifier=md.coSimulation.modelIdentifier,
+                          instanceName="cs")
+        plant.instantiate()
+        plant.setupExperiment(startTime=0.0)
+        plant.setReal([vr[k] for k in parameters], list(parameters.values()))
+        plant.enterInitializationMode()
+        plant.exitInitializationMode()
+        y = []
+        for k in range(n):
+            plant.setReal([vr["u"]], [u_of_t(k * h)])
+            plant.doStep(k * h, h)                     # raises on an error status
+            y.append(plant.getReal([vr["y_true"]])[0])
+        plant.terminate()
+        plant.freeInstance()
+        return np.array(y), {}
+    me = MEInstance("plant", path, ModelExchange(1e-10, integrator))
+    me.setup(0.0, None, parameters)
+    step, y = me.raw["step"], []
+    for k in range(n):
+        me.slave.setReal([vr["u"]], [u_of_t(k * h)])
+        assert step.function(step.component, c_double(k * h), c_double(h), c_int(1)) == OK, me.last_error()
+        y.append(me.slave.getReal([vr["y_true"]])[0])
+    stats = me.statistics
+    me.close()
+    return np.array(y), stats
+
+
+@pytest.mark.parametrize("integrator", ["dopri5", "cvode"])
+def test_master_sees_a_bounce_inside_one_communication_step(fmu_dir, integrator):
+    """A stiff stop (k_stop 1e8 N/m) hit at full valve with 20 ms communication steps: the piston
+    bounces on and off the stop several times within one step. The master watches the indicators
+    after every internal step of its integrator, so each bounce is an event and the Model
+    Exchange plant follows the co-simulation one (measured: 141 events, 1.5e-7 m with either
+    integrator; 1e-3 m off when Dormand-Prince compared the signs only at the communication
+    points)."""
+    parameters = {"y_stop": 0.04, "k_stop": 1e8, "d_stop": 200.0}
+    cs, _ = _open_loop(fmu_dir, parameters, lambda t: 10.0, 0.02, 1.0)
+    me, stats = _open_loop(fmu_dir, parameters, lambda t: 10.0, 0.02, 1.0, integrator)
+    assert cs.max() > 0.04                                   # on the stop
+    assert stats["events"] > 2 * int(np.count_nonzero(np.diff(cs > 0.04)))   # more than the points show
+    assert np.max(np.abs(me - cs)) < 1e-6
+
+
+def test_a_piston_starting_on_a_stop_pushed_into_it_stays_there(fmu_dir, version):
+    """Exactly on the stop at rest (indicator 0), pushed into it at full valve: the relation is
+    contact from the start (the side the motion enters), so fmpy's CVode, which sees no sign
+    change there, keeps the piston on the stop as the co-simulation plant does (without it the
+    piston ran through the stop and out of the cylinder within 0.08 s)."""
+    for y_0, u in [(0.25, 10.0), (-0.25, -10.0)]:
+        start = {"y_0": y_0, "u": u, "noise_std": 0.0}
+        me = simulate_fmu(str(plant_path(fmu_dir, version)), fmi_type="ModelExchange", solver="CVode", stop_time=0.5,
+                          output_interval=0.01, start_values=start, output=["y"])
+        cs = simulate_fmu(str(plant_path(fmu_dir, version)), fmi_type="CoSimulation", stop_time=0.5,
+                          output_interval=0.01, start_values={**start, "y_resolution": 0.0}, output=["y"])
+        assert abs(cs["y"][-1]) > 0.25 and np.max(np.abs(me["y"] - cs["y"])) < 1e-8, y_0
 
 
 def test_master_model_exchange_reruns_and_kernels_give_the_same_bits(fmu_dir):

@@ -61,9 +61,11 @@ class Fmi2:
     def enter_initialization(self, slave, start: float, stop: float | None) -> tuple[str, Callable]:
         return "fmi2EnterInitializationMode", slave.enterInitializationMode
 
-    def update_discrete_states(self, slave) -> bool:
-        """One discrete-state update of Model Exchange; whether another is needed."""
-        return bool(slave.newDiscreteStates()[0])
+    def update_discrete_states(self, slave) -> tuple[bool, bool, bool]:
+        """One discrete-state update of Model Exchange: (another is needed, the FMU asks to end
+        the simulation, it asks for a time event)."""
+        flags = slave.newDiscreteStates()
+        return bool(flags[0]), bool(flags[1]), bool(flags[4])
 
     def get_values(self, slave) -> Callable:
         return slave.getReal
@@ -108,8 +110,9 @@ class Fmi3(Fmi2):
     def enter_initialization(self, slave, start, stop):
         return "fmi3EnterInitializationMode", lambda: slave.enterInitializationMode(startTime=start, stopTime=stop)
 
-    def update_discrete_states(self, slave) -> bool:
-        return bool(slave.updateDiscreteStates()[0])
+    def update_discrete_states(self, slave) -> tuple[bool, bool, bool]:
+        flags = slave.updateDiscreteStates()
+        return bool(flags[0]), bool(flags[1]), bool(flags[4])
 
     def get_values(self, slave) -> Callable:
         return slave.getFloat64

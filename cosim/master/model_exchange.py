@@ -9,11 +9,10 @@ continuous states from t_k to t_k + h with the inputs held; "der" stores first-o
 derivatives as fmi2SetRealInputDerivatives does, and the integration then follows
 x(t_k) + x'(t_k) (t - t_k), as the co-simulation plant integrates them. State events are
 handled: the FMU keeps the relations behind its event indicators frozen between events (the
-plant's end stops), so both integrators locate each sign change of an indicator, take the FMU
-through Event Mode there and go on from the crossing (Dormand-Prince compares the signs at the
-ends of each communication step, so a sign change and back within one step goes unseen; CVode
-at each of its internal steps). Time events and step events are not
-handled (an FMU that asks for one stops the run with that reason).
+plant's end stops), so both integrators watch the indicators after each of their internal
+steps, locate each sign change, take the FMU through Event Mode there and go on from the
+crossing. Time events and step events are not handled (an FMU that asks for one, or to end
+the simulation, stops the run with that reason).
 
 Two integrators (ModelExchange.integrator):
 - "dopri5": the C stepper of l1_pneumatic_cosim.master.kernel (me_step.c): Dormand-Prince 5(4) with adaptive
@@ -151,8 +150,9 @@ class MEInstance(FMUInstance):
 
     @property
     def statistics(self) -> dict[str, int]:
-        """The Dormand-Prince stepper's accepted and rejected steps, derivative evaluations and
-        state events since the set-up (with CVode: the state events only)."""
+        """The Dormand-Prince stepper's accepted and rejected steps, derivative evaluations (the
+        event location's included) and state events since the set-up (with CVode: the state
+        events only)."""
         me = self._me
         if me is None:
             return {"events": self._cvode_events}
@@ -195,9 +195,16 @@ class MEInstance(FMUInstance):
         self._call("EnterContinuousTimeMode", self.slave.enterContinuousTimeMode, t=t)
 
     def _event_iteration(self) -> int:
-        """The discrete-state update after initialisation or an event."""
+        """The discrete-state update after initialisation or an event (CosimError where the FMU
+        asks for what the master does not do: a time event, the end of the simulation)."""
         for _ in range(100):
-            if not self.fmi.update_discrete_states(self.slave):
+            needed, terminate, time_event = self.fmi.update_discrete_states(self.slave)
+            if terminate:
+                raise CosimError(f"{self.label}: the FMU asks to end the simulation at an event")
+            if time_event:
+                raise CosimError(f"{self.label}: the FMU asks for a time event, which the master's integration "
+                                 "does not handle")
+            if not needed:
                 return 0
         raise CosimError(f"{self.label}: the discrete states do not settle after initialisation or an event")
 

@@ -76,16 +76,6 @@ static double rest_pressure(const Plant *p) {
 
 /* --- motion ----------------------------------------------------------------------------------- */
 
-/* The end-stop relation: +1 against the upper stop, -1 against the lower, 0 free. Exactly at a
- * stop the velocity decides (moving into it: in contact), so that the relation taken at an event
- * located on the crossing is the one the motion enters. Co-simulation evaluates it at every
- * point; Model Exchange keeps it frozen between events (ModelState.stop_contact). */
-static int stop_contact(double y, double v, const Plant *p) {
-    if (y > p->y_stop || (y == p->y_stop && v > 0.0)) return 1;
-    if (y < -p->y_stop || (y == -p->y_stop && v < 0.0)) return -1;
-    return 0;
-}
-
 static double end_stop_force(double y, double v, int contact, const Plant *p) {
     if (contact == 0) return 0.0;
     return -p->k_stop * (y - contact * p->y_stop) - p->d_stop * v;
@@ -102,6 +92,26 @@ static double friction_force(double v, const Plant *p) {
 static double acceleration(const double x[N_STATES], double F_ext, int contact, const Plant *p) {
     return (p->S * (x[PP] - x[PN]) - p->b_v * x[VEL] - friction_force(x[VEL], p) - F_ext +
             end_stop_force(x[Y], x[VEL], contact, p)) / p->M;
+}
+
+/* The end-stop relation: +1 against the upper stop, -1 against the lower, 0 free. Off a stop it
+ * is the sign of the event indicators z_stop_up = y_stop - y and z_stop_down = y + y_stop (FMI's
+ * relation z > 0: free). Exactly on a stop (z = 0) it is the side the motion enters: contact
+ * when moving into the stop, or at rest and pushed into it; free when leaving it. So the
+ * indicator leaves 0 to the side the relation already holds: a piston starting on a stop gets
+ * its contact, and a host whose root finder stops exactly on z = 0 (CVODE does) needs no second
+ * event to let it go. Co-simulation evaluates it at every point; Model Exchange keeps it frozen in
+ * Continuous-Time Mode (ModelState.stop_contact). */
+static int stop_contact(const double x[N_STATES], double F_ext, const Plant *p) {
+    const double z_up = p->y_stop - x[Y], z_down = x[Y] + p->y_stop;
+    if (z_up < 0.0) return 1;
+    if (z_down < 0.0) return -1;
+    if (z_up > 0.0 && z_down > 0.0) return 0;
+    const int side = z_up == 0.0 ? 1 : -1;
+    /* at v = 0 the contact force is 0 either way: the free acceleration says where it goes */
+    double into = side * x[VEL];
+    if (into == 0.0) into = side * acceleration(x, F_ext, 0, p);
+    return into >= 0.0 ? side : 0;
 }
 
 static void rhs(const double x[N_STATES], double u, double F_ext, int contact, const Plant *p, double dx[N_STATES]) {
@@ -226,7 +236,8 @@ static void plant_rhs(void *context, double s, const double *x, double *dx) {
     const PlantInputs *in = context;
     /* the integrator runs on the time since the communication point, s in [0, h]; its error
      * control steps across an end stop, the relation taken at every trial point */
-    rhs(x, input_at(&in->u, s), input_at(&in->F_ext, s), stop_contact(x[Y], x[VEL], in->plant), in->plant, dx);
+    const double F_ext = input_at(&in->F_ext, s);
+    rhs(x, input_at(&in->u, s), F_ext, stop_contact(x, F_ext, in->plant), in->plant, dx);
 }
 
 /* Integrates the state over [t0, t0 + h]; the last step lands exactly on t0 + h and the
@@ -235,7 +246,7 @@ static FmuStatus integrate(FmuInstance *inst, const Plant *p, double t0, double 
     ModelState *s = &inst->data.model;
     PlantInputs in = {p, {V(u), DER(u, 1), DER(u, 2)}, {V(F_ext), DER(F_ext, 1), DER(F_ext, 2)}};
     const double nominal[N_STATES] = {p->y_stop, 1.0, p->p_s, p->p_s}; /* absolute floor of the error scale */
-    const OdeProblem problem = {N_STATES, plant_rhs, &in, nominal, V(rel_tol), 1e-4, MAX_STEPS_PER_CALL};
+    const OdeProblem problem = {N_STATES, plant_rhs, &in, nominal, V(rel_tol), 1e-4, MAX_STEPS_PER_CALL, NULL};
     double work[ODE_DOPRI5_WORK(N_STATES)];
     OdeReport report;
     OdeStatus status = ode_dopri5(&problem, 0.0, h, s->x, &s->h_next, work, &report);
@@ -327,7 +338,7 @@ FmuStatus model_initialize(FmuInstance *inst) {
     s->x[VEL] = V(v_0);
     s->x[PP] = V(p_P0) > 0.0 ? V(p_P0) : V(p_rest);
     s->x[PN] = V(p_N0) > 0.0 ? V(p_N0) : V(p_rest);
-    s->stop_contact = stop_contact(s->x[Y], s->x[VEL], &p);
+    s->stop_contact = stop_contact(s->x, V(F_ext), &p);
     s->h_next = 0.0;
     s->rng = (uint64_t)V(noise_seed);
     s->noise = gaussian(&s->rng);
@@ -336,18 +347,18 @@ FmuStatus model_initialize(FmuInstance *inst) {
     return FMU_OK;
 }
 
-/* The end-stop relation the equations use now: in Model Exchange the one frozen at the last
- * event (FMI: relations change only in Event Mode), in co-simulation the state's own. */
+/* The end-stop relation the equations use now: in Model Exchange's Continuous-Time Mode the one
+ * frozen when it was entered, elsewhere the state's own. */
 static int current_contact(const FmuInstance *inst, const Plant *p) {
     const ModelState *s = &inst->data.model;
-    return fmu_is_model_exchange(inst) ? s->stop_contact : stop_contact(s->x[Y], s->x[VEL], p);
+    return fmu_relations_frozen(inst) ? s->stop_contact : stop_contact(s->x, V(F_ext), p);
 }
 
 int model_update_relations(FmuInstance *inst) {
     ModelState *s = &inst->data.model;
     Plant p = plant_from(inst);
     int before = s->stop_contact;
-    s->stop_contact = stop_contact(s->x[Y], s->x[VEL], &p);
+    s->stop_contact = stop_contact(s->x, V(F_ext), &p);
     return s->stop_contact != before;
 }
 

@@ -6,8 +6,8 @@
 
 typedef struct {
     double x[4];     /* y, v, p_P, p_N */
-    int stop_contact; /* the end-stop relation (+1 upper, -1 lower, 0 free) of Model Exchange,
-                         updated only in Event Mode (co-simulation takes it from the state) */
+    int stop_contact; /* the end-stop relation (+1 upper, -1 lower, 0 free) that Model Exchange's
+                         Continuous-Time Mode holds, stored on entering it */
     double h_next;   /* the integrator's step-size proposal, carried across communication steps */
     double noise;    /* standard-normal sample of the position noise at the current point */
     uint64_t rng;    /* splitmix64 state of the position-noise generator */

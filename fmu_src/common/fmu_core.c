@@ -71,6 +71,10 @@ int fmu_is_model_exchange(const FmuInstance *inst) { return inst->interface == F
 
 int fmu_is_running(const FmuInstance *inst) { return (inst->data.phase & FMU_RUNNING) != 0; }
 
+int fmu_relations_frozen(const FmuInstance *inst) {
+    return fmu_is_model_exchange(inst) && inst->data.phase == PHASE_CONTINUOUS_TIME_MODE;
+}
+
 double fmu_time(const FmuInstance *inst) { return inst->data.time; }
 
 void fmu_parameter_error(const FmuInstance *inst, const char *fmt, ...) {

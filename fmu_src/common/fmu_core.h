@@ -37,9 +37,10 @@
  * generated FMU_STATE_VRS; the state derivatives are variables of the table (FMU_DERIVATIVE_VRS),
  * computed by model_update_outputs like every other output, and so are the event indicators
  * (FMU_EVENT_INDICATOR_VRS: locals whose sign change marks where the right-hand side switches,
- * so that the host's integrator stops there). The relations behind them stay frozen in
- * Continuous-Time Mode and are taken anew from the state at each discrete-state update
- * (model_update_relations); there are no other discrete states and no time events.
+ * so that the host's integrator stops there). The relations behind them follow the state in
+ * Initialization and Event Mode and are frozen in Continuous-Time Mode, as entering it left
+ * them (model_update_relations, fmu_relations_frozen); there are no other discrete states and
+ * no time events.
  */
 #ifndef FMU_CORE_H
 #define FMU_CORE_H
@@ -209,6 +210,11 @@ int fmu_is_model_exchange(const FmuInstance *inst);
  * judged without the rules about the initial state). */
 int fmu_is_running(const FmuInstance *inst);
 
+/* Whether the relations behind the event indicators are frozen now: Model Exchange in
+ * Continuous-Time Mode, where they keep what they were when Event Mode was left (FMI 2.0
+ * section 3.1, FMI 3.0 section 3.1); everywhere else they follow the state. */
+int fmu_relations_frozen(const FmuInstance *inst);
+
 /* For model_check_parameters: logs a refused parameter combination as the error of the API
  * function the check runs for (ExitInitializationMode, or the setter of a tunable parameter
  * while running), e.g. "fmi2SetReal: M = 0 must be positive". */
@@ -371,9 +377,9 @@ FmuStatus model_check_state(FmuInstance *inst);
 #endif
 
 #if N_EVENT_INDICATORS > 0
-/* Model Exchange, Event Mode: takes anew from the current state the relations that the event
- * indicators watch and that stay frozen in Continuous-Time Mode (FMI: the right-hand side may
- * switch only at an event); nonzero if one changed. */
+/* Model Exchange, entering Continuous-Time Mode: stores the relations that the event indicators
+ * watch, taken from the current state, to hold while fmu_relations_frozen (FMI: the right-hand
+ * side may switch only at an event); nonzero if one changed since the last time. */
 int model_update_relations(FmuInstance *inst);
 #endif
 

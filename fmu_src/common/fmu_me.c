@@ -148,11 +148,19 @@ FmuStatus fmu_number_of(FmuInstance *inst, const char *function, unsigned allowe
 FmuStatus fmu_enter_event_mode(FmuInstance *inst, const char *function, unsigned allowed) {
     if (fmu_me_check(inst, function, allowed) != FMU_OK) return FMU_ERROR;
     inst->data.phase = PHASE_EVENT_MODE;
+    inst->outputs_stale = 1; /* the relations follow the state again */
     return FMU_OK;
 }
 
 FmuStatus fmu_enter_continuous_time_mode(FmuInstance *inst, const char *function, unsigned allowed) {
     if (fmu_me_check(inst, function, allowed) != FMU_OK) return FMU_ERROR;
+#if N_EVENT_INDICATORS > 0
+    /* the relations as Event Mode leaves them, frozen until the next event */
+    if (model_update_relations(inst)) {
+        inst->outputs_stale = 1;
+        fmu_log(inst, FMU_OK, "logEvents", "%s: a relation switched at t = %.17g", function, inst->data.time);
+    }
+#endif
     inst->data.phase = PHASE_CONTINUOUS_TIME_MODE;
     return FMU_OK;
 }
@@ -160,14 +168,10 @@ FmuStatus fmu_enter_continuous_time_mode(FmuInstance *inst, const char *function
 FmuStatus fmu_update_discrete_states(FmuInstance *inst, const char *function, unsigned allowed, FmuEventInfo *info) {
     if (fmu_me_check(inst, function, allowed) != FMU_OK || core_check_pointer(inst, function, info, "eventInfo") != FMU_OK)
         return FMU_ERROR;
-#if N_EVENT_INDICATORS > 0
-    if (model_update_relations(inst)) {
-        inst->outputs_stale = 1; /* the right-hand side switched: derivatives and outputs anew */
-        fmu_log(inst, FMU_OK, "logEvents", "%s: a relation switched at t = %.17g", function, inst->data.time);
-    }
-#endif
     if (core_refresh_outputs(inst, function) != FMU_OK) return FMU_ERROR;
-    memset(info, 0, sizeof *info); /* settled at once: no re-initialized states, no time events */
+    /* settled at once (the relations already follow the state in Event Mode): no re-initialized
+     * states, no time events */
+    memset(info, 0, sizeof *info);
     return FMU_OK;
 }
 

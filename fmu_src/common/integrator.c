@@ -76,12 +76,16 @@ OdeStatus ode_dopri5(const OdeProblem *problem, double t0, double h, double *x, 
             done = end;
             accepted++;
             if (!last || step >= dt) dt = step * factor; /* a step cut short to land on h keeps the proposal */
+            if (problem->watch && problem->watch(ctx, t0 + done, x)) {
+                status = ODE_STOPPED;
+                break;
+            }
         } else {
             dt = step * fmin(factor, 1.0);
             rejected++;
         }
     }
-    if (status == ODE_OK) *h_next = dt;
+    if (status == ODE_OK || status == ODE_STOPPED) *h_next = dt;
     if (report) {
         report->accepted = accepted;
         report->rejected = rejected;

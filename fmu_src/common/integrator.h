@@ -18,6 +18,10 @@
 /* f(t, x): writes dx[0..n-1]; t is t0 + the offset inside the call's interval. */
 typedef void (*OdeRhs)(void *context, double t, const double *x, double *dx);
 
+/* Called after every accepted step with its end (t, x); nonzero stops the integration there
+ * (ODE_STOPPED). The master's Model Exchange stepper watches event indicators with it. */
+typedef int (*OdeStepWatch)(void *context, double t, const double *x);
+
 typedef struct {
     int n;                  /* number of states */
     OdeRhs rhs;
@@ -26,6 +30,7 @@ typedef struct {
     double rel_tol;         /* > 0 */
     double h_init;          /* first trial step when there is no proposal: min(h, h_init) */
     long max_steps;         /* trial steps allowed per call (accepted and rejected) */
+    OdeStepWatch watch;     /* NULL, or called after each accepted step (same context) */
 } OdeProblem;
 
 /* The doubles of work space ode_dopri5 needs for n states (seven stages and two trial states). */
@@ -34,7 +39,8 @@ typedef struct {
 typedef enum {
     ODE_OK = 0,
     ODE_TOO_MANY_STEPS,     /* max_steps trial steps did not reach the end */
-    ODE_STEP_TOO_SMALL      /* the step fell below 1e-14 h: rel_tol cannot be met */
+    ODE_STEP_TOO_SMALL,     /* the step fell below 1e-14 h: rel_tol cannot be met */
+    ODE_STOPPED             /* the watch stopped it after an accepted step (x, reached: its end) */
 } OdeStatus;
 
 /* What one call did; on failure also where it stopped. */
@@ -47,7 +53,8 @@ typedef struct {
 
 /* Advances x (n states, in place) from t0 to t0 + h, h > 0. *h_next: the step-size proposal in
  * (<= 0: none, start with min(h, h_init)) and out. work: ODE_DOPRI5_WORK(n) doubles.
- * report may be NULL. On failure x holds the last accepted state (at t0 + report->reached). */
+ * report may be NULL. On failure or a stop x holds the last accepted state (at t0 +
+ * report->reached); on a stop *h_next is the proposal for the next step. */
 OdeStatus ode_dopri5(const OdeProblem *problem, double t0, double h, double *x, double *h_next,
                      double *work, OdeReport *report);
 

@@ -78,7 +78,7 @@ class ModelExchange(Structure):
                 ("n_inputs", c_size_t), ("input_vrs", POINTER(c_uint)), ("derivative", POINTER(c_double)),
                 ("has_derivative", POINTER(c_int)), ("n_active", c_size_t), ("active_vrs", POINTER(c_uint)),
                 ("active_held", POINTER(c_double)), ("active_der", POINTER(c_double)),
-                ("active_values", POINTER(c_double)), ("t0", c_double), ("status", c_int),
+                ("active_values", POINTER(c_double)), ("t0", c_double), ("s_start", c_double), ("status", c_int),
                 ("accepted", c_long), ("rejected", c_long), ("evaluations", c_long), ("events", c_long),
                 ("message", c_char * 256)]
 
@@ -134,6 +134,11 @@ def load():
     fn.restype = c_int
     for name in ("cosim_me_do_step", "cosim_me_set_derivatives"):
         getattr(lib, name).restype = c_int     # no argtypes: called with prebuilt ctypes objects
+    lib.cosim_me_size.restype = ctypes.c_size_t
+    if lib.cosim_me_size() != ctypes.sizeof(ModelExchange):   # the two layouts are written twice
+        _error = KernelUnavailable(f"me_step.c's cosim_me has {lib.cosim_me_size()} bytes, kernel.ModelExchange "
+                                   f"{ctypes.sizeof(ModelExchange)}: their fields differ")
+        raise _error
     _library = lib
     return fn
 

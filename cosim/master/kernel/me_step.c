@@ -15,12 +15,12 @@
  * holds its input variables).
  *
  * State events: the FMU keeps the relations behind its event indicators frozen between events
- * (FMI's Continuous-Time Mode), so a step integrates from event to event. Where an indicator
- * changes sign over a segment, the crossing is located by bisection on re-integrations from the
- * segment's start (to 1e-9 of the communication step); there, just past it, the FMU goes
- * through Event Mode (its discrete-state update) and back, and the step goes on from there with
- * the step-size proposal the segment started with. The signs are compared at the ends of the
- * communication step: an indicator that changes sign and back within one step goes unseen.
+ * (FMI's Continuous-Time Mode), so a step integrates from event to event. The indicators are
+ * read after every accepted integrator step (as FMI asks of an importer: a sign change with
+ * respect to the previously completed integrator step); where one changed sign, the crossing is
+ * located within that step by bisection on re-integrations from its start (to 1e-9 of the
+ * communication step), the FMU goes through Event Mode there, just past it, and the step goes on
+ * from there. Time events are not handled: an FMU that asks for one stops the run.
  *
  * Status: an evaluation the FMU discards (a trial state outside its domain) rejects the trial
  * step, which the integrator retries smaller; an error stops the step with the FMU's status; an
@@ -79,10 +79,10 @@ typedef struct {
     int nx;
     int ni;                 /* event indicators */
     double *x;              /* nx: the state during a step */
-    double *x_start;        /* nx: the state where the segment under way started (event location) */
+    double *x_start;        /* nx: the state at the last accepted step (where a crossing is located from) */
     double *x_cross;        /* nx: the state just past a located crossing */
-    double *z;              /* ni: the indicators where the segment under way started */
-    double *z_trial;        /* ni: the indicators at a trial end */
+    double *z;              /* ni: the indicators at the last accepted step */
+    double *z_trial;        /* ni: the indicators at a trial point */
     const double *nominal;  /* nx: the states' nominal values, the absolute floor of the error scale */
     double *work;           /* ODE_DOPRI5_WORK(nx) */
     double rel_tol, h_init;
@@ -100,6 +100,7 @@ typedef struct {
     double *active_values;  /* n_inputs: scratch, their values at t_k + s */
     /* the step under way */
     double t0;
+    double s_start;         /* the offset from t0 of x_start */
     int status;             /* the worst FMU status met by an evaluation */
     /* totals since the set-up */
     long accepted, rejected, evaluations, events;
@@ -171,6 +172,9 @@ static void rhs(void *context, double s, const double *x, double *dx) {
     }
 }
 
+/* sizeof(cosim_me), against which the Python side checks its layout (kernel.ModelExchange). */
+size_t cosim_me_size(void) { return sizeof(cosim_me); }
+
 int cosim_me_set_derivatives(cosim_me *me, const unsigned *vrs, size_t nvr, const int *orders, const double *values) {
     for (size_t k = 0; k < nvr; k++) {
         size_t i = 0;
@@ -192,9 +196,10 @@ static int fail(cosim_me *me, int status, const char *what, double t) {
     return status;
 }
 
-/* Integrates x over [from, from + span] (offsets from t_k), counting the steps. */
-static OdeStatus integrate(cosim_me *me, double from, double span, OdeReport *report) {
-    const OdeProblem problem = {me->nx, rhs, me, me->nominal, me->rel_tol, me->h_init, me->max_steps};
+/* Integrates x over [from, from + span] (offsets from t_k), counting the steps; watch: NULL or
+ * called after every accepted step. */
+static OdeStatus integrate(cosim_me *me, double from, double span, OdeStepWatch watch, OdeReport *report) {
+    const OdeProblem problem = {me->nx, rhs, me, me->nominal, me->rel_tol, me->h_init, me->max_steps, watch};
     OdeStatus ode = ode_dopri5(&problem, from, span, me->x, &me->h_next, me->work, report);
     me->accepted += report->accepted;
     me->rejected += report->rejected;
@@ -231,11 +236,28 @@ static bool crossed(const cosim_me *me, const double *before, const double *afte
     return false;
 }
 
+/* The integrator's watch: the indicators after each accepted step (s: its end, offset from
+ * t_k). A sign change against the last accepted step stops the integration, the crossing then
+ * lying within this step; else this step becomes the last accepted one. */
+static int watch_indicators(void *context, double s, const double *x) {
+    cosim_me *me = context;
+    int status = indicators_at(me, me->t0 + s, x, me->z_trial);
+    if (status > 1) {
+        if (status > me->status) me->status = status;
+        return 1;
+    }
+    if (crossed(me, me->z, me->z_trial)) return 1;
+    memcpy(me->z, me->z_trial, (size_t)me->ni * sizeof *me->z);
+    memcpy(me->x_start, x, (size_t)me->nx * sizeof *x);
+    me->s_start = s;
+    return 0;
+}
+
 /* The event at the FMU's current time and state: Event Mode, the discrete-state update until it
  * settles, Continuous-Time Mode; the state read back if the update re-initialized it. */
 static int handle_event(cosim_me *me, double t) {
     any_fn f;
-    int status, values_changed = 0, terminate = 0, needed = 1;
+    int status, values_changed = 0, terminate = 0, needed = 1, time_event = 0;
     f.object = me->enter_event_mode;
     if ((status = f.on_instance(me->component)) > 1) return fail(me, status, "EnterEventMode failed", t);
     for (int i = 0; needed && i < 100; i++) {
@@ -244,17 +266,19 @@ static int handle_event(cosim_me *me, double t) {
             bool need = false, term = false, nominals = false, values = false, defined = false;
             double next = 0.0;
             status = f.update3(me->component, &need, &term, &nominals, &values, &defined, &next);
-            needed = need, terminate |= term, values_changed |= values;
+            needed = need, terminate |= term, values_changed |= values, time_event |= defined;
         } else {
             event_info2 info = {0, 0, 0, 0, 0, 0.0};
             status = f.update2(me->component, &info);
             needed = info.new_discrete_states_needed, terminate |= info.terminate_simulation;
-            values_changed |= info.values_changed;
+            values_changed |= info.values_changed, time_event |= info.next_event_time_defined;
         }
         if (status > 1) return fail(me, status, "the discrete-state update failed", t);
     }
     if (needed) return fail(me, ME_ERROR, "the discrete states do not settle after a state event", t);
     if (terminate) return fail(me, ME_ERROR, "the FMU asks to end the simulation at a state event", t);
+    if (time_event)
+        return fail(me, ME_ERROR, "the FMU asks for a time event, which the master's integration does not handle", t);
     f.object = me->enter_continuous_time_mode;
     if ((status = f.on_instance(me->component)) > 1) return fail(me, status, "EnterContinuousTimeMode failed", t);
     f.object = me->get_states;
@@ -268,23 +292,23 @@ static int handle_event(cosim_me *me, double t) {
 /* the crossing is located to this fraction of the communication step */
 #define EVENT_TIME_TOLERANCE 1e-9
 
-/* Where in (0, span] past `from` an indicator first crosses, to EVENT_TIME_TOLERANCE h, and in
- * x the state just past it: bisection on the end of a fresh integration from x_start, each with
- * the same step-size proposal h_next (so the result does not depend on the trials before). On
- * entry x is the state at from + span, past the crossing. */
-static int locate_crossing(cosim_me *me, double from, double span, double h_next, double h, double *where) {
+/* Where in (0, span] past s_start (the last accepted step, x_start) an indicator first crosses,
+ * to EVENT_TIME_TOLERANCE h, and in x the state just past it: bisection on the end of a fresh
+ * one-step integration from x_start (the crossing lies within one accepted step). On entry x is
+ * the state at s_start + span, past the crossing. The re-integrations do not count as steps. */
+static int locate_crossing(cosim_me *me, double span, double h, double *where) {
+    const OdeProblem problem = {me->nx, rhs, me, me->nominal, me->rel_tol, me->h_init, me->max_steps, NULL};
     double lo = 0.0, hi = span;
     OdeReport report;
     memcpy(me->x_cross, me->x, (size_t)me->nx * sizeof *me->x);
     while (hi - lo > EVENT_TIME_TOLERANCE * h) {
-        double mid = 0.5 * (lo + hi);
+        double mid = 0.5 * (lo + hi), proposal = span;
         if (mid <= lo || mid >= hi) break;
         memcpy(me->x, me->x_start, (size_t)me->nx * sizeof *me->x);
-        me->h_next = h_next;
-        OdeStatus ode = integrate(me, from, mid, &report);
-        if (ode != ODE_OK || me->status >= ME_ERROR) return integrator_failure(me, ode, &report, from);
-        int status = indicators_at(me, me->t0 + from + mid, me->x, me->z_trial);
-        if (status > 1) return fail(me, status, "reading the event indicators", me->t0 + from + mid);
+        OdeStatus ode = ode_dopri5(&problem, me->s_start, mid, me->x, &proposal, me->work, &report);
+        if (ode != ODE_OK || me->status >= ME_ERROR) return integrator_failure(me, ode, &report, me->s_start);
+        int status = indicators_at(me, me->t0 + me->s_start + mid, me->x, me->z_trial);
+        if (status > 1) return fail(me, status, "reading the event indicators", me->t0 + me->s_start + mid);
         if (crossed(me, me->z, me->z_trial)) {
             hi = mid;
             memcpy(me->x_cross, me->x, (size_t)me->nx * sizeof *me->x);
@@ -293,9 +317,15 @@ static int locate_crossing(cosim_me *me, double from, double span, double h_next
         }
     }
     memcpy(me->x, me->x_cross, (size_t)me->nx * sizeof *me->x);
-    me->h_next = h_next;               /* not the last trial's: the segment's own */
     *where = hi;
     return ME_OK;
+}
+
+/* The inputs given a derivative at their values s seconds into the step. */
+static int set_inputs_at(cosim_me *me, double s) {
+    if (!me->n_active) return ME_OK;
+    for (size_t i = 0; i < me->n_active; i++) me->active_values[i] = me->active_held[i] + s * me->active_der[i];
+    return fmu_set_real(me, me->active_vrs, me->n_active, me->active_values);
 }
 
 int cosim_me_do_step(cosim_me *me, double t, double h, int no_set_prior) {
@@ -322,28 +352,29 @@ int cosim_me_do_step(cosim_me *me, double t, double h, int no_set_prior) {
     me->status = ME_OK;
     if (me->ni > 0 && (status = indicators_at(me, t, me->x, me->z)) > 1)
         return fail(me, status, "reading the event indicators", t);
-    /* segments from event to event: the FMU keeps its relations frozen in between */
+    /* segments from event to event: the FMU keeps its relations frozen in between, and the
+     * watch stops a segment at the first accepted step over which an indicator changes sign */
     double from = 0.0;
     for (int events = 0;; events++) {
         if (events > MAX_EVENTS_PER_STEP)
             return fail(me, ME_ERROR, "more than 100 state events in one communication step", t);
-        double span = h - from, h_next = me->h_next;
         memcpy(me->x_start, me->x, (size_t)me->nx * sizeof *me->x);
-        OdeStatus ode = integrate(me, from, span, &report);
-        if (ode != ODE_OK || me->status >= ME_ERROR) return integrator_failure(me, ode, &report, from);
-        if (me->ni == 0) break;
-        if ((status = indicators_at(me, t + h, me->x, me->z_trial)) > 1)
-            return fail(me, status, "reading the event indicators", t + h);
-        if (!crossed(me, me->z, me->z_trial)) break;
-        double where = span;
-        if ((status = locate_crossing(me, from, span, h_next, h, &where)) != ME_OK) return status;
-        from = where < span ? from + where : h;
-        if ((status = set_time(me, t + from)) > 1 || (status = set_states(me, me->x)) > 1)
+        me->s_start = from;
+        OdeStatus ode = integrate(me, from, h - from, me->ni > 0 ? watch_indicators : NULL, &report);
+        if (ode == ODE_OK && me->status < ME_ERROR) break;
+        if (ode != ODE_STOPPED || me->status >= ME_ERROR) return integrator_failure(me, ode, &report, from);
+        const double stopped = from + report.reached, h_next = me->h_next;
+        double where = stopped - me->s_start;
+        if ((status = locate_crossing(me, stopped - me->s_start, h, &where)) != ME_OK) return status;
+        me->h_next = h_next;                   /* the proposal of the step that stopped, not the trials' */
+        from = me->s_start + where;
+        if ((status = set_time(me, t + from)) > 1 || (status = set_states(me, me->x)) > 1 ||
+            (status = set_inputs_at(me, from)) > 1)
             return fail(me, status, "setting the state at a state event", t + from);
         if ((status = handle_event(me, t + from)) != ME_OK) return status;
         if ((status = indicators_at(me, t + from, me->x, me->z)) > 1)
             return fail(me, status, "reading the event indicators", t + from);
-        if (from >= h) break;
+        if (from >= h * (1.0 - 1e-12)) break;
     }
     /* the state at t_k+1, the inputs back at the values set at t_k */
     if ((status = set_time(me, t + h)) > 1 || (status = set_states(me, me->x)) > 1)
