@@ -6,6 +6,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from conftest import _held_elsewhere, _hold
 
 HERE = Path(__file__).resolve().parent
@@ -17,6 +19,7 @@ def _held_for_another_process(folder: Path) -> bool:
     return subprocess.run([sys.executable, "-c", probe]).returncode == 0
 
 
+@pytest.mark.slow
 def test_a_build_in_use_is_held_until_its_session_lets_go(tmp_path):
     build = tmp_path / "abc123"
     build.mkdir()

@@ -170,6 +170,7 @@ def _reversal_runs(chatter: float):
     return {("l1-bench", True, src, "0.4pi"): base for src in ("observer", "reference")}
 
 
+@pytest.mark.slow
 def test_learned_reversal_figure_counts_the_observers_extra_sign_changes(tmp_path):
     from matplotlib.image import imread
 

@@ -206,6 +206,7 @@ def test_no_compiler_falls_back_to_python(plant_fmu, pid_fmu, monkeypatch, tmp_p
         sim.run()
 
 
+@pytest.mark.slow
 def test_without_a_compiler_a_sweep_warns_once_and_its_workers_do_not(fmu_dir, monkeypatch, tmp_path):
     """The fallback is said once by the command, in its own words; a worker process, whose runs
     record it in their kernel_reason, stays quiet (sweep workers printed Python's raw warning)."""

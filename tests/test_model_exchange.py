@@ -617,7 +617,8 @@ def test_master_model_exchange_follows_the_co_simulation_plant_over_15_s(fmu_dir
     assert np.max(np.abs(me["controller.u"] - cs["controller.u"])) < 1e-4
 
 
-@pytest.mark.parametrize("stop", [3.0, pytest.param(15.0, marks=pytest.mark.slow)])
+@pytest.mark.slow
+@pytest.mark.parametrize("stop", [3.0, 15.0])
 def test_master_dopri5_agrees_with_cvode(fmu_dir, stop):
     """Two integrators that share nothing (an embedded Runge-Kutta in C, fmpy's BDF with
     restarts): measured 3e-8 m (F_ext with its derivative) and 5e-8 m (held) over 15 s."""

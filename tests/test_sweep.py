@@ -119,6 +119,7 @@ def _short_specs(fmu_dir, stop=0.6):
     return specs + pid
 
 
+@pytest.mark.slow
 def test_pool_and_serial_give_identical_rows(fmu_dir):
     specs = _short_specs(fmu_dir)
     serial = run_grid(specs, workers=1)

@@ -91,6 +91,7 @@ def _sweep(fmu_dir, out, *argv):
                      "--out", str(out)])
 
 
+@pytest.mark.slow
 def test_sweep_table_says_what_every_run_was_and_marks_unhealthy_runs(fmu_dir, tmp_path, capsys, monkeypatch):
     from l1_pneumatic_cosim.sweep import command
     drawn, real = {}, command.plot_summary
