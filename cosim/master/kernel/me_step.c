@@ -137,6 +137,13 @@ static void fill_nan(double *v, int n) {
     for (int i = 0; i < n; i++) v[i] = NAN;
 }
 
+/* The inputs given a derivative at their values s seconds into the step. */
+static int set_inputs_at(cosim_me *me, double s) {
+    if (!me->n_active) return ME_OK;
+    for (size_t i = 0; i < me->n_active; i++) me->active_values[i] = me->active_held[i] + s * me->active_der[i];
+    return fmu_set_real(me, me->active_vrs, me->n_active, me->active_values);
+}
+
 /* The integrator's right-hand side at s seconds into the step: time, state and the inputs with
  * a derivative set in the FMU, then its state derivatives. A discarded or failed evaluation
  * gives NaN derivatives (the integrator rejects the trial step); a failure is kept in status
@@ -158,10 +165,7 @@ static void rhs(void *context, double s, const double *x, double *dx) {
     me->evaluations++;
     status = set_time(me, me->t0 + s);
     if (status <= 1) status = set_states(me, x);
-    if (status <= 1 && me->n_active) {
-        for (size_t i = 0; i < me->n_active; i++) me->active_values[i] = me->active_held[i] + s * me->active_der[i];
-        status = fmu_set_real(me, me->active_vrs, me->n_active, me->active_values);
-    }
+    if (status <= 1) status = set_inputs_at(me, s);
     if (status <= 1) {
         f.object = me->get_derivatives;
         status = f.get_vector(me->component, dx, (size_t)me->nx);
@@ -321,13 +325,6 @@ static int locate_crossing(cosim_me *me, double span, double h, double *where) {
     return ME_OK;
 }
 
-/* The inputs given a derivative at their values s seconds into the step. */
-static int set_inputs_at(cosim_me *me, double s) {
-    if (!me->n_active) return ME_OK;
-    for (size_t i = 0; i < me->n_active; i++) me->active_values[i] = me->active_held[i] + s * me->active_der[i];
-    return fmu_set_real(me, me->active_vrs, me->n_active, me->active_values);
-}
-
 int cosim_me_do_step(cosim_me *me, double t, double h, int no_set_prior) {
     int status;
     any_fn f;
@@ -363,9 +360,9 @@ int cosim_me_do_step(cosim_me *me, double t, double h, int no_set_prior) {
         OdeStatus ode = integrate(me, from, h - from, me->ni > 0 ? watch_indicators : NULL, &report);
         if (ode == ODE_OK && me->status < ME_ERROR) break;
         if (ode != ODE_STOPPED || me->status >= ME_ERROR) return integrator_failure(me, ode, &report, from);
-        const double stopped = from + report.reached, h_next = me->h_next;
-        double where = stopped - me->s_start;
-        if ((status = locate_crossing(me, stopped - me->s_start, h, &where)) != ME_OK) return status;
+        const double span = from + report.reached - me->s_start, h_next = me->h_next;
+        double where = span;
+        if ((status = locate_crossing(me, span, h, &where)) != ME_OK) return status;
         me->h_next = h_next;                   /* the proposal of the step that stopped, not the trials' */
         from = me->s_start + where;
         if ((status = set_time(me, t + from)) > 1 || (status = set_states(me, me->x)) > 1 ||
