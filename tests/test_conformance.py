@@ -1,5 +1,5 @@
 """FMI 2.0 conformance and portability of the three FMUs: what OMSimulator, Simulink's FMU
-Import, libcosim and compliance checkers rely on (cosim/fmu/validate.py holds the checks; the
+Import, libcosim and compliance checkers rely on (cosim/fmu/checks/ holds the checks; the
 tests here hold the FMUs to each of them, plus the rules that need a real run). The binaries
 and sources of the FMI 3.0 FMUs are held to the same portability rules here; their runtime
 rules are in tests/test_fmi3.py."""
@@ -20,6 +20,7 @@ from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
 from l1_pneumatic_cosim.fmu import validate
+from l1_pneumatic_cosim.fmu.checks import binaries, report as check_report, sources
 from l1_pneumatic_cosim.fmu import build as fmu_build
 from fmu_util import SANITIZED, Instance, RawFMU, call_status, vr_array
 
@@ -58,7 +59,7 @@ def test_every_check_of_cosim_validate_passes(fmu):
     failed = [f"{c.name}: {c.detail}" for c in report.failed]
     assert not failed, "\n".join(failed)
     if not SANITIZED:
-        assert not [c for c in report.checks if c.status == validate.SKIP], report.text()
+        assert not [c for c in report.checks if c.status == check_report.SKIP], report.text()
 
 
 def test_model_description_structure(fmu):
@@ -285,8 +286,8 @@ def test_archive_layout(fmu):
 def expected_exports(md) -> set[str]:
     """FMI 2.0: the co-simulation functions, plus the Model Exchange ones where the FMU has that
     interface; FMI 3.0: every function of fmi3Functions.h (section 2.5)."""
-    assert len(validate.FMI3_FUNCTIONS) == 75 and "fmi3DoStep" in validate.FMI3_FUNCTIONS
-    return validate.expected_exports(md.fmiVersion, md.modelExchange is not None)
+    assert len(binaries.FMI3_FUNCTIONS) == 75 and "fmi3DoStep" in binaries.FMI3_FUNCTIONS
+    return binaries.expected_exports(md.fmiVersion, md.modelExchange is not None)
 
 
 @release_only
@@ -343,7 +344,7 @@ def test_source_fmu_compiled_by_fmpy_gives_the_same_trajectory(fmu, tmp_path):
     from fmpy.build import build_platform_binary
     folder = Path(extract(str(fmu), str(tmp_path / "fmu")))
     shipped = simulate_fmu(str(fmu), stop_time=0.3, output_interval=1e-3, validate=False,
-                           input=validate.excitation(folder, 0.3))
+                           input=sources.excitation(folder, 0.3))
     shutil.rmtree(folder / "binaries")
     (tmp_path / "build").mkdir()
     proc = subprocess.run([sys.executable, "-c", "import sys; from fmpy.build import build_platform_binary as b; "
@@ -354,7 +355,7 @@ def test_source_fmu_compiled_by_fmpy_gives_the_same_trajectory(fmu, tmp_path):
     ident = read_model_description(str(folder)).coSimulation.modelIdentifier
     assert (folder / "binaries" / "linux64" / f"{ident}.so").is_file()
     built = simulate_fmu(str(folder), stop_time=0.3, output_interval=1e-3, validate=False,
-                         input=validate.excitation(folder, 0.3))
+                         input=sources.excitation(folder, 0.3))
     names = [n for n in shipped.dtype.names if n != "time"]
     assert len(shipped) == len(built) == 301
     for n in names:

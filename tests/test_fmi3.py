@@ -16,6 +16,7 @@ from fmpy import read_model_description, simulate_fmu
 from fmpy.validation import validate_fmu
 
 from l1_pneumatic_cosim.fmu import build, validate
+from l1_pneumatic_cosim.fmu.checks.report import PASS, SKIP
 from l1_pneumatic_cosim.fmu.build import FMU_SRC
 from l1_pneumatic_cosim.fmu.interface import load_interface
 from fmu_util import SANITIZED, RawFMU, RawFMU3, vr_array
@@ -45,8 +46,8 @@ def test_every_check_of_cosim_validate_passes(fmu_dir, model):
     failed = [f"{c.name}: {c.detail}" for c in report.failed]
     assert not failed, "\n".join(failed)
     if not SANITIZED:
-        assert not [c for c in report.checks if c.status == validate.SKIP], report.text()
-        assert any("compiles with fmpy" in c.name and c.status == validate.PASS for c in report.checks)
+        assert not [c for c in report.checks if c.status == SKIP], report.text()
+        assert any("compiles with fmpy" in c.name and c.status == PASS for c in report.checks)
 
 
 def test_description_mirrors_the_fmi2_one(fmu_dir, model):
@@ -162,7 +163,7 @@ def test_fmi3_equals_fmi2_step_for_step(fmu_dir, model, parameters):
 
 
 def test_fmpy_simulates_fmi3_co_simulation_like_fmi2(fmu_dir, model):
-    from l1_pneumatic_cosim.fmu.validate import excitation as signal
+    from l1_pneumatic_cosim.fmu.checks.sources import excitation as signal
     from fmpy import extract
     folder = extract(str(fmu_dir / f"{model}.fmu"))
     inputs = signal(__import__("pathlib").Path(folder), 0.3)

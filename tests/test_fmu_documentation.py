@@ -13,7 +13,9 @@ import numpy as np
 import pytest
 
 from l1_pneumatic_cosim.fmu import build as fmu_build
-from l1_pneumatic_cosim.fmu import documentation, model_doc, validate
+from l1_pneumatic_cosim.fmu import documentation, model_doc
+from l1_pneumatic_cosim.fmu.checks import documentation as documentation_checks
+from l1_pneumatic_cosim.fmu.checks.report import Report
 from l1_pneumatic_cosim.fmu.interface import load_interface
 
 MODELS = ["PneumaticActuator", "L1FuzzyController", "PIDController"]
@@ -29,10 +31,10 @@ def unpacked(request, fmu_dir, tmp_path):
     return model, version, fmu, tmp_path
 
 
-def _check(folder: Path) -> validate.Report:
+def _check(folder: Path) -> Report:
     from fmpy import read_model_description
-    report = validate.Report(folder)
-    validate.check_documentation(report, folder, read_model_description(str(folder)))
+    report = Report(folder)
+    documentation_checks.check_documentation(report, folder, read_model_description(str(folder)))
     return report
 
 
@@ -165,7 +167,7 @@ def test_validate_reports_broken_documentation(fmu_dir, tmp_path, damage, failin
 def test_the_parameter_check_reads_numbers_and_enumeration_names():
     """A default cell shows the start value as a number ("20", "0 (paper)", "−1") or, for an
     Enumeration, as the name of its item; another value is a mismatch."""
-    same = validate._same_value
+    same = documentation_checks._same_value
     assert same("20", 20.0) and same("0 (paper)", 0) and same("\u22121", -1) and same("1e-08", 1e-8)
     assert not same("21", 20.0) and not same("", 1)
     assert same("exact", 1, {"0": "paper", "1": "exact"}) and not same("paper", 1, {"0": "paper", "1": "exact"})

@@ -12,7 +12,7 @@ from ctypes import byref, c_char, c_char_p, c_double, c_int, c_size_t, c_void_p
 import numpy as np
 import pytest
 
-from l1_pneumatic_cosim.fmu.validate import FMI2_CS_FUNCTIONS, FMI2_ME_FUNCTIONS, FMI3_FUNCTIONS
+from l1_pneumatic_cosim.fmu.checks.binaries import FMI2_CS_FUNCTIONS, FMI2_ME_FUNCTIONS, FMI3_FUNCTIONS
 from fmu_util import ABSURD_INPUTS, RawFMU, RawFMU3, vr_array
 
 OK, DISCARD, ERROR = 0, 2, 3

@@ -12,6 +12,8 @@ from pathlib import Path
 import pytest
 
 from l1_pneumatic_cosim.fmu import validate
+from l1_pneumatic_cosim.fmu.checks import archive, runtime
+from l1_pneumatic_cosim.fmu.checks.report import Report
 
 PLANT = "PneumaticActuator"
 
@@ -43,7 +45,7 @@ def zip_bomb(fmu: Path, out: Path, size: int) -> Path:
     return out
 
 
-def failed_names(report: validate.Report) -> list[str]:
+def failed_names(report: Report) -> list[str]:
     return [c.name for c in report.failed]
 
 
@@ -68,7 +70,7 @@ def test_a_corrupted_member_is_one_fail_line(plant_fmu, tmp_path):
 
 
 def test_an_oversized_archive_is_refused_before_unpacking(plant_fmu, tmp_path, monkeypatch):
-    bomb = zip_bomb(plant_fmu, tmp_path / "bomb.fmu", validate.MAX_EXTRACTED_BYTES + (1 << 20))
+    bomb = zip_bomb(plant_fmu, tmp_path / "bomb.fmu", archive.MAX_EXTRACTED_BYTES + (1 << 20))
     assert bomb.stat().st_size < 5 * 2**20
     monkeypatch.setattr(zipfile.ZipFile, "extractall", lambda *a, **k: pytest.fail("unpacked the bomb"))
     report = validate.validate(bomb, compile_sources=False)
@@ -78,8 +80,8 @@ def test_an_oversized_archive_is_refused_before_unpacking(plant_fmu, tmp_path, m
 
 
 def test_an_archive_within_the_limit_is_unpacked(plant_fmu, tmp_path):
-    report = validate.Report(plant_fmu)
-    assert validate.extract_archive(report, plant_fmu, tmp_path)
+    report = Report(plant_fmu)
+    assert archive.extract_archive(report, plant_fmu, tmp_path)
     assert (tmp_path / "modelDescription.xml").is_file() and not report.failed
 
 
@@ -88,7 +90,7 @@ def test_validate_goes_on_after_a_damaged_fmu(plant_fmu, tmp_path, capsys):
     """On the command line: the missing, the corrupted and the oversized FMU each fail, the good
     one after them is still checked and passes."""
     fmus = [tmp_path / "missing.fmu", corrupt_member(plant_fmu, tmp_path / "corrupt.fmu"),
-            zip_bomb(plant_fmu, tmp_path / "bomb.fmu", validate.MAX_EXTRACTED_BYTES + (1 << 20)), plant_fmu]
+            zip_bomb(plant_fmu, tmp_path / "bomb.fmu", archive.MAX_EXTRACTED_BYTES + (1 << 20)), plant_fmu]
     args = argparse.Namespace(fmus=[str(f) for f in fmus], no_compile=True, fmu_dir=None, no_build=True)
     assert validate.cmd_validate(args) == 1
     out = capsys.readouterr().out
@@ -109,9 +111,9 @@ def test_the_runtime_checks_of_both_versions_pass_and_catch_a_wrong_token(fmu_di
     zipfile.ZipFile(fmu).extractall(tmp_path)
     md = read_model_description(str(tmp_path))
     token = md.instantiationToken if version == 3 else md.guid
-    good = validate.Report(fmu)
-    validate.check_runtime(good, tmp_path, token, PLANT, md.fmiVersion)
+    good = Report(fmu)
+    runtime.check_runtime(good, tmp_path, token, PLANT, md.fmiVersion)
     assert len(good.checks) == (7 if version == 2 else 6) and not good.failed, good.text()
-    bad = validate.Report(fmu)
-    validate.check_runtime(bad, tmp_path, "{00000000-0000-0000-0000-000000000000}", PLANT, md.fmiVersion)
+    bad = Report(fmu)
+    runtime.check_runtime(bad, tmp_path, "{00000000-0000-0000-0000-000000000000}", PLANT, md.fmiVersion)
     assert [c.name for c in bad.failed] == [next(c.name for c in good.checks if " with the " in c.name)]
