@@ -16,7 +16,7 @@ from l1_pneumatic_cosim.recording import read_csv, read_json
 
 ROOT = Path(__file__).resolve().parent.parent
 METRIC_KEYS = {"mean_abs_e", "min_e", "max_e", "std_e", "max_abs_u", "du_rms", "p_min", "p_max",
-               "wall_time_s", "steps"}
+               "wall_time_s", "setup_time_s", "steps"}
 PNG = b"\x89PNG\r\n\x1a\n"
 
 
@@ -31,6 +31,8 @@ def test_run_writes_csv_metrics_and_plot(tmp_path, fmu_dir, capsys):
     metrics = read_json(out / "metrics.json")
     assert METRIC_KEYS <= set(metrics)
     assert metrics["steps"] == 6000 and metrics["window_s"] == [5.0, 6.0]
+    assert metrics["setup_time_s"] > 0             # measured, not left at its default 0
+    assert "set-up time" in stdout
     data = read_csv(out / "result.csv")
     again = compute_metrics(data["time"], data["e"], data["u"], data["p_P"], data["p_N"], (5.0, 6.0))
     for k, v in again.items():

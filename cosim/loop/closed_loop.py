@@ -121,10 +121,12 @@ class RunResult:
     health: dict | None = None
 
     def summary(self) -> dict:
-        """metrics.json: the metrics, wall_time_s and steps, the stepping loop that ran (kernel: "c" or
+        """metrics.json: the metrics, wall_time_s and steps, setup_time_s (loading, instantiating and
+        initialising the FMUs), the stepping loop that ran (kernel: "c" or
         "python", kernel_reason: why Python; me_integrators with a Model Exchange plant), the health, what was run (controller,
         label, trajectory, perturbation) and the whole request (replayable)."""
-        out = {**self.metrics, "wall_time_s": self.info.wall_time_s, "steps": self.info.steps,
+        out = {**self.metrics, "wall_time_s": self.info.wall_time_s, "setup_time_s": self.info.setup_time_s,
+               "steps": self.info.steps,
                "steps_per_s": self.info.steps_per_s, "kernel": getattr(self.info, "kernel", ""),
                "kernel_reason": getattr(self.info, "kernel_reason", ""), "window_s": list(self.window),
                "controller": self.spec.key, "label": self.label, "trajectory": self.scenario.trajectory,

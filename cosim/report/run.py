@@ -22,7 +22,8 @@ def print_metrics(result) -> None:
             ("p_min", f"{m['p_min'] * 1e-5:.4f}", "bar"), ("p_max", f"{m['p_max'] * 1e-5:.4f}", "bar"),
             ("u saturated", f"{100 * result.health['saturation_fraction']:.2f}", "% of samples"),
             ("du reversals", f"{100 * result.health['du_alternation']:.1f}", "% of steps"),
-            ("wall time", f"{info.wall_time_s:.3f}", "s"), ("steps", f"{info.steps}", ""),
+            ("wall time", f"{info.wall_time_s:.3f}", "s"), ("set-up time", f"{info.setup_time_s:.3f}", "s"),
+            ("steps", f"{info.steps}", ""),
             ("steps/s", f"{info.steps_per_s:.0f}", "")]
     settings = result.request.settings(changes=False)      # the label names --set and --at
     print(f"{result.label}, y_r = 50 sin({sc.trajectory} t) mm, perturbation "
