@@ -48,7 +48,7 @@ COMMANDS = {
     "fmus": ("l1_pneumatic_cosim.fmu.export", ("fmus",), "list the FMUs the commands use; --copy-to DIR copies them for another tool"),
     "bench": ("l1_pneumatic_cosim.tools.bench", ("fmus",), "benchmark the master against a C loop, fmpy and OMSimulator"),
     "omsimulator-build": ("l1_pneumatic_cosim.tools.omsimulator", None,
-                          "build OMSimulator from the vendored source into the cache (for the SSP tests)"),
+                          "build OMSimulator from its source tarball (--vendor DIR) into the cache (a test and benchmark tool)"),
 }
 
 

@@ -176,7 +176,7 @@ def test_build_on_first_use_and_when_stale(tmp_path, monkeypatch, capsys):
     monkeypatch.setenv("COSIM_FMU_DIR", str(cache))
     assert fmu_files.default_fmu_dir() == cache
     assert main(["run", "--controller", "pid", "--stop", "0.05", "--out", str(tmp_path / "r")]) == 0
-    assert "building PIDController.fmu" in capsys.readouterr().err
+    assert f"building PIDController.fmu into {cache} ..." in capsys.readouterr().err
     pid = cache / "PIDController.fmu"
     assert pid.is_file() and (cache / "PneumaticActuator.fmu").is_file()
     assert not (cache / "L1FuzzyController.fmu").exists()     # only what the run needs
@@ -186,6 +186,9 @@ def test_build_on_first_use_and_when_stale(tmp_path, monkeypatch, capsys):
     os.utime(pid, (1_000_000, 1_000_000))                       # older than its sources
     fmu_files.ensure_fmus(["PIDController"])
     assert pid.stat().st_mtime > 1_000_000
+    said = []                                                   # FMI 3.0: the folder it is built into
+    fmu_files.ensure_fmus(["PIDController"], log=said.append, fmi_version=3)
+    assert f"building PIDController.fmu into {cache / 'fmi3'} ..." in said and (cache / "fmi3" / "PIDController.fmu").is_file()
 
 
 def test_own_fmus_older_than_the_sources_run_as_they_are_without_a_compiler(tmp_path, fmu_dir, monkeypatch, capsys):
@@ -338,3 +341,16 @@ def test_the_study_writes_its_report_and_figures_all_at_once(tmp_path, fmu_dir, 
     assert main(["study", "--out", "s", "--fmu-dir", str(fmu_dir), "--no-build"]) == 0
     assert sorted(p.name for p in (tmp_path / "s").iterdir()) == ["tracking-study-gamma.png", "tracking-study.md"]
     capsys.readouterr()
+
+
+def test_no_progress_bar_where_stderr_is_no_terminal(capsys):
+    """A log file or CI gets no carriage-return bar spliced into its lines (capsys's stderr is no
+    terminal): paper's bar and the sweep's; --no-progress is for a terminal."""
+    from l1_pneumatic_cosim.report.paper import _run_all
+    from l1_pneumatic_cosim.sweep.parallel import _Bar
+    assert _run_all({}, progress=True) == {}
+    bar = _Bar(3, True, "sweep")
+    bar.update(3)
+    bar.close()
+    err = capsys.readouterr().err
+    assert "\r" not in err and "step" not in err and "run" not in err, err

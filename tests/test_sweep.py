@@ -262,6 +262,10 @@ def test_general_sweep_cli(fmu_dir, tmp_path, capsys):
     (["--grid", "controller.Gama=1e2,1e3"], "controller has no parameter 'Gama'; valid: "),
     (["--controller", "pid", "--random", "plant.Mass=1:2", "--samples", "2"], "plant has no parameter 'Mass'"),
     (["--set", "controller.variant=1.5"], "controller.variant is Enumeration: cannot use 1.5"),
+    # the FMU's declared range, before the first run (the FMU would fail every run that has it)
+    (["--grid", "plant.M=-5,17"], "plant.M = -5 is outside its range: below its minimum 0"),
+    (["--random", "plant.b_crit=0.5:2", "--samples", "2"], "plant.b_crit = 2 is outside its range: above its maximum 1"),
+    (["--grid", "controller.Gamma=1e2", "--set", "plant.M=-1"], "plant.M = -1 is outside its range"),
     (["--grid", "controller.Gamma=1e2:1e3"], "bad --grid"),
     ([], "nothing to sweep"),
 ])

@@ -197,7 +197,7 @@ def test_the_wheel_runs_without_a_c_compiler(tmp_path):
 
     run = cosim("run", "--stop", "0.5", "--out", str(work / "run"))
     assert "building" not in run.stderr
-    assert "cosim run: warning: the C stepping kernel is not available (no C compiler found" in run.stderr
+    assert "cosim run: warning: the C stepping kernel is not available: no C compiler found" in run.stderr
     metrics = json.loads((work / "run" / "metrics.json").read_text())
     assert metrics["kernel"] == "python" and "no C compiler found" in metrics["kernel_reason"]
     assert metrics["steps"] == 500

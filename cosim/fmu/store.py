@@ -202,7 +202,7 @@ def ensure_fmus(names: Iterable[str], fmu_dir: str | os.PathLike | None = None, 
                 raise FMUNotFoundError(f"FMU not found: {p}, and no sources to build it from "
                                        f"({_fmu_build().FMU_SRC / n} is missing)")
             if log:
-                log(f"building {n}.fmu into {folder} ...")
+                log(f"building {p.name} into {p.parent} ...")   # FMI 3.0: the fmi3/ subfolder
             _fmu_build().build_fmu(n, folder, log=log, fmi_version=fmi_version)
     return paths
 

@@ -432,6 +432,6 @@ def _kernel_choice(kernel: str) -> tuple[bool, str]:
         # said once per process, and not in a worker process: the command that started it said it
         if str(e) not in _kernel_warned and multiprocessing.parent_process() is None:
             _kernel_warned.add(str(e))
-            warnings.warn(f"the C stepping kernel is not available ({e}); using the Python loop",
+            warnings.warn(f"the C stepping kernel is not available: {e}; using the Python loop",
                           KernelWarning, stacklevel=3)
         return False, f"the C stepping kernel is not available: {e}"

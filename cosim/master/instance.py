@@ -127,12 +127,22 @@ class Variable:
     variability: str
     start: object = None
     items: dict[str, int] | None = None   # Enumeration: item name -> value
+    min: float | None = None              # the declared range (the variable's, else its type's)
+    max: float | None = None
 
 
 def _items(v) -> dict[str, int] | None:
     declared = getattr(v, "declaredType", None)
     items = getattr(declared, "items", None) if v.type == "Enumeration" else None
     return {i.name: int(i.value) for i in items} if items else None
+
+
+def _bound(v, which: str) -> float | None:
+    """The variable's min or max attribute, else its declared type's; None where neither has one."""
+    value = getattr(v, which, None)
+    if value is None:
+        value = getattr(getattr(v, "declaredType", None), which, None)
+    return None if value is None or v.type not in ("Real", "Float64", "Integer", "Int32") else float(value)
 
 
 class FMUDescription:
@@ -155,7 +165,7 @@ class FMUDescription:
         self.fmi_version = self.fmi.version
         self.variables: dict[str, Variable] = {
             v.name: Variable(v.name, v.valueReference, _TYPES.get(v.type, v.type), v.causality, v.variability,
-                             v.start, _items(v))
+                             v.start, _items(v), _bound(v, "min"), _bound(v, "max"))
             for v in self.md.modelVariables}
         self.inputs = [v.name for v in self.md.modelVariables if v.causality == "input"]
         # direct feedthrough: output -> the inputs it depends on (no attribute: on all of them)
@@ -186,6 +196,15 @@ class FMUDescription:
             tunable = [v.name for v in self.variables.values() if v.variability == "tunable"]
             raise CosimError(f"{self.role}.{name} is not tunable ({var.variability}): it cannot change during a run; "
                              f"tunable: {', '.join(tunable) or 'none'}")
+
+    def check_range(self, name: str, x) -> None:
+        """CosimError if x lies outside the declared range of variable `name` (the FMU would
+        refuse it at its first setter call; a sweep refuses it before its first run)."""
+        var = self.variable(name)
+        if var.min is not None and x < var.min:
+            raise CosimError(f"{self.role}.{name} = {x:g} is outside its range: below its minimum {var.min:g}")
+        if var.max is not None and x > var.max:
+            raise CosimError(f"{self.role}.{name} = {x:g} is outside its range: above its maximum {var.max:g}")
 
     def parameter_names(self) -> list[str]:
         return [v.name for v in self.variables.values() if v.causality == "parameter"]

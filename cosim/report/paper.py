@@ -225,7 +225,8 @@ def _run_all(requests: Mapping, progress: bool) -> dict:
     if progress:
         from tqdm import tqdm
         n_steps = sum(round((r.scenario.stop - r.scenario.start) / r.scenario.step) for r in requests.values())
-        bar = tqdm(total=n_steps, unit="step", unit_scale=True, desc="paper", leave=True)
+        bar = tqdm(total=n_steps, unit="step", unit_scale=True, desc="paper", leave=True,
+                   disable=None)   # no bar where stderr is no terminal (a log file, CI)
     results: dict = {}
     try:
         for (traj, key), request in requests.items():

@@ -188,8 +188,8 @@ def sweep_specs(controller: str, points: Sequence[dict], *, trajectories=("0.2pi
 
 def check_parameters(controller: str, values: dict[str, Sequence], fmu_paths: dict[str, Path]) -> dict[str, str]:
     """Checks every "role.name" of a sweep against the FMUs (each value, or the bounds of a
-    random range, converted to the parameter's type): SweepError naming the valid parameters.
-    Returns name -> FMI type."""
+    random range, converted to the parameter's type and held to its declared range):
+    SweepError naming the valid parameters or the range. Returns name -> FMI type."""
     models = {"plant": fmu_store.PLANT, "controller": controller_spec(controller).model}
     types = {}
     for ref, vals in values.items():
@@ -197,7 +197,7 @@ def check_parameters(controller: str, values: dict[str, Sequence], fmu_paths: di
         desc = description(role, str(fmu_paths[models[role]]))
         try:
             for v in vals:
-                desc.convert(name, v)
+                desc.check_range(name, desc.convert(name, v))
         except CosimError as e:
             raise SweepError(str(e)) from None
         types[ref] = desc.variables[name].type

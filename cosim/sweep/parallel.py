@@ -265,7 +265,8 @@ class _Bar:
         self.bar = None
         if progress:
             from tqdm import tqdm
-            self.bar = tqdm(total=total, desc=desc, unit="run", dynamic_ncols=True)
+            self.bar = tqdm(total=total, desc=desc, unit="run", dynamic_ncols=True,
+                             disable=None)   # no bar where stderr is no terminal (a log file, CI)
 
     def update(self, n: int) -> None:
         if self.bar is not None:

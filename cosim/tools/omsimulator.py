@@ -478,7 +478,7 @@ def cmd_build(args) -> int:
 
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser("omsimulator-build",
-                              help="build OMSimulator from the vendored source into the cache (for the SSP tests)")
+                              help="build OMSimulator from its source tarball (--vendor DIR) into the cache (a test and benchmark tool)")
     p.add_argument("--dir", default=None, help="cache folder (default: $COSIM_OMSIMULATOR_DIR or ~/.cache/l1-pneumatic-cosim/omsimulator)")
     p.add_argument("--vendor", default=None, help="folder with the source tarball (default: $COSIM_VENDOR_DIR or ../shared/vendor)")
     p.add_argument("--jobs", "-j", type=int, default=None, help="parallel build jobs (default: the number of CPUs)")
