@@ -14,6 +14,7 @@ import sys
 import csv
 import shutil
 import time
+from dataclasses import dataclass
 from typing import Callable
 from pathlib import Path
 
@@ -106,108 +107,150 @@ def _trace_plot(specs_rows, path: Path):
     figure.save(fig, path, reproducible=True)   # committed to docs: the same bytes whatever the matplotlib version
 
 
-def run_study(fmu_dir: Path, doc: Path, grid_dir: Path | None, workers: int = 2, readme: Path | None = None,
-              sensing: str = "exact", log: Callable[[str], None] = lambda message: None) -> str:
-    """Runs the study and writes it to doc; log(message) hears of each of its parts as it starts
-    (about 12 minutes in all on 2 workers)."""
-    t0 = time.perf_counter()
+#: the error-floor experiment's ways of passing F_ext over the 1 ms step: (name, plant substeps, with derivative)
+FLOOR_MODES = (("held", 1, False), ("derivative", 1, True), ("refreshed", 10, False))
+#: the controllers of the paper's Tables 1-2 beside the paper's rows, in the tables' order
+TABLE_CONTROLLERS = ("l1-v5", "l1-gamma0", "l1-v3", "l1-linear", "l1-paper", "l1-paper-fmu-gamma", "spi", "pid", "pi")
 
-    def part(k: int, what: str) -> None:
-        log(f"study: part {k} of 6 ({time.perf_counter() - t0:.0f} s so far): {what}")
-    img = doc.parent
-    img.mkdir(parents=True, exist_ok=True)
 
-    # part 1: Gamma sweep of every variant at its filter gain, both trajectories, with and without F
+@dataclass(frozen=True)
+class SweepRuns:
+    """Part 1: the Gamma sweep of each variant and the reference controllers' runs beside it."""
+    variants: list[dict]          # tagged v<variant>
+    references: list[dict]        # tagged PID, PI, limit
+    best: dict[int, tuple]        # variant -> (best Gamma, smooth at it), grid.best_gamma's criterion
+
+    @property
+    def n_runs(self) -> int:
+        return len(self.variants) + len(self.references)
+
+    @property
+    def paper_gamma(self) -> float:
+        """The paper-literal law's (variant 0's) best Gamma."""
+        return self.best[0][0]
+
+    def at(self, variant: int, gamma: float, wp: float, F: float) -> dict:
+        return next(r for r in self.variants if r["variant"] == variant and r["Gamma"] == gamma
+                    and r["w_over_pi"] == wp and r["F_amp"] == F)
+
+    def reference(self, tag: str, wp: float, F: float = 200.0) -> dict:
+        return next(r for r in self.references if r["tag"] == tag and r["w_over_pi"] == wp and r["F_amp"] == F)
+
+
+@dataclass(frozen=True)
+class TableRuns:
+    """Part 2: the tables' controllers, the error floor, the robustness table and the scenarios."""
+    labels: dict[str, str]        # TABLE_CONTROLLERS key -> its label (the tag of its rows)
+    tables: list[dict]
+    floor_labels: tuple[str, ...]
+    floor: list[dict]             # tagged "<floor label>|<FLOOR_MODES name>"
+    off_nominal: list[dict]       # the ROBUSTNESS table's, tagged "<case>|<controller>"
+    scenarios: list[dict]         # l1_pneumatic_cosim.study.robustness's rows
+
+    @property
+    def n_runs(self) -> int:
+        return len(self.tables) + len(self.floor) + len(self.off_nominal) + len(self.scenarios)
+
+    def row(self, key: str, wp: float, F: float = 200.0) -> dict:
+        label = self.labels[key]
+        return next(r for r in self.tables if r["tag"] == label and r["w_over_pi"] == wp and r["F_amp"] == F)
+
+    def pair(self, key: str, metric: str = "mean_abs_e", fmt: Callable[[float], str] = _e) -> str:
+        """A metric at 0.2 pi / 0.4 pi, perturbation on."""
+        return " / ".join(fmt(self.row(key, wp)[metric]) for wp in (0.2, 0.4))
+
+    def floor_row(self, label: str, mode: str, wp: float) -> dict:
+        return next(r for r in self.floor if r["tag"] == f"{label}|{mode}" and r["w_over_pi"] == wp)
+
+    def off_nominal_row(self, case: str, ctrl: str, wp: float) -> dict:
+        return next(r for r in self.off_nominal if r["tag"] == f"{case}|{ctrl}" and r["w_over_pi"] == wp)
+
+
+def _split(rows: list, *sizes: int) -> list[list]:
+    """rows cut into consecutive pieces of these sizes, then the rest."""
+    pieces, start = [], 0
+    for n in sizes:
+        pieces.append(rows[start:start + n])
+        start += n
+    return [*pieces, rows[start:]]
+
+
+def _controller_label(key: str, fmu_dir) -> str:
+    fmu = fmu_store.L1 if CONTROLLERS[key].model == fmu_store.L1 else fmu_store.PID
+    return describe(CONTROLLERS[key], fmu_store.fmu_path(fmu, fmu_dir), {})
+
+
+def run_gamma_sweep(fmu_dir: Path, workers: int, part: Callable[[int, str], None]) -> SweepRuns:
+    """Part 1: every variant at its filter gain over GAMMAS, both trajectories, with and without F."""
     sweep = [_spec("l1-v5", w, F, _l1(v, g), fmu_dir=fmu_dir, tag=f"v{v}")
              for v in sorted(GAIN) for g in GAMMAS for w in (W_SLOW, W_FAST) for F in (200.0, 0.0)]
     refs = [_spec(c, w, F, p, fmu_dir=fmu_dir, tag=t)
             for c, p, t in (("pid", {}, "PID"), ("pi", {}, "PI"), ("spi", {"K": SPI_K}, "limit"))
             for w in (W_SLOW, W_FAST) for F in (200.0, 0.0)]
     part(1, f"the Gamma sweep of every variant, {len(sweep) + len(refs)} runs")
-    rows = run_specs(sweep + refs, workers=workers)
-    srows, rrows = rows[:len(sweep)], rows[len(sweep):]
-    best = {v: best_gamma(srows, v, GAIN[v][1]) for v in GAIN}
-    _gamma_plot(srows, rrows, img / "tracking-study-gamma.png")
+    variants, references = _split(run_specs(sweep + refs, workers=workers), len(sweep))
+    return SweepRuns(variants, references, {v: best_gamma(variants, v, GAIN[v][1]) for v in GAIN})
 
-    def at(v, g, wp, F):
-        return next(r for r in srows if r["variant"] == v and r["Gamma"] == g and r["w_over_pi"] == wp
-                    and r["F_amp"] == F)
 
-    def ref(tag, wp, F=200.0):
-        return next(r for r in rrows if r["tag"] == tag and r["w_over_pi"] == wp and r["F_amp"] == F)
-
-    # part 2: the default controller and the paper-literal law, at the FMU's default Gamma and at each best
+def run_tables(fmu_dir: Path, best: dict, workers: int, sensing: str, part: Callable[[int, str], None]) -> TableRuns:
+    """Part 2, one pool for all: the tables' controllers (the paper-literal law at variant 0's best
+    Gamma too), the error floor, L1 variant 5 versus PID off nominal, and the robustness scenarios."""
     g0 = best[0][0]
-    l1_fmu = fmu_store.fmu_path(fmu_store.L1, fmu_dir)
-
-    def label(key, params=None):
-        return describe(CONTROLLERS[key], l1_fmu if CONTROLLERS[key].model == fmu_store.L1
-                        else fmu_store.fmu_path(fmu_store.PID, fmu_dir),
-                        {f"controller.{k}": v for k, v in (params or {}).items()})
-    tab_specs = [
-        (label("l1-v5"), "l1-v5", {}),
-        (label("l1-gamma0"), "l1-gamma0", {}),
-        (label("l1-v3"), "l1-v3", {}),
-        (label("l1-linear"), "l1-linear", {}),
-        (f"paper-literal L1 law (variant 0, K 65), Gamma {g0:g} (best of the sweep)", "l1-paper", {"Gamma": g0}),
-        (label("l1-paper-fmu-gamma"), "l1-paper-fmu-gamma", {}),
-        ("fast-adaptation limit (PI on s, K %g)" % SPI_K, "spi", {"K": SPI_K}),
-        (label("pid"), "pid", {}),
-        (label("pi"), "pi", {}),
-    ]
-    tspecs = [_spec(c, w, F, p, fmu_dir=fmu_dir, tag=lab) for lab, c, p in tab_specs
+    params = {key: {} for key in TABLE_CONTROLLERS}
+    params.update({"l1-paper": {"Gamma": g0}, "spi": {"K": SPI_K}})
+    named = {"l1-paper": f"paper-literal L1 law (variant 0, K 65), Gamma {g0:g} (best of the sweep)",
+             "spi": "fast-adaptation limit (PI on s, K %g)" % SPI_K}
+    labels = {key: named[key] if key in named else _controller_label(key, fmu_dir) for key in TABLE_CONTROLLERS}
+    tspecs = [_spec(key, w, F, params[key], fmu_dir=fmu_dir, tag=labels[key]) for key in TABLE_CONTROLLERS
               for w in (W_SLOW, W_FAST) for F in (200.0, 0.0)]
-    # part 2: the error floor: the force held over 1 ms, integrated with its derivative (the default),
-    #    or refreshed every 0.1 ms
+    # the error floor: the force held over 1 ms, integrated with its derivative (the default), or refreshed
+    # every 0.1 ms
     floor_cases = [("L1 variant 2 (no beta)", "l1-v5", _l1(2, best[2][0])),
                    ("L1 variant 3 (with beta)", "l1-v5", _l1(3, best[3][0])),
                    ("l1-linear (with beta)", "l1-linear", {}), ("fast-adaptation limit", "spi", {"K": SPI_K}),
                    ("PID", "pid", {})]
-    FLOOR_MODES = (("held", 1, False), ("derivative", 1, True), ("refreshed", 10, False))
     fspecs = [_spec(c, w, 200.0, p, fmu_dir=fmu_dir, tag=f"{lab}|{mode}", f_substeps=n, input_derivatives=ider)
               for lab, c, p in floor_cases for w in (W_SLOW, W_FAST) for mode, n, ider in FLOOR_MODES]
-    # part 2: robustness: L1 variant 5 versus PID
-    rspecs = []
-    for lab, plant, kw, noise in ROBUSTNESS:
-        for c in ("l1-v5", "pid"):
-            for w in (W_SLOW, W_FAST):
-                rspecs.append(_spec(c, w, kw.get("F_amp", 200.0), {}, plant, noise, fmu_dir=fmu_dir,
-                                    tag=f"{lab}|{c}"))
-    # part 2: the scenarios where adaptation should matter (l1_pneumatic_cosim.study.robustness)
+    rspecs = [_spec(c, w, kw.get("F_amp", 200.0), {}, plant, noise, fmu_dir=fmu_dir, tag=f"{lab}|{c}")
+              for lab, plant, kw, noise in ROBUSTNESS for c in ("l1-v5", "pid") for w in (W_SLOW, W_FAST)]
     sspecs = robustness.specs(robustness.CONTROLLERS, fmu_dir, sensing=sensing)
     part(2, f"the tables, the error floor and the robustness scenarios, {len(tspecs + fspecs + rspecs + sspecs)} runs")
-    more = run_specs(tspecs + fspecs + rspecs + sspecs, workers=workers)
-    trows = more[:len(tspecs)]
-    frows = more[len(tspecs):len(tspecs) + len(fspecs)]
-    rbrows = more[len(tspecs) + len(fspecs):len(tspecs) + len(fspecs) + len(rspecs)]
-    srows_rob = more[len(tspecs) + len(fspecs) + len(rspecs):]
-    _trace_plot([("L1 variant 5 (the former default)", _spec("l1-v5", W_SLOW, fmu_dir=fmu_dir)),
-                 ("L1 variant 3", _spec("l1-v5", W_SLOW, params={"variant": 3, "Gamma": 100.0}, fmu_dir=fmu_dir)),
-                 ("L1 paper-literal (variant 0)", _spec("l1-v5", W_SLOW, params={"variant": 0, "Gamma": g0},
-                                                        fmu_dir=fmu_dir)),
-                 ("PID", _spec("pid", W_SLOW, fmu_dir=fmu_dir))], img / "tracking-study-traces.png")
-    # part 3: the ablation of the gain-adaptive default (cosim/study/gain_ablation.py)
-    part(3, "the ablation of the gain-adaptive controller")
-    gain = gain_ablation.run_study(fmu_dir, workers)
-    # part 4: remedies, ablation, beta (cosim/study/remedies.py); re-runs the Gamma x K grid into grid_dir
-    part(4, "the remedies and the Gamma x K grid")
-    rem = study_remedies.run(fmu_dir, grid_dir, workers)
+    rows = run_specs(tspecs + fspecs + rspecs + sspecs, workers=workers)
+    tables, floor, off_nominal, scenarios = _split(rows, len(tspecs), len(fspecs), len(rspecs))
+    return TableRuns(labels, tables, tuple(lab for lab, _, _ in floor_cases), floor, off_nominal, scenarios)
 
+
+def _trace_figure(fmu_dir: Path, paper_gamma: float, path: Path) -> int:
+    """The traces of four controllers at 0.2 pi; returns how many runs it made."""
+    specs = [("L1 variant 5 (the former default)", _spec("l1-v5", W_SLOW, fmu_dir=fmu_dir)),
+                 ("L1 variant 3", _spec("l1-v5", W_SLOW, params={"variant": 3, "Gamma": 100.0}, fmu_dir=fmu_dir)),
+                 ("L1 paper-literal (variant 0)", _spec("l1-v5", W_SLOW, params={"variant": 0, "Gamma": paper_gamma},
+                                                        fmu_dir=fmu_dir)),
+                 ("PID", _spec("pid", W_SLOW, fmu_dir=fmu_dir))]
+    _trace_plot(specs, path)
+    return len(specs)
+
+
+def _header_lines(n_runs: int, seconds: float, workers: int) -> list[str]:
+    """The title and what the runs of parts 1-4 were (parts 5 and 6, the two bench sections at the
+    end, run and describe their own)."""
+    return [
+        "# Tracking study: the L1 fuzzy controller against the paper's Tables 1-2",
+        "",
+        "*Generated by `python -m l1_pneumatic_cosim study`; do not edit by hand.* The sections up to \"What a bench "
+        "measures\" come from %d closed-loop runs of the built FMUs (%.0f s on %d workers); the two sections from "
+        "there on make their own. Metrics of docs/model.md section 4 over t in [5, 15] s; perturbation "
+        "F_ext = 200 N tanh(5 sin(2 pi 0.15 t)) unless said otherwise; communication step 1 ms."
+        % (n_runs, seconds, workers),
+        "",
+    ]
+
+
+def _summary_lines(adaptive: dict, sweep: SweepRuns, tables: TableRuns, rem, labels: dict[str, str]) -> list[str]:
     L = []
     w = L.append
-    w("# Tracking study: the L1 fuzzy controller against the paper's Tables 1-2")
-    w("")
-    w("*Generated by `python -m l1_pneumatic_cosim study` from %d closed-loop runs of the built FMUs (%.0f s on 2 workers); "
-      "do not edit by hand.* Metrics of docs/model.md section 4 over t in [5, 15] s; perturbation "
-      "F_ext = 200 N tanh(5 sin(2 pi 0.15 t)) unless said otherwise; communication step 1 ms."
-      % (len(rows) + len(more) + 3 + rem.n_runs + len(gain["table"]) + sum(map(len, gain["reference"].values())),
-         time.perf_counter() - t0))
-    w("")
     w("## Summary")
     w("")
-    # part 5: the default since bench sensing became it (cosim/study/bench_adaptive.py), quoted first
-    part(5, "the bench-adaptive default (variant 6) on the robustness runs, dry friction included")
-    adaptive_section, adaptive = bench_adaptive.section(img)
     ad = adaptive["res"]["bench"]
     w(f"- **The default** (`l1`, variant 6 on bench sensing: y, p_P, p_N and the reference, no v or a) reads the "
       "plant's gains from bench signals and sets the observer's model gain from them (section \"The bench-adaptive "
@@ -217,49 +260,47 @@ def run_study(fmu_dir: Path, doc: Path, grid_dir: Path | None, workers: int = 2,
       f"on target in {adaptive['T1']['bench'][0]} / {adaptive['T1']['noisy-bench'][0]} of 24 robustness runs (bench / "
       "noisy bench; dry friction missed). The sections up to \"What a bench measures\" study variants 0-5 on "
       "exact states (v and a from the plant), as in the previous releases.")
-
-    def row(label_, wp, F=200.0):
-        return next(r for r in trows if r["tag"] == label_ and r["w_over_pi"] == wp and r["F_amp"] == F)
-
-    def pair(label_, key="mean_abs_e", fmt=_e):
-        return " / ".join(fmt(row(label_, wp)[key]) for wp in (0.2, 0.4))
-    lab = {key: name for name, key, _ in tab_specs}
-    d2 = {wp: row(lab["l1-v5"], wp) for wp in (0.2, 0.4)}
+    lab, pair = tables.labels, tables.pair
+    d2 = {wp: tables.row("l1-v5", wp) for wp in (0.2, 0.4)}
     met = all(d2[wp]["mean_abs_e"] <= TARGET[wp] and d2[wp]["du_rms"] <= 0.05 for wp in d2)
     w("Numbers are mean |e| at 0.2 pi / 0.4 pi rad/s, perturbation on (paper: 4.19e-4 / 7.22e-4 m).")
     w("")
     w(f"- **Variant 5, the exact-state default of the previous release** ({lab['l1-v5']}): the paper's L1 structure (predictor, piecewise-constant sigma_hat, "
       "low-pass filter) with Omega_hat made a real estimate of the plant's input gain, the loop gain normalised by "
-      f"it (docs/model.md section 2.7): {pair(lab['l1-v5'])} m, du_rms "
-      f"{pair(lab['l1-v5'], 'du_rms', lambda x: f'{x:.4f}')} V (tracking target **{'met' if met else 'not met'}** on "
+      f"it (docs/model.md section 2.7): {pair('l1-v5')} m, du_rms "
+      f"{pair('l1-v5', 'du_rms', lambda x: f'{x:.4f}')} V (tracking target **{'met' if met else 'not met'}** on "
       f"the nominal plant). Its fixed twin (Omega_rate = 0, every estimate at its start value, Omega_hat at the nominal "
-      f"gain): {pair(lab['l1-gamma0'])} m. Where adaptation matters is off nominal: section \"Scenarios where "
+      f"gain): {pair('l1-gamma0')} m. Where adaptation matters is off nominal: section \"Scenarios where "
       "adaptation should matter\" and \"The targets of the gain-adaptive controller\".")
-    w(f"- **The former default, variant 3** ({lab['l1-v3']}): {pair(lab['l1-v3'])} m. Its predictor is reset to "
+    w(f"- **The former default, variant 3** ({lab['l1-v3']}): {pair('l1-v3')} m. Its predictor is reset to "
       "the measurement every sample, so it acts as the fixed linear law K_pc (p + alpha)(p + z_D)/p^2 on s plus "
       f"beta (docs/model.md section 2.6): the fixed linear twin `l1-linear` (variant 4) gives "
-      f"{pair(lab['l1-linear'])} m. Its tracking is owed to that linear law, not to the fuzzy approximator or "
+      f"{pair('l1-linear')} m. Its tracking is owed to that linear law, not to the fuzzy approximator or "
       "the adaptive laws.")
     w(f"- **The paper-literal law** (variant 0, K = 65) chatters on this plant: at variant 3's Gamma "
-      f"100 {pair(lab['l1-paper-fmu-gamma'])} m with du_rms "
-      f"{pair(lab['l1-paper-fmu-gamma'], 'du_rms', lambda x: f'{x:.2f}')} V; at its best Gamma {g0:g} "
-      f"{pair(lab['l1-paper'])} m, du_rms {pair(lab['l1-paper'], 'du_rms', lambda x: f'{x:.2f}')} V "
-      f"({'smooth' if best[0][1] else 'no Gamma of the sweep gives du_rms <= 0.05 V'}).")
-    pid_lab = lab["pid"]
-    w(f"- **PID** (the paper's baseline): {pair(pid_lab)} m; variant 5 is "
-      f"{row(pid_lab, 0.2)['mean_abs_e'] / d2[0.2]['mean_abs_e']:.0f}x / "
-      f"{row(pid_lab, 0.4)['mean_abs_e'] / d2[0.4]['mean_abs_e']:.0f}x better on the nominal plant (the paper "
+      f"100 {pair('l1-paper-fmu-gamma')} m with du_rms "
+      f"{pair('l1-paper-fmu-gamma', 'du_rms', lambda x: f'{x:.2f}')} V; at its best Gamma {sweep.paper_gamma:g} "
+      f"{pair('l1-paper')} m, du_rms {pair('l1-paper', 'du_rms', lambda x: f'{x:.2f}')} V "
+      f"({'smooth' if sweep.best[0][1] else 'no Gamma of the sweep gives du_rms <= 0.05 V'}).")
+    w(f"- **PID** (the paper's baseline): {pair('pid')} m; variant 5 is "
+      f"{tables.row('pid', 0.2)['mean_abs_e'] / d2[0.2]['mean_abs_e']:.0f}x / "
+      f"{tables.row('pid', 0.4)['mean_abs_e'] / d2[0.4]['mean_abs_e']:.0f}x better on the nominal plant (the paper "
       "measured about 8x on its bench).")
-    ok = robustness.counts(srows_rob, robustness.CONTROLLERS)
+    ok = robustness.counts(tables.scenarios, robustness.CONTROLLERS)
     w("- **Robustness** (section \"Scenarios where adaptation should matter\": the M x C_max grid, dry friction, "
       "payload and supply changes, both trajectories; on target = smooth and within the paper's numbers): "
-      + "; ".join(f"{rob_labels(fmu_dir)[k]} {n}/{m}" for k, (n, m) in ok.items()) + ".")
-    if best[3][0] != 100.0:
-        w(f"- Note: the sweep's best Gamma for variant 3 is {best[3][0]:g}, not the 100 of the `l1-v3` preset "
+      + "; ".join(f"{labels[k]} {n}/{m}" for k, (n, m) in ok.items()) + ".")
+    if sweep.best[3][0] != 100.0:
+        w(f"- Note: the sweep's best Gamma for variant 3 is {sweep.best[3][0]:g}, not the 100 of the `l1-v3` preset "
           "(the sweep is flat there: the adaptive parts are idle).")
-    for line in study_remedies.summary_lines(rem):
-        w(line)
+    L.extend(study_remedies.summary_lines(rem))
     w("")
+    return L
+
+
+def _variant_lines(sweep: SweepRuns) -> list[str]:
+    L = []
+    w = L.append
     w("## Variants (`variant` parameter of L1FuzzyController)")
     w("")
     w("Variants 0-3 have the parts of an L1 adaptive controller: a state predictor of s, the paper's fuzzy gradient "
@@ -271,6 +312,7 @@ def run_study(fmu_dir: Path, doc: Path, grid_dir: Path | None, workers: int = 2,
     w("")
     w("| variant | what | filter gain | best Gamma | smooth at best Gamma |")
     w("|---|---|---|---|---|")
+    best = sweep.best
     for v in sorted(GAIN):
         w(f"| {v} | {VARIANT_NAMES[v]} | {GAIN[v][0]} = {GAIN[v][1]:g} | {best[v][0]:g} | {'yes' if best[v][1] else 'no'} |")
     w("")
@@ -281,21 +323,24 @@ def run_study(fmu_dir: Path, doc: Path, grid_dir: Path | None, workers: int = 2,
     w("")
     w("| variant | Gamma | 0.2 pi, F on | 0.2 pi, F off | 0.4 pi, F on | 0.4 pi, F off |")
     w("|---|---|---|---|---|---|")
+
+    def cell(r):
+        return f"{_e(r['mean_abs_e'])} / {r['max_abs_u']:.2f} / {r['du_rms']:.4f}"
     for v in sorted(GAIN):
         g = best[v][0]
-        cells = []
-        for wp in (0.2, 0.4):
-            for F in (200.0, 0.0):
-                r = at(v, g, wp, F)
-                cells.append(f"{_e(r['mean_abs_e'])} / {r['max_abs_u']:.2f} / {r['du_rms']:.4f}")
-        w(f"| {v} | {g:g} | " + " | ".join(cells) + " |")
+        w(f"| {v} | {g:g} | " + " | ".join(cell(sweep.at(v, g, wp, F)) for wp in (0.2, 0.4) for F in (200.0, 0.0)) + " |")
     for tag, lab in (("limit", f"fast-adaptation limit K={SPI_K:g}"), ("PID", "PID"), ("PI", "PI")):
-        cells = [f"{_e(ref(tag, wp, F)['mean_abs_e'])} / {ref(tag, wp, F)['max_abs_u']:.2f} / "
-                 f"{ref(tag, wp, F)['du_rms']:.4f}" for wp in (0.2, 0.4) for F in (200.0, 0.0)]
-        w(f"| {lab} | - | " + " | ".join(cells) + " |")
+        w(f"| {lab} | - | " + " | ".join(cell(sweep.reference(tag, wp, F)) for wp in (0.2, 0.4) for F in (200.0, 0.0))
+          + " |")
     w("")
     w("![Gamma sweep](tracking-study-gamma.png)")
     w("")
+    return L
+
+
+def _paper_table_lines(tables: TableRuns) -> list[str]:
+    L = []
+    w = L.append
     for wp, tno in ((0.2, 1), (0.4, 2)):
         w(f"## Table {tno}: position error e for yr = 50 sin({wp:g} pi t) mm")
         w("")
@@ -303,17 +348,23 @@ def run_study(fmu_dir: Path, doc: Path, grid_dir: Path | None, workers: int = 2,
         w("|---|---|---|---|---|---|")
         for name, (m, (lo, hi), sd) in PAPER[wp].items():
             w(f"| paper, bench: {name} | {m:.4g} | ({lo:.3g}, {hi:.3g}) | {sd:.4g} | - | - |")
-        for lab, _, _ in tab_specs:
-            r = next(x for x in trows if x["tag"] == lab and x["w_over_pi"] == wp and x["F_amp"] == 200.0)
+        for key, lab in tables.labels.items():
+            r = tables.row(key, wp)
             w(f"| this simulation: {lab} | {_e(r['mean_abs_e'])} | ({r['min_e']:.3g}, {r['max_e']:.3g}) | "
               f"{_e(r['std_e'])} | {r['max_abs_u']:.2f} | {r['du_rms']:.4f} |")
         w("")
         w("Without the perturbation (this simulation): " + "; ".join(
-            f"{lab.split(' (')[0]} {_e(next(x for x in trows if x['tag'] == lab and x['w_over_pi'] == wp and x['F_amp'] == 0.0)['mean_abs_e'])} m"
-            for lab, _, _ in tab_specs) + ".")
+            f"{lab.split(' (')[0]} {_e(tables.row(key, wp, 0.0)['mean_abs_e'])} m" for key, lab in tables.labels.items())
+          + ".")
         w("")
     w("![traces](tracking-study-traces.png)")
     w("")
+    return L
+
+
+def _error_floor_lines(tables: TableRuns) -> list[str]:
+    L = []
+    w = L.append
     w("## Why the paper-literal law stays far from the paper, and what closes the gap")
     w("")
     w("1. **The sampled s loop.** s' has an input gain b of about 28 m/s^3/V and the controller output is its "
@@ -346,69 +397,98 @@ def run_study(fmu_dir: Path, doc: Path, grid_dir: Path | None, workers: int = 2,
     w("| controller | w | F held over the 1 ms step | F with its derivative (fmi2SetRealInputDerivatives, "
       "the default) | F refreshed every 0.1 ms |")
     w("|---|---|---|---|---|")
-    for lab, _, _ in floor_cases:
+    for lab in tables.floor_labels:
         for wp in (0.2, 0.4):
-            r1 = {mode: next(r for r in frows if r["tag"] == f"{lab}|{mode}" and r["w_over_pi"] == wp)
-                  for mode, _, _ in FLOOR_MODES}
-            w(f"| {lab} | {wp:g} pi | {_e(r1['held']['mean_abs_e'])} | {_e(r1['derivative']['mean_abs_e'])} | "
-              f"{_e(r1['refreshed']['mean_abs_e'])} |")
+            w(f"| {lab} | {wp:g} pi | " + " | ".join(_e(tables.floor_row(lab, mode, wp)['mean_abs_e'])
+                                                    for mode, _, _ in FLOOR_MODES) + " |")
     w("")
     w("5. **The sample-mean acceleration** (variant 3, a former default): the mean of a over the last step is known "
       "exactly, (v_k - v_{k-1})/h; its excess over the trapezoid (a_{k-1} + a_k)/2 of the samples is half the jump, "
       "beta_k. The law uses a_k + beta_k in s and d. This is a measurement correction ahead of an unchanged L1 law "
       "(predictor, adaptive laws, filter): it makes the sampled s represent the plant's s over the step.")
     w("")
-    study_remedies.write_sections(L, rem, frows)
+    return L
+
+
+def _remedy_lines(rem, tables: TableRuns) -> list[str]:
+    L = []
+    study_remedies.write_sections(L, rem, tables.floor)
+    return L + [""]
+
+
+def _read_grid(grid_dir: Path) -> list[dict]:
+    """The rows of the grid's sweep.csv, numbers as floats (variant as int or None)."""
+    with open(grid_dir / "sweep.csv") as f:
+        rows = list(csv.DictReader(f))
+    for r in rows:
+        for key in ("variant", "Gamma", "K", "K_pc", "w_over_pi", "F_amp", "mean_abs_e", "du_rms"):
+            if r.get(key) not in (None, ""):
+                r[key] = float(r[key])
+        r["variant"] = int(r["variant"]) if r.get("variant") not in (None, "") else None
+        r["finite"] = r.get("finite") == "True"
+    return rows
+
+
+def _grid_lines(grid_dir: Path | None, img: Path) -> list[str]:
+    """The summary of the Gamma x K grid, if it was run; copies its plots beside the report."""
+    if grid_dir is None or not (grid_dir / "sweep.csv").exists():
+        return []
+    grows = _read_grid(grid_dir)
+    variants = sorted({r["variant"] for r in grows if r["variant"] is not None})
+    L = []
+    w = L.append
+    w("## Gamma x K grid (`python -m l1_pneumatic_cosim study --grid-only`)")
     w("")
-    if grid_dir is not None and (grid_dir / "sweep.csv").exists():
-        with open(grid_dir / "sweep.csv") as f:
-            grows = list(csv.DictReader(f))
-        for r in grows:
-            for key in ("variant", "Gamma", "K", "K_pc", "w_over_pi", "F_amp", "mean_abs_e", "du_rms"):
-                if r.get(key) not in (None, ""):
-                    r[key] = float(r[key])
-            r["variant"] = int(r["variant"]) if r.get("variant") not in (None, "") else None
-            r["finite"] = r.get("finite") == "True"
-        w("## Gamma x K grid (`python -m l1_pneumatic_cosim study --grid-only`)")
-        w("")
-        w("Best Gamma per filter gain (criterion above), perturbation on, mean |e| (m) and du_rms (V):")
-        w("")
-        w("| variant | gain | best Gamma | smooth | 0.2 pi | 0.4 pi |")
-        w("|---|---|---|---|---|---|")
-        for v in sorted({r["variant"] for r in grows if r["variant"] is not None}):
-            gname = "K" if v == 0 else "K_pc"
-            for k in sorted({r[gname] for r in grows if r["variant"] == v}):
-                g, smooth = best_gamma(grows, v, k)
-                if g is None:
-                    continue
-                cells = []
-                for wp in (0.2, 0.4):
-                    r = next(r for r in grows if r["variant"] == v and r[gname] == k and r["Gamma"] == g
-                             and r["w_over_pi"] == wp and r["F_amp"] == 200.0)
-                    cells.append(f"{_e(r['mean_abs_e'])} / {r['du_rms']:.3f}")
-                w(f"| {v} | {gname} = {k:g} | {g:g} | {'yes' if smooth else 'no'} | {cells[0]} | {cells[1]} |")
-            png = grid_dir / f"sweep_variant{v}.png"
-            if png.exists():
-                shutil.copy(png, img / f"tracking-study-grid-variant{v}.png")
-        w("")
-        for v in sorted({r["variant"] for r in grows if r["variant"] is not None}):
-            if (img / f"tracking-study-grid-variant{v}.png").exists():
-                w(f"![grid variant {v}](tracking-study-grid-variant{v}.png)")
-                w("")
+    w("Best Gamma per filter gain (criterion above), perturbation on, mean |e| (m) and du_rms (V):")
+    w("")
+    w("| variant | gain | best Gamma | smooth | 0.2 pi | 0.4 pi |")
+    w("|---|---|---|---|---|---|")
+    for v in variants:
+        gname = "K" if v == 0 else "K_pc"
+        for k in sorted({r[gname] for r in grows if r["variant"] == v}):
+            g, smooth = best_gamma(grows, v, k)
+            if g is None:
+                continue
+            cells = []
+            for wp in (0.2, 0.4):
+                r = next(r for r in grows if r["variant"] == v and r[gname] == k and r["Gamma"] == g
+                         and r["w_over_pi"] == wp and r["F_amp"] == 200.0)
+                cells.append(f"{_e(r['mean_abs_e'])} / {r['du_rms']:.3f}")
+            w(f"| {v} | {gname} = {k:g} | {g:g} | {'yes' if smooth else 'no'} | {cells[0]} | {cells[1]} |")
+        png = grid_dir / f"sweep_variant{v}.png"
+        if png.exists():
+            shutil.copy(png, img / f"tracking-study-grid-variant{v}.png")
+    w("")
+    for v in variants:
+        if (img / f"tracking-study-grid-variant{v}.png").exists():
+            w(f"![grid variant {v}](tracking-study-grid-variant{v}.png)")
+            w("")
+    return L
+
+
+def _robustness_lines(tables: TableRuns) -> list[str]:
+    L = []
+    w = L.append
     w("## Robustness: L1 variant 5 versus PID (exact states, perturbation on unless said otherwise)")
     w("")
     w("| case | L1 0.2 pi | PID 0.2 pi | L1 0.4 pi | PID 0.4 pi | L1 max abs(u) / du_rms (0.4 pi) |")
     w("|---|---|---|---|---|---|")
-    for lab, _, _, _ in ROBUSTNESS:
-        def rb(c, wp):
-            return next(r for r in rbrows if r["tag"] == f"{lab}|{c}" and r["w_over_pi"] == wp)
-        l4 = rb("l1-v5", 0.4)
-        w(f"| {lab} | {_e(rb('l1-v5', 0.2)['mean_abs_e'])} | {_e(rb('pid', 0.2)['mean_abs_e'])} | "
-          f"{_e(l4['mean_abs_e'])} | {_e(rb('pid', 0.4)['mean_abs_e'])} | {l4['max_abs_u']:.2f} / {l4['du_rms']:.4f} |")
+    for case, _, _, _ in ROBUSTNESS:
+        l1_slow, l1_fast = (tables.off_nominal_row(case, "l1-v5", wp) for wp in (0.2, 0.4))
+        pid_slow, pid_fast = (tables.off_nominal_row(case, "pid", wp) for wp in (0.2, 0.4))
+        w(f"| {case} | {_e(l1_slow['mean_abs_e'])} | {_e(pid_slow['mean_abs_e'])} | {_e(l1_fast['mean_abs_e'])} | "
+          f"{_e(pid_fast['mean_abs_e'])} | {l1_fast['max_abs_u']:.2f} / {l1_fast['du_rms']:.4f} |")
     w("")
     w("Mass and C_max are plant parameters changed with the controller left at its defaults. Sensor noise: white, "
       "sigma = 10 um on the measured y only (v and a exact).")
     w("")
+    return L
+
+
+def _scenario_lines(tables: TableRuns, labels: dict[str, str], sensing: str) -> list[str]:
+    rows = tables.scenarios
+    L = []
+    w = L.append
     w("## Scenarios where adaptation should matter")
     w("")
     w("The plant's input gain (of s' with respect to u) scales with C_max / M: the grid spans about 0.35x to 2.8x "
@@ -417,21 +497,28 @@ def run_study(fmu_dir: Path, doc: Path, grid_dir: Path | None, workers: int = 2,
       "with the perturbation on, F_ext passed with its derivative; metrics over [5, 15] s. What the controllers "
       f"measure here (`study --sensing {sensing}`): {SENSINGS[sensing].label}. The controllers:")
     w("")
-    labels = rob_labels(fmu_dir)
     for k in robustness.CONTROLLERS:
         w(f"- `{k}`: {labels[k]}")
     w("")
-    L.extend(robustness.table(srows_rob, labels, robustness.CONTROLLERS))
-    ok = robustness.counts(srows_rob, robustness.CONTROLLERS)
+    L.extend(robustness.table(rows, labels, robustness.CONTROLLERS))
+    ok = robustness.counts(rows, robustness.CONTROLLERS)
     w("On target (smooth and within the paper's numbers), of " + str(next(iter(ok.values()))[1]) + " runs each: "
       + ", ".join(f"`{k}` {n}" for k, (n, _) in ok.items()) + ".")
     w("")
     for key, twin in (("l1-v5", "l1-gamma0"), ("l1-v3", "l1-linear")):
         if key in ok and twin in ok:
-            ratios = {c.name: robustness.ratio(srows_rob, twin, key, c.name) for c in robustness.cases()}
+            ratios = {c.name: robustness.ratio(rows, twin, key, c.name) for c in robustness.cases()}
             w(f"`{key}` against its fixed twin `{twin}` (mean |e| of the twin / of `{key}`, geometric mean over the "
               "trajectories): " + "; ".join(f"{name} {r:.2f}" for name, r in ratios.items()) + ".")
             w("")
+    return L
+
+
+def _target_lines(tables: TableRuns, labels: dict[str, str], gain: dict) -> list[str]:
+    """The gain-adaptive controller's targets met or missed, then the ablation of its parts."""
+    rows = tables.scenarios
+    L = []
+    w = L.append
     w("## The targets of the gain-adaptive controller")
     w("")
     w(f"Variant 5 (the exact-state default of the previous release), {labels['l1-v5']}, against its fixed twin `l1-gamma0` (the same FMU with Omega_rate = 0: Omega_hat "
@@ -440,11 +527,11 @@ def run_study(fmu_dir: Path, doc: Path, grid_dir: Path | None, workers: int = 2,
     w("")
     w("| target | met | evidence |")
     w("|---|---|---|")
-    verdicts = robustness.targets(srows_rob, "l1-v5", "l1-gamma0")
+    verdicts = robustness.targets(rows, "l1-v5", "l1-gamma0")
     for target, ok_, evidence in verdicts:
         w(f"| {target} | {'yes' if ok_ else '**no**'} | {evidence} |")
     w("")
-    counts_all = robustness.counts(srows_rob, robustness.CONTROLLERS)
+    counts_all = robustness.counts(rows, robustness.CONTROLLERS)
     best_key = max(counts_all, key=lambda k: counts_all[k][0])
     if all(v for _, v, _ in verdicts):
         w("All targets are met by the exact-state gain-adaptive controller.")
@@ -457,11 +544,47 @@ def run_study(fmu_dir: Path, doc: Path, grid_dir: Path | None, workers: int = 2,
     w("### Ablation of the gain-adaptive controller's parts")
     w("")
     L.extend(gain_ablation.report(gain))
+    return L
+
+
+def run_study(fmu_dir: Path, doc: Path, grid_dir: Path | None, workers: int = 2, readme: Path | None = None,
+              sensing: str = "exact", log: Callable[[str], None] = lambda message: None) -> str:
+    """Runs the study and writes it to doc; log(message) hears of each of its parts as it starts
+    (about 12 minutes in all on 2 workers)."""
+    t0 = time.perf_counter()
+
+    def part(k: int, what: str) -> None:
+        log(f"study: part {k} of 6 ({time.perf_counter() - t0:.0f} s so far): {what}")
+    img = doc.parent
+    img.mkdir(parents=True, exist_ok=True)
+
+    sweep = run_gamma_sweep(fmu_dir, workers, part)                                    # part 1
+    _gamma_plot(sweep.variants, sweep.references, img / "tracking-study-gamma.png")
+    tables = run_tables(fmu_dir, sweep.best, workers, sensing, part)                   # part 2
+    n_traces = _trace_figure(fmu_dir, sweep.paper_gamma, img / "tracking-study-traces.png")
+    # part 3: the ablation of the gain-adaptive default (cosim/study/gain_ablation.py)
+    part(3, "the ablation of the gain-adaptive controller")
+    gain = gain_ablation.run_study(fmu_dir, workers)
+    # part 4: remedies, ablation, beta (cosim/study/remedies.py); re-runs the Gamma x K grid into grid_dir
+    part(4, "the remedies and the Gamma x K grid")
+    rem = study_remedies.run(fmu_dir, grid_dir, workers)
+
+    n_runs = (sweep.n_runs + tables.n_runs + n_traces + rem.n_runs + len(gain["table"])
+              + sum(map(len, gain["reference"].values())))
+    lines = _header_lines(n_runs, time.perf_counter() - t0, workers)       # the time of parts 1-4
+    # part 5: the default since bench sensing became it (cosim/study/bench_adaptive.py), quoted first
+    part(5, "the bench-adaptive default (variant 6) on the robustness runs, dry friction included")
+    adaptive_section, adaptive = bench_adaptive.section(img)
+    labels = rob_labels(fmu_dir)
+    lines += _summary_lines(adaptive, sweep, tables, rem, labels)
+    lines += _variant_lines(sweep) + _paper_table_lines(tables) + _error_floor_lines(tables)
+    lines += _remedy_lines(rem, tables) + _grid_lines(grid_dir, img) + _robustness_lines(tables)
+    lines += _scenario_lines(tables, labels, sensing) + _target_lines(tables, labels, gain)
     # part 6: what a bench measures: every controller under the three sensings (cosim/study/bench_sensing.py)
     part(6, "what a bench measures: every controller under the three sensings")
     bench_section, bench_rows = bench_sensing.section()
-    L += ["", bench_section, "", adaptive_section]
-    text = "\n".join(L) + "\n"
+    lines += ["", bench_section, "", adaptive_section]
+    text = "\n".join(lines) + "\n"
     doc.write_text(text)
     if readme is not None:
         replace_block(readme, bench_sensing.README_BEGIN, bench_sensing.README_END, bench_rows)
