@@ -1,7 +1,9 @@
 """FMUs loaded from several threads at once (a Dask worker with several threads keeps instance
 sets per thread): fmpy loads a library with the process's working directory changed to the
 library's folder and back, so the master's loads take turns and put the working directory back,
-also when a load fails (l1_pneumatic_cosim.master.instance.fmpy_loading)."""
+also when a load fails (l1_pneumatic_cosim.master.instance.fmpy_loading). The model descriptions,
+validated by lxml against the XML Schema, are read one thread at a time as well
+(l1_pneumatic_cosim.master.instance.read_description)."""
 from __future__ import annotations
 
 import os
@@ -75,3 +77,30 @@ def test_a_load_that_fails_leaves_the_working_directory_as_it_was(plant_fmu, tmp
     # fmpy left the process in the library's folder, which the failed instance then deleted
     assert os.getcwd() == str(tmp_path)
     assert not instance._LOADING.locked()
+
+
+def test_model_descriptions_from_several_threads_are_read_one_at_a_time(plant_fmu, l1_fmu, monkeypatch):
+    """Every read happens with the reading lock held (two schema validations at once once left a
+    Dask worker thread spinning in libxml2), and the descriptions come out whole."""
+    held = []
+    real = instance.read_model_description
+
+    def read(path, *args, **kwargs):
+        held.append(instance._READING.locked())
+        return real(path, *args, **kwargs)
+    monkeypatch.setattr(instance, "read_model_description", read)
+    made, errors = [], []
+
+    def describe(i):
+        try:
+            made.append(instance.FMUDescription(f"r{i}", plant_fmu if i % 2 else l1_fmu))
+        except Exception as e:  # noqa: BLE001 - reported below
+            errors.append(e)
+    threads = [threading.Thread(target=describe, args=(i,)) for i in range(6)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert not errors and len(made) == 6 and held == [True] * 6
+    assert {d.model_name for d in made} == {"PneumaticActuator", "L1FuzzyController"}
+    assert not instance._READING.locked()

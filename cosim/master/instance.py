@@ -40,16 +40,26 @@ _TYPES = {"Float64": "Real", "Int32": "Integer", "Boolean": "Boolean", "String":
 # directory is put back whatever happens.
 
 _LOADING = threading.Lock()
+# fmpy's read_model_description validates against the XML Schema with lxml: two threads doing
+# it at once (a Dask worker with two threads) once left one of them spinning in libxml2's schema
+# validation, at 100 % CPU for good; so reads take turns too (they take milliseconds).
+_READING = threading.Lock()
 
 
-def _reset_loading_lock() -> None:
-    """In a forked child: another thread may have held the lock at the fork."""
-    global _LOADING
-    _LOADING = threading.Lock()
+def _reset_locks() -> None:
+    """In a forked child: another thread may have held a lock at the fork."""
+    global _LOADING, _READING
+    _LOADING, _READING = threading.Lock(), threading.Lock()
 
 
 if hasattr(os, "register_at_fork"):
-    os.register_at_fork(after_in_child=_reset_loading_lock)
+    os.register_at_fork(after_in_child=_reset_locks)
+
+
+def read_description(path: Path):
+    """fmpy's ModelDescription of the FMU file at path (validated), one thread at a time."""
+    with _READING:
+        return read_model_description(str(path))
 
 
 @contextlib.contextmanager
@@ -155,7 +165,7 @@ class FMUDescription:
         if not self.path.is_file():
             raise CosimError(f"{role}: FMU not found: {self.path}")
         try:
-            self.md = md if md is not None else read_model_description(str(self.path))
+            self.md = md if md is not None else read_description(self.path)
         except Exception as e:  # noqa: BLE001 - fmpy raises plain Exceptions
             raise CosimError(f"{role}: cannot read {self.path}: {' '.join(str(e).split())}") from e
         if self.md.coSimulation is None:
