@@ -11,6 +11,7 @@ import os
 import shlex
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
@@ -97,7 +98,28 @@ def run_sweep(args, out: Path) -> int:
             remove_if_empty(out)       # a sweep refused before its first run leaves no folder
 
 
-def _sweep_into(args, out, controller, cspec, grid, random, fixed, events) -> int:
+@dataclass(frozen=True)
+class SweepPlan:
+    """The sweep's runs, checked against the FMUs before anything runs or is written."""
+    paths: dict                   # model -> FMU path
+    specs: list                   # one RunSpec a run
+    meta: list[dict]              # what each run's row says about it beyond its spec
+    names: list[str]              # the swept parameters, grid axes first
+    log_axes: list[str]           # those spaced or drawn logarithmically
+    fields: list[str]             # the table's columns
+    n_points: int
+    trajectories: tuple[str, ...]
+    perturbations: tuple[bool, ...]
+    base: Scenario
+
+    def described(self) -> list[dict]:
+        return [{**s.row(), **m} for s, m in zip(self.specs, self.meta)]
+
+
+def _plan(args, controller, cspec, grid, random, fixed, events) -> SweepPlan:
+    """Every run of the sweep, refused here (before any output) as `cosim run` would refuse it:
+    a value the FMU does not take, a parameter the run's L1 variant ignores, a bad --at event,
+    a run too large for the memory."""
     paths = fmu_store.ensure_fmus([fmu_store.PLANT, cspec.model], args.fmu_dir, build=not args.no_build,
                                   log=lambda m: print(m, file=sys.stderr), fmi_version=args.fmi)
     to_check = {a.name: a.values for a in grid}
@@ -123,31 +145,44 @@ def _sweep_into(args, out, controller, cspec, grid, random, fixed, events) -> in
     check_spec(specs[0])             # the --at events against the FMUs, before any output (all share them)
     check_run_size(cspec, base, ("plant.y_true",))     # a run too large for the memory, refused with its size
     names = [a.name for a in grid] + [a.name for a in random]
+    log_axes = [a.name for a in grid if a.log] + [a.name for a in random if a.log]
     fields = table_fields(meta, names + [k for k in fixed if k not in names])
-    described = [{**s.row(), **m} for s, m in zip(specs, meta)]
+    return SweepPlan(paths, specs, meta, names, log_axes, fields, len(points), trajectories, perturbations, base)
 
-    # what is already done: the journal of an interrupted sweep (or a finished sweep.csv)
-    journal = Journal(out, fields)
-    done: dict[int, dict] = {}
+
+def _finished(args, out: Path, plan: SweepPlan, journal: Journal) -> dict[int, dict]:
+    """run index -> its row, for the runs an interrupted sweep (or a finished sweep.csv) in out
+    already holds (--resume); an interrupted sweep there without --resume is an error."""
     if journal.path.exists() and not args.resume:
         raise SweepError(f"{out} holds an interrupted sweep ({journal.path.name}): add --resume to continue it, "
                          f"or choose another --out")
-    if args.resume:
-        source = journal.path if journal.path.exists() else out / "sweep.csv"
-        if source.exists():
-            finished = match_finished([d["run_id"] for d in described], read_finished(source), source)
-            done = {i: {**described[i], **{k: r[k] for k in RESULT_KEYS if k in r}} for i, r in finished.items()}
-        else:
-            print(f"sweep: nothing to resume in {out}: running every run", file=sys.stderr)
-    todo = [i for i in range(len(specs)) if i not in done]
-    def count(n: int, one: str, many: str) -> str:
-        return f"{n} {one if n == 1 else many}"
-    print(f"sweep: {count(len(specs), 'run', 'runs')} ({count(len(points), 'parameter point', 'parameter points')} x "
-          f"{count(len(trajectories), 'trajectory', 'trajectories')} x "
-          f"{count(len(perturbations), 'perturbation case', 'perturbation cases')}) of {controller}, "
-          f"{args.stop:g} s each"
-          + (f"; {len(done)} already done, {len(todo)} to run" if args.resume else ""), file=sys.stderr)
+    if not args.resume:
+        return {}
+    source = journal.path if journal.path.exists() else out / "sweep.csv"
+    if not source.exists():
+        print(f"sweep: nothing to resume in {out}: running every run", file=sys.stderr)
+        return {}
+    described = plan.described()
+    finished = match_finished([d["run_id"] for d in described], read_finished(source), source)
+    return {i: {**described[i], **{k: r[k] for k in RESULT_KEYS if k in r}} for i, r in finished.items()}
 
+
+def _count(n: int, one: str, many: str) -> str:
+    return f"{n} {one if n == 1 else many}"
+
+
+def _announce(plan: SweepPlan, controller: str, args, n_done: int, n_todo: int) -> None:
+    print(f"sweep: {_count(len(plan.specs), 'run', 'runs')} ({_count(plan.n_points, 'parameter point', 'parameter points')} x "
+          f"{_count(len(plan.trajectories), 'trajectory', 'trajectories')} x "
+          f"{_count(len(plan.perturbations), 'perturbation case', 'perturbation cases')}) of {controller}, "
+          f"{args.stop:g} s each"
+          + (f"; {n_done} already done, {n_todo} to run" if args.resume else ""), file=sys.stderr)
+
+
+def _run_into_journal(args, plan: SweepPlan, todo: list[int], done: dict, journal: Journal) -> dict[int, dict]:
+    """Runs the runs of `todo`, each row appended to the (started) journal as it arrives; returns
+    every row (the done ones included) by run index."""
+    meta = plan.meta
     rows: dict[int, dict] = dict(done)
     hold = _test_hold()
 
@@ -157,45 +192,35 @@ def _sweep_into(args, out, controller, cspec, grid, random, fixed, events) -> in
         journal.append(rows[i])
         hold(len(rows) - len(done))
 
-    journal.start([rows[i] for i in sorted(rows)])
-    t0 = time.perf_counter()
     announce_kernel()   # here, once: the worker processes do not warn
     try:
-        try:
-            run_grid([specs[i] for i in todo], workers=args.workers, dask=args.dask, progress=not args.no_progress,
-                     on_result=arrived, dask_timeout=args.dask_timeout,
-                     chunksize=1 if args.dask is None else None)
-        finally:
-            journal.close()
-        wall = time.perf_counter() - t0
-        table = [rows[i] for i in range(len(specs))]
-        label = sweep_label(cspec, description("controller", str(paths[cspec.model])).defaults(), fixed, names, events)
-        settings = {"label": label, **_settings(args, controller, fixed, paths)}
-        files = write_table(table, fields, out, metadata=settings)
-        plot_summary(table, names, out / "summary.png", title=f"{label}; swept: " + (" x ".join(names) or "nothing (fixed parameters)"),
-                     log_axes=[a.name for a in grid if a.log] + [a.name for a in random if a.log],
-                     units=_units(controller, names, paths), subtitle=_subtitle(args, fixed),
-                     window=base.metric_window())
-        journal.remove()
-    except KeyboardInterrupt:
-        if not journal.rows:
-            journal.remove()
-            print("cosim sweep: interrupted before any run finished", file=sys.stderr)
-        else:
-            print(f"cosim sweep: interrupted: {journal.rows} of {len(specs)} runs kept in {journal.path} "
-                  f"(add --resume to continue)", file=sys.stderr)
-        return 130
-    except BaseException as e:
-        if not journal.rows:
-            journal.remove()           # nothing to keep: the folder is as it was
-        elif isinstance(e, (CosimError, OSError)):
-            e.args = (f"{e} ({journal.rows} of {len(specs)} runs kept in {journal.path}; --resume continues)",)
-        raise
+        run_grid([plan.specs[i] for i in todo], workers=args.workers, dask=args.dask, progress=not args.no_progress,
+                 on_result=arrived, dask_timeout=args.dask_timeout,
+                 chunksize=1 if args.dask is None else None)
+    finally:
+        journal.close()
+    return rows
+
+
+def _write_outputs(args, out: Path, plan: SweepPlan, table: list[dict], controller, cspec, fixed, events) -> list:
+    """sweep.csv (sweep.parquet, sweep.json) and summary.png; returns the table's files."""
+    names = plan.names
+    label = sweep_label(cspec, description("controller", str(plan.paths[cspec.model])).defaults(), fixed, names,
+                        events)
+    settings = {"label": label, **_settings(args, controller, fixed, plan.paths)}
+    files = write_table(table, plan.fields, out, metadata=settings)
+    plot_summary(table, names, out / "summary.png", title=f"{label}; swept: " + (" x ".join(names) or "nothing (fixed parameters)"),
+                 log_axes=plan.log_axes, units=_units(controller, names, plan.paths), subtitle=_subtitle(args, fixed),
+                 window=plan.base.metric_window())
+    return files
+
+
+def _report(table: list[dict], names: list[str], n_done: int, n_ran: int, wall: float, files, out: Path) -> None:
+    """The sweep's outcome in two lines: how many runs, failed and unhealthy, where; the best run."""
     failed = sum(1 for r in table if r.get("error"))
     unhealthy = sum(1 for r in table if r.get("healthy") is False and not r.get("error"))
-    ran = len(todo)
-    print(f"{len(table)} runs" + (f" ({ran} run now)" if done else "") + f" in {wall:.1f} s"
-          + (f" ({ran / wall:.1f} runs/s)" if ran and wall > 0 else "")
+    print(f"{len(table)} runs" + (f" ({n_ran} run now)" if n_done else "") + f" in {wall:.1f} s"
+          + (f" ({n_ran / wall:.1f} runs/s)" if n_ran and wall > 0 else "")
           + (f", {failed} failed" if failed else "") + (f", {unhealthy} unhealthy" if unhealthy else "")
           + f" -> {', '.join(map(str, files))}, {out / 'summary.png'}")
     finite = [r for r in table if r.get("finite")]
@@ -205,6 +230,39 @@ def _sweep_into(args, out, controller, cspec, grid, random, fixed, events) -> in
         print(f"smallest mean |e|: {best['mean_abs_e']:.3e} m (run {best['run']}, {best['trajectory']}, "
               f"F {'on' if best['perturbation'] else 'off'}{', ' + desc if desc else ''}"
               f"{'' if best.get('healthy', True) else ', unhealthy: ' + str(best.get('health_issue'))})")
+
+
+def _sweep_into(args, out, controller, cspec, grid, random, fixed, events) -> int:
+    """The sweep into out: plan and check, resume what is finished, run the rest through the
+    journal, write the table and the plot; Ctrl-C keeps what finished (exit code 130)."""
+    plan = _plan(args, controller, cspec, grid, random, fixed, events)
+    journal = Journal(out, plan.fields)
+    done = _finished(args, out, plan, journal)
+    todo = [i for i in range(len(plan.specs)) if i not in done]
+    _announce(plan, controller, args, len(done), len(todo))
+    journal.start([done[i] for i in sorted(done)])
+    t0 = time.perf_counter()
+    try:
+        rows = _run_into_journal(args, plan, todo, done, journal)
+        wall = time.perf_counter() - t0
+        table = [rows[i] for i in range(len(plan.specs))]
+        files = _write_outputs(args, out, plan, table, controller, cspec, fixed, events)
+        journal.remove()
+    except KeyboardInterrupt:
+        if not journal.rows:
+            journal.remove()
+            print("cosim sweep: interrupted before any run finished", file=sys.stderr)
+        else:
+            print(f"cosim sweep: interrupted: {journal.rows} of {len(plan.specs)} runs kept in {journal.path} "
+                  f"(add --resume to continue)", file=sys.stderr)
+        return 130
+    except BaseException as e:
+        if not journal.rows:
+            journal.remove()           # nothing to keep: the folder is as it was
+        elif isinstance(e, (CosimError, OSError)):
+            e.args = (f"{e} ({journal.rows} of {len(plan.specs)} runs kept in {journal.path}; --resume continues)",)
+        raise
+    _report(table, plan.names, len(done), len(todo), wall, files, out)
     return 0
 
 
@@ -290,8 +348,8 @@ controller), for one --controller:
   wall_s (the stepping loop), error (a run an FMU stopped has NaN metrics and its message); what the run was: parameters (all set on the FMUs), stop, step, events (--at),
   input_derivatives, fmi_version, plant_interface, run_id.
   DIR/summary.png: mean |e| and du_rms against each swept parameter (unhealthy runs: crosses).
-  An unknown parameter, a value of the wrong type, a parameter swept twice or an --out that
-  cannot be written is an error before anything runs.
+  An unknown parameter, a value of the wrong type or outside the FMU's range, a parameter swept
+  twice or an --out that cannot be written is an error before anything runs.
   Each finished run is appended to DIR/sweep.partial.csv at once: after Ctrl-C (or a failure),
   the same command with --resume runs only the runs not finished (matched by their parameters).
     python -m l1_pneumatic_cosim sweep --controller l1 --grid controller.k_vel=600:1200:3 \\
