@@ -52,6 +52,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from statistics import median
 
@@ -62,6 +63,7 @@ from l1_pneumatic_cosim.fmu import store as fmu_files
 from l1_pneumatic_cosim.loop import CONTROLLERS, PLANT, Scenario, closed_loop
 from l1_pneumatic_cosim.loop.metrics import compute_metrics
 from l1_pneumatic_cosim.loop.sensing import sensing as sensing_of
+from l1_pneumatic_cosim.master import CoSimulation
 from l1_pneumatic_cosim.master import kernel as ckernel
 from l1_pneumatic_cosim.recording import check_block, check_writable, replace_block, write_text
 from l1_pneumatic_cosim.tools import scaling
@@ -110,119 +112,206 @@ def _same(a: np.ndarray, b: np.ndarray, names) -> bool:
     return all(np.array_equal(a[n], b[n]) for n in names)
 
 
-def _metrics(t, y_ref, y, u, p_P, p_N, window) -> dict:
-    return compute_metrics(t, y_ref - y, u, p_P, p_N, window)
+def _record_metrics(rec: np.ndarray, window) -> dict:
+    """The loop's metrics from a record with the master's column names."""
+    return compute_metrics(rec["time"], rec["y_ref"] - rec["plant.y"], rec["controller.u"], rec["plant.p_P"],
+                           rec["plant.p_N"], window)
 
 
 def _metric_diffs(m1: dict, m2: dict) -> dict:
     return {k: abs(m1[k] - m2[k]) / max(abs(m1[k]), 1e-300) for k in m1}
 
 
-def run_bench(out_dir: str | Path = ".", *, repeats: int = DEFAULT_REPEATS, stop: float | None = None,
-              fmu_dir=None, build: bool = True, omsimulator: bool = True, omsimulator_build: bool = True,
-              memory_runs: int = 20, log=print) -> dict:
-    """Runs the benchmark, writes out_dir/bench.json and returns its content."""
-    if repeats < 1:
-        raise BenchError("repeats must be at least 1")
+#: the timed samples, in the order of the report's "samples" (every round appends to each)
+SAMPLE_KEYS = ("master_s", "master_total_s", "master_python_s", "c_loop_s", "fmpy_loop_s",
+               "omsimulator_s", "omsimulator_setup_s", "master_fmi3_s", "master_me_s",
+               "master_l1_bench_s", "c_loop_l1_bench_s")
+C_LOOP_REPETITIONS = 3        # per round: the C program is quick, its timing noisy
+#: the verification key of the baseline's C loop check
+BASELINE_CHECK = f"c_loop_{BASELINE.replace('-', '_')}"
+
+
+@dataclass(frozen=True)
+class _Runs:
+    """Factories of the master's runs: every run gets a fresh CoSimulation."""
+    spec: object                      # CONTROLLERS[CONTROLLER]
+    scenario: Scenario
+    paths: dict                       # FMI 2.0 FMUs by name
+    paths3: dict                      # FMI 3.0 FMUs by name
+    no_sensors: dict                  # the plant's sensor parameters, all off
+
+    @property
+    def folder(self) -> Path:
+        return self.paths[fmu_files.PLANT].parent
+
+    def preset(self, key: str = CONTROLLER) -> CoSimulation:
+        s = CONTROLLERS[key]
+        return closed_loop(s, self.scenario, self.paths[fmu_files.PLANT], self.paths[s.model])
+
+    def baseline(self) -> CoSimulation:
+        return self.preset(BASELINE)
+
+    def fmi3(self) -> CoSimulation:
+        return closed_loop(self.spec, self.scenario, self.paths3[fmu_files.PLANT], self.paths3[self.spec.model])
+
+    def model_exchange(self) -> CoSimulation:
+        return closed_loop(self.spec, self.scenario, self.paths[fmu_files.PLANT], self.paths[self.spec.model],
+                           self.no_sensors, plant_me_tolerance=ME_TOLERANCE)
+
+    def cs_without_sensors(self) -> CoSimulation:
+        return closed_loop(self.spec, self.scenario, self.paths[fmu_files.PLANT], self.paths[self.spec.model],
+                           self.no_sensors)
+
+
+def _prepare_runs(stop: float | None, fmu_dir, build: bool, log) -> _Runs:
+    """The scenario and the FMUs (built when missing) of every run."""
     spec = CONTROLLERS[CONTROLLER]
     # every contender makes the same calls: F_ext held over the step (the C loop, the fmpy loop
     # and OMSimulator pass no input derivatives); the default sensing (bench)
     scenario = Scenario(input_derivatives=False, **({"stop": stop} if stop else {}))
     paths = fmu_files.ensure_fmus([fmu_files.PLANT, spec.model, fmu_files.PID], fmu_dir, build=build, log=log)
-    folder = paths[fmu_files.PLANT].parent
-
     paths3 = fmu_files.ensure_fmus([fmu_files.PLANT, spec.model], fmu_dir, build=build, log=log, fmi_version=3)
     # Model Exchange has no sensor model: its run, and the Co-Simulation run its y is compared
     # with, have the plant's sensors off
     no_sensors = {f"{PLANT}.{k}": 0.0 for k in sensing_of(scenario.sensing).plant}
-
-    def make(key=CONTROLLER):
-        s = CONTROLLERS[key]
-        return closed_loop(s, scenario, paths[fmu_files.PLANT], paths[s.model])
-
-    def make_baseline():
-        return make(BASELINE)
-
-    def make_fmi3():
-        return closed_loop(spec, scenario, paths3[fmu_files.PLANT], paths3[spec.model])
-
-    def make_me():
-        return closed_loop(spec, scenario, paths[fmu_files.PLANT], paths[spec.model], no_sensors,
-                           plant_me_tolerance=ME_TOLERANCE)
-
-    def make_cs_without_sensors():
-        return closed_loop(spec, scenario, paths[fmu_files.PLANT], paths[spec.model], no_sensors)
-
-    sim = make()
-    n = sim.n_steps
-    layout = LoopLayout(sim)
-    baseline = make_baseline()
-    controller_defaults = layout.desc["controller"].defaults()
-    variant = {**controller_defaults, **spec.parameters}.get("variant")
-    with tempfile.TemporaryDirectory(prefix="cosim-bench-") as tmp:
-        tmp = Path(tmp)
-        log(f"benchmark: plant + {CONTROLLER} controller (variant {variant}, {scenario.sensing} sensing; against "
-            f"{BASELINE}), {scenario.stop:g} s = {n} steps, {repeats} interleaved rounds")
-        memory = measure_memory(make, max(1, memory_runs))
-        c_loop = CLoop(sim, layout, scenario, tmp)
-        c_loop_base = CLoop(baseline, LoopLayout(baseline), scenario, tmp / BASELINE)
-        fmpy_loop = FmpyLoop(sim, layout, scenario, tmp)
-        bindings = ssp_bindings(sim.parameters, {role: d.defaults() for role, d in layout.desc.items()})
-        oms = OMSimulatorLoop(folder, scenario, tmp, build=omsimulator_build, log=log,
-                              bindings=bindings) if omsimulator else None
-        if oms is None:
-            oms_skipped = "disabled (--no-omsimulator)"
-        else:
-            oms_skipped = oms.skipped
-        if oms_skipped:
-            log(f"OMSimulator skipped: {oms_skipped}")
+    return _Runs(spec, scenario, paths, paths3, no_sensors)
 
 
-        # warm-up of every contender (page cache, kernel build, lazy imports)
-        master_run(make, "auto")
-        master_run(make, "python")
-        master_run(make_me, "auto")
-        master_run(make_baseline, "auto")
-        c_loop.run(1)
-        c_loop_base.run(1)
-        fmpy_loop.run()
-        if not oms_skipped:
-            oms.run()
-        samples: dict[str, list[float]] = {k: [] for k in (
-            "master_s", "master_total_s", "master_python_s", "c_loop_s", "fmpy_loop_s",
-            "omsimulator_s", "omsimulator_setup_s", "master_fmi3_s", "master_me_s",
-            "master_l1_bench_s", "c_loop_l1_bench_s")}
-        kernel_used = set()
-        for r in range(repeats):
-            loop, total, _, used = master_run(make, "auto")
-            kernel_used.add(used)
-            samples["master_s"].append(loop)
-            samples["master_total_s"].append(total)
-            samples["master_l1_bench_s"].append(master_run(make_baseline, "auto")[0])
-            samples["master_python_s"].append(master_run(make, "python")[0])
-            samples["master_fmi3_s"].append(master_run(make_fmi3, "auto")[0])
-            samples["master_me_s"].append(master_run(make_me, "auto")[0])
-            samples["c_loop_s"] += c_loop.run(3)[0]
-            samples["c_loop_l1_bench_s"] += c_loop_base.run(3)[0]
-            samples["fmpy_loop_s"].append(fmpy_loop.run()[0])
-            if not oms_skipped:
-                samples["omsimulator_s"].append(oms.run()[0])
-                samples["omsimulator_setup_s"].append(oms.run(stop=10 * scenario.step)[0])
-            log(f"  round {r + 1}/{repeats}: master {loop * 1e3:.1f} ms ({BASELINE} "
-                f"{samples['master_l1_bench_s'][-1] * 1e3:.1f} ms), C loop {samples['c_loop_s'][-1] * 1e3:.1f} ms "
-                f"({BASELINE} {samples['c_loop_l1_bench_s'][-1] * 1e3:.1f} ms), "
-                f"fmpy {samples['fmpy_loop_s'][-1] * 1e3:.0f} ms"
-                + (f", OMSimulator {samples['omsimulator_s'][-1] * 1e3:.0f} ms" if not oms_skipped else ""))
+def _variant(layout: LoopLayout, spec) -> object:
+    return {**layout.desc["controller"].defaults(), **spec.parameters}.get("variant")
 
-        verification = _verify(make, c_loop, fmpy_loop, oms if not oms_skipped else None, scenario, tmp,
-                               baseline=(make_baseline, c_loop_base))
-        y_me, y_cs = (master_run(f, "auto")[2]["plant.y"] for f in (make_me, make_cs_without_sensors))
-        verification["me_y_max_abs_diff_vs_cs"] = _max_abs_diff(y_me, y_cs)
 
-    fig = {k: (_median(v) if v else None) for k, v in samples.items()}
+@dataclass(frozen=True)
+class _Contenders:
+    """The loops timed against the master."""
+    c_loop: CLoop
+    c_loop_base: CLoop                # the same with BASELINE
+    fmpy_loop: FmpyLoop
+    oms: OMSimulatorLoop | None       # None: disabled
+    oms_skipped: str | None           # why OMSimulator does not run (None: it runs)
+
+    @property
+    def oms_running(self) -> OMSimulatorLoop | None:
+        return None if self.oms_skipped else self.oms
+
+
+def _set_up_contenders(runs: _Runs, sim: CoSimulation, layout: LoopLayout, baseline: CoSimulation, tmp: Path,
+                       omsimulator: bool, omsimulator_build: bool, log) -> _Contenders:
+    c_loop = CLoop(sim, layout, runs.scenario, tmp)
+    c_loop_base = CLoop(baseline, LoopLayout(baseline), runs.scenario, tmp / BASELINE)
+    fmpy_loop = FmpyLoop(sim, layout, runs.scenario, tmp)
+    bindings = ssp_bindings(sim.parameters, {role: d.defaults() for role, d in layout.desc.items()})
+    oms = OMSimulatorLoop(runs.folder, runs.scenario, tmp, build=omsimulator_build, log=log,
+                          bindings=bindings) if omsimulator else None
+    oms_skipped = oms.skipped if oms is not None else "disabled (--no-omsimulator)"
+    if oms_skipped:
+        log(f"OMSimulator skipped: {oms_skipped}")
+    return _Contenders(c_loop, c_loop_base, fmpy_loop, oms, oms_skipped)
+
+
+def _warm_up(runs: _Runs, contenders: _Contenders) -> None:
+    """One untimed run of every contender: page cache, kernel build, lazy imports."""
+    master_run(runs.preset, "auto")
+    master_run(runs.preset, "python")
+    master_run(runs.model_exchange, "auto")
+    master_run(runs.baseline, "auto")
+    contenders.c_loop.run(1)
+    contenders.c_loop_base.run(1)
+    contenders.fmpy_loop.run()
+    if contenders.oms_running is not None:
+        contenders.oms_running.run()
+
+
+def _time_round(runs: _Runs, contenders: _Contenders, samples: dict[str, list[float]], kernels: set[str]) -> None:
+    """One round: every contender once (the C loops C_LOOP_REPETITIONS times), appended to samples."""
+    loop, total, _, used = master_run(runs.preset, "auto")
+    kernels.add(used)
+    samples["master_s"].append(loop)
+    samples["master_total_s"].append(total)
+    for key, sim_factory, kernel in (("master_l1_bench_s", runs.baseline, "auto"),
+                                     ("master_python_s", runs.preset, "python"),
+                                     ("master_fmi3_s", runs.fmi3, "auto"),
+                                     ("master_me_s", runs.model_exchange, "auto")):
+        samples[key].append(master_run(sim_factory, kernel)[0])
+    samples["c_loop_s"] += contenders.c_loop.run(C_LOOP_REPETITIONS)[0]
+    samples["c_loop_l1_bench_s"] += contenders.c_loop_base.run(C_LOOP_REPETITIONS)[0]
+    samples["fmpy_loop_s"].append(contenders.fmpy_loop.run()[0])
+    oms = contenders.oms_running
+    if oms is not None:
+        samples["omsimulator_s"].append(oms.run()[0])
+        samples["omsimulator_setup_s"].append(oms.run(stop=10 * runs.scenario.step)[0])
+
+
+def _round_line(r: int, repeats: int, samples: dict[str, list[float]], with_oms: bool) -> str:
+    last = {k: v[-1] for k, v in samples.items() if v}
+    return (f"  round {r + 1}/{repeats}: master {last['master_s'] * 1e3:.1f} ms ({BASELINE} "
+            f"{last['master_l1_bench_s'] * 1e3:.1f} ms), C loop {last['c_loop_s'] * 1e3:.1f} ms "
+            f"({BASELINE} {last['c_loop_l1_bench_s'] * 1e3:.1f} ms), fmpy {last['fmpy_loop_s'] * 1e3:.0f} ms"
+            + (f", OMSimulator {last['omsimulator_s'] * 1e3:.0f} ms" if with_oms else ""))
+
+
+def _time_rounds(runs: _Runs, contenders: _Contenders, repeats: int, log) -> tuple[dict[str, list[float]], set[str]]:
+    """The interleaved rounds: (samples by SAMPLE_KEYS, the kernels the master ran)."""
+    samples: dict[str, list[float]] = {k: [] for k in SAMPLE_KEYS}
+    kernels: set[str] = set()
+    for r in range(repeats):
+        _time_round(runs, contenders, samples, kernels)
+        log(_round_line(r, repeats, samples, contenders.oms_running is not None))
+    return samples, kernels
+
+
+def _c_loop_vs_master(loop: CLoop, master: np.ndarray, window) -> dict:
+    """The C program against the master's record: the same signal values and calls, so identical, bit for bit."""
+    cols = [c for c in loop.columns if c in master.dtype.names]
+    _, cl = loop.run(1, record=True)
+    return {"identical_with_master_signals": _same(cl, master, cols) and cols == loop.columns,
+            "metrics_identical_with_master_signals": _record_metrics(cl, window) == _record_metrics(master, window)}
+
+
+def _omsimulator_vs_master(oms: OMSimulatorLoop, master: np.ndarray, window) -> dict:
+    _, od = oms.run()
+    return {"y_max_abs_diff": _max_abs_diff(od["plant.y"], master["plant.y"]),
+            "u_max_abs_diff": _max_abs_diff(od["controller.u"], master["controller.u"]),
+            "metrics_max_rel_diff": max(_metric_diffs(_record_metrics(master, window),
+                                                      _record_metrics(od, window)).values())}
+
+
+def _verify(runs: _Runs, contenders: _Contenders, tmp: Path) -> dict:
+    """Cross-checks of the trajectories (not timed): the C kernel against the Python kernel and the
+    fmpy loop, the C program against the master (default, BASELINE, PID), OMSimulator against the master."""
+    window = runs.scenario.metric_window()
+    c_res = master_run(runs.preset, "c" if _c_kernel_ok() else "python")[2]
+    py_res = master_run(runs.preset, "python")[2]
+    out: dict = {"c_kernel_identical_to_python": _same(c_res, py_res, list(py_res.dtype.names))}
+    _, fm = contenders.fmpy_loop.run()
+    out["fmpy_loop_identical_to_master"] = _same(fm, py_res, fm.dtype.names)
+    out["c_loop_l1"] = _c_loop_vs_master(contenders.c_loop, py_res, window)
+    out[BASELINE_CHECK] = _c_loop_vs_master(contenders.c_loop_base, master_run(runs.baseline, "python")[2], window)
+    pid = runs.preset("pid")
+    pid_loop = CLoop(pid, LoopLayout(pid), runs.scenario, tmp / "pid")
+    out["c_loop_pid"] = _c_loop_vs_master(pid_loop, pid.run(), window)
+    if contenders.oms_running is not None:
+        out["omsimulator_l1"] = _omsimulator_vs_master(contenders.oms_running, py_res, window)
+    return out
+
+
+def _model_exchange_y_diff(runs: _Runs) -> float:
+    """max |y_ME - y_CS|, both with the plant's sensors off."""
+    y_me, y_cs = (master_run(f, "auto")[2]["plant.y"] for f in (runs.model_exchange, runs.cs_without_sensors))
+    return _max_abs_diff(y_me, y_cs)
+
+
+def _c_kernel_ok() -> bool:
+    try:
+        ckernel.load()
+        return True
+    except ckernel.KernelUnavailable:
+        return False
+
+
+def _description(scenario: Scenario, variant, n: int, repeats: int) -> dict:
     sim_seconds = scenario.stop - scenario.start
-    oms_loop = (fig["omsimulator_s"] - fig["omsimulator_setup_s"]) if not oms_skipped else None
-    result = {
+    return {
         "benchmark": f"closed loop plant + {CONTROLLER} controller (variant {variant}) on {scenario.sensing} sensing "
                      f"(F_ext held), {scenario.trajectory}, perturbation "
                      f"{'on' if scenario.perturbation else 'off'}, {sim_seconds:g} s at {scenario.step:g} s",
@@ -233,25 +322,44 @@ def run_bench(out_dir: str | Path = ".", *, repeats: int = DEFAULT_REPEATS, stop
         "steps": n,
         "simulated_s": sim_seconds,
         "repeats": repeats,
+    }
+
+
+def _loop_times(fig: dict, kernels: set[str], contenders: _Contenders, oms_loop: float | None) -> dict:
+    oms = contenders.oms_running
+    return {
         "master_s": fig["master_s"],
-        "master_kernel": "/".join(sorted(kernel_used)),
+        "master_kernel": "/".join(sorted(kernels)),
         "master_total_s": fig["master_total_s"],
         "master_python_s": fig["master_python_s"],
         "c_loop_s": fig["c_loop_s"],
         "fmpy_loop_s": fig["fmpy_loop_s"],
         "omsimulator_s": fig["omsimulator_s"],
         "omsimulator_loop_s": oms_loop,
-        "omsimulator_skipped": oms_skipped,
-        "omsimulator_version": oms.version if oms is not None and not oms_skipped else None,
-        "omsimulator_source": oms.source if oms is not None and not oms_skipped else None,
+        "omsimulator_skipped": contenders.oms_skipped,
+        "omsimulator_version": oms.version if oms is not None else None,
+        "omsimulator_source": oms.source if oms is not None else None,
         "master_l1_bench_s": fig["master_l1_bench_s"],
         "c_loop_l1_bench_s": fig["c_loop_l1_bench_s"],
+    }
+
+
+def _step_costs(fig: dict, n: int) -> dict:
+    """The default controller's cost per step against BASELINE's, in the master and in the C loop."""
+    return {
         "step_us": fig["master_s"] / n * 1e6,
         "l1_bench_step_us": fig["master_l1_bench_s"] / n * 1e6,
         "c_loop_step_us": fig["c_loop_s"] / n * 1e6,
         "c_loop_l1_bench_step_us": fig["c_loop_l1_bench_s"] / n * 1e6,
         "default_over_l1_bench": fig["master_s"] / fig["master_l1_bench_s"],
         "c_loop_default_over_l1_bench": fig["c_loop_s"] / fig["c_loop_l1_bench_s"],
+    }
+
+
+def _ratios(fig: dict, n: int, sim_seconds: float, oms_loop: float | None) -> dict:
+    """oms_loop None: OMSimulator did not run."""
+    ran = oms_loop is not None
+    return {
         "master_over_c_loop": fig["master_s"] / fig["c_loop_s"],
         "master_fmi3_s": fig["master_fmi3_s"],
         "master_fmi3_over_c_loop": fig["master_fmi3_s"] / fig["c_loop_s"],
@@ -259,41 +367,47 @@ def run_bench(out_dir: str | Path = ".", *, repeats: int = DEFAULT_REPEATS, stop
         "master_me_s": fig["master_me_s"],
         "master_me_over_master": fig["master_me_s"] / fig["master_s"],
         "master_python_over_c_loop": fig["master_python_s"] / fig["c_loop_s"],
-        "omsimulator_over_master_total": (fig["omsimulator_s"] / fig["master_total_s"]) if not oms_skipped else None,
-        "omsimulator_loop_over_master": (oms_loop / fig["master_s"]) if not oms_skipped else None,
+        "omsimulator_over_master_total": (fig["omsimulator_s"] / fig["master_total_s"]) if ran else None,
+        "omsimulator_loop_over_master": (oms_loop / fig["master_s"]) if ran else None,
         "steps_per_s": n / fig["master_s"],
         "real_time_factor": sim_seconds / fig["master_s"],
         "real_time_factor_total": sim_seconds / fig["master_total_s"],
         "master_overhead_per_step_us": (fig["master_s"] - fig["c_loop_s"]) / n * 1e6,
         "master_python_overhead_per_step_us": (fig["master_python_s"] - fig["c_loop_s"]) / n * 1e6,
-        "memory": memory,
-        "verification": verification,
-        "samples": {k: v for k, v in samples.items() if v},
-        "round_spread": round_spread(samples),
-        "definitions": {
-            "master_s": "CoSimulation.run() stepping loop (RunInfo.wall_time_s), default kernel",
-            "master_total_s": "the whole CoSimulation.run(): unzip, load, instantiate, initialise, loop, free",
-            "master_python_s": "stepping loop with kernel='python' (the reference)",
-            "master_fmi3_s": "master_s with the FMI 3.0 co-simulation pair (fmi3GetFloat64 / fmi3DoStep)",
-            "c_loop_s": "stepping loop of cosim/tools/bench_loop.c (3 repetitions per round)",
-            "master_me_s": f"master_s with the plant as Model Exchange, integrated by the master "
-                           f"(rel_tol {ME_TOLERANCE:g}; the plant's sensors off: Model Exchange has none)",
-            "fmpy_loop_s": "stepping loop written with fmpy FMU2Slave getReal/setReal lists",
-            "omsimulator_s": "the whole simulate_closed_loop() call on a prebuilt .ssp",
-            "omsimulator_loop_s": "omsimulator_s minus the median of a 10-step call (its set-up)",
-            "master_l1_bench_s": f"master_s with the controller preset {BASELINE} (variant 4's fixed law, "
-                                 "the same sensing)",
-            "c_loop_l1_bench_s": f"c_loop_s with the controller preset {BASELINE}",
-            "step_us": "master_s per step (us): the default's cost per step; l1_bench_step_us: "
-                       f"{BASELINE}'s; c_loop_*: the same in the C loop",
-            "medians": "every figure is the median of its samples, the rounds interleaved in one process",
-            "round_spread": f"slowest / fastest round of each loop of a ratio target; above {QUIET_SPREAD_MAX:g} "
-                            "the report warns that the machine was busy",
-        },
-        "machine": {"python": platform.python_version(), "platform": platform.platform(),
-                    "cpus": os.cpu_count(), "processor": platform.processor() or platform.machine()},
     }
-    result["targets"] = {
+
+
+DEFINITIONS = {
+    "master_s": "CoSimulation.run() stepping loop (RunInfo.wall_time_s), default kernel",
+    "master_total_s": "the whole CoSimulation.run(): unzip, load, instantiate, initialise, loop, free",
+    "master_python_s": "stepping loop with kernel='python' (the reference)",
+    "master_fmi3_s": "master_s with the FMI 3.0 co-simulation pair (fmi3GetFloat64 / fmi3DoStep)",
+    "c_loop_s": f"stepping loop of cosim/tools/bench_loop.c ({C_LOOP_REPETITIONS} repetitions per round)",
+    "master_me_s": f"master_s with the plant as Model Exchange, integrated by the master "
+                   f"(rel_tol {ME_TOLERANCE:g}; the plant's sensors off: Model Exchange has none)",
+    "fmpy_loop_s": "stepping loop written with fmpy FMU2Slave getReal/setReal lists",
+    "omsimulator_s": "the whole simulate_closed_loop() call on a prebuilt .ssp",
+    "omsimulator_loop_s": "omsimulator_s minus the median of a 10-step call (its set-up)",
+    "master_l1_bench_s": f"master_s with the controller preset {BASELINE} (variant 4's fixed law, "
+                         "the same sensing)",
+    "c_loop_l1_bench_s": f"c_loop_s with the controller preset {BASELINE}",
+    "step_us": "master_s per step (us): the default's cost per step; l1_bench_step_us: "
+               f"{BASELINE}'s; c_loop_*: the same in the C loop",
+    "medians": "every figure is the median of its samples, the rounds interleaved in one process",
+    "round_spread": f"slowest / fastest round of each loop of a ratio target; above {QUIET_SPREAD_MAX:g} "
+                    "the report warns that the machine was busy",
+}
+
+
+def _machine() -> dict:
+    return {"python": platform.python_version(), "platform": platform.platform(),
+            "cpus": os.cpu_count(), "processor": platform.processor() or platform.machine()}
+
+
+def _targets(result: dict, fig: dict, oms_loop: float | None) -> dict[str, bool | None]:
+    """Each target met or not (None: not measured)."""
+    memory, verification = result["memory"], result["verification"]
+    return {
         "master_over_c_loop_le_3": result["master_over_c_loop"] <= TARGETS["master_over_c_loop_max"],
         "fmi3_within_1_2x_of_fmi2": result["master_fmi3_over_c_loop"] <= 1.2 * result["master_over_c_loop"],
         "real_time_factor_ge_100": result["real_time_factor"] >= TARGETS["real_time_factor_min"],
@@ -301,63 +415,57 @@ def run_bench(out_dir: str | Path = ".", *, repeats: int = DEFAULT_REPEATS, stop
         "model_exchange_within_5x_of_cs": result["master_me_over_master"] <= TARGETS["me_over_master_max"],
         "model_exchange_y_within_1e-7_m_of_cs": verification["me_y_max_abs_diff_vs_cs"] <= TARGETS["me_y_diff_max_m"],
         "faster_than_omsimulator": (fig["master_total_s"] < fig["omsimulator_s"] and fig["master_s"] < oms_loop)
-        if not oms_skipped else None,
+        if oms_loop is not None else None,
         "peak_rss_growth_per_run_lt_10mb": max(memory["peak_rss_growth_first_run_mb"],
                                                memory["peak_rss_growth_per_run_mb"],
                                                memory["rss_growth_per_run_mb"]) < TARGETS["rss_growth_per_run_mb_max"],
     }
-    write_text(Path(out_dir) / "bench.json", json.dumps(result, indent=2, allow_nan=False) + "\n")
+
+
+def _result(scenario: Scenario, variant, n: int, repeats: int, samples: dict[str, list[float]], kernels: set[str],
+            contenders: _Contenders, memory: dict, verification: dict) -> dict:
+    """bench.json: the medians of the samples, their ratios and targets, with what was measured and checked."""
+    fig = {k: (_median(v) if v else None) for k, v in samples.items()}
+    oms_loop = (fig["omsimulator_s"] - fig["omsimulator_setup_s"]) if contenders.oms_running is not None else None
+    result = {**_description(scenario, variant, n, repeats),
+              **_loop_times(fig, kernels, contenders, oms_loop),
+              **_step_costs(fig, n),
+              **_ratios(fig, n, scenario.stop - scenario.start, oms_loop),
+              "memory": memory,
+              "verification": verification,
+              "samples": {k: v for k, v in samples.items() if v},
+              "round_spread": round_spread(samples),
+              "definitions": dict(DEFINITIONS),
+              "machine": _machine()}
+    result["targets"] = _targets(result, fig, oms_loop)
     return result
 
 
-def _verify(make, c_loop: CLoop, fmpy_loop: FmpyLoop, oms, scenario: Scenario, tmp: Path, baseline=None) -> dict:
-    """Cross-checks of the trajectories (not timed). baseline: (factory, CLoop) of the yardstick
-    preset, whose C loop is checked against the master too."""
-    window = scenario.metric_window()
-    _, _, c_res, _ = master_run(make, "c") if _c_kernel_ok() else master_run(make, "python")
-    _, _, py_res, _ = master_run(make, "python")
-    names = list(py_res.dtype.names)
-    out: dict = {"c_kernel_identical_to_python": _same(c_res, py_res, names)}
-    _, fm = fmpy_loop.run()
-    out["fmpy_loop_identical_to_master"] = _same(fm, py_res, fm.dtype.names)
-
-    def master_metrics(r):
-        return _metrics(r["time"], r["y_ref"], r["plant.y"], r["controller.u"], r["plant.p_P"], r["plant.p_N"], window)
-
-    # the C program against the master, for the default L1 (the benchmark), the baseline and PID:
-    # the same signal values and the same calls, so the trajectories are identical, bit for bit
-    def against(loop: CLoop, res: np.ndarray) -> dict:
-        cols = [c for c in loop.columns if c in res.dtype.names]
-        _, cl = loop.run(1, record=True)
-        return {"identical_with_master_signals": _same(cl, res, cols) and cols == loop.columns,
-                "metrics_identical_with_master_signals": master_metrics(cl) == master_metrics(res)}
-
-    out["c_loop_l1"] = against(c_loop, py_res)
-    if baseline is not None:
-        make_baseline, c_loop_base = baseline
-        out[f"c_loop_{BASELINE.replace('-', '_')}"] = against(c_loop_base, master_run(make_baseline, "python")[2])
-    pid = make("pid")
-    pid_loop = CLoop(pid, LoopLayout(pid), scenario, tmp / "pid")
-    out["c_loop_pid"] = against(pid_loop, pid.run())
-    m_master = master_metrics(py_res)
-    if oms is not None:
-        _, od = oms.run()
-        om = _metrics(od["time"], od["y_ref"], od["plant.y"], od["controller.u"], od["plant.p_P"], od["plant.p_N"],
-                      window)
-        out["omsimulator_l1"] = {
-            "y_max_abs_diff": _max_abs_diff(od["plant.y"], py_res["plant.y"]),
-            "u_max_abs_diff": _max_abs_diff(od["controller.u"], py_res["controller.u"]),
-            "metrics_max_rel_diff": max(_metric_diffs(m_master, om).values()),
-        }
-    return out
-
-
-def _c_kernel_ok() -> bool:
-    try:
-        ckernel.load()
-        return True
-    except ckernel.KernelUnavailable:
-        return False
+def run_bench(out_dir: str | Path = ".", *, repeats: int = DEFAULT_REPEATS, stop: float | None = None,
+              fmu_dir=None, build: bool = True, omsimulator: bool = True, omsimulator_build: bool = True,
+              memory_runs: int = 20, log=print) -> dict:
+    """Runs the benchmark, writes out_dir/bench.json and returns its content."""
+    if repeats < 1:
+        raise BenchError("repeats must be at least 1")
+    runs = _prepare_runs(stop, fmu_dir, build, log)
+    scenario = runs.scenario
+    sim = runs.preset()
+    layout = LoopLayout(sim)
+    baseline = runs.baseline()
+    n, variant = sim.n_steps, _variant(layout, runs.spec)
+    with tempfile.TemporaryDirectory(prefix="cosim-bench-") as tmp:
+        tmp = Path(tmp)
+        log(f"benchmark: plant + {CONTROLLER} controller (variant {variant}, {scenario.sensing} sensing; against "
+            f"{BASELINE}), {scenario.stop:g} s = {n} steps, {repeats} interleaved rounds")
+        memory = measure_memory(runs.preset, max(1, memory_runs))
+        contenders = _set_up_contenders(runs, sim, layout, baseline, tmp, omsimulator, omsimulator_build, log)
+        _warm_up(runs, contenders)
+        samples, kernels = _time_rounds(runs, contenders, repeats, log)
+        verification = _verify(runs, contenders, tmp)
+        verification["me_y_max_abs_diff_vs_cs"] = _model_exchange_y_diff(runs)
+    result = _result(scenario, variant, n, repeats, samples, kernels, contenders, memory, verification)
+    write_text(Path(out_dir) / "bench.json", json.dumps(result, indent=2, allow_nan=False) + "\n")
+    return result
 
 
 def _fmt(x, unit="s") -> str:
@@ -403,7 +511,7 @@ def print_report(r: dict) -> None:
           f"tracemalloc peak {m['tracemalloc_peak_per_run_mb']:.2f} MB")
     v = r["verification"]
     cl, cp = v["c_loop_l1"], v["c_loop_pid"]
-    cb = v.get(f"c_loop_{BASELINE.replace('-', '_')}")
+    cb = v.get(BASELINE_CHECK)
     print(f"  check: C kernel == Python kernel: {v['c_kernel_identical_to_python']}, fmpy loop == master: "
           f"{v['fmpy_loop_identical_to_master']}, C loop == master (same signal values): PID "
           f"{cp['identical_with_master_signals']}, L1 {cl['identical_with_master_signals']}"
