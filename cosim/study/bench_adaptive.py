@@ -18,6 +18,7 @@ recursive lock-in: a least-squares fit of a sine at the dither frequency to the 
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -329,161 +330,280 @@ def jump_figure(path: Path) -> dict:
     return out
 
 
+def _met(ok: bool) -> str:
+    return "**met**" if ok else "**missed**"
+
+
+def _both(jumps: dict, jump: int, key: str, form: str, scale: float = 1.0) -> str:
+    """A number of jump_figure's for JUMPS[jump] at both trajectories, "0.2π value / 0.4π value"."""
+    return " / ".join(form.format(scale * jumps[(JUMPS[jump].name, t)][key]) for t in TRAJECTORIES)
+
+
+def _oracle_errors() -> dict:
+    """name -> (the oracle's Omega_n, its mean |e|, the default's mean |e|) on the oracle plants (bench, 0.2 pi)."""
+    _, wants = observer_gain_oracle()
+    return {name: (g, e, measure(DEFAULT, "0.2pi", "bench", plant=plant)["mean_abs_e"])
+            for (name, plant), (g, e, _) in zip(ORACLE_PLANTS, wants.values())}
+
+
+@dataclass(frozen=True)
+class JumpSettling:
+    """T3's numbers beyond jump_figure's: the slowest estimate and why, and the extra runs that put it
+    in proportion."""
+    slowest: tuple          # (settling s, estimate, case, trajectory) of the slowest estimate
+    cause: str              # "" or the clause on the velocity regression's memory
+    noisy: dict             # (case, trajectory) -> settling of (gain_hf, Omega_hat) on the noisy bench
+    nominal_gain: tuple     # (min, max) of the nominal plant's true gain over 0.5 s windows
+    first_release: list     # gain_hf's settling after the payload jump with lockin_comb 0, per trajectory
+    err: float              # the largest transient mean |e| over the paper's mean
+
+    @property
+    def settle(self) -> float:
+        return self.slowest[0]
+
+
+def _memory_clause(slowest: tuple, jumps: dict, defaults: dict) -> str:
+    """If Omega_hat is slowest (it follows gain_vel), the clause on the regression's memory, measured shorter."""
+    if slowest[1] != "Omega_hat":
+        return ""
+    slow_case = next(c for c in JUMPS if c.name == slowest[2])
+    memory = {tau: {traj: estimate_settling(trace(traj, "bench", (), slow_case.events,
+                                                  overrides=(("controller.vel_tau", tau),)))[1]
+                    for traj in TRAJECTORIES} for tau in SHORTER_MEMORIES}
+    return (f", which follows gain_vel there, a regression with a {float(defaults['vel_tau']):g} s memory; "
+            + memory_note(memory, slowest[3], {t: jumps[(slow_case.name, t)]["settle_Omega"] for t in TRAJECTORIES}))
+
+
+def _jump_settling(jumps: dict, defaults: dict) -> JumpSettling:
+    """Runs T3's extra traces (in this order: shorter memories, noisy bench, lockin_comb 0)."""
+    slowest = max(max((v["settle_hf"], "gain_hf", c, t), (v["settle_Omega"], "Omega_hat", c, t))
+                  for (c, t), v in jumps.items())
+    cause = _memory_clause(slowest, jumps, defaults)
+    # the same settling times on the noisy bench (2 um rms on y)
+    noisy = {(case.name, traj): estimate_settling(trace(traj, "noisy-bench", (), case.events))
+             for case in JUMPS for traj in TRAJECTORIES}
+    # the nominal run of grid_figure (the same arguments, so trace's cache serves it)
+    nominal_gain = windowed_true_gain(trace("0.2pi", "bench", ()), 5.0)[1]
+    # gain_hf through the payload jump with the lock-in as first released
+    first_release = [estimate_settling(trace(traj, "bench", (), JUMPS[0].events,
+                                             overrides=(("controller.lockin_comb", 0),)))[0] for traj in TRAJECTORIES]
+    err = max(v["transient_mean_abs_e"] / TARGET_MEAN_ABS_E[traj] for (_, traj), v in jumps.items())
+    return JumpSettling(slowest, cause, noisy, (float(np.min(nominal_gain)), float(np.max(nominal_gain))),
+                        first_release, err)
+
+
+@dataclass(frozen=True)
+class Targets:
+    """What the section's "Targets" quote."""
+    T1: dict                # sensing -> (runs on target, runs)
+    T2: dict                # sensing -> (scenarios >= 1.5x, (scenario, ratio) of the lowest)
+    T3: JumpSettling
+    T4: bool                # dry friction on target in both trajectories under both sensings
+    oracle_worst: float     # the default's mean |e| over the oracle's, the worst oracle plant
+
+    def numbers(self, res: dict) -> dict:
+        """The numbers the README and the study's summary quote."""
+        return {"T1": self.T1, "T2": self.T2, "T3": (self.T3.settle, self.T3.err), "T4": self.T4,
+                "oracle_worst": self.oracle_worst, "res": res}
+
+
+def _targets(res: dict, oracle: dict, jumps: dict, defaults: dict) -> Targets:
+    T1 = {s: (r["hits"], r["n"]) for s, r in res.items()}
+    T2 = {s: (sum(x >= 1.5 for x in r["ratios"].values()), min(r["ratios"].items(), key=lambda kv: kv[1]))
+          for s, r in res.items()}
+    T3 = _jump_settling(jumps, defaults)
+    T4 = all(on_target(res[s]["mine"][(FRICTION_CASE, t)], t) for s in BENCH_SENSINGS for t in TRAJECTORIES)
+    return Targets(T1, T2, T3, T4, max(e6 / e for _, e, e6 in oracle.values()))
+
+
+def _intro_lines(label: str, fixed_label: str) -> list[str]:
+    return [
+        "## The bench-adaptive default (variant 6)", "",
+        f"**What it is.** `{DEFAULT}` = {label}. It measures what a bench measures: y (1 µm resolution), p_P and "
+        "p_N (200 Pa rms) and the reference; v and a are never connected (the observer estimates them). Its law is "
+        "the fixed linear law of variant 4 on the observer (the structure of `l1-bench`), and what adapts is the "
+        "observer's model gain Omega_hat (docs/model.md section 2.9): a 50 mV sine dither at "
+        f"{dither_frequency() / (2 * np.pi):.1f} Hz with lock-in detection reads the plant's high-frequency gain "
+        "gain_hf, a regression of the measured velocity on u and the rate of p_P - p_N reads its velocity gain "
+        "gain_vel (the valve's own: the pressure rate takes out what the rejection of the load force puts into "
+        "u), and Omega_hat = "
+        "clamp(max(k_vel gain_vel, k_hf gain_hf), Omega_lo, Omega_hi): the gain the accuracy asks for, never "
+        "below the floor under which the loop chatters. Active parts: the observer, the linear law, the dither, "
+        "both estimates. Not in it: the fuzzy approximator, the predictor, sigma_hat, Omega_hat as an input "
+        "gain of the law (variant 5's), any friction compensation.", "",
+        f"**The yardstick** is the best fixed law from the same signals, `{FIXED}` ({fixed_label}; the sweep of "
+        "section \"The best fixed law of each structure\" found none better).", "",
+    ]
+
+
+def _comparison_lines(res: dict) -> list[str]:
+    return [
+        "### The default against the best fixed law (24 robustness runs, both bench sensings)", "",
+        *comparison_table(res), "",
+        "l1-bench / default: the geometric mean over the trajectories of mean abs(e) of `l1-bench` over the "
+        "default's (above 1: the default is more accurate).", "",
+    ]
+
+
+def _oracle_lines(oracle: dict) -> list[str]:
+    return [
+        "### Against the per-plant oracle", "",
+        "The oracle (section \"Adaptation against the best fixed law\") sets `l1-bench`'s Omega_n by hand to the "
+        "best smooth value for each plant (bench, 0.2π): "
+        + "; ".join(f"{name}: oracle Omega_n {g:g} gives {e:.2e} m, the default {e6:.2e} m (x{e6 / e:.2f})"
+                    for name, (g, e, e6) in oracle.items()) + ".", "",
+    ]
+
+
+def _estimate_lines(grid: dict, jumps: dict) -> list[str]:
+    return [
+        "### The estimate against the plant's true gain", "",
+        f"![gain estimates on the grid]({FIGURE_GRID})", "",
+        "The plant's true gain at the dither frequency (dashed) is a least-squares sine fit to the true position "
+        "and u over [5, 15] s, computed apart from the FMU. gain_hf at 15 s against it: "
+        + "; ".join(f"{n} {hf:.1f} / {tr:.1f}" for n, (tr, hf) in grid.items()) + ".", "",
+        f"![gain estimates through the jumps]({FIGURE_JUMPS})", "",
+        "After each jump at 7.5 s (bench): "
+        + "; ".join(f"{c}, {t}: gain_hf settles (within 10 % of its final value) in {v['settle_hf']:.2f} s, "
+                    f"the plant's own gain (fitted over 0.5 s windows) in {v['settle_plant']:.2f} s, "
+                    f"Omega_hat in {v['settle_Omega']:.2f} s, mean abs(e) over [7.5, 9.5] s {v['transient_mean_abs_e']:.2e} m, "
+                    f"true gain {v['true_before']:.1f} -> {v['true_after']:.1f}, gain_hf at 15 s {v['hf_end']:.1f}"
+                    for (c, t), v in jumps.items()) + ".", "",
+    ]
+
+
+def _ablation_lines(table: list[str]) -> list[str]:
+    return ["### Ablation of the default's parts", "", *table, ""]
+
+
+def _t1_bullet(tg: Targets, res: dict) -> str:
+    return (f"- T1 (on target in all 24 runs, both bench sensings): {_met(all(h == n for h, n in tg.T1.values()))}: "
+            + ", ".join(f"{SENSINGS[s].label}: {h} of {n}" for s, (h, n) in tg.T1.items())
+            + f" (`l1-bench`: {res['bench']['fixed_hits']} / {res['noisy-bench']['fixed_hits']}); the misses are dry friction.")
+
+
+def _t2_bullet(tg: Targets) -> str:
+    return (f"- T2 (against `l1-bench`: >= 1.5x in at least 4 of 12 scenarios, never below 0.9x): "
+            f"{_met(all(n >= 4 and w[1] >= 0.9 for n, w in tg.T2.values()))}: "
+            + "; ".join(f"{s}: >= 1.5x in {n} scenarios, the lowest {w[1]:.2f} ({w[0]})" for s, (n, w) in tg.T2.items())
+            + f". Against the per-plant oracle the default is within x{tg.oracle_worst:.2f} of it on the four oracle "
+            f"plants (aim: 1.2x; {'met' if tg.oracle_worst <= 1.2 else 'missed'}).")
+
+
+def _t3_verdict_text(t3: JumpSettling) -> str:
+    slowest = t3.slowest
+    return (f"- T3 (after each jump the estimate settles within 2 s, no transient error above the paper's): "
+            f"{_met(t3.settle <= 2.0 and t3.err <= 1.0)}: the slowest settling is {t3.settle:.2f} s; the transient's "
+            f"mean abs(e) is at most {t3.err:.2f}x the paper's mean. The slowest is {slowest[1]} in \"{slowest[2]}\" "
+            f"at {slowest[3]}{t3.cause}.")
+
+
+def _t3_plant_gain_text(t3: JumpSettling, jumps: dict) -> str:
+    """Why 2 s is out of reach: the plant's own high-frequency gain moves by more than 10 %."""
+    settle_plant = [v["settle_plant"] for v in jumps.values()]
+    return ("By the same measure the plant's own high-frequency gain (fitted over 0.5 s windows of the true "
+            f"position) settles in {min(settle_plant):.2f}-{max(settle_plant):.2f} s, and on the nominal plant, "
+            f"with no jump, it ranges {t3.nominal_gain[0]:.1f}-{t3.nominal_gain[1]:.1f} over [5, 15] s (the chamber "
+            "pressures move with the load force): 10 % of a final value is within the plant's own variation, so "
+            "after the supply jump, where the pressures drift for seconds, no estimate that follows the plant "
+            "settles in 2 s by this measure.")
+
+
+def _t3_velocity_gain_text(jumps: dict) -> str:
+    return ("The same holds for the velocity gain that Omega_hat follows: "
+            "k_vel times the plant's own velocity gain (from its equations at each sample, averaged over 0.5 s "
+            "windows: plant_velocity_gain) settles in "
+            + "; ".join(f"{c.split(' at ')[0]}, {t}: {v['settle_vel_plant']:.2f} s (windows "
+                        f"{v['vel_plant_range'][0]:.1f}-{v['vel_plant_range'][1]:.1f})" for (c, t), v in jumps.items())
+            + ". The mass does not enter it, so after the payload jump it moves only with the operating point; after "
+            "the supply jump it climbs back over seconds as the chambers settle at the new supply, and Omega_hat's "
+            "last second against the plant's last window is "
+            + _both(jumps, 1, "Omega_over_vel_plant", "x{:.2f}")
+            + " (0.2π / 0.4π; after the payload jump "
+            + _both(jumps, 0, "Omega_over_vel_plant", "x{:.2f}")
+            + ").")
+
+
+def _t3_regression_text(jumps: dict) -> str:
+    """What a regression reads of a moving gain (regression_weighted_gain), after the supply jump."""
+    return ("A regression does not read the gain of the moment when the gain moves: to first order in the gain's "
+            "motion it reads the plant's local gain averaged over its memory with the power of the filtered command "
+            "as the weight "
+            "(regression_weighted_gain, from the plant's equations apart from the estimator). After the supply jump "
+            "that average is "
+            + _both(jumps, 1, "weighted_over_vel_plant", "x{:.2f}")
+            + " of the last window's gain, and gain_vel's last second is "
+            + _both(jumps, 1, "gain_vel_over_weighted", "x{:.2f}")
+            + " of it (0.2π / 0.4π): gain_vel follows the plant's gain as its memory weighs it. At 15 s "
+            + _both(jumps, 1, "early_share", "{:.0f} %", scale=100)
+            + f" of that weight still comes from the {EARLY_AFTER:g} s after the jump, where the filtered command's "
+            "power was "
+            + _both(jumps, 1, "early_power_ratio", "x{:.1f}")
+            + " of the rest of the run's after it and the gain averaged "
+            + _both(jumps, 1, "early_over_vel_plant", "x{:.2f}")
+            + " of the last window's.")
+
+
+def _t3_payload_text(t3: JumpSettling, jumps: dict) -> str:
+    """gain_hf after the payload jump: with and without the lock-in's average, and on the noisy bench."""
+    return ("After the payload jump gain_hf settles in "
+            + _both(jumps, 0, "settle_hf", "{:.2f}")
+            + " s (0.2π / 0.4π), and in " + " / ".join(f"{v:.2f}" for v in t3.first_release)
+            + " s without the lock-in's one-period average (lockin_comb 0). On the noisy bench (gain_hf / Omega_hat): "
+            + "; ".join(f"{c.split(' at ')[0]}, {t}: {hf:.2f} / {om:.2f} s" for (c, t), (hf, om) in t3.noisy.items())
+            + ": the 2 µm of noise on y is larger than the dither's response once the payload has halved the gain, "
+            "so gain_hf wanders by more than 10 % of its value after it; Omega_hat follows the velocity gain there "
+            "and is not moved by it.")
+
+
+def _t3_bullet(tg: Targets, jumps: dict) -> str:
+    return " ".join((_t3_verdict_text(tg.T3), _t3_plant_gain_text(tg.T3, jumps), _t3_velocity_gain_text(jumps),
+                     _t3_regression_text(jumps), _t3_payload_text(tg.T3, jumps)))
+
+
+def _t4_bullet(tg: Targets) -> str:
+    # t4_note re-reads the dry-friction runs that friction_subsection, written before it, cached
+    return f"- T4 (dry friction on target from bench signals): {_met(tg.T4)} (above)" + ("." if tg.T4 else f": {t4_note()}.")
+
+
+_T5_BULLET = (
+    "- T5 (the ablation): the table above; the estimate is credited where freezing it costs accuracy, the "
+    "dither where switching it off brings chatter at the high-gain corner; the fuzzy approximator is not in "
+    "the default (its ablation on the bench observer is in \"Ablation of the estimator and the gains\": "
+    "variant 3 with its adaptive parts equals l1-bench; on dry friction, the table above: Gamma 100 and 1e4 "
+    "change nothing), and no friction compensation is: none that this section measured does the work, the "
+    "plant's own curve fed forward (the upper bound) and a Coulomb level learned from bench signals included. The "
+    "pressure rate in the velocity regression (its row: vel_pressure 0 is variant 6 as first released) is not "
+    "credited with accuracy on the nominal plant, where it does not give it; what it does is shown by the "
+    "estimates through the jumps above and by tests/test_l1_variant6.py (the valve's gain under a load force). "
+    "Likewise the lock-in's one-period average (its row: lockin_comb 0) is credited with gain_hf's settling "
+    "after the payload jump (T3 above), not with accuracy.")
+_T6_BULLET = ("- T6 (cost of a step within 1.2x of `l1-bench`'s): measured by `python -m l1_pneumatic_cosim bench` "
+             "(docs/usage.md, Performance).")
+
+
+def _target_lines(tg: Targets, res: dict, jumps: dict) -> list[str]:
+    return ["### Targets", "", _t1_bullet(tg, res), _t2_bullet(tg), _t3_bullet(tg, jumps), _t4_bullet(tg),
+            _T5_BULLET, _T6_BULLET, ""]
+
+
 def section(img_dir: Path) -> tuple[str, dict]:
     """The section's Markdown and the numbers the README and the study's summary quote."""
     img_dir.mkdir(parents=True, exist_ok=True)
     d = fmu_defaults()
+    # the runs, in this order (trace and measure cache, so later parts reuse earlier runs)
     res = {s: comparison(s) for s in BENCH_SENSINGS}
-    label = controller_spec(DEFAULT).describe(d)
-    fixed_label = controller_spec(FIXED).describe(d)
-    _, wants = observer_gain_oracle()
-    oracle = {name: (g, e, measure(DEFAULT, "0.2pi", "bench", plant=plant)["mean_abs_e"])
-              for (name, plant), (g, e, _) in zip(ORACLE_PLANTS, wants.values())}
+    label, fixed_label = controller_spec(DEFAULT).describe(d), controller_spec(FIXED).describe(d)
+    oracle = _oracle_errors()
     grid = grid_figure(img_dir / FIGURE_GRID)
     jumps = jump_figure(img_dir / FIGURE_JUMPS)
-
-    def both(jump: int, key: str, form: str, scale: float = 1.0) -> str:
-        """A number of jump_figure's for JUMPS[jump] at both trajectories, "0.2π value / 0.4π value"."""
-        return " / ".join(form.format(scale * jumps[(JUMPS[jump].name, t)][key]) for t in TRAJECTORIES)
-
     abl = ablation()
-    T1 = {s: (r["hits"], r["n"]) for s, r in res.items()}
-    T2 = {s: (sum(x >= 1.5 for x in r["ratios"].values()), min(r["ratios"].items(), key=lambda kv: kv[1]))
-          for s, r in res.items()}
-    slowest = max(max((v["settle_hf"], "gain_hf", c, t), (v["settle_Omega"], "Omega_hat", c, t))
-                  for (c, t), v in jumps.items())
-    t3_settle = slowest[0]
-    t3_cause = ""
-    if slowest[1] == "Omega_hat":     # it follows gain_vel: the regression's memory, measured shorter
-        slow_case = next(c for c in JUMPS if c.name == slowest[2])
-        memory = {tau: {traj: estimate_settling(trace(traj, "bench", (), slow_case.events,
-                                                      overrides=(("controller.vel_tau", tau),)))[1]
-                        for traj in TRAJECTORIES} for tau in SHORTER_MEMORIES}
-        t3_cause = (f", which follows gain_vel there, a regression with a {float(d['vel_tau']):g} s memory; "
-                    + memory_note(memory, slowest[3], {t: jumps[(slow_case.name, t)]["settle_Omega"]
-                                                       for t in TRAJECTORIES}))
-    # the same settling times on the noisy bench (2 um rms on y)
-    noisy = {(case.name, traj): estimate_settling(trace(traj, "noisy-bench", (), case.events))
-             for case in JUMPS for traj in TRAJECTORIES}
-    t3_plant = max(v["settle_plant"] for v in jumps.values())
-    # the nominal run of grid_figure (the same arguments, so trace's cache serves it)
-    nominal_gain = windowed_true_gain(trace("0.2pi", "bench", ()), 5.0)[1]
-    nominal_gain = (float(np.min(nominal_gain)), float(np.max(nominal_gain)))
-    # gain_hf through the payload jump with the lock-in as first released
-    first_release = [estimate_settling(trace(traj, "bench", (), JUMPS[0].events,
-                                             overrides=(("controller.lockin_comb", 0),)))[0] for traj in TRAJECTORIES]
-    t3_err = max(v["transient_mean_abs_e"] / TARGET_MEAN_ABS_E[traj] for (_, traj), v in jumps.items())
-    t4 = all(on_target(res[s]["mine"][(FRICTION_CASE, t)], t) for s in BENCH_SENSINGS for t in TRAJECTORIES)
-    oracle_worst = max(e6 / e for _, e, e6 in oracle.values())
-    met = lambda ok: "**met**" if ok else "**missed**"   # noqa: E731
-    L = [BEGIN, "", "## The bench-adaptive default (variant 6)", "",
-         f"**What it is.** `{DEFAULT}` = {label}. It measures what a bench measures: y (1 µm resolution), p_P and "
-         "p_N (200 Pa rms) and the reference; v and a are never connected (the observer estimates them). Its law is "
-         "the fixed linear law of variant 4 on the observer (the structure of `l1-bench`), and what adapts is the "
-         "observer's model gain Omega_hat (docs/model.md section 2.9): a 50 mV sine dither at "
-         f"{dither_frequency() / (2 * np.pi):.1f} Hz with lock-in detection reads the plant's high-frequency gain "
-         "gain_hf, a regression of the measured velocity on u and the rate of p_P - p_N reads its velocity gain "
-         "gain_vel (the valve's own: the pressure rate takes out what the rejection of the load force puts into "
-         "u), and Omega_hat = "
-         "clamp(max(k_vel gain_vel, k_hf gain_hf), Omega_lo, Omega_hi): the gain the accuracy asks for, never "
-         "below the floor under which the loop chatters. Active parts: the observer, the linear law, the dither, "
-         "both estimates. Not in it: the fuzzy approximator, the predictor, sigma_hat, Omega_hat as an input "
-         "gain of the law (variant 5's), any friction compensation.", "",
-         f"**The yardstick** is the best fixed law from the same signals, `{FIXED}` ({fixed_label}; the sweep of "
-         "section \"The best fixed law of each structure\" found none better).", "",
-         "### The default against the best fixed law (24 robustness runs, both bench sensings)", "",
-         *comparison_table(res), "",
-         "l1-bench / default: the geometric mean over the trajectories of mean abs(e) of `l1-bench` over the "
-         "default's (above 1: the default is more accurate).", "",
-         "### Against the per-plant oracle", "",
-         "The oracle (section \"Adaptation against the best fixed law\") sets `l1-bench`'s Omega_n by hand to the "
-         "best smooth value for each plant (bench, 0.2π): "
-         + "; ".join(f"{name}: oracle Omega_n {g:g} gives {e:.2e} m, the default {e6:.2e} m (x{e6 / e:.2f})"
-                     for name, (g, e, e6) in oracle.items()) + ".", "",
-         "### The estimate against the plant's true gain", "",
-         f"![gain estimates on the grid]({FIGURE_GRID})", "",
-         "The plant's true gain at the dither frequency (dashed) is a least-squares sine fit to the true position "
-         "and u over [5, 15] s, computed apart from the FMU. gain_hf at 15 s against it: "
-         + "; ".join(f"{n} {hf:.1f} / {tr:.1f}" for n, (tr, hf) in grid.items()) + ".", "",
-         f"![gain estimates through the jumps]({FIGURE_JUMPS})", "",
-         "After each jump at 7.5 s (bench): "
-         + "; ".join(f"{c}, {t}: gain_hf settles (within 10 % of its final value) in {v['settle_hf']:.2f} s, "
-                     f"the plant's own gain (fitted over 0.5 s windows) in {v['settle_plant']:.2f} s, "
-                     f"Omega_hat in {v['settle_Omega']:.2f} s, mean abs(e) over [7.5, 9.5] s {v['transient_mean_abs_e']:.2e} m, "
-                     f"true gain {v['true_before']:.1f} -> {v['true_after']:.1f}, gain_hf at 15 s {v['hf_end']:.1f}"
-                     for (c, t), v in jumps.items()) + ".", "",
-         *friction_subsection(res, img_dir),
-         "### Ablation of the default's parts", "",
-         *abl, "",
-         "### Targets", "",
-         f"- T1 (on target in all 24 runs, both bench sensings): {met(all(h == n for h, n in T1.values()))}: "
-         + ", ".join(f"{SENSINGS[s].label}: {h} of {n}" for s, (h, n) in T1.items())
-         + f" (`l1-bench`: {res['bench']['fixed_hits']} / {res['noisy-bench']['fixed_hits']}); the misses are dry friction.",
-         f"- T2 (against `l1-bench`: >= 1.5x in at least 4 of 12 scenarios, never below 0.9x): "
-         f"{met(all(n >= 4 and w[1] >= 0.9 for n, w in T2.values()))}: "
-         + "; ".join(f"{s}: >= 1.5x in {n} scenarios, the lowest {w[1]:.2f} ({w[0]})" for s, (n, w) in T2.items())
-         + f". Against the per-plant oracle the default is within x{oracle_worst:.2f} of it on the four oracle plants "
-         f"(aim: 1.2x; {'met' if oracle_worst <= 1.2 else 'missed'}).",
-         f"- T3 (after each jump the estimate settles within 2 s, no transient error above the paper's): "
-         f"{met(t3_settle <= 2.0 and t3_err <= 1.0)}: the slowest settling is {t3_settle:.2f} s; the transient's "
-         f"mean abs(e) is at most {t3_err:.2f}x the paper's mean. The slowest is {slowest[1]} in \"{slowest[2]}\" "
-         f"at {slowest[3]}{t3_cause}. By the same "
-         "measure the plant's own high-frequency gain (fitted over 0.5 s windows of the true position) settles "
-         f"in {min(v['settle_plant'] for v in jumps.values()):.2f}-{t3_plant:.2f} s, and on the nominal plant, "
-         f"with no jump, it ranges {nominal_gain[0]:.1f}-{nominal_gain[1]:.1f} over [5, 15] s (the chamber "
-         "pressures move with the load force): 10 % of a final value is within the plant's own variation, so "
-         "after the supply jump, where the pressures drift for seconds, no estimate that follows the plant "
-         "settles in 2 s by this measure. The same holds for the velocity gain that Omega_hat follows: "
-         f"k_vel times the plant's own velocity gain (from its equations at each sample, averaged over 0.5 s "
-         "windows: plant_velocity_gain) settles in "
-         + "; ".join(f"{c.split(' at ')[0]}, {t}: {v['settle_vel_plant']:.2f} s (windows "
-                     f"{v['vel_plant_range'][0]:.1f}-{v['vel_plant_range'][1]:.1f})" for (c, t), v in jumps.items())
-         + ". The mass does not enter it, so after the payload jump it moves only with the operating point; after "
-         "the supply jump it climbs back over seconds as the chambers settle at the new supply, and Omega_hat's "
-         "last second against the plant's last window is "
-         + both(1, "Omega_over_vel_plant", "x{:.2f}")
-         + " (0.2π / 0.4π; after the payload jump "
-         + both(0, "Omega_over_vel_plant", "x{:.2f}")
-         + "). A regression does not read the gain of the moment when the gain moves: to first order in the gain's "
-         "motion it reads the plant's local gain averaged over its memory with the power of the filtered command "
-         "as the weight "
-         "(regression_weighted_gain, from the plant's equations apart from the estimator). After the supply jump "
-         "that average is "
-         + both(1, "weighted_over_vel_plant", "x{:.2f}")
-         + " of the last window's gain, and gain_vel's last second is "
-         + both(1, "gain_vel_over_weighted", "x{:.2f}")
-         + " of it (0.2π / 0.4π): gain_vel follows the plant's gain as its memory weighs it. At 15 s "
-         + both(1, "early_share", "{:.0f} %", scale=100)
-         + f" of that weight still comes from the {EARLY_AFTER:g} s after the jump, where the filtered command's "
-         "power was "
-         + both(1, "early_power_ratio", "x{:.1f}")
-         + " of the rest of the run's after it and the gain averaged "
-         + both(1, "early_over_vel_plant", "x{:.2f}")
-         + " of the last window's. After the payload jump gain_hf settles in "
-         + both(0, "settle_hf", "{:.2f}")
-         + " s (0.2π / 0.4π), and in " + " / ".join(f"{v:.2f}" for v in first_release)
-         + " s without the lock-in's one-period average (lockin_comb 0). On the noisy bench (gain_hf / Omega_hat): "
-         + "; ".join(f"{c.split(' at ')[0]}, {t}: {hf:.2f} / {om:.2f} s" for (c, t), (hf, om) in noisy.items())
-         + ": the 2 µm of noise on y is larger than the dither's response once the payload has halved the gain, "
-         "so gain_hf wanders by more than 10 % of its value after it; Omega_hat follows the velocity gain there "
-         "and is not moved by it.",
-         f"- T4 (dry friction on target from bench signals): {met(t4)} (above)" + ("." if t4 else f": {t4_note()}."),
-         "- T5 (the ablation): the table above; the estimate is credited where freezing it costs accuracy, the "
-         "dither where switching it off brings chatter at the high-gain corner; the fuzzy approximator is not in "
-         "the default (its ablation on the bench observer is in \"Ablation of the estimator and the gains\": "
-         "variant 3 with its adaptive parts equals l1-bench; on dry friction, the table above: Gamma 100 and 1e4 "
-         "change nothing), and no friction compensation is: none that this section measured does the work, the "
-         "plant's own curve fed forward (the upper bound) and a Coulomb level learned from bench signals included. The "
-         "pressure rate in the velocity regression (its row: vel_pressure 0 is variant 6 as first released) is not "
-         "credited with accuracy on the nominal plant, where it does not give it; what it does is shown by the "
-         "estimates through the jumps above and by tests/test_l1_variant6.py (the valve's gain under a load force). "
-         "Likewise the lock-in's one-period average (its row: lockin_comb 0) is credited with gain_hf's settling "
-         "after the payload jump (T3 above), not with accuracy.",
-         "- T6 (cost of a step within 1.2x of `l1-bench`'s): measured by `python -m l1_pneumatic_cosim bench` (docs/usage.md, "
-         "Performance).",
-         "", END]
-    numbers = {"T1": T1, "T2": T2, "T3": (t3_settle, t3_err), "T4": t4, "oracle_worst": oracle_worst, "res": res}
-    return "\n".join(L), numbers
+    tg = _targets(res, oracle, jumps, d)
+    L = [BEGIN, "", *_intro_lines(label, fixed_label), *_comparison_lines(res), *_oracle_lines(oracle),
+         *_estimate_lines(grid, jumps),
+         *friction_subsection(res, img_dir),      # runs the dry-friction case: before _target_lines' T4
+         *_ablation_lines(abl), *_target_lines(tg, res, jumps), END]
+    return "\n".join(L), tg.numbers(res)
 
 
 def write(path: Path) -> str:

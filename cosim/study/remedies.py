@@ -245,185 +245,290 @@ def verdict(base_pair, pair) -> tuple[bool, str]:
     return False, txt + (", smooth" if smooth else ", chatters")
 
 
-def write_sections(L: list, res: Results, frows=None) -> dict:
-    """Appends the sections to the report lines L; returns {'kept': [...]} (remedies that help)."""
-    w = L.append
-    rows = res.rows
-    kept = []
-    chk = [(_get(rows, "check|reference|3", wp), _get(rows, "check|fmu|3", wp)) for wp in (0.2, 0.4)]
-    dev = max(abs(p["mean_abs_e"] - f["mean_abs_e"]) / f["mean_abs_e"] for p, f in chk)
-    w("## Remedies tried (deliverable 2)")
-    w("")
-    w("Each remedy was run in the loop with the plant FMU (docs/model.md section 4, perturbation on, 0.2 pi and 0.4 pi) "
-      "with the Python reference controller/l1_fuzzy.py and one of its study options (controller.L1Options), which "
-      "with default options is the FMU's law bit for bit (tests/test_variants.py; here the reference reproduces "
-      "the FMU's runs of variant 3 to a relative "
-      f"{dev:.1e} in mean |e|), or with the FMU itself where the FMU can do it (sub-sampling: `doStep` of 1 ms "
-      "performs 1 ms/Ts updates with the inputs held). Cells: mean |e| (m) / max |u| (V) / du_rms (V). "
-      "For variant 0 every remedy gets its best Gamma over 1e3 ... 1e6 (criterion of the sweep); variant 3 is "
-      "shown at the default Gamma 100 and at 1e5, where the gradient laws do move. 'proj' is the fraction of law "
-      "evaluations at which the clamp or the projection operator changed the update (0.2 pi). "
-      "Verdict rule: a remedy helps if it lowers mean |e| by at least 10 % on both trajectories without more "
-      "du_rms (or makes a chattering law smooth without costing more than 10 %); the ratios are to the clamping "
-      "baseline of the same block (at its own best Gamma).")
-    w("")
-    for base, gain, gammas in BASES:
-        gname = "K" if base == 0 else "K_pc"
-        w(f"**On variant {base}, {gname} = {gain:g}**" + (" (the paper's law and gain)" if base == 0 and gain == 65
-                                                          else " (the grid's best K for variant 0)" if base == 0
-                                                          else " (the default)"))
-        w("")
-        w("| remedy | Gamma | 0.2 pi | 0.4 pi | proj | verdict |")
-        w("|---|---|---|---|---|---|")
-        per_g = {}
-        for key, lab, ctrl, _ in REMEDIES:
-            per_g[key] = {g: (_get(rows, f"rem|{base}|{gain:g}|{key}|{g:g}", 0.2),
-                              _get(rows, f"rem|{base}|{gain:g}|{key}|{g:g}", 0.4)) for g in gammas}
-        if base == 0:
-            choice = {key: [_best(per_g[key])[0]] for key in per_g}
-        else:
-            choice = {key: list(gammas) for key in per_g}
-        for key, lab, ctrl, _ in REMEDIES:
-            for g in choice[key]:
-                if g is None:
-                    continue
-                pair = per_g[key][g]
-                b = per_g["clamp"][choice["clamp"][0] if base == 0 else g]
-                if key == "clamp":
-                    vtxt = "baseline"
-                else:
-                    ok, vtxt = verdict(b, pair)
-                    vtxt = ("**helps**: " if ok else "no: ") + vtxt
-                    if ok:
-                        kept.append((base, gain, key, g))
-                pa = pair[0].get("proj_active")
-                w(f"| {lab} | {g:g} | {_cell(pair[0])} | {_cell(pair[1])} | "
-                  f"{'-' if pa is None else f'{100 * pa:.0f} %'} | {vtxt} |")
-        w("")
-    w("What the numbers say:")
-    w("")
-    w("- **Smooth projection** (the operator of the paper's eqs. 23-24, Hovakimyan & Cao, tolerance eps). On variant 0 "
-      "the estimates sit on their bounds most of the time (proj column), so the projection matters there; per element "
-      "(the paper's box [-20, 20]^27, [0.01, 20]) it changes nothing that counts, and the paper's literal ball "
-      "||theta|| <= theta_max, which is much tighter than the box (its corners are at 20 sqrt(27) = 104), lowers "
-      "du_rms but the law still chatters and the 0.4 pi error does not improve: the chattering comes from the sampled "
-      "s loop with K = 65 > 1/(b Ts) (next section), which no projection touches. On variant 3 theta_hat never comes "
-      "near its bound (theta_norm about 0.02); the few per cent it gains come from Omega_hat only: Omega_0 = "
-      "Omega_min = 0.01 lies in the boundary layer of the lower bound, where the operator damps decreases and not "
-      "increases, so Omega_hat ratchets up (0.05 instead of 0.02 at the end of the 0.2 pi run), and Omega_hat sets "
-      "the bandwidth of the filter loop (the ablation below: freezing it at another value moves the error more). "
-      "That is a side effect on one estimate's level, not a better projection: not kept.")
-    w("- **Low-pass filter on the adaptation signal** (the prediction error that drives the gradient laws): on "
-      "variant 0 it puts a lag into the predictor-adaptation loop and makes it worse (saturated at 10 V); on variant 3 "
-      "it removes the small du_rms rise of Gamma 1e5 at best and otherwise changes nothing, because the "
-      "piecewise-constant law has already cancelled the prediction error that the filter would smooth. Not kept.")
-    w("- **Sub-sampled adaptation** (predictor and laws at 0.1-0.25 ms between the 1 ms communication points, "
-      "inputs held; with u held or u sub-sampled too): on variant 0 it lowers the error by up to some tens of per "
-      "cent (at K = 20 and Gamma 1e6 by about 16 %, with lower du_rms, which the verdict rule counts as help) but "
-      "never stops the chattering: the measurement still arrives every 1 ms, so the delay of the s loop, the "
-      "cause, is unchanged. On variant 3 it changes nothing (the piecewise-constant law is exact for the sampled "
-      "predictor at any internal rate). Sub-sampling u too needs no new variant: it is the FMU's Ts parameter "
-      "(`--set controller.Ts=2.5e-4`); the default keeps Ts = 1 ms because there it gains nothing.")
-    w("- Tried earlier (numbers from the previous study, a Python copy of the law in the loop): the fully explicit update "
-      "order (K 65, Gamma 1e3: 2.54e-3 / 3.90e-3 m, du_rms 1.3 V; Gamma 1e4: diverges to +-10 V, du_rms 15.5 V); "
-      "predictor error feedback 200 1/s (K 65, Gamma 1e4: +-10 V limit cycle, du_rms 20 V; K 30: 7.0e-3 / 1.2e-2 m, "
-      "du_rms 0.3 V). Not kept.")
-    if kept:
-        w("- By the verdict rule these help: " + ", ".join(f"{k} on variant {b} ({'K' if b == 0 else 'K_pc'} {g:g}, "
-                                                          f"Gamma {gm:g})" for b, g, k, gm in kept)
-          + ". All are sub-sampling: with u too it is the FMU's Ts parameter already; the variant-0 law stays "
-            "far from the target and chatters with it, so it is not the default.")
-    else:
-        w("- None of the three helps by the verdict rule, so none became an FMU variant; the kept remedies stay "
-          "the piecewise-constant adaptive law, the second-order filter and the beta correction (variants 1-3).")
-    w("")
+def _gain_name(base: int) -> str:
+    """The filter gain's parameter: K for the paper law (variant 0), K_pc for the others."""
+    return "K" if base == 0 else "K_pc"
 
-    # ablation
-    w("## What variant 3's performance comes from (ablation; variant 3 was the default before variant 5)")
-    w("")
-    w("Variant 3 at Gamma 100 with one L1 element switched off at a time (FMU where a parameter does it, else the "
-      "reference with an option). Cells: mean |e| (m) / max |u| (V) / du_rms (V).")
-    w("")
-    w("| configuration | 0.2 pi, F on | 0.4 pi, F on | 0.2 pi, F off | 0.4 pi, F off |")
-    w("|---|---|---|---|---|")
-    ab = {}
-    for i, (lab, *_rest) in enumerate(ABLATION):
-        cells = [_get(rows, f"abl|{i}", wp, F) for wp, F in ((0.2, 200.0), (0.4, 200.0), (0.2, 0.0), (0.4, 0.0))]
-        ab[i] = cells
-        w(f"| {lab} | " + " | ".join(_cell(c) for c in cells) + " |")
-    w("")
+
+def _check_deviation(rows) -> float:
+    """The reference's largest relative deviation in mean |e| from the FMU's runs of variant 3."""
+    chk = [(_get(rows, "check|reference|3", wp), _get(rows, "check|fmu|3", wp)) for wp in (0.2, 0.4)]
+    return max(abs(p["mean_abs_e"] - f["mean_abs_e"]) / f["mean_abs_e"] for p, f in chk)
+
+
+def _remedies_intro_lines(rows) -> list[str]:
+    return [
+        "## Remedies tried (deliverable 2)",
+        "",
+        "Each remedy was run in the loop with the plant FMU (docs/model.md section 4, perturbation on, 0.2 pi and 0.4 pi) "
+        "with the Python reference controller/l1_fuzzy.py and one of its study options (controller.L1Options), which "
+        "with default options is the FMU's law bit for bit (tests/test_variants.py; here the reference reproduces "
+        "the FMU's runs of variant 3 to a relative "
+        f"{_check_deviation(rows):.1e} in mean |e|), or with the FMU itself where the FMU can do it (sub-sampling: `doStep` of 1 ms "
+        "performs 1 ms/Ts updates with the inputs held). Cells: mean |e| (m) / max |u| (V) / du_rms (V). "
+        "For variant 0 every remedy gets its best Gamma over 1e3 ... 1e6 (criterion of the sweep); variant 3 is "
+        "shown at the default Gamma 100 and at 1e5, where the gradient laws do move. 'proj' is the fraction of law "
+        "evaluations at which the clamp or the projection operator changed the update (0.2 pi). "
+        "Verdict rule: a remedy helps if it lowers mean |e| by at least 10 % on both trajectories without more "
+        "du_rms (or makes a chattering law smooth without costing more than 10 %); the ratios are to the clamping "
+        "baseline of the same block (at its own best Gamma).",
+        "",
+    ]
+
+
+def _remedy_block_title(base: int, gain: float) -> str:
+    what = (" (the paper's law and gain)" if base == 0 and gain == 65
+            else " (the grid's best K for variant 0)" if base == 0 else " (the default)")
+    return f"**On variant {base}, {_gain_name(base)} = {gain:g}**" + what
+
+
+def _remedy_pairs(rows, base: int, gain: float, gammas) -> dict:
+    """key -> {Gamma: (row at 0.2 pi, row at 0.4 pi)} for every remedy of one block."""
+    return {key: {g: (_get(rows, f"rem|{base}|{gain:g}|{key}|{g:g}", 0.2),
+                      _get(rows, f"rem|{base}|{gain:g}|{key}|{g:g}", 0.4)) for g in gammas}
+            for key, *_ in REMEDIES}
+
+
+def _shown_gammas(pairs: dict, base: int, gammas) -> dict:
+    """key -> the Gammas shown: variant 0 its best only (None if none qualifies), else all of them."""
+    if base == 0:
+        return {key: [_best(pairs[key])[0]] for key in pairs}
+    return {key: list(gammas) for key in pairs}
+
+
+def _remedy_row(lab: str, g: float, pair, vtxt: str) -> str:
+    pa = pair[0].get("proj_active")
+    return (f"| {lab} | {g:g} | {_cell(pair[0])} | {_cell(pair[1])} | "
+            f"{'-' if pa is None else f'{100 * pa:.0f} %'} | {vtxt} |")
+
+
+def _remedy_table_lines(rows, base: int, gain: float, gammas) -> tuple[list[str], list]:
+    """One block's table and the remedies in it that help, as (base, gain, key, Gamma)."""
+    lines = [_remedy_block_title(base, gain), "",
+             "| remedy | Gamma | 0.2 pi | 0.4 pi | proj | verdict |", "|---|---|---|---|---|---|"]
+    kept = []
+    pairs = _remedy_pairs(rows, base, gain, gammas)
+    shown = _shown_gammas(pairs, base, gammas)
+    for key, lab, _, _ in REMEDIES:
+        for g in shown[key]:
+            if g is None:
+                continue
+            pair = pairs[key][g]
+            if key == "clamp":
+                vtxt = "baseline"
+            else:
+                # variant 0's baseline is the clamp at its own best Gamma, the others' at the same Gamma
+                ok, vtxt = verdict(pairs["clamp"][shown["clamp"][0] if base == 0 else g], pair)
+                vtxt = ("**helps**: " if ok else "no: ") + vtxt
+                if ok:
+                    kept.append((base, gain, key, g))
+            lines.append(_remedy_row(lab, g, pair, vtxt))
+    return lines + [""], kept
+
+
+def _kept_bullet(kept: list) -> str:
+    if kept:
+        return ("- By the verdict rule these help: " + ", ".join(f"{k} on variant {b} ({_gain_name(b)} {g:g}, "
+                                                                f"Gamma {gm:g})" for b, g, k, gm in kept)
+                + ". All are sub-sampling: with u too it is the FMU's Ts parameter already; the variant-0 law stays "
+                  "far from the target and chatters with it, so it is not the default.")
+    return ("- None of the three helps by the verdict rule, so none became an FMU variant; the kept remedies stay "
+            "the piecewise-constant adaptive law, the second-order filter and the beta correction (variants 1-3).")
+
+
+def _remedy_findings_lines(kept: list) -> list[str]:
+    return [
+        "What the numbers say:",
+        "",
+        "- **Smooth projection** (the operator of the paper's eqs. 23-24, Hovakimyan & Cao, tolerance eps). On variant 0 "
+        "the estimates sit on their bounds most of the time (proj column), so the projection matters there; per element "
+        "(the paper's box [-20, 20]^27, [0.01, 20]) it changes nothing that counts, and the paper's literal ball "
+        "||theta|| <= theta_max, which is much tighter than the box (its corners are at 20 sqrt(27) = 104), lowers "
+        "du_rms but the law still chatters and the 0.4 pi error does not improve: the chattering comes from the sampled "
+        "s loop with K = 65 > 1/(b Ts) (next section), which no projection touches. On variant 3 theta_hat never comes "
+        "near its bound (theta_norm about 0.02); the few per cent it gains come from Omega_hat only: Omega_0 = "
+        "Omega_min = 0.01 lies in the boundary layer of the lower bound, where the operator damps decreases and not "
+        "increases, so Omega_hat ratchets up (0.05 instead of 0.02 at the end of the 0.2 pi run), and Omega_hat sets "
+        "the bandwidth of the filter loop (the ablation below: freezing it at another value moves the error more). "
+        "That is a side effect on one estimate's level, not a better projection: not kept.",
+        "- **Low-pass filter on the adaptation signal** (the prediction error that drives the gradient laws): on "
+        "variant 0 it puts a lag into the predictor-adaptation loop and makes it worse (saturated at 10 V); on variant 3 "
+        "it removes the small du_rms rise of Gamma 1e5 at best and otherwise changes nothing, because the "
+        "piecewise-constant law has already cancelled the prediction error that the filter would smooth. Not kept.",
+        "- **Sub-sampled adaptation** (predictor and laws at 0.1-0.25 ms between the 1 ms communication points, "
+        "inputs held; with u held or u sub-sampled too): on variant 0 it lowers the error by up to some tens of per "
+        "cent (at K = 20 and Gamma 1e6 by about 16 %, with lower du_rms, which the verdict rule counts as help) but "
+        "never stops the chattering: the measurement still arrives every 1 ms, so the delay of the s loop, the "
+        "cause, is unchanged. On variant 3 it changes nothing (the piecewise-constant law is exact for the sampled "
+        "predictor at any internal rate). Sub-sampling u too needs no new variant: it is the FMU's Ts parameter "
+        "(`--set controller.Ts=2.5e-4`); the default keeps Ts = 1 ms because there it gains nothing.",
+        "- Tried earlier (numbers from the previous study, a Python copy of the law in the loop): the fully explicit update "
+        "order (K 65, Gamma 1e3: 2.54e-3 / 3.90e-3 m, du_rms 1.3 V; Gamma 1e4: diverges to +-10 V, du_rms 15.5 V); "
+        "predictor error feedback 200 1/s (K 65, Gamma 1e4: +-10 V limit cycle, du_rms 20 V; K 30: 7.0e-3 / 1.2e-2 m, "
+        "du_rms 0.3 V). Not kept.",
+        _kept_bullet(kept),
+        "",
+    ]
+
+
+def _remedies_section(rows) -> tuple[list[str], list]:
+    """The section "Remedies tried" and the remedies that help, block by block as in BASES."""
+    lines, kept = _remedies_intro_lines(rows), []
+    for base, gain, gammas in BASES:
+        block, block_kept = _remedy_table_lines(rows, base, gain, gammas)
+        lines += block
+        kept += block_kept
+    return lines + _remedy_findings_lines(kept), kept
+
+
+#: the ablation table's columns: (w / pi, F_amp)
+ABLATION_COLUMNS = ((0.2, 200.0), (0.4, 200.0), (0.2, 0.0), (0.4, 0.0))
+
+
+def _ablation_cells(rows) -> list[list[dict]]:
+    """For each ABLATION row, its runs in the order of ABLATION_COLUMNS."""
+    return [[_get(rows, f"abl|{i}", wp, F) for wp, F in ABLATION_COLUMNS] for i in range(len(ABLATION))]
+
+
+def _ablation_table_lines(cells) -> list[str]:
+    return [
+        "## What variant 3's performance comes from (ablation; variant 3 was the default before variant 5)",
+        "",
+        "Variant 3 at Gamma 100 with one L1 element switched off at a time (FMU where a parameter does it, else the "
+        "reference with an option). Cells: mean |e| (m) / max |u| (V) / du_rms (V).",
+        "",
+        "| configuration | 0.2 pi, F on | 0.4 pi, F on | 0.2 pi, F off | 0.4 pi, F off |",
+        "|---|---|---|---|---|",
+        *(f"| {lab} | " + " | ".join(_cell(c) for c in row) + " |" for (lab, *_), row in zip(ABLATION, cells)),
+        "",
+    ]
+
+
+def _pc_off_lines(rows) -> list[str]:
+    """The piecewise-constant law off at PC_OFF_GAMMAS (the runs after ABLATION's)."""
     pc_off = {g: [_get(rows, f"abl|{len(ABLATION) + j}", wp) for wp in (0.2, 0.4)]
               for j, g in enumerate(PC_OFF_GAMMAS)}
-    w("Piecewise-constant law off at the other Gammas (F on, 0.2 pi / 0.4 pi): " + "; ".join(
-        f"Gamma {g:g}: {_cell(p[0])} and {_cell(p[1])}" for g, p in pc_off.items()) + ".")
-    w("")
-    d0, g0, lin, nb, _, nf, npc = ab[0], ab[1], ab[2], ab[3], ab[4], ab[5], ab[6]
+    return ["Piecewise-constant law off at the other Gammas (F on, 0.2 pi / 0.4 pi): " + "; ".join(
+        f"Gamma {g:g}: {_cell(p[0])} and {_cell(p[1])}" for g, p in pc_off.items()) + ".", ""]
 
-    def x(a, b, i):
-        return b[i]["mean_abs_e"] / a[i]["mean_abs_e"]
-    w(f"- **Piecewise-constant law: essential, but not as adaptation.** Without it (the gradient laws alone, with "
-      f"the same filter and beta) the error is x{x(d0, npc, 0):.0f} / x{x(d0, npc, 1):.0f} larger at Gamma 100 and "
-      "the law chatters; no Gamma up to 1e6 gives it back smoothly. What it does is reset the predictor to the "
-      "measurement every sample, which turns the controller into the fixed linear law on s of `l1-linear` "
-      "(docs/model.md section 2.6; the tables above show the two within a fraction of a per cent).")
-    w(f"- **The fixed linear twin (variant 4, `l1-linear`): x{x(d0, lin, 0):.3f} / x{x(d0, lin, 1):.3f}** of the "
-      "error of variant 3, with no predictor, no fuzzy basis and no adaptation at all.")
-    w(f"- **Second-order filter D(s) = (s + z_D)/s^2: a factor x{x(d0, nf, 0):.0f} / x{x(d0, nf, 1):.0f}** "
-      "(D = 1/s instead). The extra integrator is what removes the error left by a slowly varying disturbance.")
-    w(f"- **beta: a factor x{x(d0, nb, 0):.1f} / x{x(d0, nb, 1):.1f} with the perturbation, "
-      f"x{x(d0, nb, 2):.2f} / x{x(d0, nb, 3):.2f} without.** It only acts where the force changes; see the next "
-      "section for what it compensates.")
-    w(f"- **Fuzzy gradient laws: about nothing at variant 3's Gamma 100.** Freezing theta_hat and Omega_hat at their "
-      f"initial values (Gamma = 0) changes mean |e| by x{x(d0, g0, 0):.3f} / x{x(d0, g0, 1):.3f}; theta_hat stays "
-      "near 0 and Omega_hat drifts from 0.01 to about 0.02. At larger Gamma they do not help either (the Gamma sweep: "
-      "the best Gamma is the smallest of the grid). The performance of variant 3 is that of a fixed linear law "
-      "on s (K_pc (p + alpha)(p + z_D)/p^2, plus beta): no result here is owed to adaptation or to the fuzzy "
-      "approximation of the paper. Omega_hat's level matters through the filter loop (-Omega_hat u in r): frozen "
-      "at 0.5 it trades error between the trajectories (last row); that is a tuning of the filter, not "
-      "adaptation.")
-    w("")
 
-    # beta
-    w("## The beta correction: what it compensates, and how it is defined")
-    w("")
-    if frows:
-        def fr(lab, wp, mode):
-            return next(r for r in frows if r["tag"] == f"{lab}|{mode}" and r["w_over_pi"] == wp)["mean_abs_e"]
-        v2, v3 = "L1 variant 2 (no beta)", "L1 variant 3 (with beta)"
-        w(f"- **beta compensates the zero-order hold of F_ext, nothing else.** With the force held over each step, "
-          f"variant 2 (no beta) has {_e(fr(v2, 0.2, 'held'))} / {_e(fr(v2, 0.4, 'held'))} m and variant 3 "
-          f"{_e(fr(v3, 0.2, 'held'))} / {_e(fr(v3, 0.4, 'held'))} m. With the force integrated with its derivative "
-          f"(fmi2SetRealInputDerivatives, the master's default) variant 2 has {_e(fr(v2, 0.2, 'derivative'))} / "
-          f"{_e(fr(v2, 0.4, 'derivative'))} m and variant 3 {_e(fr(v3, 0.2, 'derivative'))} / "
-          f"{_e(fr(v3, 0.4, 'derivative'))} m: once the plant sees the force as it is, beta no longer earns its "
-          "place (it stays in variant 3 for masters that hold the inputs).")
-    w("- **Definition** (C and Python identical; `beta` and `w_beta` are FMU variables with this description): "
-      "beta is defined per communication step from the inputs at two consecutive communication points, "
-      "beta_raw_k = (v_k - v_{k-1})/h_{k-1} - (a_{k-1} + a_k)/2, h_{k-1} = t_k - t_{k-1} the step that just ended, "
-      "computed at every doStep whatever the inputs (no equality test), 0 at the first communication point, then "
-      "low-pass filtered, beta_k = e^{-w_beta h_{k-1}} beta_{k-1} + (1 - e^{-w_beta h_{k-1}}) beta_raw_k "
-      "(w_beta = 30 1/s by default, 0 = unfiltered), and held over the h/Ts samples of the step. The former rule "
-      "(keep beta when v and a repeat) was a heuristic for a master that repeats inputs; under the definition a "
-      "repeated v means zero mean acceleration over the step, and beta says so.")
-    w("- **Sensor noise.** The robustness table's noise case (and the plant set-up of docs/model.md) puts noise on the "
-      "measured y only; v and a are exact there. beta differentiates v (gain 1/h = 1000 1/s), so noise on v is its "
-      "weak point: unfiltered, 1e-4 m/s of white noise on v (0.1 mm/s) already drives variant 3 to +-10 V "
-      "chattering. beta is a slowly varying bias (the change of the force per step over 2M, following the "
-      "perturbation's edges of about 0.2 s), so it can be averaged: the low-pass at w_beta = 30 1/s is the fix "
-      "(chosen from 10, 30, 100 1/s: 10 costs 50 % nominally, 100 lets the noise through). "
-      "White noise on the measured v and a (the FMU in the loop, seed 7; variant 2 is the same law without beta):")
-    w("")
-    names = {"v3": "variant 3 (w_beta 30)", "v3raw": "variant 3, w_beta = 0", "v2": "variant 2"}
-    w("| noise on v, a | " + " | ".join(f"{names[k]} {wp:g} pi" for wp in (0.2, 0.4) for k, _ in NOISE_CTRLS) + " |")
-    w("|---|" + "---|" * (2 * len(NOISE_CTRLS)))
+def _error_ratio(a, b, i: int) -> float:
+    """mean |e| of configuration b over that of a, in ablation column i."""
+    return b[i]["mean_abs_e"] / a[i]["mean_abs_e"]
+
+
+def _ablation_findings_lines(cells) -> list[str]:
+    d0, g0, lin, nb, _, nf, npc = cells[:7]   # the rows of ABLATION, in its order
+    x = _error_ratio
+    return [
+        f"- **Piecewise-constant law: essential, but not as adaptation.** Without it (the gradient laws alone, with "
+        f"the same filter and beta) the error is x{x(d0, npc, 0):.0f} / x{x(d0, npc, 1):.0f} larger at Gamma 100 and "
+        "the law chatters; no Gamma up to 1e6 gives it back smoothly. What it does is reset the predictor to the "
+        "measurement every sample, which turns the controller into the fixed linear law on s of `l1-linear` "
+        "(docs/model.md section 2.6; the tables above show the two within a fraction of a per cent).",
+        f"- **The fixed linear twin (variant 4, `l1-linear`): x{x(d0, lin, 0):.3f} / x{x(d0, lin, 1):.3f}** of the "
+        "error of variant 3, with no predictor, no fuzzy basis and no adaptation at all.",
+        f"- **Second-order filter D(s) = (s + z_D)/s^2: a factor x{x(d0, nf, 0):.0f} / x{x(d0, nf, 1):.0f}** "
+        "(D = 1/s instead). The extra integrator is what removes the error left by a slowly varying disturbance.",
+        f"- **beta: a factor x{x(d0, nb, 0):.1f} / x{x(d0, nb, 1):.1f} with the perturbation, "
+        f"x{x(d0, nb, 2):.2f} / x{x(d0, nb, 3):.2f} without.** It only acts where the force changes; see the next "
+        "section for what it compensates.",
+        f"- **Fuzzy gradient laws: about nothing at variant 3's Gamma 100.** Freezing theta_hat and Omega_hat at their "
+        f"initial values (Gamma = 0) changes mean |e| by x{x(d0, g0, 0):.3f} / x{x(d0, g0, 1):.3f}; theta_hat stays "
+        "near 0 and Omega_hat drifts from 0.01 to about 0.02. At larger Gamma they do not help either (the Gamma sweep: "
+        "the best Gamma is the smallest of the grid). The performance of variant 3 is that of a fixed linear law "
+        "on s (K_pc (p + alpha)(p + z_D)/p^2, plus beta): no result here is owed to adaptation or to the fuzzy "
+        "approximation of the paper. Omega_hat's level matters through the filter loop (-Omega_hat u in r): frozen "
+        "at 0.5 it trades error between the trajectories (last row); that is a tuning of the filter, not "
+        "adaptation.",
+        "",
+    ]
+
+
+def _ablation_section(rows) -> list[str]:
+    cells = _ablation_cells(rows)
+    return _ablation_table_lines(cells) + _pc_off_lines(rows) + _ablation_findings_lines(cells)
+
+
+def _floor_error(frows, lab: str, wp: float, mode: str) -> float:
+    """mean |e| of the error-floor run of controller lab at w = wp pi with the force input mode."""
+    return next(r for r in frows if r["tag"] == f"{lab}|{mode}" and r["w_over_pi"] == wp)["mean_abs_e"]
+
+
+def _beta_cause_lines(frows) -> list[str]:
+    """What beta compensates, from the error-floor runs (none without them)."""
+    if not frows:
+        return []
+    v2, v3 = "L1 variant 2 (no beta)", "L1 variant 3 (with beta)"
+
+    def fr(lab, wp, mode):
+        return _e(_floor_error(frows, lab, wp, mode))
+    return [
+        f"- **beta compensates the zero-order hold of F_ext, nothing else.** With the force held over each step, "
+        f"variant 2 (no beta) has {fr(v2, 0.2, 'held')} / {fr(v2, 0.4, 'held')} m and variant 3 "
+        f"{fr(v3, 0.2, 'held')} / {fr(v3, 0.4, 'held')} m. With the force integrated with its derivative "
+        f"(fmi2SetRealInputDerivatives, the master's default) variant 2 has {fr(v2, 0.2, 'derivative')} / "
+        f"{fr(v2, 0.4, 'derivative')} m and variant 3 {fr(v3, 0.2, 'derivative')} / "
+        f"{fr(v3, 0.4, 'derivative')} m: once the plant sees the force as it is, beta no longer earns its "
+        "place (it stays in variant 3 for masters that hold the inputs).",
+    ]
+
+
+def _beta_definition_lines() -> list[str]:
+    return [
+        "- **Definition** (C and Python identical; `beta` and `w_beta` are FMU variables with this description): "
+        "beta is defined per communication step from the inputs at two consecutive communication points, "
+        "beta_raw_k = (v_k - v_{k-1})/h_{k-1} - (a_{k-1} + a_k)/2, h_{k-1} = t_k - t_{k-1} the step that just ended, "
+        "computed at every doStep whatever the inputs (no equality test), 0 at the first communication point, then "
+        "low-pass filtered, beta_k = e^{-w_beta h_{k-1}} beta_{k-1} + (1 - e^{-w_beta h_{k-1}}) beta_raw_k "
+        "(w_beta = 30 1/s by default, 0 = unfiltered), and held over the h/Ts samples of the step. The former rule "
+        "(keep beta when v and a repeat) was a heuristic for a master that repeats inputs; under the definition a "
+        "repeated v means zero mean acceleration over the step, and beta says so.",
+        "- **Sensor noise.** The robustness table's noise case (and the plant set-up of docs/model.md) puts noise on the "
+        "measured y only; v and a are exact there. beta differentiates v (gain 1/h = 1000 1/s), so noise on v is its "
+        "weak point: unfiltered, 1e-4 m/s of white noise on v (0.1 mm/s) already drives variant 3 to +-10 V "
+        "chattering. beta is a slowly varying bias (the change of the force per step over 2M, following the "
+        "perturbation's edges of about 0.2 s), so it can be averaged: the low-pass at w_beta = 30 1/s is the fix "
+        "(chosen from 10, 30, 100 1/s: 10 costs 50 % nominally, 100 lets the noise through). "
+        "White noise on the measured v and a (the FMU in the loop, seed 7; variant 2 is the same law without beta):",
+        "",
+    ]
+
+
+#: the noise table's names of NOISE_CTRLS' keys
+NOISE_CTRL_NAMES = {"v3": "variant 3 (w_beta 30)", "v3raw": "variant 3, w_beta = 0", "v2": "variant 2"}
+
+
+def _noise_table_lines(rows) -> list[str]:
+    columns = [(k, wp) for wp in (0.2, 0.4) for k, _ in NOISE_CTRLS]
+    lines = ["| noise on v, a | " + " | ".join(f"{NOISE_CTRL_NAMES[k]} {wp:g} pi" for k, wp in columns) + " |",
+             "|---|" + "---|" * (2 * len(NOISE_CTRLS))]
     for i, (lab, _, _) in enumerate(NOISE_VA):
-        c = [_get(rows, f"noise|{i}|{k}", wp) for wp in (0.2, 0.4) for k, _ in NOISE_CTRLS]
-        w(f"| {lab} | " + " | ".join(_cell(r) for r in c) + " |")
-    w("")
-    w("Noise on a enters s directly and the piecewise-constant law passes it at about 1/Ts, in variant 2 as much "
-      "as in variant 3 (du_rms of tenths of a volt at 1e-2 m/s^2): a bench with a noisy accelerometer needs a "
-      "filtered a or a smaller K_pc whichever variant is used.")
-    w("")
+        lines.append(f"| {lab} | " + " | ".join(_cell(_get(rows, f"noise|{i}|{k}", wp)) for k, wp in columns) + " |")
+    return lines + [""]
+
+
+def _noise_on_a_lines() -> list[str]:
+    return [
+        "Noise on a enters s directly and the piecewise-constant law passes it at about 1/Ts, in variant 2 as much "
+        "as in variant 3 (du_rms of tenths of a volt at 1e-2 m/s^2): a bench with a noisy accelerometer needs a "
+        "filtered a or a smaller K_pc whichever variant is used.",
+        "",
+    ]
+
+
+def _beta_section(rows, frows) -> list[str]:
+    return (["## The beta correction: what it compensates, and how it is defined", ""]
+            + _beta_cause_lines(frows) + _beta_definition_lines() + _noise_table_lines(rows) + _noise_on_a_lines())
+
+
+def write_sections(L: list, res: Results, frows=None) -> dict:
+    """Appends the sections to the report lines L; returns {'kept': [...]} (remedies that help).
+    frows: the error-floor runs (tracking.TableRuns.floor) for beta's cause; without them it is left out."""
+    remedies, kept = _remedies_section(res.rows)
+    L.extend(remedies)
+    L.extend(_ablation_section(res.rows))
+    L.extend(_beta_section(res.rows, frows))
     return {"kept": kept}
 
 
