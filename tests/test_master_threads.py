@@ -43,21 +43,28 @@ def watched_loads(monkeypatch):
     return record
 
 
-def test_loads_from_several_threads_take_turns_and_leave_the_working_directory(plant_fmu, l1_fmu, watched_loads,
-                                                                                tmp_path, monkeypatch):
-    monkeypatch.chdir(tmp_path)
+def in_threads(make, n: int) -> tuple[list, list]:
+    """make(i) for i < n, each in a thread of its own, all started before any is joined:
+    (what they made, what they raised)."""
     made, errors = [], []
 
-    def load(i):
+    def run(i):
         try:
-            made.append(FMUInstance(f"r{i}", plant_fmu if i % 2 else l1_fmu))
-        except Exception as e:  # noqa: BLE001 - reported below
+            made.append(make(i))
+        except Exception as e:  # noqa: BLE001 - reported by the caller
             errors.append(e)
-    threads = [threading.Thread(target=load, args=(i,)) for i in range(4)]
+    threads = [threading.Thread(target=run, args=(i,)) for i in range(n)]
     for t in threads:
         t.start()
     for t in threads:
         t.join()
+    return made, errors
+
+
+def test_loads_from_several_threads_take_turns_and_leave_the_working_directory(plant_fmu, l1_fmu, watched_loads,
+                                                                                tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    made, errors = in_threads(lambda i: FMUInstance(f"r{i}", plant_fmu if i % 2 else l1_fmu), 4)
     for m in made:
         m.close()
     assert not errors and len(made) == 4
@@ -89,18 +96,7 @@ def test_model_descriptions_from_several_threads_are_read_one_at_a_time(plant_fm
         held.append(instance._READING.locked())
         return real(path, *args, **kwargs)
     monkeypatch.setattr(instance, "read_model_description", read)
-    made, errors = [], []
-
-    def describe(i):
-        try:
-            made.append(instance.FMUDescription(f"r{i}", plant_fmu if i % 2 else l1_fmu))
-        except Exception as e:  # noqa: BLE001 - reported below
-            errors.append(e)
-    threads = [threading.Thread(target=describe, args=(i,)) for i in range(6)]
-    for t in threads:
-        t.start()
-    for t in threads:
-        t.join()
+    made, errors = in_threads(lambda i: instance.FMUDescription(f"r{i}", plant_fmu if i % 2 else l1_fmu), 6)
     assert not errors and len(made) == 6 and held == [True] * 6
     assert {d.model_name for d in made} == {"PneumaticActuator", "L1FuzzyController"}
     assert not instance._READING.locked()
