@@ -25,7 +25,7 @@ import numpy as np
 from l1_pneumatic_cosim.controller import L1FuzzyController, L1Options, L1Params
 from l1_pneumatic_cosim.loop.controllers import EXACT_FMU_PARAMETERS, EXACT_REFERENCE
 from l1_pneumatic_cosim.loop import Scenario, trajectory_of
-from l1_pneumatic_cosim.study.grid import W_FAST, W_SLOW, best_of, run_tracking_grid
+from l1_pneumatic_cosim.study.grid import GAIN, W_FAST, W_SLOW, best_of, run_tracking_grid
 from l1_pneumatic_cosim.loop.metrics import loop_metrics
 from l1_pneumatic_cosim.study.loops import MeasurementNoise, StepLoop, run_loop
 from l1_pneumatic_cosim.sweep.parallel import local_fmu, map_runs
@@ -151,15 +151,14 @@ NOISE_CTRLS = [("v3", (("variant", 3),)), ("v3raw", (("variant", 3), ("w_beta", 
 
 
 def _fmu_params(base, gain, gamma, extra=()):
-    name = "K" if base == 0 else "K_pc"
-    return tuple(sorted({"variant": base, "Gamma": gamma, name: gain, **dict(extra)}.items()))
+    return tuple(sorted({"variant": base, "Gamma": gamma, GAIN[base][0]: gain, **dict(extra)}.items()))
 
 
 def build_specs(fmu_dir) -> list[LoopSpec]:
     fd = str(fmu_dir)
     specs = []
     for base, gain, gammas in BASES:
-        gname = "K" if base == 0 else "K_pc"
+        gname = GAIN[base][0]
         for key, _, ctrl, extra in REMEDIES:
             for g in gammas:
                 for w in (W_SLOW, W_FAST):
@@ -245,11 +244,6 @@ def verdict(base_pair, pair) -> tuple[bool, str]:
     return False, txt + (", smooth" if smooth else ", chatters")
 
 
-def _gain_name(base: int) -> str:
-    """The filter gain's parameter: K for the paper law (variant 0), K_pc for the others."""
-    return "K" if base == 0 else "K_pc"
-
-
 def _check_deviation(rows) -> float:
     """The reference's largest relative deviation in mean |e| from the FMU's runs of variant 3."""
     chk = [(_get(rows, "check|reference|3", wp), _get(rows, "check|fmu|3", wp)) for wp in (0.2, 0.4)]
@@ -279,7 +273,7 @@ def _remedies_intro_lines(rows) -> list[str]:
 def _remedy_block_title(base: int, gain: float) -> str:
     what = (" (the paper's law and gain)" if base == 0 and gain == 65
             else " (the grid's best K for variant 0)" if base == 0 else " (the default)")
-    return f"**On variant {base}, {_gain_name(base)} = {gain:g}**" + what
+    return f"**On variant {base}, {GAIN[base][0]} = {gain:g}**" + what
 
 
 def _remedy_pairs(rows, base: int, gain: float, gammas) -> dict:
@@ -328,7 +322,7 @@ def _remedy_table_lines(rows, base: int, gain: float, gammas) -> tuple[list[str]
 
 def _kept_bullet(kept: list) -> str:
     if kept:
-        return ("- By the verdict rule these help: " + ", ".join(f"{k} on variant {b} ({_gain_name(b)} {g:g}, "
+        return ("- By the verdict rule these help: " + ", ".join(f"{k} on variant {b} ({GAIN[b][0]} {g:g}, "
                                                                 f"Gamma {gm:g})" for b, g, k, gm in kept)
                 + ". All are sub-sampling: with u too it is the FMU's Ts parameter already; the variant-0 law stays "
                   "far from the target and chatters with it, so it is not the default.")

@@ -177,7 +177,7 @@ def _split(rows: list, *sizes: int) -> list[list]:
 
 def _controller_label(key: str, fmu_dir) -> str:
     fmu = fmu_store.L1 if CONTROLLERS[key].model == fmu_store.L1 else fmu_store.PID
-    return describe(CONTROLLERS[key], fmu_store.fmu_path(fmu, fmu_dir), {})
+    return describe(CONTROLLERS[key], fmu_store.fmu_path(fmu, fmu_dir))
 
 
 def run_gamma_sweep(fmu_dir: Path, workers: int, part: Callable[[int, str], None]) -> SweepRuns:
@@ -444,7 +444,7 @@ def _grid_lines(grid_dir: Path | None, img: Path) -> list[str]:
     w("| variant | gain | best Gamma | smooth | 0.2 pi | 0.4 pi |")
     w("|---|---|---|---|---|---|")
     for v in variants:
-        gname = "K" if v == 0 else "K_pc"
+        gname = GAIN[v][0]
         for k in sorted({r[gname] for r in grows if r["variant"] == v}):
             g, smooth = best_gamma(grows, v, k)
             if g is None:
@@ -592,10 +592,7 @@ def run_study(fmu_dir: Path, doc: Path, grid_dir: Path | None, workers: int = 2,
 
 
 def rob_labels(fmu_dir) -> dict[str, str]:
-    l1 = fmu_store.fmu_path(fmu_store.L1, fmu_dir)
-    pid = fmu_store.fmu_path(fmu_store.PID, fmu_dir)
-    return {k: describe(CONTROLLERS[k], l1 if CONTROLLERS[k].model == fmu_store.L1 else pid)
-            for k in robustness.CONTROLLERS}
+    return {k: _controller_label(k, fmu_dir) for k in robustness.CONTROLLERS}
 
 
 def _floats(text: str) -> tuple[float, ...]:
