@@ -200,10 +200,15 @@ static int fail(cosim_me *me, int status, const char *what, double t) {
     return status;
 }
 
-/* Integrates x over [from, from + span] (offsets from t_k), counting the steps; watch: NULL or
- * called after every accepted step. */
-static OdeStatus integrate(cosim_me *me, double from, double span, OdeStepWatch watch, OdeReport *report) {
+/* The integrator's problem for this FMU; watch: NULL or called after every accepted step. */
+static OdeProblem ode_problem(cosim_me *me, OdeStepWatch watch) {
     const OdeProblem problem = {me->nx, rhs, me, me->nominal, me->rel_tol, me->h_init, me->max_steps, watch};
+    return problem;
+}
+
+/* Integrates x over [from, from + span] (offsets from t_k), counting the steps. */
+static OdeStatus integrate(cosim_me *me, double from, double span, OdeStepWatch watch, OdeReport *report) {
+    const OdeProblem problem = ode_problem(me, watch);
     OdeStatus ode = ode_dopri5(&problem, from, span, me->x, &me->h_next, me->work, report);
     me->accepted += report->accepted;
     me->rejected += report->rejected;
@@ -301,7 +306,7 @@ static int handle_event(cosim_me *me, double t) {
  * one-step integration from x_start (the crossing lies within one accepted step). On entry x is
  * the state at s_start + span, past the crossing. The re-integrations do not count as steps. */
 static int locate_crossing(cosim_me *me, double span, double h, double *where) {
-    const OdeProblem problem = {me->nx, rhs, me, me->nominal, me->rel_tol, me->h_init, me->max_steps, NULL};
+    const OdeProblem problem = ode_problem(me, NULL);
     double lo = 0.0, hi = span;
     OdeReport report;
     memcpy(me->x_cross, me->x, (size_t)me->nx * sizeof *me->x);
