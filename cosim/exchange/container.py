@@ -29,6 +29,7 @@ from __future__ import annotations
 import sys
 import tempfile
 import zipfile
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Mapping
 
@@ -61,6 +62,21 @@ def _require_fmpy_container():
         raise ContainerError(f"fmpy {fmpy.__version__} has no fmpy.container_fmu (FMPy >= 0.3.26 has): {e}") from e
 
 
+@dataclass(frozen=True)
+class _Parts:
+    """The two FMUs going into the container: role -> path, model description, variables by
+    name, fmpy container component."""
+    paths: dict
+    descriptions: dict
+    variables: dict
+    components: dict
+
+    def variable(self, ref: str):
+        """The component variable "role.name"."""
+        role, name = ref.split(".")
+        return self.components[role], self.variables[role][name]
+
+
 def build_container(plant_fmu, controller_fmu, out: str | Path, controller: str = "l1",
                     parameters: Mapping[str, object] | None = None, step: float = STEP,
                     sensing: str | None = None) -> Path:
@@ -70,16 +86,34 @@ def build_container(plant_fmu, controller_fmu, out: str | Path, controller: str 
     sensing: l1_pneumatic_cosim.loop.sensing's name (default: the Scenario's, bench); a controller whose
     `sensing` ends up 1 gets no v and a, as on the master."""
     _require_fmpy_container()
-    import attrs
-    from fmpy import read_model_description
-    from fmpy.container_fmu.cli import create_container_fmu
-    from fmpy.container_fmu.config import Component, Configuration, Connection
-    from fmpy.model_description import CoSimulation, DefaultExperiment, ModelDescription, ModelVariable, Unknown
+    from fmpy.container_fmu.config import Configuration
 
     if controller not in NAMES:
         raise ContainerError(f"unknown controller {controller!r}; choose from {', '.join(NAMES)}")
     spec = controller_spec(controller)
-    paths = {PLANT: Path(plant_fmu), CONTROLLER: Path(controller_fmu)}
+    parts = _read_parts({PLANT: Path(plant_fmu), CONTROLLER: Path(controller_fmu)}, controller, spec.model)
+    sensing_name = Scenario().sensing if sensing is None else sensing
+    bound = {**sensing_parameters(sensing_name),
+             **{f"{CONTROLLER}.{k}": v for k, v in spec.parameters.items()}, **(parameters or {})}
+    wiring = default_connections(parts.variables[CONTROLLER],
+                                 bench_sensing=_bench_sensing(parts, bound, controller, sensing_name))
+    md = _description(NAMES[controller], spec.model, parts.paths, step)
+    mappings = {**_external_inputs(md, wiring, parts), **_outputs(md, parts), **_parameters(md, bound, parts)}
+    # what the master refuses before a run (a parameter the L1 variant ignores, variant 6 off bench sensing)
+    from l1_pneumatic_cosim.loop.request import check_set_parameters
+    from l1_pneumatic_cosim.master import FMUDescription
+    check_set_parameters(spec, FMUDescription(CONTROLLER, parts.paths[CONTROLLER]), Scenario(sensing=sensing_name),
+                         [(ref, v) for ref, v in (parameters or {}).items()])
+    config = Configuration(parallelDoStep=False, modelDescription=md, components=list(parts.components.values()),
+                           connections=_connections(wiring, parts), variableMappings=mappings)
+    return _write(config, Path(out), md.modelName)
+
+
+def _read_parts(paths: dict[str, Path], controller: str, controller_model: str) -> _Parts:
+    """The two FMUs, checked to be FMI 2.0 co-simulation FMUs and the controller the preset's model."""
+    from fmpy import read_model_description
+    from fmpy.container_fmu.config import Component
+
     for role, path in paths.items():
         if not path.is_file():
             raise ContainerError(f"{role}: FMU not found: {path}")
@@ -87,74 +121,103 @@ def build_container(plant_fmu, controller_fmu, out: str | Path, controller: str 
     for role, md in mds.items():
         if md.fmiMajorVersion != 2 or md.coSimulation is None:
             raise ContainerError(f"{role}: {paths[role].name} is not an FMI 2.0 co-simulation FMU")
-    if mds[CONTROLLER].modelName != spec.model:
-        raise ContainerError(f"controller preset {controller!r} runs {spec.model}, not {mds[CONTROLLER].modelName}")
-    variables = {role: {v.name: v for v in md.modelVariables} for role, md in mds.items()}
-    components = {role: Component(name=role, filename=paths[role], modelDescription=mds[role]) for role in paths}
+    if mds[CONTROLLER].modelName != controller_model:
+        raise ContainerError(f"controller preset {controller!r} runs {controller_model}, not {mds[CONTROLLER].modelName}")
+    return _Parts(paths=paths, descriptions=mds,
+                  variables={role: {v.name: v for v in md.modelVariables} for role, md in mds.items()},
+                  components={role: Component(name=role, filename=paths[role], modelDescription=mds[role])
+                              for role in paths})
 
-    name = NAMES[controller]
-    md = ModelDescription(fmiVersion="2.0", modelName=name, instantiationToken=_token(paths, name),
-                          description=f"electropneumatic actuator under the {spec.model}: "
-                                      "the closed loop of docs/model.md section 4 as one FMU (fmpy container)",
-                          generationTool="l1-pneumatic-cosim (cosim/exchange/container.py) with fmpy.container_fmu",
-                          coSimulation=CoSimulation(modelIdentifier="container_fmu", fixedInternalStepSize=step),
-                          defaultExperiment=DefaultExperiment(startTime="0", stopTime="15", stepSize=repr(step)))
-    # fmpy numbers the container's variables from 0 in modelDescription order, its binary takes
-    # value reference k as variable k - 1 of container.json (0 is time in FMI 3.0): so the
-    # first variable is time, mapped to nothing
-    md.modelVariables.append(ModelVariable(type="Real", variability="continuous", causality="independent",
-                                           name="time", description="simulation time"))
-    mappings = {}
-    sensing_name = Scenario().sensing if sensing is None else sensing
-    bound = {**sensing_parameters(sensing_name),
-             **{f"{CONTROLLER}.{k}": v for k, v in spec.parameters.items()}, **(parameters or {})}
-    ctrl_sensing = variables[CONTROLLER].get("sensing")
-    mode = bound.get(f"{CONTROLLER}.sensing", ctrl_sensing.start if ctrl_sensing is not None else 0)
-    variant = variables[CONTROLLER].get("variant")
+
+def _bench_sensing(parts: _Parts, bound: Mapping[str, object], controller: str, sensing_name: str) -> bool:
+    """Whether the controller's `sensing` ends up 1 (bench: no v and a to connect); an L1 variant
+    that needs bench sensing refused in exact sensing, since the container cannot bind it."""
+    ctrl = parts.variables[CONTROLLER]
+    mode = bound.get(f"{CONTROLLER}.sensing", ctrl["sensing"].start if "sensing" in ctrl else 0)
+    variant = ctrl.get("variant")
     if variant is not None and refuses_sensing(variant.start, mode):
         raise ContainerError(f"{controller} in {sensing_name} sensing: the container cannot bind the L1 variant (an "
                              f"Enumeration) and the FMU's default, variant {variant.start}, needs bench sensing; "
                              "for the L1 law on exact states use `cosim ssp --sensing exact` or the master "
                              "(`cosim run --sensing exact --controller l1-v5`)")
-    wiring = default_connections(variables[CONTROLLER], bench_sensing=int(float(mode)) == 1)
-    externals = [(src, dst) for src, dst in wiring if src in EXTERNAL_SIGNALS]
+    return int(float(mode)) == 1
+
+
+def _description(name: str, controller_model: str, paths: Mapping[str, Path], step: float):
+    """The container's model description, its first variable time (fmpy numbers the container's
+    variables from 0 in modelDescription order, its binary takes value reference k as variable
+    k - 1 of container.json, 0 being time in FMI 3.0: so time is mapped to nothing)."""
+    from fmpy.model_description import CoSimulation, DefaultExperiment, ModelDescription, ModelVariable
+    md = ModelDescription(fmiVersion="2.0", modelName=name, instantiationToken=_token(paths, name),
+                          description=f"electropneumatic actuator under the {controller_model}: "
+                                      "the closed loop of docs/model.md section 4 as one FMU (fmpy container)",
+                          generationTool="l1-pneumatic-cosim (cosim/exchange/container.py) with fmpy.container_fmu",
+                          coSimulation=CoSimulation(modelIdentifier="container_fmu", fixedInternalStepSize=step),
+                          defaultExperiment=DefaultExperiment(startTime="0", stopTime="15", stepSize=repr(step)))
+    md.modelVariables.append(ModelVariable(type="Real", variability="continuous", causality="independent",
+                                           name="time", description="simulation time"))
+    return md
+
+
+def _external_inputs(md, wiring, parts: _Parts) -> dict:
+    """An input of the container for each external signal the loop connects, mapped to its consumers."""
+    from fmpy.model_description import ModelVariable
+    mappings = {}
     for signal in EXTERNAL_SIGNALS:
-        targets = [dst for src, dst in externals if src == signal]
+        targets = [dst for src, dst in wiring if src == signal]
         if not targets:
             continue
         var = ModelVariable(type="Real", variability="continuous", causality="input", name=signal, start="0.0",
                             description=f"external signal -> {', '.join(targets)}")
         md.modelVariables.append(var)
-        mappings[var] = [(components[r], variables[r][n]) for r, n in (t.split(".") for t in targets)]
+        mappings[var] = [parts.variable(t) for t in targets]
+    return mappings
+
+
+def _outputs(md, parts: _Parts) -> dict:
+    """The container's outputs (OUTPUTS), each showing one component variable."""
+    from fmpy.model_description import ModelVariable, Unknown
+    mappings = {}
     for out_name, ref in OUTPUTS.items():
-        role, inner = ref.split(".")
-        src = variables[role][inner]
+        component, src = parts.variable(ref)
         var = ModelVariable(type="Real", variability="continuous", causality="output", name=out_name,
                             description=f"{ref}" + (f" [{src.unit}]" if src.unit else ""))
         md.modelVariables.append(var)
         md.outputs.append(Unknown(variable=var))         # no dependencies listed: on every input
         md.initialUnknowns.append(Unknown(variable=var))
-        mappings[var] = [(components[role], src)]
+        mappings[var] = [(component, src)]
+    return mappings
+
+
+def _parameters(md, bound: Mapping[str, object], parts: _Parts) -> dict:
+    """A parameter of the container for each bound "role.name", its value the nested FMU's start value."""
+    from fmpy.model_description import ModelVariable
+    mappings = {}
     for ref, value in bound.items():
         role, _, inner = ref.partition(".")
-        if role not in variables or inner not in variables[role] or variables[role][inner].causality != "parameter":
+        if role not in parts.variables or inner not in parts.variables[role] \
+                or parts.variables[role][inner].causality != "parameter":
             raise ContainerError(f"{ref!r} names no parameter of the plant or the controller")
-        src = variables[role][inner]
+        component, src = parts.variable(ref)
         if src.type == "Enumeration":     # it would need its type definition in the container's description
             raise ContainerError(f"{ref!r} is an Enumeration, which the container cannot bind (fmpy's container "
                                  "writes no type definition for it): the FMU's default runs")
         var = ModelVariable(type=src.type, variability=src.variability, causality="parameter", initial="exact",
                             name=ref, start=str(value), description=src.description)
         md.modelVariables.append(var)
-        mappings[var] = [(components[role], src)]
-    # what the master refuses before a run (a parameter the L1 variant ignores, variant 6 off bench sensing)
-    from l1_pneumatic_cosim.loop.request import check_set_parameters
-    from l1_pneumatic_cosim.master import FMUDescription
-    check_set_parameters(spec, FMUDescription(CONTROLLER, paths[CONTROLLER]), Scenario(sensing=sensing_name),
-                         [(ref, v) for ref, v in (parameters or {}).items()])
-    # fmpy 0.3.32 writes a connection's type as the component variable's ("Real" for FMI 2.0),
-    # which its container binary rejects ("unknown variant `Real`, expected one of `Float32`,
-    # `Float64`, ..."): the connectors are passed as Float64 views of the variables
+        mappings[var] = [(component, src)]
+    return mappings
+
+
+def _connections(wiring, parts: _Parts) -> list:
+    """The loop's connections between the two components (external signals are the inputs').
+
+    fmpy 0.3.32 writes a connection's type as the component variable's ("Real" for FMI 2.0),
+    which its container binary rejects ("unknown variant `Real`, expected one of `Float32`,
+    `Float64`, ..."): the connectors are passed as Float64 views of the variables."""
+    import attrs
+    from fmpy.container_fmu.config import Connection
+
     def float64(v):
         return attrs.evolve(v, type="Float64") if v.type == "Real" else v
 
@@ -162,12 +225,15 @@ def build_container(plant_fmu, controller_fmu, out: str | Path, controller: str 
     for src, dst in wiring:
         if src in EXTERNAL_SIGNALS:
             continue
-        (sr, sn), (dr, dn) = src.split("."), dst.split(".")
-        connections.append(Connection(startElement=components[sr], startConnectors=[float64(variables[sr][sn])],
-                                      endElement=components[dr], endConnectors=[float64(variables[dr][dn])]))
-    config = Configuration(parallelDoStep=False, modelDescription=md, components=list(components.values()),
-                           connections=connections, variableMappings=mappings)
-    out = Path(out)
+        (start, start_var), (end, end_var) = parts.variable(src), parts.variable(dst)
+        connections.append(Connection(startElement=start, startConnectors=[float64(start_var)],
+                                      endElement=end, endConnectors=[float64(end_var)]))
+    return connections
+
+
+def _write(config, out: Path, name: str) -> Path:
+    """out/<name>.fmu from fmpy's container writer, written whole or not at all."""
+    from fmpy.container_fmu.cli import create_container_fmu
     out.mkdir(parents=True, exist_ok=True)
     target = out / f"{name}.fmu"
     with tempfile.TemporaryDirectory(prefix="cosim-container-") as tmp:
