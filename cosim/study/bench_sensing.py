@@ -16,6 +16,7 @@ from __future__ import annotations
 import functools
 import itertools
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -303,92 +304,142 @@ def readme_rows(res: dict, rob: dict) -> str:
     return "\n".join(rows)
 
 
+@dataclass(frozen=True)
+class _SectionRuns:
+    """What the section reports, measured once: the main table and its results, the robustness
+    runs of `l1-bench` (each bench sensing) and of `l1-v5` on the bench observer, the best fixed
+    law of each structure, the adaptive law against it, the ablation and the observer-gain oracle."""
+    table: list
+    res: dict
+    rob: dict
+    rob_v5: tuple
+    fixed: dict
+    adapt: dict
+    abl: list
+    oracle: tuple
+
+    @classmethod
+    def measure(cls) -> "_SectionRuns":
+        table, res = main_table()
+        fixed = {k: best_fixed(k) for k in FIXED_SWEEPS}
+        return cls(table=table, res=res, rob={s: robustness("l1-bench", s) for s in BENCH_SENSINGS},
+                   rob_v5=robustness("l1-v5", "bench",
+                                     {f"controller.{k}": v for k, v in BENCH_GAINS.items() if k != "variant"}),
+                   fixed=fixed, adapt={k: adaptation_against_fixed(k, fixed[k][0]) for k in FIXED_SWEEPS},
+                   abl=ablation(), oracle=observer_gain_oracle())
+
+    def nominal(self, controller: str, sensing: str = "bench") -> dict:
+        """trajectory -> the controller's run on the nominal plant under the sensing."""
+        return {traj: self.res[(controller, sensing, traj)] for traj in TRAJECTORIES}
+
+
 def section() -> tuple[str, str]:
     """The study section and the README rows."""
-    table, res = main_table()
-    rob = {s: robustness("l1-bench", s) for s in BENCH_SENSINGS}
-    rob_v5 = robustness("l1-v5", "bench", {f"controller.{k}": v for k, v in BENCH_GAINS.items() if k != "variant"})
-    fixed = {k: best_fixed(k) for k in FIXED_SWEEPS}
-    adapt = {k: adaptation_against_fixed(k, fixed[k][0]) for k in FIXED_SWEEPS}
-    abl = ablation()
+    runs = _SectionRuns.measure()
+    out = [BEGIN, "", *_intro_lines(runs), *_fixed_law_lines(runs), *_robustness_lines(runs),
+           *_adaptation_lines(runs), *_target_lines(runs), "", END]
+    return "\n".join(out), readme_rows(runs.res, runs.rob)
+
+
+def _intro_lines(runs: _SectionRuns) -> list[str]:
+    """The three sensings, the main table and what the bench-sensing preset is."""
     gains = ", ".join(f"{k} {v:g}" for k, v in BENCH_GAINS.items())
-    shipped = {k: BENCH_GAINS[k.split(".", 1)[1]] for k in FIXED_SWEEPS["bench"][2]}
-    best = {traj: res[("l1-bench", "bench", traj)] for traj in TRAJECTORIES}
-    noisy = {traj: res[("l1-bench", "noisy-bench", traj)] for traj in TRAJECTORIES}
-    pid = {traj: res[("pid", "bench", traj)] for traj in TRAJECTORIES}
-    v0 = {(s, t): res[("l1-paper", s, t)] for s in SENSINGS for t in TRAJECTORIES}
-    all_met = {s: rob[s][0] == rob[s][1] for s in BENCH_SENSINGS}
-    out = [BEGIN, "", "## What a bench measures", "",
-           "A bench (the paper's: a dSpace board at 1 ms, a position sensor and two pressure sensors) measures y, "
-           "p_P and p_N, not v and a. Three sensings (`--sensing`): **exact** (the controller takes the plant's "
-           "exact v and a: not measurable on a bench), **bench** (plant `y_resolution` 1 µm, `p_noise_std` 200 Pa; "
-           "the controller FMU in `sensing = 1` estimates v and a with its observer, docs/model.md section 2.8, "
-           "and the master connects no v or a), **noisy bench** (bench + `noise_std` 2 µm on y). Errors on the "
-           "true position; mean abs(e) over [5, 15] s; du_rms over the whole run [0, 15] s; ✗: off target "
-           f"(mean abs(e) above the paper's {TARGET_MEAN_ABS_E['0.2pi']:.3g} / {TARGET_MEAN_ABS_E['0.4pi']:.3g} m, "
-           f"du_rms above {TARGET_DU_RMS:g} V, or saturation after 1 s).", "", *table, "",
-           f"**The bench-sensing preset** `l1-bench` ({gains}) is the fixed linear law of variant 4 on the "
-           "observer. With the paper's lambda = 2.5 an acceleration-estimate error eps costs about eps/lambda^2 of "
-           "position, and the observer's lag on what its model lacks (the perturbation force, the pneumatic "
-           "stiffness, a wrong input gain) leaves an error of about 1e-3 m at any loop gain (ablation below); "
-           "lambda = 12 divides that by 23. A lower loop gain K_pc keeps the observer's noise out of u; the "
-           "stiffness term in the observer's model (y''' = Omega_n u - obs_k y' - obs_c y'' + f) removes the "
-           "velocity-proportional part of f. The observer's input gain Omega_n sits above the nominal plant's "
-           "28 m/s^3/V: with the nominal value, the grid's high-gain corner (2.8x) is unstable (ablation, last "
-           "column), while an over-stated gain only costs accuracy where the plant's gain is low.", "",
-           "### The best fixed law of each structure (the yardstick for adaptation)", "",
+    return ["## What a bench measures", "",
+            "A bench (the paper's: a dSpace board at 1 ms, a position sensor and two pressure sensors) measures y, "
+            "p_P and p_N, not v and a. Three sensings (`--sensing`): **exact** (the controller takes the plant's "
+            "exact v and a: not measurable on a bench), **bench** (plant `y_resolution` 1 µm, `p_noise_std` 200 Pa; "
+            "the controller FMU in `sensing = 1` estimates v and a with its observer, docs/model.md section 2.8, "
+            "and the master connects no v or a), **noisy bench** (bench + `noise_std` 2 µm on y). Errors on the "
+            "true position; mean abs(e) over [5, 15] s; du_rms over the whole run [0, 15] s; ✗: off target "
+            f"(mean abs(e) above the paper's {TARGET_MEAN_ABS_E['0.2pi']:.3g} / {TARGET_MEAN_ABS_E['0.4pi']:.3g} m, "
+            f"du_rms above {TARGET_DU_RMS:g} V, or saturation after 1 s).", "", *runs.table, "",
+            f"**The bench-sensing preset** `l1-bench` ({gains}) is the fixed linear law of variant 4 on the "
+            "observer. With the paper's lambda = 2.5 an acceleration-estimate error eps costs about eps/lambda^2 of "
+            "position, and the observer's lag on what its model lacks (the perturbation force, the pneumatic "
+            "stiffness, a wrong input gain) leaves an error of about 1e-3 m at any loop gain (ablation below); "
+            "lambda = 12 divides that by 23. A lower loop gain K_pc keeps the observer's noise out of u; the "
+            "stiffness term in the observer's model (y''' = Omega_n u - obs_k y' - obs_c y'' + f) removes the "
+            "velocity-proportional part of f. The observer's input gain Omega_n sits above the nominal plant's "
+            "28 m/s^3/V: with the nominal value, the grid's high-gain corner (2.8x) is unstable (ablation, last "
+            "column), while an over-stated gain only costs accuracy where the plant's gain is low.", ""]
+
+
+def _fixed_law_lines(runs: _SectionRuns) -> list[str]:
+    """The best fixed law of each structure by its sweep, and whether `l1-bench` is the bench's."""
+    out = ["### The best fixed law of each structure (the yardstick for adaptation)", "",
            "Each fixed law's gains are chosen by a sweep for the best worst case over the grid (the nominal plant "
            "and the M x C_max grid, both trajectories): the worst, over those runs, of mean abs(e) / target and "
            "du_rms / target (saturation after 1 s: excluded).", ""]
-    for k, (ov, worst, scored) in fixed.items():
+    for k, (ov, worst, scored) in runs.fixed.items():
         ctrl, sensings, axes = FIXED_SWEEPS[k]
         ranked = sorted(scored, key=lambda x: x[1])
         out.append(f"- {k} sensing: `{ctrl}` over {' x '.join(f'{a.split(chr(46), 1)[1]} {list(v)}' for a, v in axes.items())}"
                    f" under {', '.join(SENSINGS[s].label for s in sensings)}: best {_fmt(ov)} (worst case {worst:.2f}); "
                    f"next {'; '.join(f'{_fmt(o)} ({w:.2f})' for o, w in ranked[1:4])}.")
+    shipped = {k: BENCH_GAINS[k.split(".", 1)[1]] for k in FIXED_SWEEPS["bench"][2]}
     out.append(f"- The shipped `l1-bench` ({_fmt(shipped)}) "
-               + ("is the bench sweep's best." if shipped == fixed["bench"][0] else
-                  f"is not the bench sweep's best ({_fmt(fixed['bench'][0])})."))
-    out += ["", "### The bench-sensing preset on the robustness scenarios", "",
-            "The 24 runs of the section \"Scenarios where adaptation should matter\" (M x C_max grid, dry friction, "
-            "payload and supply changes; both trajectories), on target as above (whole-run du_rms, no saturation "
-            "after 1 s):", ""]
-    for s, (hits, n, misses, _) in rob.items():
+               + ("is the bench sweep's best." if shipped == runs.fixed["bench"][0] else
+                  f"is not the bench sweep's best ({_fmt(runs.fixed['bench'][0])})."))
+    return out
+
+
+def _robustness_lines(runs: _SectionRuns) -> list[str]:
+    """`l1-bench` and `l1-v5` on the robustness scenarios, and why dry friction makes the loop hunt."""
+    out = ["", "### The bench-sensing preset on the robustness scenarios", "",
+           "The 24 runs of the section \"Scenarios where adaptation should matter\" (M x C_max grid, dry friction, "
+           "payload and supply changes; both trajectories), on target as above (whole-run du_rms, no saturation "
+           "after 1 s):", ""]
+    for s, (hits, n, misses, _) in runs.rob.items():
         out.append(f"- `l1-bench`, {SENSINGS[s].label}: **{hits} of {n}**" + (": misses " + "; ".join(misses) if misses else ""))
-    out.append(f"- `l1-v5` (variant 5, the former exact-state default) with the bench gains and observer: **{rob_v5[0]} of {rob_v5[1]}**")
+    out.append(f"- `l1-v5` (variant 5, the former exact-state default) with the bench gains and observer: "
+               f"**{runs.rob_v5[0]} of {runs.rob_v5[1]}**")
     friction = next(c for c in cases() if c.name.startswith("dry friction"))
     fp = dict(friction.plant)
     slope, pole, plant = stribeck_damping(fp), stribeck_pole(fp), PlantParams()
-    fr = [rob["bench"][3][(friction.name, t)] for t in TRAJECTORIES]
+    fr = [runs.rob["bench"][3][(friction.name, t)] for t in TRAJECTORIES]
     ex = [measure("l1-v5", t, "exact", plant=friction.plant) for t in TRAJECTORIES]
-    out += ["", f"Dry friction: the Stribeck branch (F_s {fp['F_s']:g} N falling to F_c {fp['F_c']:g} N within v_s = "
-            f"{fp['v_s']:g} m/s) is a negative damping of up to sqrt(2/e) (F_s - F_c) / v_s = {slope:.0f} N s/m, an "
-            f"unstable pole near {pole:.0f} 1/s at M = {plant.M:g} kg (net of the viscous b_v = {plant.b_v:g} N s/m), "
-            "faster than the observer: near each reversal "
-            f"the loop hunts (`l1-bench`, bench: du_rms {fr[0]['du_rms_all']:.3f} / {fr[1]['du_rms_all']:.3f} V). "
-            f"With exact v and a variant 5 has the same trouble: du_rms {ex[0]['du_rms_all']:.3f} / "
-            f"{ex[1]['du_rms_all']:.3f} V over the whole run.", ""]
-    out += ["### Adaptation against the best fixed law", ""]
-    for k, (lines, earns, _) in adapt.items():
+    return out + ["", f"Dry friction: the Stribeck branch (F_s {fp['F_s']:g} N falling to F_c {fp['F_c']:g} N within "
+                  f"v_s = {fp['v_s']:g} m/s) is a negative damping of up to sqrt(2/e) (F_s - F_c) / v_s = {slope:.0f} "
+                  f"N s/m, an unstable pole near {pole:.0f} 1/s at M = {plant.M:g} kg (net of the viscous b_v = "
+                  f"{plant.b_v:g} N s/m), faster than the observer: near each reversal "
+                  f"the loop hunts (`l1-bench`, bench: du_rms {fr[0]['du_rms_all']:.3f} / {fr[1]['du_rms_all']:.3f} V). "
+                  f"With exact v and a variant 5 has the same trouble: du_rms {ex[0]['du_rms_all']:.3f} / "
+                  f"{ex[1]['du_rms_all']:.3f} V over the whole run.", ""]
+
+
+def _adaptation_lines(runs: _SectionRuns) -> list[str]:
+    """The adaptive law against the best fixed law, the observer-gain oracle, and why variant 5's
+    estimate does not work from bench signals."""
+    out = ["### Adaptation against the best fixed law", ""]
+    for k, (lines, earns, _) in runs.adapt.items():
         key, ov = ADAPTIVE[k]
         out += [f"{k} sensing: the adaptive law `{key}`{' with ' + _fmt(ov) if ov else ''} against the best fixed law "
-                f"`{FIXED_SWEEPS[k][0]}` with {_fmt(fixed[k][0])}:", "", *lines, ""]
-    oracle, wants = observer_gain_oracle()
-    out += ["Where an estimate could pay: the fixed law's error is set by the observer's input gain Omega_n. The "
-            "oracle below sets it by hand per plant; the gain each plant wants, and what the shipped "
-            f"{BENCH_GAINS['Omega_n']:g} costs against it: "
-            + "; ".join(f"{name}: {g:g} ({e:.2e} m, shipped {sh:.2e} m, x{sh / e:.2f})" for name, (g, e, sh) in wants.items())
-            + ". The shipped gain is the compromise the high-gain corner forces (it chatters below it); an estimate "
-            "would have to find each plant's gain from bench signals without ever going below what that corner "
-            "needs: the default (variant 6, section \"The bench-adaptive default (variant 6)\") does this.", "",
-            *oracle, "",
-            "Why variant 5's gain estimate cannot work from bench signals: it learns from the second differences of "
-            "the prediction error under its probing square wave (5 mV at 125 Hz). Through the plant's y''' = b u "
-            "that probe moves y by about b A / (2 pi 125 Hz)^3 = 3e-10 m, far below the sensor's 1 µm resolution, so "
-            "the estimate is driven by the observer's noise instead. The fixed law's error is instead set by the "
-            "observer's model gain against the plant's (ablation: 2.8x under-stated chatters, matched is the most "
-            "accurate), which is where an input-gain estimate that bench signals can feed would pay.", ""]
-    out += ["### Ablation of the estimator and the gains (l1-bench, both bench sensings)", "", *abl, "",
+                f"`{FIXED_SWEEPS[k][0]}` with {_fmt(runs.fixed[k][0])}:", "", *lines, ""]
+    oracle, wants = runs.oracle
+    return out + [
+        "Where an estimate could pay: the fixed law's error is set by the observer's input gain Omega_n. The "
+        "oracle below sets it by hand per plant; the gain each plant wants, and what the shipped "
+        f"{BENCH_GAINS['Omega_n']:g} costs against it: "
+        + "; ".join(f"{name}: {g:g} ({e:.2e} m, shipped {sh:.2e} m, x{sh / e:.2f})" for name, (g, e, sh) in wants.items())
+        + ". The shipped gain is the compromise the high-gain corner forces (it chatters below it); an estimate "
+        "would have to find each plant's gain from bench signals without ever going below what that corner "
+        "needs: the default (variant 6, section \"The bench-adaptive default (variant 6)\") does this.", "",
+        *oracle, "",
+        "Why variant 5's gain estimate cannot work from bench signals: it learns from the second differences of "
+        "the prediction error under its probing square wave (5 mV at 125 Hz). Through the plant's y''' = b u "
+        "that probe moves y by about b A / (2 pi 125 Hz)^3 = 3e-10 m, far below the sensor's 1 µm resolution, so "
+        "the estimate is driven by the observer's noise instead. The fixed law's error is instead set by the "
+        "observer's model gain against the plant's (ablation: 2.8x under-stated chatters, matched is the most "
+        "accurate), which is where an input-gain estimate that bench signals can feed would pay.", ""]
+
+
+def _target_lines(runs: _SectionRuns) -> list[str]:
+    """The ablation of `l1-bench` and the section's targets, met or missed."""
+    best, noisy, pid = runs.nominal("l1-bench"), runs.nominal("l1-bench", "noisy-bench"), runs.nominal("pid")
+    v0 = {(s, t): runs.res[("l1-paper", s, t)] for s in SENSINGS for t in TRAJECTORIES}
+    rob, adapt = runs.rob, runs.adapt
+    all_met = {s: rob[s][0] == rob[s][1] for s in BENCH_SENSINGS}
+    return ["### Ablation of the estimator and the gains (l1-bench, both bench sensings)", "", *runs.abl, "",
             "### Targets", "",
             f"- Bench sensing, nominal plant: `l1-bench` gives {best['0.2pi']['mean_abs_e']:.2e} / "
             f"{best['0.4pi']['mean_abs_e']:.2e} m with du_rms {best['0.2pi']['du_rms_all']:.3f} / "
@@ -414,9 +465,7 @@ def section() -> tuple[str, str]:
             "K = 65 is past the 1 ms sampling limit of the s loop whatever it measures.",
             "- The default of the FMU and of every command is bench sensing with variant 6 (section \"The "
             "bench-adaptive default (variant 6)\"); exact sensing is `--sensing exact`, with the exact-state presets "
-            "(`l1-v5`, the former default).",
-            "", END]
-    return "\n".join(out), readme_rows(res, rob)
+            "(`l1-v5`, the former default)."]
 
 
 def write(path: Path, readme: Path | None = None) -> str:
