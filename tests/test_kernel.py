@@ -193,7 +193,7 @@ def test_no_compiler_falls_back_to_python(plant_fmu, pid_fmu, monkeypatch, tmp_p
     monkeypatch.setenv(ckernel.ENV_VAR, str(tmp_path / "kernel"))
     monkeypatch.setattr(ckernel, "_library", None)
     monkeypatch.setattr(ckernel, "_error", None)
-    monkeypatch.setattr(master, "_kernel_warned", set())
+    monkeypatch.setattr(ckernel, "_announced", set())
     sim = closed_loop(CONTROLLERS["pid"], Scenario(stop=0.05), plant_fmu, pid_fmu)
     with pytest.warns(KernelWarning, match="no C compiler found.*using the Python loop"):
         raw = sim.run()
@@ -215,7 +215,7 @@ def test_without_a_compiler_a_sweep_warns_once_and_its_workers_do_not(fmu_dir, m
     monkeypatch.setenv(ckernel.ENV_VAR, str(tmp_path / "kernel"))
     monkeypatch.setattr(ckernel, "_library", None)
     monkeypatch.setattr(ckernel, "_error", None)
-    monkeypatch.setattr(master, "_kernel_warned", set())
+    monkeypatch.setattr(ckernel, "_announced", set())
     with monkeypatch.context() as worker:
         worker.setattr(multiprocessing, "parent_process", lambda: object())
         with warnings.catch_warnings():

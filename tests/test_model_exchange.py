@@ -777,13 +777,21 @@ def test_master_model_exchange_without_a_compiler_falls_back_to_cvode(fmu_dir, m
     monkeypatch.setenv(ckernel.ENV_VAR, str(tmp_path / "kernel"))
     monkeypatch.setattr(ckernel, "_library", None)
     monkeypatch.setattr(ckernel, "_error", None)
+    monkeypatch.setattr(ckernel, "_announced", set())
     sim = _me_loop(fmu_dir, 2, 0.05)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         with sim:
             got = sim.run()
             assert sim._inst["plant"].integrator == "cvode"
-    assert any(issubclass(w.category, KernelWarning) and "CVode" in str(w.message) for w in caught)
+    # one warning for the run, naming both stand-ins (the loop and the ME plant's integrator)
+    said = [str(w.message) for w in caught if issubclass(w.category, KernelWarning)]
+    assert len(said) == 1 and "no C compiler" in said[0], said
+    assert said[0].endswith("using the Python loop and fmpy's CVode for Model Exchange"), said
+    with warnings.catch_warnings(record=True) as caught:        # said once per reason
+        warnings.simplefilter("always")
+        _me_loop(fmu_dir, 2, 0.05).run()
+    assert not [w for w in caught if issubclass(w.category, KernelWarning)]
     expected = _me_loop(fmu_dir, 2, 0.05, integrator="cvode")
     expected.kernel = "python"
     assert got.tobytes() == expected.run().tobytes()

@@ -3,7 +3,8 @@
 master (cosimulation), Model Exchange FMUs integrated by the master (model_exchange) and its
 optional C stepping kernel (kernel/)."""
 from l1_pneumatic_cosim.errors import CosimError
-from l1_pneumatic_cosim.master.cosimulation import KERNEL_ENV_VAR, KERNELS, TIME_RTOL, CoSimulation, KernelWarning, RunInfo, Signal
+from l1_pneumatic_cosim.master.cosimulation import KERNEL_ENV_VAR, KERNELS, TIME_RTOL, CoSimulation, RunInfo, Signal
+from l1_pneumatic_cosim.master.kernel import KernelWarning
 from l1_pneumatic_cosim.master.instance import STATUS_NAMES, FMUDescription, FMUInstance, Variable
 from l1_pneumatic_cosim.master.model_exchange import ME_INTEGRATORS, ModelExchange
 from l1_pneumatic_cosim.master.ordering import AlgebraicLoopError, Batch, evaluation_order

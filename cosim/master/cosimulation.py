@@ -55,10 +55,8 @@ comes from l1_pneumatic_cosim.master.ordering.
 from __future__ import annotations
 
 import math
-import multiprocessing
 import os
 import time
-import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Mapping, Sequence
@@ -68,8 +66,7 @@ import numpy as np
 from l1_pneumatic_cosim.errors import CosimError
 from l1_pneumatic_cosim.master import kernel as ckernel
 from l1_pneumatic_cosim.master.instance import FMUDescription, FMUInstance, Variable
-from l1_pneumatic_cosim.master.kernel import KernelWarning
-from l1_pneumatic_cosim.master.model_exchange import MEInstance, ModelExchange
+from l1_pneumatic_cosim.master.model_exchange import CVODE_STAND_IN, MEInstance, ModelExchange
 from l1_pneumatic_cosim.master.ordering import Batch, evaluation_order, split_ref
 from l1_pneumatic_cosim.master.plan import RunPlan, Signal, add_recorded_reads
 from l1_pneumatic_cosim.recording import write_csv
@@ -233,6 +230,10 @@ class CoSimulation:
                                    {role: list(i.variables) for role, i in inst.items()})
         return add_recorded_reads(batches, self.record)
 
+    def _cvode_fallback(self) -> bool:
+        """Whether a Model Exchange FMU picks its integrator ("auto": fmpy's CVode without the kernel)."""
+        return any(m.integrator == "auto" for m in self.model_exchange.values())
+
     def _load(self, role: str, path: Path) -> FMUInstance:
         """A co-simulation instance, or a Model Exchange one integrated by the master."""
         known = self._descriptions.get(role)
@@ -261,6 +262,8 @@ class CoSimulation:
         close() (or the end of a `with` block) frees them. Returns self."""
         if self._inst is None:
             self.schedule()              # wiring errors before anything is loaded
+            if self.kernel == "auto":    # the fallback said before a Model Exchange FMU's, in one warning
+                _kernel_choice(self.kernel, self._cvode_fallback())
             inst: dict[str, FMUInstance] = {}
             try:
                 for role, path in self.fmu_paths.items():
@@ -359,7 +362,7 @@ class CoSimulation:
         keep = self._inst is not None
         if not keep:
             self.schedule()              # wiring errors before anything is loaded
-        run_c, why_python = _kernel_choice(self.kernel)
+        run_c, why_python = _kernel_choice(self.kernel, self._cvode_fallback())
         inst: dict[str, FMUInstance] = self._inst if keep else {}
         ok = False
         try:
@@ -407,19 +410,18 @@ def _check_kernel(kernel: str) -> None:
         raise CosimError(f"unknown kernel {kernel!r}; choose from {', '.join(KERNELS)}")
 
 
-_kernel_warned: set[str] = set()
+def announce_kernel(kernel: str = "auto", model_exchange: bool = False) -> None:
+    """Warns here, once, if the runs will step in Python (KernelWarning), and with model_exchange
+    that fmpy's CVode integrates the Model Exchange plant: for a command whose runs go to worker
+    processes, which do not warn."""
+    _kernel_choice(kernel, model_exchange)
 
 
-def announce_kernel(kernel: str = "auto") -> None:
-    """Warns here, once, if the runs will step in Python (KernelWarning): for a command whose runs
-    go to worker processes, which do not warn."""
-    _kernel_choice(kernel)
-
-
-def _kernel_choice(kernel: str) -> tuple[bool, str]:
+def _kernel_choice(kernel: str, model_exchange: bool = False) -> tuple[bool, str]:
     """(whether to run the C kernel, building it on first use; why not: "" when it runs,
     recorded as RunInfo.kernel_reason). "c" without one is a CosimError; "auto" falls back to
-    Python, with a KernelWarning once per reason."""
+    Python, with a KernelWarning once per reason, which also names fmpy's CVode where an "auto"
+    Model Exchange FMU will fall back to it (model_exchange), so that the run warns once."""
     _check_kernel(kernel)
     if kernel == "python":
         return False, "the Python loop was asked for (kernel='python')"
@@ -429,9 +431,5 @@ def _kernel_choice(kernel: str) -> tuple[bool, str]:
     except ckernel.KernelUnavailable as e:
         if kernel == "c":
             raise CosimError(f"the C stepping kernel is not available: {e}") from e
-        # said once per process, and not in a worker process: the command that started it said it
-        if str(e) not in _kernel_warned and multiprocessing.parent_process() is None:
-            _kernel_warned.add(str(e))
-            warnings.warn(f"the C stepping kernel is not available: {e}; using the Python loop",
-                          KernelWarning, stacklevel=3)
+        ckernel.warn_unavailable(e, ["the Python loop", *([CVODE_STAND_IN] if model_exchange else [])], stacklevel=3)
         return False, f"the C stepping kernel is not available: {e}"

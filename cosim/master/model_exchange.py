@@ -28,7 +28,6 @@ Two integrators (ModelExchange.integrator):
 from __future__ import annotations
 
 import math
-import warnings
 from ctypes import CFUNCTYPE, POINTER, addressof, c_double, c_int, c_size_t, c_uint, c_void_p, cast
 from dataclasses import dataclass
 from pathlib import Path
@@ -40,6 +39,8 @@ from l1_pneumatic_cosim.master import kernel as ckernel
 from l1_pneumatic_cosim.master.instance import FMUInstance, RawCall
 
 ME_INTEGRATORS = ("auto", "dopri5", "cvode")
+#: what the kernel's warning names when "auto" falls back to "cvode"
+CVODE_STAND_IN = "fmpy's CVode for Model Exchange"
 _STEP = CFUNCTYPE(c_int, c_void_p, c_double, c_double, c_int)
 _DERIVATIVES = CFUNCTYPE(c_int, c_void_p, c_void_p, c_size_t, c_void_p, c_void_p)
 _H_INIT = 1e-4           # the first trial step of Dormand-Prince, as in the co-simulation plant
@@ -79,8 +80,7 @@ def _choose(integrator: str) -> str:
         ckernel.library()
         return "dopri5"
     except ckernel.KernelUnavailable as e:
-        warnings.warn(f"the C stepping kernel is not available ({e}); Model Exchange runs with fmpy's CVode",
-                      ckernel.KernelWarning, stacklevel=4)
+        ckernel.warn_unavailable(e, [CVODE_STAND_IN], stacklevel=4)
         return "cvode"
 
 

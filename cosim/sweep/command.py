@@ -192,7 +192,7 @@ def _run_into_journal(args, plan: SweepPlan, todo: list[int], done: dict, journa
         journal.append(rows[i])
         hold(len(rows) - len(done))
 
-    announce_kernel()   # here, once: the worker processes do not warn
+    announce_kernel(model_exchange=args.plant_interface == "me")   # here, once: the worker processes do not warn
     try:
         run_grid([plan.specs[i] for i in todo], workers=args.workers, dask=args.dask, progress=not args.no_progress,
                  on_result=arrived, dask_timeout=args.dask_timeout,

@@ -18,6 +18,8 @@ metrics.json). Nothing else needs the kernel: every command runs without a C com
 from __future__ import annotations
 
 import ctypes
+import multiprocessing
+import warnings
 from ctypes import POINTER, Structure, c_char, c_double, c_int, c_long, c_longlong, c_size_t, c_uint, c_void_p
 from pathlib import Path
 
@@ -45,6 +47,23 @@ class KernelUnavailable(RuntimeError):
 
 class KernelWarning(RuntimeWarning):
     """kernel="auto" could not use the C kernel and runs the Python loop instead."""
+
+
+#: (reason, what stands in) already said in this process
+_announced: set[tuple[str, str]] = set()
+
+
+def warn_unavailable(error: KernelUnavailable, stand_ins: list[str], stacklevel: int = 2) -> None:
+    """Says, as one KernelWarning, that the kernel is not available (error) and what runs instead
+    (stand_ins: "the Python loop", "fmpy's CVode for Model Exchange"): each stand-in once per
+    reason and process, and nothing in a worker process (the command that started it said it;
+    its runs record the reason)."""
+    new = [s for s in stand_ins if (str(error), s) not in _announced]
+    if not new or multiprocessing.parent_process() is not None:
+        return
+    _announced.update((str(error), s) for s in new)
+    warnings.warn(f"the C stepping kernel is not available: {error}; using {' and '.join(new)}", KernelWarning,
+                  stacklevel=stacklevel + 1)
 
 
 class Call(Structure):
