@@ -21,8 +21,16 @@ def check_model_description(report: Report, folder: Path) -> None:
         return
     md = read_model_description(str(folder))
     root = ElementTree.parse(folder / "modelDescription.xml").getroot()
-    fmi3 = md.fmiVersion.startswith("3")
+    _check_header(report, md)
+    _check_interfaces(report, md, folder)
+    _check_start_values(report, md)
+    _check_units(report, md, root)
+    _check_structure(report, md)
+    _check_log_categories(report, root, folder)
 
+
+def _check_header(report: Report, md) -> None:
+    """The FMI version, the generation tool and date, the naming convention."""
     report.add(f"fmiVersion {md.fmiVersion} (2.0 or 3.0)", md.fmiVersion in ("2.0", "3.0"), md.fmiVersion)
     report.add("generationTool set", bool(md.generationTool), md.generationTool or "missing")
     date = md.generationDateAndTime or ""
@@ -33,6 +41,9 @@ def check_model_description(report: Report, folder: Path) -> None:
     report.add("variableNamingConvention fits the names", md.variableNamingConvention == expected,
                f"{md.variableNamingConvention} (names {'use' if structured else 'use no'} dots or brackets)")
 
+
+def _check_interfaces(report: Report, md, folder: Path) -> None:
+    """The interfaces and their capabilities, the listed sources, FMI 3.0's independent variable."""
     cs, me = md.coSimulation, md.modelExchange
     n_states = len(md.derivatives)
     report.add("CoSimulation interface, and ModelExchange exactly for models with continuous states",
@@ -43,6 +54,7 @@ def check_model_description(report: Report, folder: Path) -> None:
     report.add("capabilities: FMU state get/set and serialize", all(a and b for a, b in get_set))
     report.add("canHandleVariableCommunicationStepSize declared", True,
                str(cs.canHandleVariableCommunicationStepSize).lower())
+    fmi3 = md.fmiVersion.startswith("3")
     sources = [f for bc in md.buildConfigurations for sfs in bc.sourceFileSets for f in sfs.sourceFiles]
     missing = [f for f in sources if not (folder / "sources" / f).is_file()]
     listing = "sources/buildDescription.xml" if fmi3 else "<SourceFiles>"
@@ -54,7 +66,9 @@ def check_model_description(report: Report, folder: Path) -> None:
         independent = [v.name for v in md.modelVariables if v.causality == "independent"]
         report.add("one independent variable (time)", independent == ["time"], ", ".join(independent))
 
-    # variables: start values exactly where FMI 2.0 / 3.0 require them
+
+def _check_start_values(report: Report, md) -> None:
+    """Start values exactly where FMI 2.0 / 3.0 require them."""
     wrong = []
     for v in md.modelVariables:
         if v.causality == "independent":
@@ -64,7 +78,9 @@ def check_model_description(report: Report, folder: Path) -> None:
             wrong.append(v.name)
     report.add("start values exactly on inputs, parameters and initial=exact/approx", not wrong, ", ".join(wrong))
 
-    # units: SI base-unit exponents, display units, declared types
+
+def _check_units(report: Report, md, root) -> None:
+    """SI base-unit exponents, display units, declared types."""
     units = {u.name: u for u in md.unitDefinitions}
     bad_units = [u.name for u in md.unitDefinitions if u.baseUnit is None]
     report.add("<UnitDefinitions> with a <BaseUnit> for every unit", bool(units) and not bad_units, ", ".join(bad_units))
@@ -80,8 +96,11 @@ def check_model_description(report: Report, folder: Path) -> None:
                any(v.declaredType is not None for v in md.modelVariables),
                f"{len(md.typeDefinitions)} types")
 
-    # model structure: fmpy checked the sets; here the dependencies must name knowns: inputs,
-    # continuous states and (FMI 3.0) tunable parameters
+
+def _check_structure(report: Report, md) -> None:
+    """The model structure: fmpy checked the sets; here the dependencies must name knowns:
+    inputs, continuous states and (FMI 3.0) tunable parameters."""
+    fmi3 = md.fmiVersion.startswith("3")
     states = {u.variable.derivative.name for u in md.derivatives if u.variable.derivative is not None}
     outputs = [v for v in md.modelVariables if v.causality == "output"]
 
@@ -91,7 +110,7 @@ def check_model_description(report: Report, folder: Path) -> None:
     bad = [u.variable.name for u in md.outputs if u.dependencies is None or not all(map(known, u.dependencies))]
     report.add("outputs: one entry each, dependencies given and all on inputs, states" +
                (" or tunable parameters" if fmi3 else ""), len(md.outputs) == len(outputs) and not bad, ", ".join(bad))
-    if n_states:
+    if md.derivatives:
         bad = [u.variable.name for u in md.derivatives if u.dependencies is None or not all(map(known, u.dependencies))]
         report.add("state derivatives: dependencies given and all on inputs, states" +
                    (" or tunable parameters" if fmi3 else ""), not bad, ", ".join(bad))
@@ -99,7 +118,9 @@ def check_model_description(report: Report, folder: Path) -> None:
         report.add("every continuous state has a positive nominal value",
                    all(n is not None and float(n) > 0 for n in nominals), ", ".join(map(str, nominals)))
 
-    # log categories: every category the C code logs under is declared
+
+def _check_log_categories(report: Report, root, folder: Path) -> None:
+    """Every category the C code logs under is declared."""
     declared = {c.get("name") for c in root.iter("Category")}
     code = (folder / "sources" / "all.c").read_text(errors="replace") if (folder / "sources" / "all.c").is_file() else ""
     logged = set(re.findall(r'"(log[A-Z]\w*)"', code))
