@@ -179,7 +179,7 @@ def render_ssd(fmus: Mapping[str, str | Path], parameters: Mapping[str, Mapping[
     controller's bound `sensing` (1: no v and a), as on the master."""
     from lxml import etree
 
-    ssd, ssc, ssv = (f"{{{NS[p]}}}" for p in ("ssd", "ssc", "ssv"))
+    ssd, ssc = (f"{{{NS[p]}}}" for p in ("ssd", "ssc"))
     root = etree.Element(ssd + "SystemStructureDescription", nsmap=dict(NS), version=SSD_VERSION,
                          name=SSP_NAME, generationTool="l1-pneumatic-cosim (cosim/ssp.py)",
                          description="Electropneumatic actuator under the L1 fuzzy adaptive controller "
@@ -197,37 +197,59 @@ def render_ssd(fmus: Mapping[str, str | Path], parameters: Mapping[str, Mapping[
     bench = sensing_of(sensing).controller_mode == 1
     for comp, path in fmus.items():
         md = read_model_description(str(path))
-        el = etree.SubElement(elements, ssd + "Component", name=comp, type="application/x-fmu-sharedlibrary",
-                              source=f"resources/{Path(path).name}", implementation="CoSimulation")
-        cc = etree.SubElement(el, ssd + "Connectors")
-        for name, kind in _connectors(md):
-            c = etree.SubElement(cc, ssd + "Connector", name=name, kind=kind)
-            etree.SubElement(c, ssc + "Real")
         given = dict((parameters or {}).get(comp, {}))
-        overrides = {**chosen.get(comp, {}), **paper.get(comp, {}), **given}
-        values = component_parameters(path, overrides)
+        values = _component_values(comp, path, md, {**chosen.get(comp, {}), **paper.get(comp, {}), **given}, given)
         if "sensing" in values and comp == "controller":
             bench = int(values["sensing"][1]) == 1
-        if md.modelName == fmu_store.L1:   # bind only what the variant uses, never K for variant 3
-            unused = l1_unused_parameters(int(values["variant"][1]), {"sensing": int(values["sensing"][1])})
-            ignored = sorted(unused & set(given))
-            if ignored:
-                raise SSPError(f"{comp}: variant {values['variant'][1]} does not use {', '.join(ignored)}")
-            values = {name: v for name, v in values.items() if name not in unused}
-            if refuses_sensing(values["variant"][1], values["sensing"][1]):
-                raise SSPError(f"{comp}: variant {values['variant'][1]} (bench_adaptive) needs sensing = 1 "
-                               "(bench), the FMU refuses it otherwise; in exact sensing bind an exact-state variant "
-                               f"0-5 (`ssp --sensing exact` binds the {EXACT_PRESET} preset's)")
-        bindings = etree.SubElement(el, ssd + "ParameterBindings")
-        binding = etree.SubElement(bindings, ssd + "ParameterBinding")
-        pv = etree.SubElement(binding, ssd + "ParameterValues")
-        pset = etree.SubElement(pv, ssv + "ParameterSet", version=SSD_VERSION, name=f"{comp}_parameters")
-        plist = etree.SubElement(pset, ssv + "Parameters")
-        for name, (vtype, value) in values.items():
-            p = etree.SubElement(plist, ssv + "Parameter", name=name)
-            etree.SubElement(p, ssv + vtype, value=_value_text(value, vtype))
+        _add_component(elements, comp, path, md, values)
+    _add_connections(etree.SubElement(system, ssd + "Connections"), bench)
+    _add_settings(root, system, step, start, stop)
+    return etree.tostring(root, xml_declaration=True, encoding="UTF-8", pretty_print=True).decode()
 
-    links = etree.SubElement(system, ssd + "Connections")
+
+def _component_values(comp: str, path: str | Path, md, overrides: Mapping[str, object],
+                      given: Mapping[str, object]) -> dict:
+    """name -> (SSP type, value) of the component's parameter bindings; of the L1 controller only
+    what its variant uses (never K for variant 3), refusing a given parameter it ignores and
+    variant 6 off bench sensing, as the FMU would."""
+    values = component_parameters(path, overrides)
+    if md.modelName != fmu_store.L1:
+        return values
+    unused = l1_unused_parameters(int(values["variant"][1]), {"sensing": int(values["sensing"][1])})
+    ignored = sorted(unused & set(given))
+    if ignored:
+        raise SSPError(f"{comp}: variant {values['variant'][1]} does not use {', '.join(ignored)}")
+    values = {name: v for name, v in values.items() if name not in unused}
+    if refuses_sensing(values["variant"][1], values["sensing"][1]):
+        raise SSPError(f"{comp}: variant {values['variant'][1]} (bench_adaptive) needs sensing = 1 "
+                       "(bench), the FMU refuses it otherwise; in exact sensing bind an exact-state variant "
+                       f"0-5 (`ssp --sensing exact` binds the {EXACT_PRESET} preset's)")
+    return values
+
+
+def _add_component(elements, comp: str, path: str | Path, md, values: Mapping[str, tuple]) -> None:
+    """The component's element: its connectors and its parameter bindings."""
+    from lxml import etree
+    ssd, ssc, ssv = (f"{{{NS[p]}}}" for p in ("ssd", "ssc", "ssv"))
+    el = etree.SubElement(elements, ssd + "Component", name=comp, type="application/x-fmu-sharedlibrary",
+                          source=f"resources/{Path(path).name}", implementation="CoSimulation")
+    cc = etree.SubElement(el, ssd + "Connectors")
+    for name, kind in _connectors(md):
+        c = etree.SubElement(cc, ssd + "Connector", name=name, kind=kind)
+        etree.SubElement(c, ssc + "Real")
+    bindings = etree.SubElement(el, ssd + "ParameterBindings")
+    binding = etree.SubElement(bindings, ssd + "ParameterBinding")
+    pv = etree.SubElement(binding, ssd + "ParameterValues")
+    pset = etree.SubElement(pv, ssv + "ParameterSet", version=SSD_VERSION, name=f"{comp}_parameters")
+    plist = etree.SubElement(pset, ssv + "Parameters")
+    for name, (vtype, value) in values.items():
+        p = etree.SubElement(plist, ssv + "Parameter", name=name)
+        etree.SubElement(p, ssv + vtype, value=_value_text(value, vtype))
+
+
+def _add_connections(links, bench: bool) -> None:
+    """The loop's connections (bench: no v and a), attributes in the schema's order."""
+    from lxml import etree
     for src, dst in connections(bench):
         (se, sc), (de, dc) = _split(src), _split(dst)
         attrs = {"startConnector": sc, "endConnector": dc}
@@ -237,24 +259,26 @@ def render_ssd(fmus: Mapping[str, str | Path], parameters: Mapping[str, Mapping[
             attrs["endElement"] = de
         # attribute order as in the schema: startElement, startConnector, endElement, endConnector
         ordered = {k: attrs[k] for k in ("startElement", "startConnector", "endElement", "endConnector") if k in attrs}
-        etree.SubElement(links, ssd + "Connection", **ordered)
+        etree.SubElement(links, f"{{{NS['ssd']}}}Connection", **ordered)
 
-    # OMSimulator's simulation settings: a vendor annotation (SSP 1.0 has no element for them)
+
+def _add_settings(root, system, step: float, start: float, stop: float) -> None:
+    """OMSimulator's simulation settings (a vendor annotation: SSP 1.0 has no element for them)
+    and the default experiment with OMSimulator's result-file settings."""
+    from lxml import etree
+    ssd, ssc, oms = f"{{{NS['ssd']}}}", f"{{{NS['ssc']}}}", f"{{{OMS_NS}}}"
     ann = etree.SubElement(system, ssd + "Annotations")
     a = etree.SubElement(ann, ssc + "Annotation", type="org.openmodelica")
-    oms = f"{{{OMS_NS}}}"
     oa = etree.SubElement(a, oms + "Annotations", nsmap={"oms": OMS_NS})
     si = etree.SubElement(oa, oms + "SimulationInformation")
     etree.SubElement(si, oms + "FixedStepMaster", description="oms-ma", stepSize=repr(float(step)),
                      relativeTolerance="1e-08")
-
     de = etree.SubElement(root, ssd + "DefaultExperiment", startTime=repr(float(start)), stopTime=repr(float(stop)))
-    # OMSimulator's result-file settings (its default file name; l1_pneumatic_cosim.tools.omsimulator switches it off)
+    # its default file name; l1_pneumatic_cosim.tools.omsimulator switches it off
     a = etree.SubElement(etree.SubElement(de, ssd + "Annotations"), ssc + "Annotation", type="org.openmodelica")
     oa = etree.SubElement(a, oms + "Annotations", nsmap={"oms": OMS_NS})
     etree.SubElement(oa, oms + "SimulationInformation", resultFile=f"{SSP_NAME}_res.mat",
                      loggingInterval="0.0", bufferSize="10")
-    return etree.tostring(root, xml_declaration=True, encoding="UTF-8", pretty_print=True).decode()
 
 
 def validate_ssd(text: str | bytes) -> None:
