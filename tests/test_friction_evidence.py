@@ -112,7 +112,9 @@ def test_t4_note_names_the_nearest_row_and_the_price_of_a_stop(monkeypatch):
         for t in ("0.2pi", "0.4pi"):
             runs[(what, t)].update(du_rms_all=0.1 * (k + 1), stick_events=10)
     monkeypatch.setattr(bf, "friction_table", lambda: ([], runs))
+    monkeypatch.setattr(bf, "damping_t4_clause", lambda: "the damping law's clause")   # its own test
     text = bf.t4_note()
+    assert text.endswith("(\"What each stop costs\"); the damping law's clause")
     assert text.startswith(f"the nearest to target of the dry-friction table's rows in both trajectories is "
                            f"{bf.FRICTION_LEVERS[5][0]}: x1.30 / x1.30 of its targets")
     # 150 / 10 = 15 and 600 / 10 = 60 V^2 a stop; 37.5 / 10 = 3.75 allowed for both

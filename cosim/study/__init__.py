@@ -5,7 +5,7 @@ variant 5 (gain_ablation), the bench-sensing study (bench_sensing), the bench-ad
 section (bench_adaptive, its dry-friction part bench_friction, the runs both take from
 default_runs), the searches for dry friction (friction_search: the default retuned, the fixed law),
 the upper bound for friction compensation (friction_oracle), the friction learned from bench
-signals (friction_learned), what each stop costs (friction_stops) and the retune switched in by an
-ideal friction detector (friction_switch).
+signals (friction_learned), what each stop costs (friction_stops), the retune switched in by an
+ideal friction detector (friction_switch) and a law that damps the Stribeck pole (friction_damping).
 
 Nothing in cosim imports this package but the command line."""

@@ -3,7 +3,8 @@ friction does to the default and its model gain, what each lever available does 
 bench sensing), the default retuned for friction alone (study.friction_search) and switched to that retune
 by an ideal friction detector (study.friction_switch), and the upper bound
 for friction compensation (study.friction_oracle) with its figure of one reversal, and the Coulomb level
-learned from bench signals with what compensating it does (study.friction_learned).
+learned from bench signals with what compensating it does (study.friction_learned); beside the observer's
+speed, a law that damps the Stribeck pole on exact states and on the bench observer (study.friction_damping).
 """
 from __future__ import annotations
 
@@ -18,6 +19,7 @@ from l1_pneumatic_cosim.loop.sensing import SENSINGS
 from l1_pneumatic_cosim.study.bench_sensing import (BENCH_SENSINGS, TRAJECTORIES, _cell, badness, measure, off_target,
                                                     on_target, run_metrics, scenario_runs, stribeck_pole)
 from l1_pneumatic_cosim.study.default_runs import DEFAULT, FIXED, fmu_defaults, trace
+from l1_pneumatic_cosim.study.friction_damping import damping_intro, damping_note, damping_t4_clause, damping_table
 from l1_pneumatic_cosim.study.friction_learned import (BENCH_LAWS, learned_figure, learned_note, learned_reversal_figure,
                                                        learned_table, reversal_note)
 from l1_pneumatic_cosim.study.friction_oracle import (PERTURBATIONS, figure_note, oracle_note, oracle_table,
@@ -351,7 +353,7 @@ def t4_note() -> str:
             + f" of its targets ({' / '.join(t.replace('pi', 'π') for t in TRAJECTORIES)}, the larger of mean abs(e) and "
             f"du_rms over its target); the default and `l1-bench` spend {spans['per_stop'][0]:.1f}-"
             f"{spans['per_stop'][1]:.1f} V^2 of du^2 a stop where the run's budget allows {spans['allowed'][0]:.2f}-"
-            f"{spans['allowed'][1]:.2f} V^2 a stop (\"What each stop costs\")")
+            f"{spans['allowed'][1]:.2f} V^2 a stop (\"What each stop costs\"); " + damping_t4_clause())
 
 
 def friction_subsection(res: dict, img_dir) -> list[str]:
@@ -360,6 +362,7 @@ def friction_subsection(res: dict, img_dir) -> list[str]:
     fr = {s: [res[s]["mine"][(FRICTION_CASE, t)] for t in TRAJECTORIES] for s in BENCH_SENSINGS}
     fr_lines, fr_runs = friction_table()
     speed_lines, speed_runs = observer_speed_table()
+    damping_lines, damping_runs = damping_table()
     oracle_lines, oracle_runs = oracle_table()
     retune = {s: scenario_runs(DEFAULT, s, RETUNE_OVERRIDES) for s in BENCH_SENSINGS}
     return [
@@ -378,6 +381,9 @@ def friction_subsection(res: dict, img_dir) -> list[str]:
         friction_summary(fr_runs), "",
         *speed_lines, "",
         observer_speed_note(speed_runs), "",
+        damping_intro(), "",
+        *damping_lines, "",
+        damping_note(damping_runs), "",
         stop_cost_note({t: force_rate_run(t) for t in TRAJECTORIES}, stop_runs(fr_runs), *run_grid()), "",
         retune_note(retune, {s: res[s]["mine"] for s in BENCH_SENSINGS}, {s: res[s]["fixed"] for s in BENCH_SENSINGS}),
         "",

@@ -1,0 +1,389 @@
+"""A law that damps the Stribeck pole (docs/tracking-study.md, "Dry friction"): what it does with the
+plant's exact states, and what the bench's sensors leave of it.
+
+The valve sets the pressure force's rate: on the friction runs F' = G u - K v (G and K fitted by
+study.friction_stops.force_rate_fit), and M a = F - b_v v - F_fric(v) - F_ext. The law linearises
+that model by feedback, without its friction and its load:
+
+    u = (M w + K v + b_v a) / G,   w = y_c''' + k2 (y_c'' - a) + k1 (y_c' - v) + k0 (y_c - y),
+
+so that the error obeys e''' + k2 e'' + k1 e' + k0 e = (F_fric + F_ext)' / M, its poles the
+roots of s^3 + k2 s^2 + k1 s + k0 (POLES). On the Stribeck branch the friction's negative damping
+(study.bench_sensing.stribeck_damping, up to 4289 N s/m) takes that damping over M off k2 (the law
+has cancelled b_v): with k2 above it the slow sliding stays stable. That takes an acceleration gain
+k2 M / G in u (V per m/s^2), many times the shipped laws'.
+
+y_c is the reference through a soft start: y_c = y_ref - eps, eps''' + 3 p eps'' + 3 p^2 eps' + p^3
+eps = 0 from eps(0) = (y_ref(0) - y(0), y_ref'(0), y_ref''(0)), so the piston leaves rest at its own
+position and follows y_ref once eps has decayed (p = SOFT_START: e^(-15) of it is left at 5 s).
+With exact sensing v and a are the plant's states; with bench sensing they come from the bench
+observer (controller.observer, m = 3, its q from the same model: (G u - K v - b_v a) / M) at obs_w0.
+
+How far any linear law could go from the bench's sensors: stabilization_bound, the least du_rms
+that holds the branch linearised at a given slope (LQG in the limit of the least-energy
+stabiliser, with the Kalman filter of the sensors' noise), and averaged_bound, that bound averaged
+over the speeds the reference passes through.
+
+A study probe in Python with the plant FMU (study.loops.run_loop), not part of the controller FMU.
+"""
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import expm
+
+from l1_pneumatic_cosim.controller.observer import Observer
+from l1_pneumatic_cosim.loop import Scenario
+from l1_pneumatic_cosim.loop.metrics import health
+from l1_pneumatic_cosim.loop.paper_values import TARGET_DU_RMS
+from l1_pneumatic_cosim.loop.sensing import SENSINGS
+from l1_pneumatic_cosim.study.bench_sensing import TRAJECTORIES, _cell, on_target, stribeck_damping, stribeck_pole
+from l1_pneumatic_cosim.study.default_runs import fmu_defaults
+from l1_pneumatic_cosim.study.friction_stops import force_rate_run, stable_sliding_speed
+from l1_pneumatic_cosim.study.robustness import FRICTION
+
+#: the error poles (1/s): one above the Stribeck pole, two for the tracking
+POLES = (600.0, 30.0, 30.0)
+#: the softest poles tried on the bench: k2 = 290, just above the 252 1/s the steepest friction takes off k2
+SOFT_POLES = (260.0, 15.0, 15.0)
+#: the ablation: k2 = 240, just below it
+BELOW_POLES = (180.0, 30.0, 30.0)
+#: the soft start's triple pole (1/s)
+SOFT_START = 3.0
+#: du2_phases counts a step as at a reversal from this long before the reference turns to this long after (s)
+REVERSAL_WINDOW = (0.1, 0.25)
+
+
+def gains(poles) -> tuple[float, float, float]:
+    """(k2, k1, k0) of s^3 + k2 s^2 + k1 s + k0 = prod (s + p)."""
+    _, k2, k1, k0 = np.poly([-p for p in poles])
+    return float(k2), float(k1), float(k0)
+
+
+def soft_start_step(h: float, p: float) -> np.ndarray:
+    """The soft start's transition over one step h: eps(t + h) = E eps(t) for the state (eps, eps', eps'')."""
+    A = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [-p ** 3, -3 * p ** 2, -3 * p]])
+    return expm(A * h)
+
+
+@dataclass(frozen=True)
+class ForceModel:
+    """The plant model the law inverts: M a = F - b_v v, F' = G u - K v."""
+    M: float
+    b_v: float
+    G: float
+    K: float
+
+    @classmethod
+    def fitted(cls, trajectory: str = "0.4pi") -> "ForceModel":
+        """M and b_v the nominal plant's, G and K the force-rate fit on `l1-bench`'s friction run."""
+        plant, fit = fmu_defaults("plant"), force_rate_run(trajectory)
+        return cls(M=float(plant["M"]), b_v=float(plant["b_v"]), G=fit["G"], K=fit["K"])
+
+
+class DampingLaw:
+    """The law of the module docstring as a study.loops LoopController (u a state, do_step per step);
+    obs_w0 None: exact v and a from the inputs, else the bench observer at obs_w0 (rad/s)."""
+
+    def __init__(self, model: ForceModel, poles=POLES, obs_w0: float | None = None, h: float = 1e-3,
+                 soft_start: float = SOFT_START, u_max: float = 10.0):
+        self.model, self.u_max = model, u_max
+        self.k2, self.k1, self.k0 = gains(poles)
+        self.observer = Observer(obs_w0, h, 3) if obs_w0 is not None else None
+        p = soft_start
+        self.soft = np.array([p ** 3, 3 * p ** 2, 3 * p])       # eps''' = -soft . eps
+        self.E = soft_start_step(h, p)
+        self.eps = None
+        self.u = 0.0
+
+    def states(self, inputs) -> tuple[float, float]:
+        """v and a: the inputs' (exact sensing) or the observer's, corrected with this sample's y."""
+        if self.observer is None:
+            return inputs["v"], inputs["a"]
+        self.observer.correct(inputs["y"])
+        return float(self.observer.x[1]), float(self.observer.x[2])
+
+    def do_step(self, h: float, inputs) -> None:
+        m = self.model
+        v, a = self.states(inputs)
+        ref = np.array([inputs["y_ref"], inputs["y_ref_d"], inputs["y_ref_dd"]])
+        if self.eps is None:                            # the piston at rest where it is
+            self.eps = ref - np.array([inputs["y"], 0.0, 0.0])
+        c = ref - self.eps
+        w = (inputs["y_ref_ddd"] + self.soft @ self.eps + self.k2 * (c[2] - a) + self.k1 * (c[1] - v)
+             + self.k0 * (c[0] - inputs["y"]))
+        self.u = float(np.clip((m.M * w + m.K * v + m.b_v * a) / m.G, -self.u_max, self.u_max))
+        self.eps = self.E @ self.eps
+        if self.observer is not None:
+            x = self.observer.x
+            self.observer.predict((m.G * self.u - m.K * x[1] - m.b_v * x[2]) / m.M)
+
+
+#: the table's rows: (label, poles, obs_w0 or None for exact v and a, sensing, dry friction)
+ROWS = (
+    ("exact v and a, no friction", POLES, None, "exact", False),
+    ("exact v and a", POLES, None, "exact", True),
+    ("exact v and a", BELOW_POLES, None, "exact", True),
+    ("bench observer, obs_w0 150", POLES, 150.0, "bench", True),
+    ("bench observer, obs_w0 150, no friction", POLES, 150.0, "bench", False),
+    ("bench observer, obs_w0 80", SOFT_POLES, 80.0, "bench", True),
+    ("bench observer, obs_w0 150", SOFT_POLES, 150.0, "bench", True),
+    ("bench observer, obs_w0 80, no friction", SOFT_POLES, 80.0, "bench", False),
+)
+
+
+def du2_phases(t, u, y_ref_d, v_stable: float, settle: float = 1.0) -> dict:
+    """sum(du^2) (V^2) of a run by where the step falls: the start (t < settle), the reversals (from
+    REVERSAL_WINDOW[0] before each sign change of y_ref' to REVERSAL_WINDOW[1] after it: the piston
+    sticks and breaks away), the rest of the Stribeck band (|y_ref'| below v_stable, where sliding is
+    unstable) and the sliding above it; "budget" is what du_rms 0.05 V allows over the run."""
+    t, y_ref_d = np.asarray(t, dtype=float), np.asarray(y_ref_d, dtype=float)
+    du2, ts, speed = np.diff(u) ** 2, t[1:], np.abs(y_ref_d[1:])
+    turns = t[1:][np.sign(y_ref_d[1:]) != np.sign(y_ref_d[:-1])]
+    before, after = REVERSAL_WINDOW
+    reversing = np.zeros(ts.size, dtype=bool)
+    for turn in turns:
+        reversing |= (ts >= turn - before) & (ts < turn + after)
+    late = ts >= settle
+    rest = late & ~reversing
+    return {"start": float(du2[~late].sum()), "reversals": float(du2[late & reversing].sum()),
+            "band": float(du2[rest & (speed < v_stable)].sum()), "sliding": float(du2[rest & (speed >= v_stable)].sum()),
+            "budget": TARGET_DU_RMS ** 2 * du2.size}
+
+
+@functools.lru_cache(maxsize=None)
+def run(row: int, trajectory: str) -> dict:
+    """ROWS[row] on the trajectory (perturbation on): the study's metrics (study.bench_sensing:
+    mean |e| over the window on the true position, du_rms over the run, saturation after 1 s)
+    and du2_phases."""
+    from l1_pneumatic_cosim.fmu import store
+    from l1_pneumatic_cosim.study.loops import run_loop
+    _, poles, obs_w0, sensing, friction = ROWS[row]
+    scenario = Scenario(trajectory=trajectory, sensing=sensing)
+    plant = {**SENSINGS[sensing].plant, **(dict(FRICTION) if friction else {})}
+    law = DampingLaw(ForceModel.fitted(), poles, obs_w0, scenario.step)
+    r = run_loop(scenario, store.ensure_fmus([store.PLANT])[store.PLANT], plant, controller=law)
+    t, e, u = r["t"], r["y_ref"] - r["y"], r["u"]
+    window = (t >= scenario.window[0]) & (t <= scenario.window[1])
+    finite = bool(np.all(np.isfinite(u)) and np.all(np.isfinite(e)))
+    metrics = {"mean_abs_e": float(np.mean(np.abs(e[window]))) if finite else float("inf"),
+               "du_rms_all": health(t, e, u, law.u_max, (t[0], t[-1]))["du_rms"] if finite else float("inf"),
+               "sat_after_1s": health(t, e, u, law.u_max, (1.0, t[-1]))["saturation_fraction"], "finite": finite}
+    y_ref_d = scenario.signals()["y_ref_d"](t)
+    return {**metrics, "phases": du2_phases(t, u, y_ref_d, stable_sliding_speed(dict(FRICTION), law.model.b_v)),
+            "k_a": law.k2 * law.model.M / law.model.G}
+
+
+def _row_label(row: int) -> str:
+    label, poles, *_ = ROWS[row]
+    k2 = gains(poles)[0]
+    return f"poles {'/'.join(f'{p:g}' for p in poles)} (k2 {k2:g}), {label}"
+
+
+def damping_table() -> tuple[list[str], dict]:
+    """The table's Markdown lines and its runs, (row, trajectory) -> run()."""
+    runs = {(i, t): run(i, t) for i in range(len(ROWS)) for t in TRAJECTORIES}
+    lines = ["| the damping law, it measures | 0.2π: mean abs(e) / du_rms | 0.2π: du^2 start / reversals / "
+             "band / sliding (V^2) | 0.4π: mean abs(e) / du_rms | 0.4π: du^2 start / reversals / band / sliding "
+             "(V^2) |", "|---|---|---|---|---|"]
+    for i in range(len(ROWS)):
+        cells = []
+        for t in TRAJECTORIES:
+            r = runs[(i, t)]
+            ph = r["phases"]
+            cells += [_cell(r, t), " / ".join(f"{ph[k]:.1f}" for k in ("start", "reversals", "band", "sliding"))]
+        lines.append(f"| {_row_label(i)} | " + " | ".join(cells) + " |")
+    return lines, runs
+
+
+def _row(label: str, poles) -> int:
+    return next(i for i, r in enumerate(ROWS) if r[0] == label and r[1] == poles)
+
+
+def valve_swing_time(model: ForceModel, u_max: float = 10.0) -> float:
+    """The least time (s) in which the valve turns the pressure force by 2 F_s (a reversal's turn
+    of the friction, from +F_s to -F_s): 2 F_s / (G u_max)."""
+    return 2.0 * dict(FRICTION)["F_s"] / (model.G * u_max)
+
+
+def reference_stuck_time(trajectory: str, v_t: float) -> float:
+    """How long (s) the reference's speed stays below the plant's v_t at a reversal: 2 v_t / (A w^2)."""
+    w = float(trajectory.removesuffix("pi")) * np.pi
+    return 2.0 * v_t / (Scenario(trajectory=trajectory).amplitude * w * w)
+
+
+def damping_intro() -> str:
+    model = ForceModel.fitted()
+    return ("**A law that damps the Stribeck pole** (l1_pneumatic_cosim.study.friction_damping, a study probe in the "
+            "Python reference with the plant FMU). It inverts the valve's force rate, F' = G u - K v (G "
+            f"{model.G:.0f} N/s per V, K {model.K / 1000:.1f} kN/m: the fit above on `l1-bench`'s 0.4π run), and "
+            "M a = F - b_v v, leaving its friction and load to the feedback: u = (M w + K v + b_v a) / G with "
+            "w = y_c''' + k2 (y_c'' - a) + k1 (y_c' - v) + k0 (y_c - y), so that the error's poles are the three "
+            "given. The first pole sits above the Stribeck pole, so that its acceleration term outweighs the "
+            "branch's negative damping. y_c is the reference through a soft start: the piston leaves rest from "
+            f"its own position, and y_c meets y_ref with a triple pole at {SOFT_START:g} 1/s. du^2 is split by "
+            "where it falls: the first second, the reversals, the rest of the Stribeck band and the sliding above "
+            "it (dry friction, perturbation on; the rows without friction are the nominal plant):")
+
+
+def damping_note(runs: dict) -> str:
+    """The paragraph under the table: what the exact states allow, what the bench's sensors cost."""
+    model = ForceModel.fitted()
+    pole, v_stable = stribeck_pole(dict(FRICTION)), stable_sliding_speed(dict(FRICTION), model.b_v)
+    steepest = stribeck_damping(dict(FRICTION))
+    v_t = float(fmu_defaults("plant")["v_t"])
+    ex = {t: runs[(_row("exact v and a", POLES), t)] for t in TRAJECTORIES}
+    below = {t: runs[(_row("exact v and a", BELOW_POLES), t)] for t in TRAJECTORIES}
+    slow = {f: runs[(_row(f"bench observer, obs_w0 80{label}", SOFT_POLES), "0.2pi")]
+            for f, label in ((True, ""), (False, ", no friction"))}
+    fast = runs[(_row("bench observer, obs_w0 150, no friction", POLES), "0.2pi")]
+    on = [f"{_row_label(i)}, {t.replace('pi', 'π')}" for i in range(len(ROWS)) for t in TRAJECTORIES
+          if ROWS[i][4] and on_target(runs[(i, t)], t)]
+    swing = valve_swing_time(model)
+    stuck = {t: reference_stuck_time(t, v_t) for t in TRAJECTORIES}
+    phases = ex["0.4pi"]["phases"]
+    steep, half = stabilization_bound(model, steepest), stabilization_bound(model, steepest / 2)
+    steep_y = stabilization_bound(model, steepest, force_noise=1e3)      # the pressure force left out
+    averaged = {t: averaged_bound(model, t) for t in TRAJECTORIES}
+    share = phases["reversals"] / sum(phases[k] for k in ("start", "reversals", "band", "sliding"))
+    return (
+        f"Its acceleration gain k2 M / G is {ex['0.2pi']['k_a']:.1f} V per m/s^2 at k2 = {gains(POLES)[0]:g}. The "
+        "friction's negative damping over M takes up to "
+        f"{steepest / model.M:.0f} 1/s off k2 (the law cancels b_v; the plant's own pole, net of b_v, is {pole:.0f} "
+        f"1/s), so holding the steepest part of the branch takes k2 above that, an acceleration gain of at least "
+        f"{steepest / model.G:.1f}. "
+        "With the plant's exact v and a, the band where sliding is unstable "
+        f"(|y_ref'| below {1000 * v_stable:.1f} mm/s, away from the reversals: from {REVERSAL_WINDOW[0]:g} s before "
+        f"the reference turns to {REVERSAL_WINDOW[1]:g} s after) costs "
+        + " / ".join(f"{ex[t]['phases']['band']:.2f}" for t in TRAJECTORIES)
+        + f" V^2 of du^2 (0.2π / 0.4π, of a {ex['0.2pi']['phases']['budget']:.1f} V^2 budget): the sliding holds, "
+        "where every law of the lever table above stops the piston again and again. It is the acceleration term "
+        f"that does it: with k2 = {gains(BELOW_POLES)[0]:g}, below what the friction takes off, the band costs "
+        + " / ".join(f"{below[t]['phases']['band']:.1f}" for t in TRAJECTORIES)
+        + " V^2. What is left is the reversals, "
+        "where the friction turns from +F_s to -F_s while the piston is stuck and then breaks away: "
+        + " / ".join(f"{ex[t]['phases']['reversals']:.1f}" for t in TRAJECTORIES)
+        + f" V^2 after the first second. The valve needs at least {1000 * swing:.0f} ms to turn the force by 2 F_s "
+        "(at 10 V), and the reference's speed stays below the plant's v_t for "
+        + " / ".join(f"{1000 * stuck[t]:.0f}" for t in TRAJECTORIES)
+        + " ms at a reversal: at 0.2π the law can follow the turn; at 0.4π it saturates, and the reversals hold "
+        f"{100 * share:.0f} % of its du^2. From bench signals the same law takes v and a from the observer. At "
+        "obs_w0 80, slower than the pole, it costs du_rms "
+        f"{slow[True]['du_rms_all']:.3f} V at 0.2π with friction and {slow[False]['du_rms_all']:.3f} V without. "
+        "At obs_w0 150, the observer's acceleration noise times that gain costs du_rms "
+        f"{fast['du_rms_all']:.3f} V at 0.2π without any friction. On target with dry friction: "
+        + ("; ".join(on) if on else "none")
+        + ". How far a linear law could go from these sensors: the least du_rms that holds the linearised branch "
+        "(stabilization_bound: LQG in the limit of the least-energy stabiliser, its Kalman filter on y at 1 µm and "
+        f"the pressure force) is {steep['du_rms']:.3f} V at the steepest slope ({steep_y['du_rms']:.3f} V from y "
+        f"alone) and {half['du_rms']:.4f} V at half of it; over the speeds the reference passes through, "
+        "quasi-static, " + " / ".join(f"{averaged[t]:.3f}" for t in TRAJECTORIES)
+        + f" V (0.2π / 0.4π), against the {TARGET_DU_RMS:g} V budget (with a process noise far below what an "
+        "unknown friction and load make: the bound is optimistic). So the sensors alone do not rule out "
+        "holding the Stribeck branch within the budget: this law's observer is what costs, and a law near the "
+        "bound would have to know the friction's slope at each instant to schedule its filter and gains (a "
+        "model of the friction, learned from bench signals, which this study has not built). This law holds "
+        "the branch on the plant's exact states and not on its observer's; it is not in the controller FMU.")
+
+
+def damping_t4_clause() -> str:
+    """What the targets' T4 line adds from this probe: where the damping law is on target with dry friction."""
+    _, runs = damping_table()
+    on = {sensing: [t.replace("pi", "π") for i, r in enumerate(ROWS) for t in TRAJECTORIES
+                    if r[3] == sensing and r[4] and on_target(runs[(i, t)], t)] for sensing in ("exact", "bench")}
+    return ("a law that damps the Stribeck pole (\"A law that damps the Stribeck pole\") is on target with dry "
+            f"friction on the plant's exact states at {', '.join(on['exact']) or 'neither trajectory'}, and from "
+            f"bench signals at {', '.join(on['bench']) or 'neither'}")
+
+
+#: the bound's process noise per step, in µm, mm/s and N (a small fraction of the sensors')
+PROCESS_NOISE = 1e-3
+#: the bench's sensor noise: the 1 µm quantiser's (m rms) and the pressure force's, S sqrt(2) 200 Pa (N rms)
+Y_NOISE = 1e-6 / np.sqrt(12.0)
+
+
+def _pressure_force_noise() -> float:
+    plant = fmu_defaults("plant")
+    return float(plant["S"]) * float(SENSINGS["bench"].plant["p_noise_std"]) * np.sqrt(2.0)
+
+
+@dataclass(frozen=True)
+class LQGLoop:
+    """stabilization_bound's sampled loop, in µm, mm/s, N and V: x_{k+1} = A x_k + B du_k + w_k,
+    z_k = C x_k + n_k (y, the pressure force, the law's own u), du_k = -gain x_k|k with the current
+    estimate x_k|k = x_k|k-1 + L (z_k - C x_k|k-1), x_{k+1}|k = A x_k|k + B du_k; W and V the
+    covariances of w and n."""
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    gain: np.ndarray
+    L: np.ndarray
+    W: np.ndarray
+    V: np.ndarray
+
+
+def lqg_loop(model: ForceModel, slope: float, h: float = 1e-3, y_noise: float = Y_NOISE,
+             force_noise: float | None = None, process_noise: float = PROCESS_NOISE) -> LQGLoop:
+    """The LQG law of stabilization_bound on the branch linearised where the friction's slope is
+    -slope (N s/m): y' = v, M v' = F - (b_v - slope) v, F' = G u - K v, sampled at h with u held and
+    applied one step after it is computed (the controller's u is its state), the law's input the
+    step du; a vanishing weight on y against du^2 (the least-energy stabiliser) and the Kalman filter
+    of the sensors' noise (y_noise m rms, force_noise N rms, default the bench's) and a small
+    process noise (process_noise per step in µm, mm/s and N), by scipy's discrete Riccati solvers."""
+    from scipy.linalg import solve_discrete_are
+    force_noise = _pressure_force_noise() if force_noise is None else force_noise
+    c = model.b_v - slope
+    Ac = np.array([[0.0, 1.0, 0.0], [0.0, -c / model.M, 1.0 / model.M], [0.0, -model.K, 0.0]])
+    held = np.zeros((4, 4))
+    held[:3, :3], held[:3, 3] = Ac, (0.0, 0.0, model.G)
+    Eh = expm(held * h)
+    A = np.eye(4)                                      # (y, v, F, u applied): u_{k+1} = u_k + du_k
+    A[:3, :3], A[:3, 3] = Eh[:3, :3], Eh[:3, 3]
+    B = np.array([[0.0], [0.0], [0.0], [1.0]])
+    C = np.array([[1.0, 0, 0, 0], [0, 0, 1.0, 0], [0, 0, 0, 1.0]])
+    D = np.diag([1e6, 1e3, 1.0, 1.0])                  # in µm, mm/s, N, V: the Riccati solvers need it
+    A, B, C = D @ A @ np.linalg.inv(D), D @ B, np.diag([1e6, 1.0, 1.0]) @ C @ np.linalg.inv(D)
+    V = np.diag([(1e6 * y_noise) ** 2, force_noise ** 2, 1e-8])
+    W = np.diag([process_noise ** 2] * 3 + [1e-12])
+    P = solve_discrete_are(A, B, np.diag([1e-6, 0.0, 0.0, 1e-9]), np.eye(1))
+    gain = np.linalg.solve(np.eye(1) + B.T @ P @ B, B.T @ P @ A)
+    Pf = solve_discrete_are(A.T, C.T, W, V)
+    return LQGLoop(A=A, B=B, C=C, gain=gain, L=Pf @ C.T @ np.linalg.inv(C @ Pf @ C.T + V), W=W, V=V)
+
+
+def stabilization_bound(model: ForceModel, slope: float, **options) -> dict:
+    """The least du_rms (V) with which a linear law holds sliding on the Stribeck branch where the
+    friction's slope is -slope (N s/m), from the bench's sensors: lqg_loop's law (options: its
+    h and noise levels) in its stationary closed loop (a discrete Lyapunov equation). Returns du_rms
+    and y_rms (m)."""
+    from scipy.linalg import solve_discrete_lyapunov
+    q = lqg_loop(model, slope, **options)
+    n = q.A.shape[0]
+    # the closed loop on (x, x_k|k-1); x_k|k = L C x + (I - L C) x_k|k-1 + L n, du = -gain x_k|k
+    from_x, from_pred, from_noise = q.L @ q.C, np.eye(n) - q.L @ q.C, q.L
+    du_x, du_pred, du_noise = -q.gain @ from_x, -q.gain @ from_pred, -q.gain @ from_noise
+    Acl = np.block([[q.A + q.B @ du_x, q.B @ du_pred], [q.A @ from_x + q.B @ du_x, q.A @ from_pred + q.B @ du_pred]])
+    Bn = np.vstack([q.B @ du_noise, q.A @ from_noise + q.B @ du_noise])
+    Bw = np.vstack([np.eye(n), np.zeros((n, n))])
+    if np.max(np.abs(np.linalg.eigvals(Acl))) >= 1.0:
+        raise ValueError("the LQG loop is not stable")
+    Sig = solve_discrete_lyapunov(Acl, Bn @ q.V @ Bn.T + Bw @ q.W @ Bw.T)
+    du_state = np.hstack([du_x, du_pred])
+    du_var = (du_state @ Sig @ du_state.T + du_noise @ q.V @ du_noise.T)[0, 0]
+    return {"du_rms": float(np.sqrt(du_var)), "y_rms": float(np.sqrt(Sig[0, 0]) / 1e6)}
+
+
+def averaged_bound(model: ForceModel, trajectory: str, points: int = 31, **noise) -> float:
+    """stabilization_bound's du_rms averaged (in du^2) over one period of the reference, quasi-static:
+    each sample at the Stribeck slope of the reference's speed there (where it is below b_v the
+    branch is stable, and the bound is that of a stable plant)."""
+    friction = dict(FRICTION)
+    w = float(trajectory.removesuffix("pi")) * np.pi
+    t = np.arange(0.0, 2.0 * np.pi / w, 1e-3)
+    speeds = np.abs(Scenario(trajectory=trajectory).amplitude * w * np.cos(w * t))
+    slopes = np.array([stribeck_damping(friction, v) for v in speeds])
+    grid = np.linspace(0.0, float(slopes.max()), points)
+    du2 = np.array([stabilization_bound(model, g, **noise)["du_rms"] ** 2 for g in grid])
+    return float(np.sqrt(np.mean(np.interp(slopes, grid, du2))))

@@ -1,0 +1,166 @@
+"""The study probe of a law that damps the Stribeck pole (l1_pneumatic_cosim.study.friction_damping):
+its gains and soft start against closed forms, the law on the model it inverts against the soft
+start's closed-form solution, the du^2 split on a hand-made command, and with the plant FMU the
+Stribeck band held on exact states."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.linalg import expm
+
+from l1_pneumatic_cosim.study import friction_damping as fd
+
+
+def test_gains_expand_the_poles():
+    k2, k1, k0 = fd.gains((600.0, 30.0, 30.0))
+    # (s + 600)(s + 30)^2 = s^3 + 660 s^2 + (36000 + 900) s + 540000
+    assert (k2, k1, k0) == pytest.approx((660.0, 36900.0, 540000.0))
+
+
+def _soft_start_closed_form(eps0, t, p):
+    """eps(t) of eps''' + 3 p eps'' + 3 p^2 eps' + p^3 eps = 0: e^(-p t) (c0 + c1 t + c2 t^2)."""
+    e0, e1, e2 = eps0
+    c0, c1, c2 = e0, e1 + p * e0, (e2 + 2 * p * e1 + p * p * e0) / 2
+    return np.exp(-p * t) * (c0 + c1 * t + c2 * t * t)
+
+
+def test_soft_start_step_follows_the_closed_form():
+    p, h, eps0 = 3.0, 1e-3, np.array([0.002, 0.0314, -0.05])
+    E, eps = fd.soft_start_step(h, p), eps0.copy()
+    for _ in range(2000):
+        eps = E @ eps
+    assert eps[0] == pytest.approx(_soft_start_closed_form(eps0, 2.0, p), rel=1e-9, abs=1e-15)
+
+
+def _law_on_its_model(h: float, stop: float, model: fd.ForceModel, amplitude=0.05, w=0.4 * np.pi):
+    """The law in the loop with the model it inverts (M a = F - b_v v, F' = G u - K v; no friction,
+    no load), stepped as study.loops.run_loop does (u read before the controller's step), each step
+    integrated exactly with u held; returns t, y and y_ref."""
+    law = fd.DampingLaw(model, h=h)
+    A = np.array([[0.0, 1.0, 0.0], [0.0, -model.b_v / model.M, 1.0 / model.M], [0.0, -model.K, 0.0]])
+    Bu = np.array([0.0, 0.0, model.G])
+    aug = np.zeros((4, 4))
+    aug[:3, :3], aug[:3, 3] = A, Bu
+    Phi = expm(aug * h)                          # [x; u] over one step with u held
+    x = np.zeros(3)                              # y, v, F: at rest
+    n = int(round(stop / h))
+    t = np.arange(n + 1) * h
+    y = np.empty(n + 1)
+    for k in range(n + 1):
+        y[k] = x[0]
+        tk = t[k]
+        inputs = {"y_ref": amplitude * np.sin(w * tk), "y_ref_d": amplitude * w * np.cos(w * tk),
+                  "y_ref_dd": -amplitude * w ** 2 * np.sin(w * tk), "y_ref_ddd": -amplitude * w ** 3 * np.cos(w * tk),
+                  "y": x[0], "v": x[1], "a": (x[2] - model.b_v * x[1]) / model.M}
+        u = law.u
+        x = (Phi @ np.append(x, u))[:3]
+        law.do_step(h, inputs)
+    return t, y, amplitude * np.sin(w * t)
+
+
+def test_on_its_model_the_piston_follows_the_soft_started_reference():
+    """Without friction and load the error to y_c is zero from rest on: y = y_ref - eps(t), the soft
+    start's closed form (up to the sampling, which vanishes with the step)."""
+    model = fd.ForceModel(M=17.0, b_v=150.0, G=480.0, K=22000.0)
+    w = 0.4 * np.pi
+    eps0 = (0.0, 0.05 * w, 0.0)
+    gaps = []
+    for h in (1e-3, 2.5e-4):
+        t, y, y_ref = _law_on_its_model(h, 2.0, model, w=w)
+        expected = y_ref - _soft_start_closed_form(eps0, t, fd.SOFT_START)
+        gaps.append(float(np.max(np.abs(y - expected))))
+    assert gaps[0] < 2e-5 and gaps[1] < gaps[0] / 3, gaps        # first order in the step
+
+
+def test_du2_phases_splits_a_command_by_where_it_falls():
+    h = 1e-3
+    t = np.arange(0, 6 + h / 2, h)
+    w = 0.4 * np.pi
+    y_ref_d = 0.05 * w * np.cos(w * t)              # turns at 1.25, 3.75 s; below 22.4 mm/s near them
+    u = np.zeros_like(t)
+    jumps = {0.5: 1.0, 1.3: 2.0, 2.5: 3.0, 3.5: 4.0}  # start, reversal, sliding (62 mm/s), band (19 mm/s)
+    for at, size in jumps.items():
+        u[t >= at] += size
+    speed_at = {at: abs(0.05 * w * np.cos(w * at)) for at in jumps}
+    assert speed_at[3.5] < 0.0224 < speed_at[2.5] and 3.5 < 3.75 - fd.REVERSAL_WINDOW[0]
+    ph = fd.du2_phases(t, u, y_ref_d, v_stable=0.0224)
+    assert ph == pytest.approx({"start": 1.0, "reversals": 4.0, "sliding": 9.0, "band": 16.0,
+                                "budget": 0.05 ** 2 * (t.size - 1)})
+
+
+def test_the_valve_and_reference_times():
+    model = fd.ForceModel(M=17.0, b_v=150.0, G=500.0, K=22000.0)
+    assert fd.valve_swing_time(model) == pytest.approx(2 * 150.0 / (500.0 * 10.0))
+    assert fd.reference_stuck_time("0.2pi", 1e-3) == pytest.approx(2e-3 / (0.05 * (0.2 * np.pi) ** 2))
+
+
+def test_with_exact_states_the_law_holds_the_stribeck_band(fmu_dir):
+    """On the plant FMU with dry friction, exact v and a, 5 s at 0.2π: the band where sliding is
+    unstable (away from the reversals) costs almost no du^2, and the piston stays within 0.05 mm of
+    the soft-started reference on average (a law whose k2 is below the 252 1/s the friction takes off it hunts
+    there: poles 100/30/30 spend hundreds of V^2 in that band)."""
+    from l1_pneumatic_cosim.loop import Scenario
+    from l1_pneumatic_cosim.study.friction_stops import stable_sliding_speed
+    from l1_pneumatic_cosim.study.loops import run_loop
+    from l1_pneumatic_cosim.study.robustness import FRICTION
+    scenario = Scenario(trajectory="0.2pi", sensing="exact", stop=5.0)
+    model = fd.ForceModel(M=17.0, b_v=150.0, G=481.0, K=22100.0)
+    law = fd.DampingLaw(model, h=scenario.step)
+    r = run_loop(scenario, fmu_dir / "PneumaticActuator.fmu", dict(FRICTION), controller=law)
+    t = r["t"]
+    ph = fd.du2_phases(t, r["u"], scenario.signals()["y_ref_d"](t), stable_sliding_speed(dict(FRICTION), 150.0))
+    y_c = r["y_ref"] - _soft_start_closed_form((0.0, 0.05 * 0.2 * np.pi, 0.0), t, fd.SOFT_START)
+    assert ph["band"] < 0.5 and np.mean(np.abs(y_c - r["y"])[t >= 1.0]) < 5e-5, ph
+
+
+def _simulated_du_rms(q: fd.LQGLoop, steps: int, seed: int = 1) -> float:
+    """lqg_loop's closed loop stepped with drawn noise, as its docstring writes it (the bound's
+    Lyapunov equation not used)."""
+    rng = np.random.default_rng(seed)
+    n = q.A.shape[0]
+    x, pred = np.zeros(n), np.zeros(n)
+    w_sd, v_sd = np.sqrt(np.diag(q.W)), np.sqrt(np.diag(q.V))
+    du2 = 0.0
+    for k in range(steps):
+        z = q.C @ x + v_sd * rng.standard_normal(v_sd.size)
+        est = pred + q.L @ (z - q.C @ pred)
+        du = -(q.gain @ est)
+        x = q.A @ x + q.B @ du + w_sd * rng.standard_normal(n)
+        pred = q.A @ est + q.B @ du
+        if k >= steps // 10:
+            du2 += float(du[0]) ** 2
+    return float(np.sqrt(du2 / (steps - steps // 10)))
+
+
+def test_the_stabilization_bound_is_its_loop_s_stationary_du_rms():
+    model = fd.ForceModel(M=17.0, b_v=150.0, G=481.0, K=22100.0)
+    for slope in (4000.0, 1500.0):
+        bound = fd.stabilization_bound(model, slope)["du_rms"]
+        assert _simulated_du_rms(fd.lqg_loop(model, slope), 30_000) == pytest.approx(bound, rel=0.05)
+
+
+def test_the_stabilization_bound_grows_with_the_slope_and_the_sensors_noise():
+    model = fd.ForceModel(M=17.0, b_v=150.0, G=481.0, K=22100.0)
+    slopes = [0.0, 1000.0, 2000.0, 3000.0, 4289.0]
+    bounds = [fd.stabilization_bound(model, s)["du_rms"] for s in slopes]
+    assert all(a < b for a, b in zip(bounds, bounds[1:])), bounds
+    finer = fd.stabilization_bound(model, 4289.0, y_noise=fd.Y_NOISE / 10)["du_rms"]
+    assert finer < bounds[-1] / 3
+    # the law needs the branch's instability to be held: with the slope it is unstable open loop
+    q = fd.lqg_loop(model, 4289.0)
+    assert np.max(np.abs(np.linalg.eigvals(q.A))) > 1.0 > np.max(np.abs(np.linalg.eigvals(q.A - q.B @ q.gain)))
+
+
+def test_the_t4_clause_names_where_the_law_is_on_target(monkeypatch):
+    on = {"finite": True, "mean_abs_e": 1e-5, "du_rms_all": 0.01, "sat_after_1s": 0.0}
+    off = {**on, "du_rms_all": 0.2}
+    runs = {(i, t): dict(off) for i in range(len(fd.ROWS)) for t in ("0.2pi", "0.4pi")}
+    exact_friction = next(i for i, r in enumerate(fd.ROWS) if r[3] == "exact" and r[4])
+    exact_plain = next(i for i, r in enumerate(fd.ROWS) if r[3] == "exact" and not r[4])
+    runs[(exact_friction, "0.2pi")] = dict(on)
+    runs[(exact_plain, "0.4pi")] = dict(on)            # without friction: not counted
+    monkeypatch.setattr(fd, "damping_table", lambda: ([], runs))
+    assert fd.damping_t4_clause().endswith("on the plant's exact states at 0.2π, and from bench signals at neither")
+    bench = next(i for i, r in enumerate(fd.ROWS) if r[3] == "bench" and r[4])
+    runs[(bench, "0.4pi")] = dict(on)
+    assert fd.damping_t4_clause().endswith("exact states at 0.2π, and from bench signals at 0.4π")
