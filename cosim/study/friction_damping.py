@@ -221,8 +221,8 @@ def damping_intro() -> str:
             f"{model.G:.0f} N/s per V, K {model.K / 1000:.1f} kN/m: the fit above on `l1-bench`'s 0.4π run), and "
             "M a = F - b_v v, leaving its friction and load to the feedback: u = (M w + K v + b_v a) / G with "
             "w = y_c''' + k2 (y_c'' - a) + k1 (y_c' - v) + k0 (y_c - y), so that the error's poles are the three "
-            "given. The first pole sits above the Stribeck pole, so that its acceleration term outweighs the "
-            "branch's negative damping. y_c is the reference through a soft start: the piston leaves rest from "
+            "given. Their sum k2, the weight of the acceleration term, sits above what the branch's negative "
+            "damping takes off it (below). y_c is the reference through a soft start: the piston leaves rest from "
             f"its own position, and y_c meets y_ref with a triple pole at {SOFT_START:g} 1/s. du^2 is split by "
             "where it falls: the first second, the reversals, the rest of the Stribeck band and the sliding above "
             "it (dry friction, perturbation on; the rows without friction are the nominal plant):")
@@ -278,7 +278,7 @@ def damping_note(runs: dict) -> str:
         + ". How far a linear law could go from these sensors: the least du_rms that holds the linearised branch "
         "(stabilization_bound: LQG in the limit of the least-energy stabiliser, its Kalman filter on y at 1 µm and "
         f"the pressure force) is {steep['du_rms']:.3f} V at the steepest slope ({steep_y['du_rms']:.3f} V from y "
-        f"alone) and {half['du_rms']:.4f} V at half of it; over the speeds the reference passes through, "
+        f"alone: the pressure force does not lower it) and {half['du_rms']:.4f} V at half of it; over the speeds the reference passes through, "
         "quasi-static, " + " / ".join(f"{averaged[t]:.3f}" for t in TRAJECTORIES)
         + f" V (0.2π / 0.4π), against the {TARGET_DU_RMS:g} V budget (with a process noise far below what an "
         "unknown friction and load make: the bound is optimistic). So the sensors alone do not rule out "
