@@ -36,13 +36,16 @@ from scipy.linalg import expm
 
 from l1_pneumatic_cosim.controller.observer import Observer
 from l1_pneumatic_cosim.loop import Scenario
-from l1_pneumatic_cosim.loop.metrics import health
+from l1_pneumatic_cosim.loop.metrics import window_mask
 from l1_pneumatic_cosim.loop.paper_values import TARGET_DU_RMS
 from l1_pneumatic_cosim.loop.sensing import SENSINGS
-from l1_pneumatic_cosim.study.bench_sensing import TRAJECTORIES, _cell, on_target, stribeck_damping, stribeck_pole
+from l1_pneumatic_cosim.study.bench_sensing import (TRAJECTORIES, _cell, on_target, signal_metrics, stribeck_damping,
+                                                    stribeck_pole)
 from l1_pneumatic_cosim.study.default_runs import fmu_defaults
 from l1_pneumatic_cosim.study.friction_stops import force_rate_run, stable_sliding_speed
 from l1_pneumatic_cosim.study.robustness import FRICTION
+
+FRICTION_PARAMS = dict(FRICTION)
 
 #: the error poles (1/s): one above the Stribeck pole, two for the tracking
 POLES = (600.0, 30.0, 30.0)
@@ -77,8 +80,10 @@ class ForceModel:
     K: float
 
     @classmethod
+    @functools.lru_cache(maxsize=None)
     def fitted(cls, trajectory: str = "0.4pi") -> "ForceModel":
-        """M and b_v the nominal plant's, G and K the force-rate fit on `l1-bench`'s friction run."""
+        """M and b_v the nominal plant's, G and K the force-rate fit on `l1-bench`'s friction run
+        (computed once: the model is frozen)."""
         plant, fit = fmu_defaults("plant"), force_rate_run(trajectory)
         return cls(M=float(plant["M"]), b_v=float(plant["b_v"]), G=fit["G"], K=fit["K"])
 
@@ -162,17 +167,13 @@ def run(row: int, trajectory: str) -> dict:
     from l1_pneumatic_cosim.study.loops import run_loop
     _, poles, obs_w0, sensing, friction = ROWS[row]
     scenario = Scenario(trajectory=trajectory, sensing=sensing)
-    plant = {**SENSINGS[sensing].plant, **(dict(FRICTION) if friction else {})}
+    plant = {**SENSINGS[sensing].plant, **(FRICTION_PARAMS if friction else {})}
     law = DampingLaw(ForceModel.fitted(), poles, obs_w0, scenario.step)
     r = run_loop(scenario, store.ensure_fmus([store.PLANT])[store.PLANT], plant, controller=law)
     t, e, u = r["t"], r["y_ref"] - r["y"], r["u"]
-    window = (t >= scenario.window[0]) & (t <= scenario.window[1])
-    finite = bool(np.all(np.isfinite(u)) and np.all(np.isfinite(e)))
-    metrics = {"mean_abs_e": float(np.mean(np.abs(e[window]))) if finite else float("inf"),
-               "du_rms_all": health(t, e, u, law.u_max, (t[0], t[-1]))["du_rms"] if finite else float("inf"),
-               "sat_after_1s": health(t, e, u, law.u_max, (1.0, t[-1]))["saturation_fraction"], "finite": finite}
+    metrics = signal_metrics(t, e, u, law.u_max, float(np.mean(np.abs(e[window_mask(t, scenario.window)]))))
     y_ref_d = scenario.signals()["y_ref_d"](t)
-    return {**metrics, "phases": du2_phases(t, u, y_ref_d, stable_sliding_speed(dict(FRICTION), law.model.b_v)),
+    return {**metrics, "phases": du2_phases(t, u, y_ref_d, stable_sliding_speed(FRICTION_PARAMS, law.model.b_v)),
             "k_a": law.k2 * law.model.M / law.model.G}
 
 
@@ -205,13 +206,13 @@ def _row(label: str, poles) -> int:
 def valve_swing_time(model: ForceModel, u_max: float = 10.0) -> float:
     """The least time (s) in which the valve turns the pressure force by 2 F_s (a reversal's turn
     of the friction, from +F_s to -F_s): 2 F_s / (G u_max)."""
-    return 2.0 * dict(FRICTION)["F_s"] / (model.G * u_max)
+    return 2.0 * FRICTION_PARAMS["F_s"] / (model.G * u_max)
 
 
 def reference_stuck_time(trajectory: str, v_t: float) -> float:
     """How long (s) the reference's speed stays below the plant's v_t at a reversal: 2 v_t / (A w^2)."""
-    w = float(trajectory.removesuffix("pi")) * np.pi
-    return 2.0 * v_t / (Scenario(trajectory=trajectory).amplitude * w * w)
+    sc = Scenario(trajectory=trajectory)
+    return 2.0 * v_t / (sc.amplitude * sc.omega ** 2)
 
 
 def damping_intro() -> str:
@@ -231,8 +232,8 @@ def damping_intro() -> str:
 def damping_note(runs: dict) -> str:
     """The paragraph under the table: what the exact states allow, what the bench's sensors cost."""
     model = ForceModel.fitted()
-    pole, v_stable = stribeck_pole(dict(FRICTION)), stable_sliding_speed(dict(FRICTION), model.b_v)
-    steepest = stribeck_damping(dict(FRICTION))
+    pole, v_stable = stribeck_pole(FRICTION_PARAMS), stable_sliding_speed(FRICTION_PARAMS, model.b_v)
+    steepest = stribeck_damping(FRICTION_PARAMS)
     v_t = float(fmu_defaults("plant")["v_t"])
     ex = {t: runs[(_row("exact v and a", POLES), t)] for t in TRAJECTORIES}
     below = {t: runs[(_row("exact v and a", BELOW_POLES), t)] for t in TRAJECTORIES}
@@ -379,11 +380,10 @@ def averaged_bound(model: ForceModel, trajectory: str, points: int = 31, **noise
     """stabilization_bound's du_rms averaged (in du^2) over one period of the reference, quasi-static:
     each sample at the Stribeck slope of the reference's speed there (where it is below b_v the
     branch is stable, and the bound is that of a stable plant)."""
-    friction = dict(FRICTION)
-    w = float(trajectory.removesuffix("pi")) * np.pi
-    t = np.arange(0.0, 2.0 * np.pi / w, 1e-3)
-    speeds = np.abs(Scenario(trajectory=trajectory).amplitude * w * np.cos(w * t))
-    slopes = np.array([stribeck_damping(friction, v) for v in speeds])
+    sc = Scenario(trajectory=trajectory)
+    t = np.arange(0.0, 2.0 * np.pi / sc.omega, 1e-3)
+    speeds = np.abs(sc.amplitude * sc.omega * np.cos(sc.omega * t))
+    slopes = np.array([stribeck_damping(FRICTION_PARAMS, v) for v in speeds])
     grid = np.linspace(0.0, float(slopes.max()), points)
     du2 = np.array([stabilization_bound(model, g, **noise)["du_rms"] ** 2 for g in grid])
     return float(np.sqrt(np.mean(np.interp(slopes, grid, du2))))
