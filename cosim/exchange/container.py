@@ -97,7 +97,7 @@ def build_container(plant_fmu, controller_fmu, out: str | Path, controller: str 
              **{f"{CONTROLLER}.{k}": v for k, v in spec.parameters.items()}, **(parameters or {})}
     wiring = default_connections(parts.variables[CONTROLLER],
                                  bench_sensing=_bench_sensing(parts, bound, controller, sensing_name))
-    md = _description(NAMES[controller], spec.model, parts.paths, step)
+    md = _description(NAMES[controller], spec.model, parts.descriptions, step)
     mappings = {**_external_inputs(md, wiring, parts), **_outputs(md, parts), **_parameters(md, bound, parts)}
     # what the master refuses before a run (a parameter the L1 variant ignores, variant 6 off bench sensing)
     from l1_pneumatic_cosim.loop.request import check_set_parameters
@@ -143,12 +143,12 @@ def _bench_sensing(parts: _Parts, bound: Mapping[str, object], controller: str, 
     return int(float(mode)) == 1
 
 
-def _description(name: str, controller_model: str, paths: Mapping[str, Path], step: float):
+def _description(name: str, controller_model: str, descriptions: Mapping[str, object], step: float):
     """The container's model description, its first variable time (fmpy numbers the container's
     variables from 0 in modelDescription order, its binary takes value reference k as variable
     k - 1 of container.json, 0 being time in FMI 3.0: so time is mapped to nothing)."""
     from fmpy.model_description import CoSimulation, DefaultExperiment, ModelDescription, ModelVariable
-    md = ModelDescription(fmiVersion="2.0", modelName=name, instantiationToken=_token(paths, name),
+    md = ModelDescription(fmiVersion="2.0", modelName=name, instantiationToken=_token(descriptions, name),
                           description=f"electropneumatic actuator under the {controller_model}: "
                                       "the closed loop of docs/model.md section 4 as one FMU (fmpy container)",
                           generationTool="l1-pneumatic-cosim (cosim/exchange/container.py) with fmpy.container_fmu",
@@ -258,11 +258,11 @@ def _repack(src: Path, dst: Path) -> None:
             zout.writestr(info.filename, zin.read(info))
 
 
-def _token(paths: Mapping[str, Path], name: str) -> str:
-    """The container's GUID: a hash of its name and of the nested FMUs' GUIDs (changes with them)."""
+def _token(descriptions: Mapping[str, object], name: str) -> str:
+    """The container's GUID: a hash of its name and of the nested FMUs' GUIDs (changes with them);
+    descriptions: role -> fmpy model description, in the components' order."""
     import hashlib
-    from fmpy import read_model_description
-    text = name + "".join(read_model_description(str(p)).guid for p in paths.values())
+    text = name + "".join(md.guid for md in descriptions.values())
     h = hashlib.sha256(text.encode()).hexdigest()
     return "{" + f"{h[:8]}-{h[8:12]}-{h[12:16]}-{h[16:20]}-{h[20:32]}" + "}"
 

@@ -149,10 +149,10 @@ SSV_TYPES = {"Float64": "Real", "Float32": "Real", "Int32": "Integer", "Int64": 
              "Enumeration": "Integer"}   # an enumeration is bound by its item's value
 
 
-def component_parameters(fmu: str | Path, overrides: Mapping[str, object] | None = None) -> dict[str, tuple[str, object]]:
-    """name -> (type, value) of every settable parameter of the FMU: its start value, replaced by
-    overrides[name]. An override naming no parameter of the FMU is an SSPError."""
-    md = read_model_description(str(fmu))
+def component_parameters(md, overrides: Mapping[str, object] | None = None) -> dict[str, tuple[str, object]]:
+    """name -> (type, value) of every settable parameter of the FMU whose fmpy model description is
+    md: its start value, replaced by overrides[name]. An override naming no parameter of the FMU is
+    an SSPError."""
     params = {v.name: (SSV_TYPES.get(v.type, v.type), v.start) for v in md.modelVariables
               if v.causality == "parameter" and v.variability != "constant" and v.start is not None}
     for name, value in (overrides or {}).items():
@@ -198,7 +198,7 @@ def render_ssd(fmus: Mapping[str, str | Path], parameters: Mapping[str, Mapping[
     for comp, path in fmus.items():
         md = read_model_description(str(path))
         given = dict((parameters or {}).get(comp, {}))
-        values = _component_values(comp, path, md, {**chosen.get(comp, {}), **paper.get(comp, {}), **given}, given)
+        values = _component_values(comp, md, {**chosen.get(comp, {}), **paper.get(comp, {}), **given}, given)
         if "sensing" in values and comp == "controller":
             bench = int(values["sensing"][1]) == 1
         _add_component(elements, comp, path, md, values)
@@ -207,12 +207,11 @@ def render_ssd(fmus: Mapping[str, str | Path], parameters: Mapping[str, Mapping[
     return etree.tostring(root, xml_declaration=True, encoding="UTF-8", pretty_print=True).decode()
 
 
-def _component_values(comp: str, path: str | Path, md, overrides: Mapping[str, object],
-                      given: Mapping[str, object]) -> dict:
+def _component_values(comp: str, md, overrides: Mapping[str, object], given: Mapping[str, object]) -> dict:
     """name -> (SSP type, value) of the component's parameter bindings; of the L1 controller only
     what its variant uses (never K for variant 3), refusing a given parameter it ignores and
     variant 6 off bench sensing, as the FMU would."""
-    values = component_parameters(path, overrides)
+    values = component_parameters(md, overrides)
     if md.modelName != fmu_store.L1:
         return values
     unused = l1_unused_parameters(int(values["variant"][1]), {"sensing": int(values["sensing"][1])})
