@@ -96,6 +96,110 @@ class MeasurementNoise:
                 if sd > 0.0}
 
 
+class _PythonSide:
+    """A LoopController as the loop's controller: its u is its state; do_step after the plant's."""
+
+    def __init__(self, controller: LoopController):
+        self.controller = controller
+
+    def output(self, values: Mapping[str, float]) -> float:
+        return self.controller.u
+
+    def step(self, t: float, h: float, values: Mapping[str, float]) -> None:
+        self.controller.do_step(h, values)
+
+    def close(self) -> None:
+        pass
+
+
+class _FMUSide:
+    """A controller FMU as the loop's controller: its inputs set and u read at t_k, then stepped."""
+
+    def __init__(self, fmu, scenario: Scenario, params: Mapping | None):
+        self.instance = FMUInstance("controller", fmu)
+        try:
+            self.instance.setup(scenario.start, scenario.stop, params or {})
+        except BaseException:
+            self.instance.close()
+            raise
+        self.inputs = list(self.instance.inputs)
+        self.in_vr = [self.instance.variables[name].vr for name in self.inputs]
+        self.u_vr = [self.instance.variables["u"].vr]
+
+    def output(self, values: Mapping[str, float]) -> float:
+        self.instance.slave.setReal(self.in_vr, [values[name] for name in self.inputs])
+        (u,) = self.instance.slave.getReal(self.u_vr)
+        return u
+
+    def step(self, t: float, h: float, values: Mapping[str, float]) -> None:
+        self.instance.slave.doStep(t, h)
+
+    def close(self) -> None:
+        self.instance.close()
+
+
+def _plant_events(scenario: Scenario) -> dict[int, list[tuple[str, object]]]:
+    """The scenario's events by communication point, as plant parameter names (run_loop has no
+    other FMU to change)."""
+    events: dict[int, list] = {}
+    for k, changes in scenario.event_points().items():      # before the step from t_k
+        for ref, value in changes:
+            role, _, name = ref.partition(".")
+            if role != "plant":
+                raise ValueError(f"run_loop changes plant parameters only, not {ref}")
+            events.setdefault(k, []).append((name, value))
+    return events
+
+
+def _signal_arrays(scenario: Scenario, t: np.ndarray, f_substeps: int):
+    """The reference and force on the grid, and dF_ext/dt on it (as the master passes it), unless
+    the force is refreshed in sub-steps (then None)."""
+    signals = scenario.signals()
+    sig = {name: np.broadcast_to(np.asarray(f(t), dtype=float), t.shape) for name, f in signals.items()}
+    dforce = scenario.input_derivative_signals().get("F_ext") if f_substeps <= 1 else None
+    dF = np.broadcast_to(np.asarray(dforce(t), dtype=float), t.shape) if dforce is not None else None
+    return sig, signals["F_ext"], dF
+
+
+class _PlantSide:
+    """The plant FMU in the loop: F_ext set and its outputs read at t_k, then u set, the events
+    applied and the step taken in `sub` sub-steps with F_ext refreshed before each."""
+
+    def __init__(self, fmu, scenario: Scenario, params: Mapping | None, sub: int, force):
+        self.instance = FMUInstance("plant", fmu)
+        try:
+            self.instance.setup(scenario.start, scenario.stop, params or {})
+        except BaseException:
+            self.instance.close()
+            raise
+        self.vr = {name: self.instance.variables[name].vr for name in (*PLANT_OUTPUTS, "y_true", "F_ext", "u")}
+        self.meas = [self.vr[m] for m in PLANT_OUTPUTS] + [self.vr["y_true"]]
+        self.sub, self.force = sub, force
+
+    def read(self, F_ext: float, dF_ext: float | None) -> list[float]:
+        """(y, v, a, p_P, p_N, y_true) at t_k with F_ext(t_k) (and its rate, if given) set."""
+        slave = self.instance.slave
+        slave.setReal([self.vr["F_ext"]], [F_ext])
+        if dF_ext is not None and self.instance.can_interpolate_inputs:
+            slave.setRealInputDerivatives([self.vr["F_ext"]], [1], [dF_ext])
+        return slave.getReal(self.meas)
+
+    def step(self, t: float, h: float, u: float, changes) -> None:
+        slave = self.instance.slave
+        slave.setReal([self.vr["u"]], [u])
+        for name, value in changes:
+            self.instance.set_parameter(name, value, t=t)
+        dt = h / self.sub
+        for j in range(self.sub):
+            tj = t + j * dt
+            if j:
+                slave.setReal([self.vr["F_ext"]], [float(self.force(np.array([tj]))[0])])
+            slave.doStep(tj, dt)
+
+    def close(self) -> None:
+        self.instance.close()
+
+
 def run_loop(scenario: Scenario, plant_fmu, plant_params: Mapping | None = None, *,
              controller: LoopController | None = None, controller_fmu=None,
              controller_params: Mapping | None = None, f_substeps: int = 1,
@@ -107,66 +211,28 @@ def run_loop(scenario: Scenario, plant_fmu, plant_params: Mapping | None = None,
         raise ValueError("give exactly one of controller (a Python object) and controller_fmu")
     t, h = scenario.times(), scenario.step
     n = t.size - 1
-    signals = scenario.signals()
-    sig = {name: np.broadcast_to(np.asarray(f(t), dtype=float), t.shape) for name, f in signals.items()}
-    force = signals["F_ext"]
-    # dF_ext/dt at each point (as the master passes it), unless the force is refreshed in sub-steps
-    dforce = scenario.input_derivative_signals().get("F_ext") if f_substeps <= 1 else None
-    dF = np.broadcast_to(np.asarray(dforce(t), dtype=float), t.shape) if dforce is not None else None
-    events: dict[int, list] = {}
-    for k, changes in scenario.event_points().items():      # before the step from t_k
-        for ref, value in changes:
-            role, _, name = ref.partition(".")
-            if role != "plant":
-                raise ValueError(f"run_loop changes plant parameters only, not {ref}")
-            events.setdefault(k, []).append((name, value))
-    sub = max(1, int(f_substeps))
-    dt = h / sub
+    sig, force, dF = _signal_arrays(scenario, t, f_substeps)
+    events = _plant_events(scenario)
     extra = noise.draws(n + 1) if noise is not None else {}
     y, u, pP, pN = (np.empty(n + 1) for _ in range(4))
-    plant = FMUInstance("plant", plant_fmu)
+    plant = _PlantSide(plant_fmu, scenario, plant_params, max(1, int(f_substeps)), force)
     ctrl = None
     try:
-        plant.setup(scenario.start, scenario.stop, plant_params or {})
-        vr = {name: plant.variables[name].vr for name in (*PLANT_OUTPUTS, "y_true", "F_ext", "u")}
-        meas = [vr[m] for m in PLANT_OUTPUTS] + [vr["y_true"]]
-        if controller_fmu is not None:
-            ctrl = FMUInstance("controller", controller_fmu)
-            ctrl.setup(scenario.start, scenario.stop, controller_params or {})
-            inputs = list(ctrl.inputs)
-            in_vr = [ctrl.variables[name].vr for name in inputs]
-            u_vr = [ctrl.variables["u"].vr]
+        ctrl = _PythonSide(controller) if controller is not None else _FMUSide(controller_fmu, scenario,
+                                                                                  controller_params)
         wall = time.perf_counter()
         for k in range(n + 1):
-            plant.slave.setReal([vr["F_ext"]], [float(sig["F_ext"][k])])
-            if dF is not None and plant.can_interpolate_inputs:
-                plant.slave.setRealInputDerivatives([vr["F_ext"]], [1], [float(dF[k])])
-            yk, vk, ak, pPk, pNk, ytk = plant.slave.getReal(meas)
+            yk, vk, ak, pPk, pNk, ytk = plant.read(float(sig["F_ext"][k]), None if dF is None else float(dF[k]))
             y[k], pP[k], pN[k] = ytk, pPk, pNk
             values = {"y": yk, "v": vk, "a": ak, "p_P": pPk, "p_N": pNk,
                       **{r: float(sig[r][k]) for r in REFERENCE_SIGNALS}}
             for name, draw in extra.items():
                 values[name] = values[name] + draw[k]
-            if ctrl is None:
-                uk = controller.u
-            else:
-                ctrl.slave.setReal(in_vr, [values[name] for name in inputs])
-                (uk,) = ctrl.slave.getReal(u_vr)
-            u[k] = uk
+            u[k] = ctrl.output(values)
             if k == n:
                 break
-            plant.slave.setReal([vr["u"]], [uk])
-            for name, value in events.get(k, ()):
-                plant.set_parameter(name, value, t=float(t[k]))
-            for j in range(sub):
-                tj = t[k] + j * dt
-                if j:
-                    plant.slave.setReal([vr["F_ext"]], [float(force(np.array([tj]))[0])])
-                plant.slave.doStep(tj, dt)
-            if ctrl is None:
-                controller.do_step(h, values)
-            else:
-                ctrl.slave.doStep(t[k], h)
+            plant.step(float(t[k]), h, u[k], events.get(k, ()))
+            ctrl.step(t[k], h, values)
         wall = time.perf_counter() - wall
     finally:
         plant.close()
