@@ -68,20 +68,7 @@ def evaluation_order(feedthrough: Mapping[str, Mapping[str, Sequence[str]]],
     signals = set(signals)
     rank = {(role, name): i for role, names in (variables or feedthrough).items()
             for i, name in enumerate(names)}
-    source: dict[tuple[str, str], str] = {}       # connected input -> its source
-    wanted: list[tuple[str, str]] = []            # outputs to read
-    for src, dst in connections:
-        source[split_ref(dst)] = src
-        if src not in signals and split_ref(src) not in wanted:
-            wanted.append(split_ref(src))
-    for ref in record:
-        role, name = split_ref(ref)
-        if name in feedthrough.get(role, {}) and (role, name) not in wanted:
-            wanted.append((role, name))
-    for role, name in wanted:
-        if name not in feedthrough.get(role, {}):
-            raise CosimError(f"{role}.{name} is not an output of {role}")
-
+    source, wanted = _graph_nodes(feedthrough, connections, signals, record)
     available = set(signals)                      # sources whose value of t_k is known
     is_set: set[tuple[str, str]] = set()
     unread = set(wanted)
@@ -114,6 +101,25 @@ def evaluation_order(feedthrough: Mapping[str, Mapping[str, Sequence[str]]],
             batches.append(Batch("set", role, tuple(n for _, n in inputs)))
             is_set.update(inputs)
     return batches
+
+
+def _graph_nodes(feedthrough, connections, signals: set, record) -> tuple[dict, list]:
+    """The variable graph's nodes: each connected input with its source ("role.name" or a
+    signal), and the outputs to read (connected or recorded), in the order first named."""
+    source: dict[tuple[str, str], str] = {}
+    wanted: list[tuple[str, str]] = []
+    for src, dst in connections:
+        source[split_ref(dst)] = src
+        if src not in signals and split_ref(src) not in wanted:
+            wanted.append(split_ref(src))
+    for ref in record:
+        role, name = split_ref(ref)
+        if name in feedthrough.get(role, {}) and (role, name) not in wanted:
+            wanted.append((role, name))
+    for role, name in wanted:
+        if name not in feedthrough.get(role, {}):
+            raise CosimError(f"{role}.{name} is not an output of {role}")
+    return source, wanted
 
 
 def _residual_cycle(feedthrough, source, wanted, signals) -> list[str]:
