@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
+from l1_pneumatic_cosim.loop.paper_values import TARGET_MEAN_ABS_E
 from l1_pneumatic_cosim.study import friction_damping as fd
 
 
@@ -160,7 +161,31 @@ def test_the_t4_clause_names_where_the_law_is_on_target(monkeypatch):
     runs[(exact_friction, "0.2pi")] = dict(on)
     runs[(exact_plain, "0.4pi")] = dict(on)            # without friction: not counted
     monkeypatch.setattr(fd, "damping_table", lambda: ([], runs))
-    assert fd.damping_t4_clause().endswith("on the plant's exact states at 0.2π, and from bench signals at neither")
+    assert fd.damping_t4_clause().endswith("on the plant's exact states at 0.2π, and from bench signals at neither "
+                                           "(searched for dry friction, x4.00 / x4.00)")
     bench = next(i for i, r in enumerate(fd.ROWS) if r[3] == "bench" and r[4])
     runs[(bench, "0.4pi")] = dict(on)
-    assert fd.damping_t4_clause().endswith("exact states at 0.2π, and from bench signals at 0.4π")
+    runs[(fd.SEARCHED_ROW, "0.2pi")] = {**on, "mean_abs_e": 5.0e-4}        # 5e-4 / 4.2e-4 m
+    assert fd.damping_t4_clause().endswith("exact states at 0.2π, and from bench signals at 0.4π "
+                                           "(searched for dry friction, x1.19 / x4.00)")
+
+
+def test_the_search_finds_the_minimum_of_a_known_landscape(monkeypatch):
+    """search() on a stand-in for the runs whose badness is a bowl in log(p1, p2, obs_w0) with its
+    minimum 0.8 at p1 300, p2 = p3 20, obs_w0 60 (each trajectory's half of it): it is found, and
+    the law it names has p3 = p2."""
+    best = np.log([300.0, 20.0, 60.0])
+    seen = []
+
+    def bowl(poles, obs_w0, sensing, friction, trajectory):
+        seen.append((poles, sensing, friction))
+        d = np.log([poles[0], poles[1], obs_w0]) - best
+        scale = {"0.2pi": 1.0, "0.4pi": 0.5}[trajectory]
+        e = TARGET_MEAN_ABS_E[trajectory] * (0.8 + scale * float(d @ d))
+        return {"finite": True, "mean_abs_e": e, "du_rms_all": 0.01, "sat_after_1s": 0.0}
+    monkeypatch.setattr(fd, "run_law", bowl)
+    found = fd.search(evaluations=400)
+    assert found["badness"] == pytest.approx(0.8, abs=1e-3)
+    assert found["poles"][0] == pytest.approx(300.0, rel=0.05) and found["obs_w0"] == pytest.approx(60.0, rel=0.05)
+    assert found["poles"][1] == found["poles"][2] == pytest.approx(20.0, rel=0.05)
+    assert all(p[1] == p[2] and s == "bench" and f for p, s, f in seen)

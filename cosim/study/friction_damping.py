@@ -24,6 +24,10 @@ that holds the branch linearised at a given slope (LQG in the limit of the least
 stabiliser, with the Kalman filter of the sensors' noise), and averaged_bound, that bound averaged
 over the speeds the reference passes through.
 
+search (python -m l1_pneumatic_cosim.study.friction_damping --search) looks for the poles and the
+observer's obs_w0 that bring the law nearest to target with dry friction on the bench observer;
+the study keeps what it prints as SEARCHED_POLES and SEARCHED_W0 and measures that law again.
+
 A study probe in Python with the plant FMU (study.loops.run_loop), not part of the controller FMU.
 """
 from __future__ import annotations
@@ -39,8 +43,8 @@ from l1_pneumatic_cosim.loop import Scenario
 from l1_pneumatic_cosim.loop.metrics import window_mask
 from l1_pneumatic_cosim.loop.paper_values import TARGET_DU_RMS
 from l1_pneumatic_cosim.loop.sensing import SENSINGS
-from l1_pneumatic_cosim.study.bench_sensing import (TRAJECTORIES, _cell, on_target, signal_metrics, stribeck_damping,
-                                                    stribeck_pole)
+from l1_pneumatic_cosim.study.bench_sensing import (TRAJECTORIES, _cell, badness, on_target, signal_metrics,
+                                                    stribeck_damping, stribeck_pole)
 from l1_pneumatic_cosim.study.default_runs import fmu_defaults
 from l1_pneumatic_cosim.study.friction_stops import force_rate_run, stable_sliding_speed
 from l1_pneumatic_cosim.study.robustness import FRICTION
@@ -53,6 +57,11 @@ POLES = (600.0, 30.0, 30.0)
 SOFT_POLES = (260.0, 15.0, 15.0)
 #: the ablation: k2 = 240, just below it
 BELOW_POLES = (180.0, 30.0, 30.0)
+#: the law searched for dry friction on the bench observer (search(); printed by
+#: `python -m l1_pneumatic_cosim.study.friction_damping --search`): poles p1, p2 = p3, and obs_w0
+SEARCHED_POLES, SEARCHED_W0 = (310.4, 16.55, 16.55), 58.5
+#: where the search starts: the softest poles tried, obs_w0 80
+SEARCH_START = (SOFT_POLES[0], SOFT_POLES[1], 80.0)
 #: the soft start's triple pole (1/s)
 SOFT_START = 3.0
 #: du2_phases counts a step as at a reversal from this long before the reference turns to this long after (s)
@@ -136,7 +145,10 @@ ROWS = (
     ("bench observer, obs_w0 80", SOFT_POLES, 80.0, "bench", True),
     ("bench observer, obs_w0 150", SOFT_POLES, 150.0, "bench", True),
     ("bench observer, obs_w0 80, no friction", SOFT_POLES, 80.0, "bench", False),
+    (f"bench observer, obs_w0 {SEARCHED_W0:g}, searched for dry friction", SEARCHED_POLES, SEARCHED_W0, "bench", True),
 )
+#: ROWS' last: the searched law
+SEARCHED_ROW = len(ROWS) - 1
 
 
 def du2_phases(t, u, y_ref_d, v_stable: float, settle: float = 1.0) -> dict:
@@ -158,14 +170,13 @@ def du2_phases(t, u, y_ref_d, v_stable: float, settle: float = 1.0) -> dict:
             "budget": TARGET_DU_RMS ** 2 * du2.size}
 
 
-@functools.lru_cache(maxsize=None)
-def run(row: int, trajectory: str) -> dict:
-    """ROWS[row] on the trajectory (perturbation on): the study's metrics (study.bench_sensing:
+def run_law(poles, obs_w0: float | None, sensing: str, friction: bool, trajectory: str) -> dict:
+    """The damping law with these poles (obs_w0 None: exact v and a) on the trajectory
+    (perturbation on, dry friction or the nominal plant): the study's metrics (study.bench_sensing:
     mean |e| over the window on the true position, du_rms over the run, saturation after 1 s)
     and du2_phases."""
     from l1_pneumatic_cosim.fmu import store
     from l1_pneumatic_cosim.study.loops import run_loop
-    _, poles, obs_w0, sensing, friction = ROWS[row]
     scenario = Scenario(trajectory=trajectory, sensing=sensing)
     plant = {**SENSINGS[sensing].plant, **(FRICTION_PARAMS if friction else {})}
     law = DampingLaw(ForceModel.fitted(), poles, obs_w0, scenario.step)
@@ -175,6 +186,30 @@ def run(row: int, trajectory: str) -> dict:
     y_ref_d = scenario.signals()["y_ref_d"](t)
     return {**metrics, "phases": du2_phases(t, u, y_ref_d, stable_sliding_speed(FRICTION_PARAMS, law.model.b_v)),
             "k_a": law.k2 * law.model.M / law.model.G}
+
+
+@functools.lru_cache(maxsize=None)
+def run(row: int, trajectory: str) -> dict:
+    """run_law of ROWS[row] on the trajectory."""
+    _, poles, obs_w0, sensing, friction = ROWS[row]
+    return run_law(poles, obs_w0, sensing, friction, trajectory)
+
+
+def search_badness(x) -> float:
+    """The search's objective at x = log(p1, p2, obs_w0) (p3 = p2): the worse of the two dry-friction
+    runs' badness on the bench observer (study.bench_sensing.badness: 1 on the edge of the target)."""
+    p1, p2, obs_w0 = np.exp(np.asarray(x, dtype=float))
+    return max(badness(run_law((p1, p2, p2), obs_w0, "bench", True, t), t) for t in TRAJECTORIES)
+
+
+def search(start=SEARCH_START, evaluations: int = 70) -> dict:
+    """Nelder-Mead (scipy) on search_badness from `start` (p1, p2, obs_w0): the best law found.
+    Each evaluation is two 15 s runs of the Python law (about 2 s); 70 take about 2.5 minutes."""
+    from scipy.optimize import minimize
+    res = minimize(search_badness, np.log(start), method="Nelder-Mead",
+                   options={"maxfev": evaluations, "xatol": 0.02, "fatol": 0.005})
+    p1, p2, obs_w0 = (float(v) for v in np.exp(res.x))
+    return {"poles": (p1, p2, p2), "obs_w0": obs_w0, "badness": float(res.fun), "evaluations": int(res.nfev)}
 
 
 def _row_label(row: int) -> str:
@@ -274,7 +309,9 @@ def damping_note(runs: dict) -> str:
         "obs_w0 80, slower than the pole, it costs du_rms "
         f"{slow[True]['du_rms_all']:.3f} V at 0.2π with friction and {slow[False]['du_rms_all']:.3f} V without. "
         "At obs_w0 150, the observer's acceleration noise times that gain costs du_rms "
-        f"{fast['du_rms_all']:.3f} V at 0.2π without any friction. On target with dry friction: "
+        f"{fast['du_rms_all']:.3f} V at 0.2π without any friction. "
+        + _searched_sentence(runs)
+        + " On target with dry friction: "
         + ("; ".join(on) if on else "none")
         + ". How far a linear law could go from these sensors: the least du_rms that holds the linearised branch "
         "(stabilization_bound: LQG in the limit of the least-energy stabiliser, its Kalman filter on y at 1 µm and "
@@ -289,6 +326,20 @@ def damping_note(runs: dict) -> str:
         "the branch on the plant's exact states and not on its observer's; it is not in the controller FMU.")
 
 
+def _searched_sentence(runs: dict) -> str:
+    """What the search for dry friction on the bench observer found (the table's last row)."""
+    got = {t: runs[(SEARCHED_ROW, t)] for t in TRAJECTORIES}
+    p1, p2, w0 = SEARCH_START
+    return ("Searched for dry friction (search: Nelder-Mead on the worse badness of the two friction runs, the "
+            f"larger of mean abs(e) and du_rms over its target, from poles {p1:g}/{p2:g}/{p2:g} and obs_w0 {w0:g}), "
+            f"the law found (the table's last row: poles {'/'.join(f'{p:g}' for p in SEARCHED_POLES)}, k2 "
+            f"{gains(SEARCHED_POLES)[0]:g}, obs_w0 {SEARCHED_W0:g}) gives "
+            + ", ".join(f"{_cell(got[t], t)} ({t.replace('pi', 'π')})" for t in TRAJECTORIES)
+            + ", x" + " / x".join(f"{badness(got[t], t):.2f}" for t in TRAJECTORIES)
+            + f" of its targets; at 0.2π its band still costs {got['0.2pi']['phases']['band']:.1f} V^2 of du^2: "
+            "an observer slower than the branch's pole does not hold the sliding, and a faster one pays its noise.")
+
+
 def damping_t4_clause() -> str:
     """What the targets' T4 line adds from this probe: where the damping law is on target with dry friction."""
     _, runs = damping_table()
@@ -296,7 +347,8 @@ def damping_t4_clause() -> str:
                     if r[3] == sensing and r[4] and on_target(runs[(i, t)], t)] for sensing in ("exact", "bench")}
     return ("a law that damps the Stribeck pole (\"A law that damps the Stribeck pole\") is on target with dry "
             f"friction on the plant's exact states at {', '.join(on['exact']) or 'neither trajectory'}, and from "
-            f"bench signals at {', '.join(on['bench']) or 'neither'}")
+            f"bench signals at {', '.join(on['bench']) or 'neither'} (searched for dry friction, x"
+            + " / x".join(f"{badness(runs[(SEARCHED_ROW, t)], t):.2f}" for t in TRAJECTORIES) + ")")
 
 
 #: the bound's process noise per step, in µm, mm/s and N (a small fraction of the sensors')
@@ -387,3 +439,23 @@ def averaged_bound(model: ForceModel, trajectory: str, points: int = 31, **noise
     grid = np.linspace(0.0, float(slopes.max()), points)
     du2 = np.array([stabilization_bound(model, g, **noise)["du_rms"] ** 2 for g in grid])
     return float(np.sqrt(np.mean(np.interp(slopes, grid, du2))))
+
+
+def main(argv=None) -> int:
+    import argparse
+    import json
+    p = argparse.ArgumentParser(prog="python -m l1_pneumatic_cosim.study.friction_damping",
+                                description="search the damping law's poles and observer for dry friction on the "
+                                            "bench observer (the study keeps the result as SEARCHED_POLES, SEARCHED_W0)")
+    p.add_argument("--search", action="store_true", help="run the search and print the best law found")
+    p.add_argument("--evaluations", type=int, default=70, help="Nelder-Mead's evaluations (default 70)")
+    args = p.parse_args(argv)
+    if not args.search:
+        p.print_help()
+        return 0
+    print(json.dumps(search(evaluations=args.evaluations)))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
