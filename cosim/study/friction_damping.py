@@ -97,13 +97,18 @@ class ForceModel:
         return cls(M=float(plant["M"]), b_v=float(plant["b_v"]), G=fit["G"], K=fit["K"])
 
 
+def plant_u_max() -> float:
+    """The valve command's saturation (V): the plant's u_max, where the law clamps its command."""
+    return float(fmu_defaults("plant")["u_max"])
+
+
 class DampingLaw:
     """The law of the module docstring as a study.loops LoopController (u a state, do_step per step);
     obs_w0 None: exact v and a from the inputs, else the bench observer at obs_w0 (rad/s)."""
 
     def __init__(self, model: ForceModel, poles=POLES, obs_w0: float | None = None, h: float = 1e-3,
-                 soft_start: float = SOFT_START, u_max: float = 10.0):
-        self.model, self.u_max = model, u_max
+                 soft_start: float = SOFT_START, u_max: float | None = None):
+        self.model, self.u_max = model, plant_u_max() if u_max is None else u_max
         self.k2, self.k1, self.k0 = gains(poles)
         self.observer = Observer(obs_w0, h, 3) if obs_w0 is not None else None
         p = soft_start
@@ -238,10 +243,10 @@ def _row(label: str, poles) -> int:
     return next(i for i, r in enumerate(ROWS) if r[0] == label and r[1] == poles)
 
 
-def valve_swing_time(model: ForceModel, u_max: float = 10.0) -> float:
+def valve_swing_time(model: ForceModel, u_max: float | None = None) -> float:
     """The least time (s) in which the valve turns the pressure force by 2 F_s (a reversal's turn
-    of the friction, from +F_s to -F_s): 2 F_s / (G u_max)."""
-    return 2.0 * FRICTION_PARAMS["F_s"] / (model.G * u_max)
+    of the friction, from +F_s to -F_s): 2 F_s / (G u_max), u_max the plant's by default."""
+    return 2.0 * FRICTION_PARAMS["F_s"] / (model.G * (plant_u_max() if u_max is None else u_max))
 
 
 def reference_stuck_time(trajectory: str, v_t: float) -> float:
@@ -302,7 +307,7 @@ def damping_note(runs: dict) -> str:
         "where the friction turns from +F_s to -F_s while the piston is stuck and then breaks away: "
         + " / ".join(f"{ex[t]['phases']['reversals']:.1f}" for t in TRAJECTORIES)
         + f" V^2 after the first second. The valve needs at least {1000 * swing:.0f} ms to turn the force by 2 F_s "
-        "(at 10 V), and the reference's speed stays below the plant's v_t for "
+        f"(at {plant_u_max():g} V), and the reference's speed stays below the plant's v_t for "
         + " / ".join(f"{1000 * stuck[t]:.0f}" for t in TRAJECTORIES)
         + " ms at a reversal: at 0.2π the law can follow the turn; at 0.4π it saturates, and the reversals hold "
         f"{100 * share:.0f} % of its du^2. From bench signals the same law takes v and a from the observer. At "
