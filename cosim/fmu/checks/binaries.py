@@ -86,61 +86,75 @@ def check_binaries(report: Report, folder: Path, identifier: str, fmi_version: s
     report.add(f"binaries/{dll.parent.name}/<id>.dll present", None if sanitized and not dll.is_file() else dll.is_file(),
                "sanitizer build: Linux only" if sanitized and not dll.is_file() else "")
     report.add("sources/all.c (single-file amalgamation) present", (folder / "sources" / "all.c").is_file())
+    _check_linux_binary(report, so, functions, prefix, sanitized)
+    _check_windows_binary(report, dll, functions, prefix)
+    _check_no_mutable_data(report, folder)
 
-    if so.is_file() and shutil.which("readelf"):
-        dyn = _run(["readelf", "-d", str(so)])
-        needed = set(re.findall(r"\(NEEDED\)\s+Shared library: \[([^\]]+)\]", dyn))
-        if sanitized:
-            report.add("linux64 needs only libc and libm", None, "sanitizer build: " + ", ".join(sorted(needed)))
-        else:
-            report.add("linux64 needs only libc and libm", needed <= LINUX_ALLOWED_NEEDED, ", ".join(sorted(needed)))
-        syms = _run(["readelf", "--dyn-syms", "-W", str(so)])
-        too_new = glibc_too_new(syms)
-        report.add(f"linux needs no glibc symbol version above GLIBC_{'.'.join(map(str, GLIBC_BASELINE))}",
-                   not too_new, ", ".join(too_new) if too_new else "loads on glibc >= 2.17")
-        exported = {parts[7] for parts in (line.split() for line in syms.splitlines())
-                    if len(parts) >= 8 and parts[6] != "UND" and parts[4] in ("GLOBAL", "WEAK")
-                    and parts[5] == "DEFAULT" and parts[3] in ("FUNC", "OBJECT")}
-        exported = {s.split("@")[0] for s in exported}
-        extra, missing = exported - functions, functions - exported
-        report.add(f"linux exports exactly the {prefix}* functions", sanitized or (not extra and not missing),
-                   f"extra {sorted(extra)[:8]} missing {sorted(missing)}" if (extra or missing) and not sanitized else
-                   f"{len(exported & functions)} functions")
-    else:
+
+def _check_linux_binary(report: Report, so: Path, functions: set, prefix: str, sanitized: bool) -> None:
+    """What the .so needs (libraries, glibc symbol versions) and what it exports (readelf)."""
+    if not (so.is_file() and shutil.which("readelf")):
         report.add("linux64 dependencies and exports", None, "readelf not installed" if so.is_file() else "no binary")
-
-    objdump = shutil.which("x86_64-w64-mingw32-objdump") or shutil.which("objdump")
-    if dll.is_file() and objdump:
-        text = subprocess.run([objdump, "-p", str(dll)], capture_output=True, text=True, timeout=60).stdout
-        if "Export" not in text and "DLL Name" not in text:
-            report.add("win64 imports and exports", None, f"{objdump} cannot read PE files")
-        else:
-            imports = {m.lower() for m in re.findall(r"DLL Name: (\S+)", text)}
-            report.add("win64 imports only KERNEL32 and msvcrt (libgcc linked statically)",
-                       imports <= WIN64_ALLOWED_IMPORTS, ", ".join(sorted(imports)))
-            table = text.split("[Ordinal/Name Pointer] Table")[-1].split("\n\n")[0] \
-                if "[Ordinal/Name Pointer] Table" in text else ""
-            exported = set(re.findall(r"\[\s*\d+\]\s+(\w+)", table))
-            extra, missing = exported - functions, functions - exported
-            report.add(f"windows exports exactly the {prefix}* functions", not extra and not missing,
-                       f"extra {sorted(extra)[:8]} missing {sorted(missing)}" if extra or missing else
-                       f"{len(exported)} functions")
-    elif dll.is_file():
-        report.add("win64 imports and exports", None, "no objdump installed")
-
-    # no global or static mutable data in the FMU's own code
-    cc = shutil.which("gcc") or shutil.which("cc")
-    if cc and (folder / "sources" / "all.c").is_file() and shutil.which("objdump"):
-        with tempfile.TemporaryDirectory() as tmp:
-            obj = Path(tmp) / "all.o"
-            subprocess.run([cc, "-std=c99", "-O2", "-fPIC", f"-I{folder / 'sources'}", f"-I{fmu_build.FMI_HEADERS_DIR}", "-c",
-                            str(folder / "sources" / "all.c"), "-o", str(obj)], check=True, capture_output=True,
-                           timeout=120)
-            table = _run(["objdump", "-t", str(obj)])
-        mutable = [line.split()[-1] for line in table.splitlines()
-                   if re.search(r"\s(\.data|\.bss|\*COM\*)(\.\S*)?\s", line) and ".data.rel.ro" not in line
-                   and " O " in line]
-        report.add("no global or static mutable data (objects only in .rodata/.data.rel.ro)", not mutable,
-                   ", ".join(mutable))
+        return
+    dyn = _run(["readelf", "-d", str(so)])
+    needed = set(re.findall(r"\(NEEDED\)\s+Shared library: \[([^\]]+)\]", dyn))
+    if sanitized:
+        report.add("linux64 needs only libc and libm", None, "sanitizer build: " + ", ".join(sorted(needed)))
     else:
+        report.add("linux64 needs only libc and libm", needed <= LINUX_ALLOWED_NEEDED, ", ".join(sorted(needed)))
+    syms = _run(["readelf", "--dyn-syms", "-W", str(so)])
+    too_new = glibc_too_new(syms)
+    report.add(f"linux needs no glibc symbol version above GLIBC_{'.'.join(map(str, GLIBC_BASELINE))}",
+               not too_new, ", ".join(too_new) if too_new else "loads on glibc >= 2.17")
+    exported = {parts[7] for parts in (line.split() for line in syms.splitlines())
+                if len(parts) >= 8 and parts[6] != "UND" and parts[4] in ("GLOBAL", "WEAK")
+                and parts[5] == "DEFAULT" and parts[3] in ("FUNC", "OBJECT")}
+    exported = {s.split("@")[0] for s in exported}
+    extra, missing = exported - functions, functions - exported
+    report.add(f"linux exports exactly the {prefix}* functions", sanitized or (not extra and not missing),
+               f"extra {sorted(extra)[:8]} missing {sorted(missing)}" if (extra or missing) and not sanitized else
+               f"{len(exported & functions)} functions")
+
+
+def _check_windows_binary(report: Report, dll: Path, functions: set, prefix: str) -> None:
+    """What the .dll imports and exports (objdump -p)."""
+    objdump = shutil.which("x86_64-w64-mingw32-objdump") or shutil.which("objdump")
+    if not dll.is_file():
+        return
+    if not objdump:
+        report.add("win64 imports and exports", None, "no objdump installed")
+        return
+    text = subprocess.run([objdump, "-p", str(dll)], capture_output=True, text=True, timeout=60).stdout
+    if "Export" not in text and "DLL Name" not in text:
+        report.add("win64 imports and exports", None, f"{objdump} cannot read PE files")
+        return
+    imports = {m.lower() for m in re.findall(r"DLL Name: (\S+)", text)}
+    report.add("win64 imports only KERNEL32 and msvcrt (libgcc linked statically)",
+               imports <= WIN64_ALLOWED_IMPORTS, ", ".join(sorted(imports)))
+    table = text.split("[Ordinal/Name Pointer] Table")[-1].split("\n\n")[0] \
+        if "[Ordinal/Name Pointer] Table" in text else ""
+    exported = set(re.findall(r"\[\s*\d+\]\s+(\w+)", table))
+    extra, missing = exported - functions, functions - exported
+    report.add(f"windows exports exactly the {prefix}* functions", not extra and not missing,
+               f"extra {sorted(extra)[:8]} missing {sorted(missing)}" if extra or missing else
+               f"{len(exported)} functions")
+
+
+def _check_no_mutable_data(report: Report, folder: Path) -> None:
+    """No global or static mutable data in the FMU's own code: sources/all.c compiled here, its
+    objects only in .rodata/.data.rel.ro (objdump -t)."""
+    cc = shutil.which("gcc") or shutil.which("cc")
+    if not (cc and (folder / "sources" / "all.c").is_file() and shutil.which("objdump")):
         report.add("no global or static mutable data", None, "no C compiler or objdump")
+        return
+    with tempfile.TemporaryDirectory() as tmp:
+        obj = Path(tmp) / "all.o"
+        subprocess.run([cc, "-std=c99", "-O2", "-fPIC", f"-I{folder / 'sources'}", f"-I{fmu_build.FMI_HEADERS_DIR}", "-c",
+                        str(folder / "sources" / "all.c"), "-o", str(obj)], check=True, capture_output=True,
+                       timeout=120)
+        table = _run(["objdump", "-t", str(obj)])
+    mutable = [line.split()[-1] for line in table.splitlines()
+               if re.search(r"\s(\.data|\.bss|\*COM\*)(\.\S*)?\s", line) and ".data.rel.ro" not in line
+               and " O " in line]
+    report.add("no global or static mutable data (objects only in .rodata/.data.rel.ro)", not mutable,
+               ", ".join(mutable))
