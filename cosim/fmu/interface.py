@@ -234,35 +234,56 @@ def load_interface(model_dir: Path) -> ModelInterface:
     variables: list[Variable] = []
     counts = {item["name"]: item["count"] for item in raw["variables"] if "count" in item}
     for entry in (e for item in raw["variables"] for e in _expand(dict(item))):
-        causality = entry["causality"]
-        if causality not in _DEFAULT_VARIABILITY:
-            raise InterfaceError(f"{entry['name']}: unknown causality {causality!r}")
-        vtype = entry.get("vtype", "Real")
-        if entry.get("type") in enumerations:
-            vtype = "Enumeration"
-        variability = entry.get("variability", _DEFAULT_VARIABILITY[causality])
-        if vtype != "Real" and variability == "continuous":
-            variability = "discrete"  # only Reals can be continuous
-        declared = entry.get("type")
-        if declared and declared not in types and declared not in enumerations:
-            raise InterfaceError(f"{entry['name']}: unknown type {declared!r}")
-        unit = types[declared]["unit"] if declared in types else entry.get("unit")
-        var = Variable(name=entry["name"], vr=len(variables), causality=causality, variability=variability,
-                       initial=entry.get("initial", _DEFAULT_INITIAL[causality]), vtype=vtype,
-                       start=entry.get("start"), declared_type=declared, unit=unit,
-                       min=entry.get("min"), max=entry.get("max"),
-                       description=entry.get("description", ""), depends=entry.get("depends"),
-                       max_derivative_order=entry.get("max_derivative_order", 0),
-                       derivative=entry.get("derivative"), nominal=entry.get("nominal"),
-                       depends_on_states=entry.get("depends_on_states"),
-                       depends_on_parameters=entry.get("depends_on_parameters"),
-                       also_used_when=entry.get("also_used_when"), event_indicator=entry.get("event_indicator", False))
+        var = _variable(entry, len(variables), types, enumerations)
         _check_variable(var)
         variables.append(var)
     names = [v.name for v in variables]
     if len(set(names)) != len(names):
         raise InterfaceError(f"{model_dir.name}: duplicate variable names")
     _check_states(model_dir.name, variables)
+    _check_dependencies(variables)
+    _check_enumerated(variables, enumerations)
+    directional, period = _model_options(model_dir.name, raw, variables)
+    return ModelInterface(name=raw["name"], description=raw["description"], variables=variables,
+                          sources=raw["sources"], can_handle_variable_step=raw["can_handle_variable_step"],
+                          default_experiment=raw["default_experiment"], units=shared["units"],
+                          types=shared["types"], folder=model_dir, counts=counts,
+                          directional_derivatives=directional, enumerations=enumerations,
+                          sample_period=period)
+
+
+def _variable(entry: dict, vr: int, types: dict, enumerations: dict) -> Variable:
+    """One row of the variable table (an array element already expanded) as a Variable with
+    value reference vr: the causality's default variability and initial, the declared type's unit."""
+    causality = entry["causality"]
+    if causality not in _DEFAULT_VARIABILITY:
+        raise InterfaceError(f"{entry['name']}: unknown causality {causality!r}")
+    vtype = entry.get("vtype", "Real")
+    if entry.get("type") in enumerations:
+        vtype = "Enumeration"
+    variability = entry.get("variability", _DEFAULT_VARIABILITY[causality])
+    if vtype != "Real" and variability == "continuous":
+        variability = "discrete"  # only Reals can be continuous
+    declared = entry.get("type")
+    if declared and declared not in types and declared not in enumerations:
+        raise InterfaceError(f"{entry['name']}: unknown type {declared!r}")
+    unit = types[declared]["unit"] if declared in types else entry.get("unit")
+    return Variable(name=entry["name"], vr=vr, causality=causality, variability=variability,
+                    initial=entry.get("initial", _DEFAULT_INITIAL[causality]), vtype=vtype,
+                    start=entry.get("start"), declared_type=declared, unit=unit,
+                    min=entry.get("min"), max=entry.get("max"),
+                    description=entry.get("description", ""), depends=entry.get("depends"),
+                    max_derivative_order=entry.get("max_derivative_order", 0),
+                    derivative=entry.get("derivative"), nominal=entry.get("nominal"),
+                    depends_on_states=entry.get("depends_on_states"),
+                    depends_on_parameters=entry.get("depends_on_parameters"),
+                    also_used_when=entry.get("also_used_when"), event_indicator=entry.get("event_indicator", False))
+
+
+def _check_dependencies(variables: list[Variable]) -> None:
+    """depends names inputs, depends_on_states continuous states, depends_on_parameters tunable
+    parameters (and only beside one of the other two)."""
+    names = [v.name for v in variables]
     states = {v.derivative for v in variables if v.derivative}
     for v in variables:
         for d in v.depends or []:
@@ -276,20 +297,19 @@ def load_interface(model_dir: Path) -> ModelInterface:
                 raise InterfaceError(f"{v.name}: depends_on_parameters names {d!r}, which is not a tunable parameter")
         if v.depends_on_parameters is not None and v.depends is None and v.depends_on_states is None:
             raise InterfaceError(f"{v.name}: depends_on_parameters needs depends or depends_on_states")
-    _check_enumerated(variables, enumerations)
+
+
+def _model_options(model: str, raw: dict, variables: list[Variable]) -> tuple[bool, str | None]:
+    """The table's model-wide options: directional_derivatives (a bool) and sample_period (the
+    name of a Real parameter, or None)."""
     directional = raw.get("directional_derivatives", False)
     if not isinstance(directional, bool):
-        raise InterfaceError(f"{model_dir.name}: directional_derivatives = {directional!r} must be true or false")
+        raise InterfaceError(f"{model}: directional_derivatives = {directional!r} must be true or false")
     period = raw.get("sample_period")
     if period is not None and not any(v.name == period and v.causality == "parameter" and v.vtype == "Real"
                                       for v in variables):
-        raise InterfaceError(f"{model_dir.name}: sample_period = {period!r} is not a Real parameter")
-    return ModelInterface(name=raw["name"], description=raw["description"], variables=variables,
-                          sources=raw["sources"], can_handle_variable_step=raw["can_handle_variable_step"],
-                          default_experiment=raw["default_experiment"], units=shared["units"],
-                          types=shared["types"], folder=model_dir, counts=counts,
-                          directional_derivatives=directional, enumerations=enumerations,
-                          sample_period=period)
+        raise InterfaceError(f"{model}: sample_period = {period!r} is not a Real parameter")
+    return directional, period
 
 
 @functools.lru_cache(maxsize=None)
