@@ -14,12 +14,26 @@ from l1_pneumatic_cosim.fmu.xml_parts import (XML_DECLARATION, bound, compiled_s
 
 
 def render_model_description(iface: ModelInterface, guid: str, date: str) -> str:
-    """modelDescription.xml as text (interface_guid hashes it, rendered without GUID and date)."""
+    """modelDescription.xml as text (interface_guid hashes it, rendered without GUID and date),
+    its elements in the schema's order."""
     units, types = used_types(iface)
     de = iface.default_experiment
     root = element(None, "fmiModelDescription", fmiVersion="2.0", modelName=iface.name, guid=guid,
                     description=iface.description, generationTool=GENERATION_TOOL, generationDateAndTime=date,
                     variableNamingConvention="flat", numberOfEventIndicators=str(len(iface.event_indicators)))
+    _interfaces(root, iface)
+    unit_definitions(root, units)
+    _type_definitions(root, types, used_enumerations(iface))
+    log_categories(root, LOG_CATEGORIES)
+    element(root, "DefaultExperiment", startTime=de["start"], stopTime=de["stop"], stepSize=de["step"],
+             tolerance=de.get("tolerance"))
+    _model_variables(root, iface)
+    _model_structure(root, iface)
+    return XML_DECLARATION + "\n" + etree.tostring(root, encoding="unicode", pretty_print=True)
+
+
+def _interfaces(root, iface: ModelInterface) -> None:
+    """ModelExchange (if the model has it) and CoSimulation, each with the sources they compile."""
     directional = str(iface.directional_derivatives).lower()
     if iface.model_exchange:  # one binary for both interfaces, as the schema orders them
         me = element(root, "ModelExchange", modelIdentifier=iface.name, completedIntegratorStepNotNeeded="true",
@@ -36,19 +50,21 @@ def render_model_description(iface: ModelInterface, guid: str, date: str) -> str
     files = element(cs, "SourceFiles")
     for f in compiled_sources():
         element(files, "File", name=f)
-    unit_definitions(root, units)
-    enums = used_enumerations(iface)
-    if types or enums:
-        type_defs = element(root, "TypeDefinitions")
-        for t in types:
-            simple = element(type_defs, "SimpleType", name=t["name"])
-            element(simple, "Real", quantity=t["quantity"], unit=t["unit"], displayUnit=t.get("displayUnit"))
-        for enum in enums:
-            simple = element(type_defs, "SimpleType", name=enum.name, description=enum.description or None)
-            enumeration_items(element(simple, "Enumeration"), enum)
-    log_categories(root, LOG_CATEGORIES)
-    element(root, "DefaultExperiment", startTime=de["start"], stopTime=de["stop"], stepSize=de["step"],
-             tolerance=de.get("tolerance"))
+
+
+def _type_definitions(root, types: list, enums: list) -> None:
+    if not (types or enums):
+        return
+    type_defs = element(root, "TypeDefinitions")
+    for t in types:
+        simple = element(type_defs, "SimpleType", name=t["name"])
+        element(simple, "Real", quantity=t["quantity"], unit=t["unit"], displayUnit=t.get("displayUnit"))
+    for enum in enums:
+        simple = element(type_defs, "SimpleType", name=enum.name, description=enum.description or None)
+        enumeration_items(element(simple, "Enumeration"), enum)
+
+
+def _model_variables(root, iface: ModelInterface) -> None:
     variables = element(root, "ModelVariables")
     for i, v in enumerate(iface.variables, 1):
         variables.append(etree.Comment(f" {i} "))  # the index ModelStructure refers to
@@ -59,6 +75,10 @@ def render_model_description(iface: ModelInterface, guid: str, date: str) -> str
         element(sv, v.vtype, declaredType=v.declared_type, unit=unit, start=start_value(v), min=bound(v, v.min),
                  max=bound(v, v.max), nominal=xml_number(float(v.nominal)) if v.nominal is not None else None,
                  derivative=str(iface.index(v.derivative)) if v.derivative else None)
+
+
+def _model_structure(root, iface: ModelInterface) -> None:
+    """Outputs and (Model Exchange) Derivatives with their dependencies, then InitialUnknowns."""
     structure = element(root, "ModelStructure")
     outputs = element(structure, "Outputs")
     for v in iface.variables:
@@ -74,7 +94,6 @@ def render_model_description(iface: ModelInterface, guid: str, date: str) -> str
     initial = element(structure, "InitialUnknowns")
     for v in initial_unknowns(iface):
         element(initial, "Unknown", index=str(iface.index(v.name)))
-    return XML_DECLARATION + "\n" + etree.tostring(root, encoding="unicode", pretty_print=True)
 
 
 def interface_guid(iface: ModelInterface) -> str:

@@ -49,33 +49,47 @@ def _vrs(iface: ModelInterface, names) -> str:
 
 def render_model_description(iface: ModelInterface, token: str, date: str) -> str:
     """modelDescription.xml (FMI 3.0) as text; instantiation_token hashes it rendered without
-    token and date."""
+    token and date. Its elements in the schema's order."""
     units, types = used_types(iface)
     de = iface.default_experiment
-    me = iface.model_exchange
-    directional = iface.directional_derivatives
-    flag = {True: "true", False: None}  # capabilities are written only where true (false is the default)
     root = element(None, "fmiModelDescription", fmiVersion=FMI_VERSION, modelName=iface.name,
                     instantiationToken=token, description=iface.description, generationTool=GENERATION_TOOL,
                     generationDateAndTime=date, variableNamingConvention="flat")
-    common = dict(modelIdentifier=iface.name, canGetAndSetFMUState="true", canSerializeFMUState="true",
-                  providesDirectionalDerivatives=flag[directional], providesAdjointDerivatives=flag[directional])
-    if me:
-        element(root, "ModelExchange", **common)  # needsCompletedIntegratorStep: false (the default)
-    element(root, "CoSimulation", **common,
-             canHandleVariableCommunicationStepSize=str(iface.can_handle_variable_step).lower())
+    _interfaces(root, iface)
     unit_definitions(root, units)
-    enums = used_enumerations(iface)
-    if types or enums:
-        type_defs = element(root, "TypeDefinitions")
-        for t in types:
-            element(type_defs, "Float64Type", name=t["name"], quantity=t["quantity"], unit=t["unit"],
-                     displayUnit=t.get("displayUnit"))
-        for enum in enums:
-            enumeration_items(element(type_defs, "EnumerationType", name=enum.name, description=enum.description or None), enum)
+    _type_definitions(root, types, used_enumerations(iface))
     log_categories(root, CATEGORIES)
     element(root, "DefaultExperiment", startTime=de["start"], stopTime=de["stop"], tolerance=de.get("tolerance"),
              stepSize=de["step"])
+    _model_variables(root, iface)
+    _model_structure(root, iface)
+    return XML_DECLARATION + "\n" + etree.tostring(root, encoding="unicode", pretty_print=True)
+
+
+def _interfaces(root, iface: ModelInterface) -> None:
+    directional = iface.directional_derivatives
+    flag = {True: "true", False: None}  # capabilities are written only where true (false is the default)
+    common = dict(modelIdentifier=iface.name, canGetAndSetFMUState="true", canSerializeFMUState="true",
+                  providesDirectionalDerivatives=flag[directional], providesAdjointDerivatives=flag[directional])
+    if iface.model_exchange:
+        element(root, "ModelExchange", **common)  # needsCompletedIntegratorStep: false (the default)
+    element(root, "CoSimulation", **common,
+             canHandleVariableCommunicationStepSize=str(iface.can_handle_variable_step).lower())
+
+
+def _type_definitions(root, types: list, enums: list) -> None:
+    if not (types or enums):
+        return
+    type_defs = element(root, "TypeDefinitions")
+    for t in types:
+        element(type_defs, "Float64Type", name=t["name"], quantity=t["quantity"], unit=t["unit"],
+                 displayUnit=t.get("displayUnit"))
+    for enum in enums:
+        enumeration_items(element(type_defs, "EnumerationType", name=enum.name, description=enum.description or None), enum)
+
+
+def _model_variables(root, iface: ModelInterface) -> None:
+    """The independent variable (time), then the model's variables."""
     variables = element(root, "ModelVariables")
     element(variables, "Float64", name=INDEPENDENT, valueReference=str(independent_vr(iface)),
              description="simulation time", causality="independent", variability="continuous")
@@ -90,6 +104,11 @@ def render_model_description(iface: ModelInterface, token: str, date: str) -> st
                  min=bound(v, v.min), max=bound(v, v.max),
                  nominal=xml_number(float(v.nominal)) if v.nominal is not None else None,
                  derivative=str(iface.variable(derivative).vr) if derivative else None)
+
+
+def _model_structure(root, iface: ModelInterface) -> None:
+    """Outputs, state derivatives (with the tunable parameters they depend on), initial unknowns,
+    event indicators."""
     structure = element(root, "ModelStructure")
     for v in iface.variables:
         if v.causality == "output":
@@ -106,7 +125,6 @@ def render_model_description(iface: ModelInterface, token: str, date: str) -> st
         deps = dependencies(iface, v)
         element(structure, "EventIndicator", valueReference=str(v.vr),
                  dependencies=_vrs(iface, deps) if deps is not None else None)
-    return XML_DECLARATION + "\n" + etree.tostring(root, encoding="unicode", pretty_print=True)
 
 
 def instantiation_token(iface: ModelInterface) -> str:
