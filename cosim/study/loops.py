@@ -112,16 +112,22 @@ class _PythonSide:
         pass
 
 
+def _set_up(role: str, fmu, scenario: Scenario, params: Mapping | None) -> FMUInstance:
+    """The FMU loaded and set up for the scenario's run with these parameters (closed if that fails)."""
+    instance = FMUInstance(role, fmu)
+    try:
+        instance.setup(scenario.start, scenario.stop, params or {})
+    except BaseException:
+        instance.close()
+        raise
+    return instance
+
+
 class _FMUSide:
     """A controller FMU as the loop's controller: its inputs set and u read at t_k, then stepped."""
 
     def __init__(self, fmu, scenario: Scenario, params: Mapping | None):
-        self.instance = FMUInstance("controller", fmu)
-        try:
-            self.instance.setup(scenario.start, scenario.stop, params or {})
-        except BaseException:
-            self.instance.close()
-            raise
+        self.instance = _set_up("controller", fmu, scenario, params)
         self.inputs = list(self.instance.inputs)
         self.in_vr = [self.instance.variables[name].vr for name in self.inputs]
         self.u_vr = [self.instance.variables["u"].vr]
@@ -166,12 +172,7 @@ class _PlantSide:
     applied and the step taken in `sub` sub-steps with F_ext refreshed before each."""
 
     def __init__(self, fmu, scenario: Scenario, params: Mapping | None, sub: int, force):
-        self.instance = FMUInstance("plant", fmu)
-        try:
-            self.instance.setup(scenario.start, scenario.stop, params or {})
-        except BaseException:
-            self.instance.close()
-            raise
+        self.instance = _set_up("plant", fmu, scenario, params)
         self.vr = {name: self.instance.variables[name].vr for name in (*PLANT_OUTPUTS, "y_true", "F_ext", "u")}
         self.meas = [self.vr[m] for m in PLANT_OUTPUTS] + [self.vr["y_true"]]
         self.sub, self.force = sub, force
