@@ -58,7 +58,9 @@ SOFT_POLES = (260.0, 15.0, 15.0)
 #: the ablation: k2 = 240, just below it
 BELOW_POLES = (180.0, 30.0, 30.0)
 #: the law searched for dry friction on the bench observer (search(); printed by
-#: `python -m l1_pneumatic_cosim.study.friction_damping --search`): poles p1, p2 = p3, and obs_w0
+#: `python -m l1_pneumatic_cosim.study.friction_damping --search`): poles p1, p2 = p3, and obs_w0,
+#: rounded (the friction runs are a rough landscape: the search's own point scores 1.19 at 0.2π,
+#: this one and its 1 % neighbours 1.21-1.22)
 SEARCHED_POLES, SEARCHED_W0 = (310.4, 16.55, 16.55), 58.5
 #: where the search starts: the softest poles tried, obs_w0 80
 SEARCH_START = (SOFT_POLES[0], SOFT_POLES[1], 80.0)
@@ -337,7 +339,7 @@ def _searched_sentence(runs: dict) -> str:
     p1, p2, w0 = SEARCH_START
     return ("Searched for dry friction (search: Nelder-Mead on the worse badness of the two friction runs, the "
             f"larger of mean abs(e) and du_rms over its target, from poles {p1:g}/{p2:g}/{p2:g} and obs_w0 {w0:g}), "
-            f"the law found (the table's last row: poles {'/'.join(f'{p:g}' for p in SEARCHED_POLES)}, k2 "
+            f"the law it found, rounded (the table's last row: poles {'/'.join(f'{p:g}' for p in SEARCHED_POLES)}, k2 "
             f"{gains(SEARCHED_POLES)[0]:g}, obs_w0 {SEARCHED_W0:g}) gives "
             + ", ".join(f"{_cell(got[t], t)} ({written(t)})" for t in TRAJECTORIES)
             + ", x" + " / x".join(f"{badness(got[t], t):.2f}" for t in TRAJECTORIES)
