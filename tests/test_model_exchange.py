@@ -313,6 +313,83 @@ def test_declared_dependencies_hold_every_known_that_moves_an_unknown(fmu_dir, v
     assert version == 2 or {"M", "F_c", "k_stop"} <= moving["a"] and "C_max" in moving["der_p_P"]
 
 
+#: the plant's tunable parameters (FMI 3.0's knowns) and their nominal sizes, for the differences' steps
+TUNABLE = {"M": 17.0, "b_v": 150.0, "p_s": 7e5, "p_e": 1e5, "C_max": 1e-8, "C_leak": 1e-10, "u_max": 10.0,
+           "k_stop": 1e6, "d_stop": 2e3, "F_c": 100.0, "F_s": 150.0, "v_s": 0.01, "v_t": 1e-3}
+
+
+@pytest.mark.parametrize("friction", [False, True], ids=["viscous", "dry-friction"])
+def test_fmi3_jacobian_with_respect_to_the_tunable_parameters(fmu_dir, friction, monkeypatch):
+    """FMI 3.0's knowns are whatever <ModelStructure>'s dependencies may name, the tunable
+    parameters included: their columns of the Jacobian against central differences (each parameter
+    set in Event Mode; a forward difference at a parameter's lower bound, where the model is linear
+    in it: F_c and F_s at 0), at random states, end stops and the valve's clamp included; a mixed
+    seed over states, inputs and parameters; the adjoint is the transpose."""
+    from fmpy import read_model_description
+    md = read_model_description(str(plant_path(fmu_dir, 3)))
+    assert sorted(v.name for v in md.modelVariables if v.causality == "parameter" and v.variability == "tunable") \
+        == sorted(TUNABLE)
+    for name, size in TUNABLE.items():
+        monkeypatch.setitem(NOMINAL, name, size)
+    p = Plant(fmu_dir, 3, me=True, **(FRICTION if friction else {}))
+    rng = random.Random(41 + friction)
+    unknowns = DERIVATIVES + OUTPUTS + LOCALS
+    knowns = list(TUNABLE)
+    start = dict(zip(knowns, p.get(*knowns)))
+    moved = set()
+    for trial in range(12):
+        x, inputs = random_point(rng)
+        assert p.set_states(x) == OK
+        p.event()  # the end-stop relation of the point, frozen over the differences
+
+        def values_at(pt):
+            assert p.call("EnterEventMode") == OK and p.set(**{k: pt[k] for k in knowns}) == OK
+            assert p.call("EnterContinuousTimeMode") == OK
+            return me_values(p, x, inputs, unknowns)
+
+        columns = []
+        for col in knowns:
+            h = 1e-6 * max(abs(start[col]), NOMINAL[col])
+            up, down = dict(start), dict(start)
+            up[col] += h
+            if start[col] - h >= 0.0:
+                down[col] -= h
+            else:
+                h /= 2  # a forward difference: (f(x + h) - f(x)) / h
+            columns.append([(a - b) / (2 * h) for a, b in zip(values_at(up), values_at(down))])
+        fd = [list(r) for r in zip(*columns)]
+        values = values_at(start)
+        jac = [[0.0] * len(knowns) for _ in unknowns]
+        for j in range(len(knowns)):
+            status, column = p.directional(unknowns, knowns, [1.0 if k == j else 0.0 for k in range(len(knowns))])
+            assert status == OK, p.f.messages()[-1:]
+            for i, v in enumerate(column):
+                jac[i][j] = v
+        compare(jac, fd, unknowns, knowns, values, f"fmi3 ME trial {trial}, friction {friction}, at {x}, {inputs}")
+        # a mixed seed over states, inputs and parameters is the sum of its columns
+        mixed_knowns = STATES + INPUTS + knowns
+        seed = [rng.uniform(-1, 1) for _ in mixed_knowns]
+        status, mixed = p.directional(unknowns, mixed_knowns, seed)
+        assert status == OK
+        status, on_states = p.directional(unknowns, STATES + INPUTS, seed[:6])
+        assert status == OK
+        for i in range(len(unknowns)):
+            expected = on_states[i] + sum(jac[i][j] * seed[6 + j] for j in range(len(knowns)))
+            assert mixed[i] == pytest.approx(expected, rel=1e-10, abs=1e-10 * (abs(on_states[i]) + sum(
+                abs(jac[i][j] * seed[6 + j]) for j in range(len(knowns))) + 1e-300))
+        wseed = [rng.uniform(-1, 1) for _ in unknowns]
+        status, adj = p.adjoint(unknowns, knowns, wseed)
+        assert status == OK
+        for j in range(len(knowns)):
+            expected = sum(wseed[i] * jac[i][j] for i in range(len(unknowns)))
+            assert adj[j] == pytest.approx(expected, rel=1e-10, abs=1e-10 * (sum(abs(wseed[i] * jac[i][j])
+                                                                                for i in range(len(unknowns))) + 1e-300))
+        moved |= {k for j, k in enumerate(knowns) if any(row[j] != 0.0 for row in jac)}
+    p.free()
+    # every column is nonzero somewhere (the test can see it), but v_s and v_t without friction
+    assert moved == set(knowns) - (set() if friction else {"v_s", "v_t"})
+
+
 def test_co_simulation_jacobian_with_respect_to_the_inputs(fmu_dir, version):
     """In co-simulation the knowns are the inputs, at a communication point of a running plant."""
     p = Plant(fmu_dir, version, me=False, **FRICTION)
@@ -350,9 +427,12 @@ def test_co_simulation_jacobian_with_respect_to_the_inputs(fmu_dir, version):
 def test_bad_derivative_requests_are_refused_with_a_message(fmu_dir, version):
     p = Plant(fmu_dir, version, me=True)
     f = p.f
-    for unknowns, knowns, text in [(["u"], ["F_ext"], "cannot be an unknown"), (["M"], ["u"], "cannot be an unknown"),
-                                   (["a"], ["M"], "cannot be a known"), (["a"], ["y"], "cannot be a known"),
-                                   (["a"], ["noise_seed"], "cannot be a known")]:
+    refused = [(["u"], ["F_ext"], "cannot be an unknown"), (["M"], ["u"], "cannot be an unknown"),
+               (["a"], ["y"], "cannot be a known"), (["a"], ["noise_seed"], "cannot be a known"),
+               (["a"], ["S"], "cannot be a known")]           # a fixed parameter: frozen after initialization
+    if version == 2:                                          # FMI 2.0's knowns have no parameters
+        refused.append((["a"], ["M"], "cannot be a known"))
+    for unknowns, knowns, text in refused:
         status, _ = p.directional(unknowns, knowns, [1.0])
         assert status == ERROR and text in f.messages()[-1], (unknowns, knowns, f.messages()[-1:])
     status, _ = p.directional(["a"], ["u"], [math.nan])

@@ -151,6 +151,29 @@ static Dual d_sqrt(Dual a) {
     double r = sqrt(a.v);
     return dual(r, r > 0.0 ? a.d / (2.0 * r) : 0.0);
 }
+static Dual d_exp(Dual a) {
+    double e = exp(a.v);
+    return dual(e, e * a.d);
+}
+static Dual d_tanh(Dual a) {
+    double t = tanh(a.v);
+    return dual(t, (1.0 - t * t) * a.d);
+}
+
+/* The tunable parameters with their tangents (the seeds on them: FMI 3.0's knowns include the
+ * tunable parameters); the fixed ones enter as constants (Plant). */
+typedef struct {
+    Dual M, b_v, p_s, p_e, C_max, C_leak, u_max, k_stop, d_stop, F_c, F_s, v_s, v_t;
+} Tunables;
+
+static Tunables tunables_from(const Plant *p, const double seed[N_VARIABLES]) {
+    Tunables q = {dual(p->M, seed[VR_M]),         dual(p->b_v, seed[VR_b_v]),       dual(p->p_s, seed[VR_p_s]),
+                  dual(p->p_e, seed[VR_p_e]),     dual(p->C_max, seed[VR_C_max]),   dual(p->C_leak, seed[VR_C_leak]),
+                  dual(p->u_max, seed[VR_u_max]), dual(p->k_stop, seed[VR_k_stop]), dual(p->d_stop, seed[VR_d_stop]),
+                  dual(p->F_c, seed[VR_F_c]),     dual(p->F_s, seed[VR_F_s]),       dual(p->v_s, seed[VR_v_s]),
+                  dual(p->v_t, seed[VR_v_t])};
+    return q;
+}
 
 static Dual flow_function_d(Dual x, double b_crit, double x_lam) {
     if (x.v <= b_crit) return dual(1.0, 0.0);
@@ -169,43 +192,42 @@ static Dual orifice_flow_d(Dual C, Dual p1, Dual p2, const Plant *p) {
     return p1.v >= p2.v ? m : d_scale(-1.0, m);
 }
 
-static void valve_flows_d(Dual u, Dual pP, Dual pN, const Plant *p, Dual *qP, Dual *qN) {
-    Dual uc = u.v < -p->u_max ? dual(-p->u_max, 0.0) : u.v > p->u_max ? dual(p->u_max, 0.0) : u;
+static void valve_flows_d(Dual u, Dual pP, Dual pN, const Plant *p, const Tunables *q, Dual *qP, Dual *qN) {
+    Dual uc = u.v < -p->u_max ? d_scale(-1.0, q->u_max) : u.v > p->u_max ? q->u_max : u;
     Dual open_A = uc.v > 0.0 ? uc : dual(0.0, 0.0), open_B = uc.v < 0.0 ? d_scale(-1.0, uc) : dual(0.0, 0.0);
-    Dual A = d_add(d_scale(p->C_max / p->u_max, open_A), dual(p->C_leak, 0.0));
-    Dual B = d_add(d_scale(p->C_max / p->u_max, open_B), dual(p->C_leak, 0.0));
-    Dual ps = dual(p->p_s, 0.0), pe = dual(p->p_e, 0.0);
-    *qP = d_sub(orifice_flow_d(A, ps, pP, p), orifice_flow_d(B, pP, pe, p));
-    *qN = d_sub(orifice_flow_d(B, ps, pN, p), orifice_flow_d(A, pN, pe, p));
+    Dual per_volt = d_div(q->C_max, q->u_max);
+    Dual A = d_add(d_mul(per_volt, open_A), q->C_leak);
+    Dual B = d_add(d_mul(per_volt, open_B), q->C_leak);
+    *qP = d_sub(orifice_flow_d(A, q->p_s, pP, p), orifice_flow_d(B, pP, q->p_e, p));
+    *qN = d_sub(orifice_flow_d(B, q->p_s, pN, p), orifice_flow_d(A, pN, q->p_e, p));
 }
 
-static Dual end_stop_force_d(Dual y, Dual v, int contact, const Plant *p) {
+static Dual end_stop_force_d(Dual y, Dual v, int contact, const Plant *p, const Tunables *q) {
     if (contact == 0) return dual(0.0, 0.0);
-    return d_sub(d_scale(-p->k_stop, d_sub(y, dual(contact * p->y_stop, 0.0))), d_scale(p->d_stop, v));
+    return d_sub(d_mul(d_scale(-1.0, q->k_stop), d_sub(y, dual(contact * p->y_stop, 0.0))), d_mul(q->d_stop, v));
 }
 
-static Dual friction_force_d(Dual v, const Plant *p) {
-    if (p->F_c == 0.0 && p->F_s == 0.0) return dual(0.0, 0.0);
-    Dual r = d_scale(1.0 / p->v_s, v);
-    double e = exp(-r.v * r.v), t = tanh(v.v / p->v_t);
-    Dual level = dual(p->F_c + (p->F_s - p->F_c) * e, (p->F_s - p->F_c) * e * (-2.0 * r.v * r.d));
-    Dual sign = dual(t, (1.0 - t * t) * v.d / p->v_t);
-    return d_mul(level, sign);
+static Dual friction_force_d(Dual v, const Tunables *q) {
+    /* no friction, and no seed on its levels: 0 (v_s and v_t need not be positive then) */
+    if (q->F_c.v == 0.0 && q->F_s.v == 0.0 && q->F_c.d == 0.0 && q->F_s.d == 0.0) return dual(0.0, 0.0);
+    Dual r = d_div(v, q->v_s);
+    Dual level = d_add(q->F_c, d_mul(d_sub(q->F_s, q->F_c), d_exp(d_scale(-1.0, d_mul(r, r)))));
+    return d_mul(level, d_tanh(d_div(v, q->v_t)));
 }
 
-static Dual acceleration_d(const Dual x[N_STATES], Dual F_ext, int contact, const Plant *p) {
-    Dual force = d_sub(d_scale(p->S, d_sub(x[PP], x[PN])), d_scale(p->b_v, x[VEL]));
-    force = d_add(d_sub(d_sub(force, friction_force_d(x[VEL], p)), F_ext), end_stop_force_d(x[Y], x[VEL], contact, p));
-    return d_scale(1.0 / p->M, force);
+static Dual acceleration_d(const Dual x[N_STATES], Dual F_ext, int contact, const Plant *p, const Tunables *q) {
+    Dual force = d_sub(d_scale(p->S, d_sub(x[PP], x[PN])), d_mul(q->b_v, x[VEL]));
+    force = d_add(d_sub(d_sub(force, friction_force_d(x[VEL], q)), F_ext), end_stop_force_d(x[Y], x[VEL], contact, p, q));
+    return d_div(force, q->M);
 }
 
-static void rhs_d(const Dual x[N_STATES], Dual u, Dual F_ext, int contact, const Plant *p, Dual dx[N_STATES], Dual *qP,
-                  Dual *qN) {
+static void rhs_d(const Dual x[N_STATES], Dual u, Dual F_ext, int contact, const Plant *p, const Tunables *q,
+                  Dual dx[N_STATES], Dual *qP, Dual *qN) {
     double rT = p->r * p->T;
     Dual VP = d_add(dual(p->V0, 0.0), d_scale(p->S, x[Y])), VN = d_sub(dual(p->V0, 0.0), d_scale(p->S, x[Y]));
-    valve_flows_d(u, x[PP], x[PN], p, qP, qN);
+    valve_flows_d(u, x[PP], x[PN], p, q, qP, qN);
     dx[Y] = x[VEL];
-    dx[VEL] = acceleration_d(x, F_ext, contact, p);
+    dx[VEL] = acceleration_d(x, F_ext, contact, p, q);
     dx[PP] = d_div(d_scale(p->k * rT, d_sub(*qP, d_scale(p->S / rT, d_mul(x[PP], x[VEL])))), VP);
     dx[PN] = d_div(d_scale(p->k * rT, d_add(*qN, d_scale(p->S / rT, d_mul(x[PN], x[VEL])))), VN);
 }
@@ -425,7 +447,8 @@ void model_directional_derivative(FmuInstance *inst, const double seed[N_VARIABL
                          dual(x[PN], seed[VR_p_N_true])};
     Dual dx[N_STATES], qP, qN;
     const int contact = current_contact(inst, &p);
-    rhs_d(xd, dual(V(u), seed[VR_u]), dual(V(F_ext), seed[VR_F_ext]), contact, &p, dx, &qP, &qN);
+    const Tunables q = tunables_from(&p, seed);
+    rhs_d(xd, dual(V(u), seed[VR_u]), dual(V(F_ext), seed[VR_F_ext]), contact, &p, &q, dx, &qP, &qN);
     /* Model Exchange has no sensor noise or quantisation: the measured outputs are the states */
     sensitivity[VR_y_true] = sensitivity[VR_y] = xd[Y].d;
     sensitivity[VR_v] = xd[VEL].d;
@@ -434,8 +457,8 @@ void model_directional_derivative(FmuInstance *inst, const double seed[N_VARIABL
     sensitivity[VR_p_N_true] = sensitivity[VR_p_N] = xd[PN].d;
     sensitivity[VR_q_P] = qP.d;
     sensitivity[VR_q_N] = qN.d;
-    sensitivity[VR_F_stop] = end_stop_force_d(xd[Y], xd[VEL], contact, &p).d;
-    sensitivity[VR_F_fric] = friction_force_d(xd[VEL], &p).d;
+    sensitivity[VR_F_stop] = end_stop_force_d(xd[Y], xd[VEL], contact, &p, &q).d;
+    sensitivity[VR_F_fric] = friction_force_d(xd[VEL], &q).d;
     sensitivity[VR_der_y_true] = dx[Y].d;
     sensitivity[VR_der_v] = dx[VEL].d;
     sensitivity[VR_der_p_P] = dx[PP].d;

@@ -341,10 +341,11 @@ FmuStatus fmu_completed_integrator_step(FmuInstance *inst, const char *function,
 
 /* Partial derivatives: sensitivity = J seed (directional) or seed^T J (adjoint), J the Jacobian
  * of the unknowns (outputs, state derivatives, locals) with respect to the knowns (inputs; in
- * Model Exchange also the continuous states; the independent variable, on which nothing
+ * Model Exchange also the continuous states; with tunable_knowns, FMI 3.0's, the tunable
+ * parameters that its <ModelStructure> lists; the independent variable, on which nothing
  * depends, as FMU_INDEPENDENT_VR when the layer has one). */
 FmuStatus fmu_partial_derivatives(FmuInstance *inst, const char *function, unsigned allowed, int adjoint,
-                                  const unsigned unknowns[], size_t n_unknowns, const unsigned knowns[],
+                                  int tunable_knowns, const unsigned unknowns[], size_t n_unknowns, const unsigned knowns[],
                                   size_t n_knowns, const double seed[], size_t n_seed, double sensitivity[],
                                   size_t n_sensitivity);
 

@@ -201,7 +201,7 @@ static FmuStatus check_unknown(const FmuInstance *inst, const char *function, un
     return FMU_ERROR;
 }
 
-static FmuStatus check_known(const FmuInstance *inst, const char *function, unsigned vr) {
+static FmuStatus check_known(const FmuInstance *inst, const char *function, unsigned vr, int tunable_knowns) {
     if (core_is_independent(vr)) return FMU_OK;
     if (vr >= N_VARIABLES) {
         LOG_ERROR(inst, "%s: unknown value reference %u among the knowns", function, vr);
@@ -209,10 +209,13 @@ static FmuStatus check_known(const FmuInstance *inst, const char *function, unsi
     }
     const FmuVariable *var = &FMU_VARIABLES[vr];
     if (var->type == FMU_REAL && var->causality == FMU_INPUT) return FMU_OK;
+    if (tunable_knowns && var->type == FMU_REAL && var->causality == FMU_PARAMETER && var->variability == FMU_TUNABLE)
+        return FMU_OK;
     if (var->type == FMU_REAL && core_state_index(vr) >= 0 && fmu_is_model_exchange(inst) &&
         inst->data.phase != PHASE_INITIALIZATION_MODE)
         return FMU_OK;
-    LOG_ERROR(inst, "%s: %s cannot be a known: the knowns are the inputs%s", function, var->name,
+    LOG_ERROR(inst, "%s: %s cannot be a known: the knowns are the inputs%s%s", function, var->name,
+              tunable_knowns ? ", the tunable parameters" : "",
               fmu_is_model_exchange(inst) ? " and, after initialization, the continuous states"
                                           : " (in co-simulation the states are internal)");
     return FMU_ERROR;
@@ -220,7 +223,7 @@ static FmuStatus check_known(const FmuInstance *inst, const char *function, unsi
 #endif
 
 FmuStatus fmu_partial_derivatives(FmuInstance *inst, const char *function, unsigned allowed, int adjoint,
-                                  const unsigned unknowns[], size_t n_unknowns, const unsigned knowns[],
+                                  int tunable_knowns, const unsigned unknowns[], size_t n_unknowns, const unsigned knowns[],
                                   size_t n_knowns, const double seed[], size_t n_seed, double sensitivity[],
                                   size_t n_sensitivity) {
 #if MODEL_PROVIDES_DIRECTIONAL_DERIVATIVES
@@ -239,7 +242,7 @@ FmuStatus fmu_partial_derivatives(FmuInstance *inst, const char *function, unsig
     for (size_t i = 0; i < n_unknowns; i++)
         if (check_unknown(inst, function, unknowns[i]) != FMU_OK) return FMU_ERROR;
     for (size_t j = 0; j < n_knowns; j++)
-        if (check_known(inst, function, knowns[j]) != FMU_OK) return FMU_ERROR;
+        if (check_known(inst, function, knowns[j], tunable_knowns) != FMU_OK) return FMU_ERROR;
     for (size_t k = 0; k < n_seed; k++) {
         if (!isfinite(seed[k])) {
             LOG_ERROR(inst, "%s: seed[%zu] = %g is not a finite number", function, k, seed[k]);
@@ -278,7 +281,7 @@ FmuStatus fmu_partial_derivatives(FmuInstance *inst, const char *function, unsig
     }
     return FMU_OK;
 #else
-    (void)allowed, (void)adjoint, (void)unknowns, (void)n_unknowns, (void)knowns, (void)n_knowns, (void)seed;
+    (void)allowed, (void)adjoint, (void)tunable_knowns, (void)unknowns, (void)n_unknowns, (void)knowns, (void)n_knowns, (void)seed;
     (void)n_seed, (void)sensitivity, (void)n_sensitivity;
     return fmu_not_provided(inst, function, "partial derivatives are not provided by this model "
                             "(its capability flags for directional and adjoint derivatives are false)");

@@ -212,7 +212,7 @@ fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReferenc
                                         const fmi2ValueReference vKnown_ref[], size_t nKnown,
                                         const fmi2Real dvKnown[], fmi2Real dvUnknown[]) {
     REQUIRE_INSTANCE(c);
-    return (fmi2Status)fmu_partial_derivatives(inst, CALL(fmi2GetDirectionalDerivative), 0, vUnknown_ref,
+    return (fmi2Status)fmu_partial_derivatives(inst, CALL(fmi2GetDirectionalDerivative), 0, 0, vUnknown_ref,
                                                nUnknown, vKnown_ref, nKnown, dvKnown, nKnown, dvUnknown, nUnknown);
 }
 

@@ -401,7 +401,7 @@ fmi3Status fmi3GetDirectionalDerivative(fmi3Instance instance, const fmi3ValueRe
                                         const fmi3ValueReference knowns[], size_t nKnowns, const fmi3Float64 seed[],
                                         size_t nSeed, fmi3Float64 sensitivity[], size_t nSensitivity) {
     REQUIRE_INSTANCE(instance);
-    return (fmi3Status)fmu_partial_derivatives(inst, CALL(fmi3GetDirectionalDerivative), 0, unknowns,
+    return (fmi3Status)fmu_partial_derivatives(inst, CALL(fmi3GetDirectionalDerivative), 0, 1, unknowns,
                                                nUnknowns, knowns, nKnowns, seed, nSeed, sensitivity, nSensitivity);
 }
 
@@ -409,7 +409,7 @@ fmi3Status fmi3GetAdjointDerivative(fmi3Instance instance, const fmi3ValueRefere
                                     const fmi3ValueReference knowns[], size_t nKnowns, const fmi3Float64 seed[],
                                     size_t nSeed, fmi3Float64 sensitivity[], size_t nSensitivity) {
     REQUIRE_INSTANCE(instance);
-    return (fmi3Status)fmu_partial_derivatives(inst, CALL(fmi3GetAdjointDerivative), 1, unknowns,
+    return (fmi3Status)fmu_partial_derivatives(inst, CALL(fmi3GetAdjointDerivative), 1, 1, unknowns,
                                                nUnknowns, knowns, nKnowns, seed, nSeed, sensitivity, nSensitivity);
 }
 
