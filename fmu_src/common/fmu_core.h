@@ -342,7 +342,7 @@ FmuStatus fmu_completed_integrator_step(FmuInstance *inst, const char *function,
 /* Partial derivatives: sensitivity = J seed (directional) or seed^T J (adjoint), J the Jacobian
  * of the unknowns (outputs, state derivatives, locals) with respect to the knowns (inputs; in
  * Model Exchange also the continuous states; with tunable_knowns, FMI 3.0's, the tunable
- * parameters that its <ModelStructure> lists; the independent variable, on which nothing
+ * parameters, which its <ModelStructure> lists among the dependencies; the independent variable, on which nothing
  * depends, as FMU_INDEPENDENT_VR when the layer has one). */
 FmuStatus fmu_partial_derivatives(FmuInstance *inst, const char *function, unsigned allowed, int adjoint,
                                   int tunable_knowns, const unsigned unknowns[], size_t n_unknowns, const unsigned knowns[],
@@ -386,7 +386,8 @@ int model_update_relations(FmuInstance *inst);
 
 #if MODEL_PROVIDES_DIRECTIONAL_DERIVATIVES
 /* Forward-mode derivatives at the current state and inputs: seed[vr] is the tangent of every
- * known (inputs; continuous states in Model Exchange; 0 elsewhere); writes into
+ * known (inputs; continuous states in Model Exchange; in FMI 3.0 the tunable parameters, so a
+ * model that provides derivatives carries each of their seeds; 0 elsewhere); writes into
  * sensitivity[vr] the tangent of every output and local (0 for the rest). Changes nothing. */
 void model_directional_derivative(FmuInstance *inst, const double seed[N_VARIABLES],
                                   double sensitivity[N_VARIABLES]);
