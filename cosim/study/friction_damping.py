@@ -40,12 +40,12 @@ from scipy.linalg import expm
 
 from l1_pneumatic_cosim.controller.observer import Observer
 from l1_pneumatic_cosim.loop import Scenario
-from l1_pneumatic_cosim.loop.metrics import window_mask
 from l1_pneumatic_cosim.loop.paper_values import TARGET_DU_RMS
 from l1_pneumatic_cosim.loop.sensing import SENSINGS
-from l1_pneumatic_cosim.study.bench_sensing import (TRAJECTORIES, _cell, badness, on_target, signal_metrics,
-                                                    stribeck_damping, stribeck_pole, written)
+from l1_pneumatic_cosim.study.bench_sensing import (TRAJECTORIES, _cell, badness, on_target, stribeck_damping,
+                                                    stribeck_pole, written)
 from l1_pneumatic_cosim.study.default_runs import fmu_defaults
+from l1_pneumatic_cosim.study.friction_oracle import friction_loop, friction_metrics
 from l1_pneumatic_cosim.study.friction_stops import force_rate_run, stable_sliding_speed
 from l1_pneumatic_cosim.study.robustness import FRICTION
 
@@ -182,16 +182,13 @@ def run_law(poles, obs_w0: float | None, sensing: str, friction: bool, trajector
     (perturbation on, dry friction or the nominal plant): the study's metrics (study.bench_sensing:
     mean |e| over the window on the true position, du_rms over the run, saturation after 1 s)
     and du2_phases."""
-    from l1_pneumatic_cosim.fmu import store
-    from l1_pneumatic_cosim.study.loops import run_loop
     scenario = Scenario(trajectory=trajectory, sensing=sensing)
-    plant = {**SENSINGS[sensing].plant, **(FRICTION_PARAMS if friction else {})}
     law = DampingLaw(ForceModel.fitted(), poles, obs_w0, scenario.step)
-    r = run_loop(scenario, store.ensure_fmus([store.PLANT])[store.PLANT], plant, controller=law)
-    t, e, u = r["t"], r["y_ref"] - r["y"], r["u"]
-    metrics = signal_metrics(t, e, u, law.u_max, float(np.mean(np.abs(e[window_mask(t, scenario.window)]))))
+    sig = friction_loop(scenario, law, friction)
+    t, u = sig["t"], sig["u"]
     y_ref_d = scenario.signals()["y_ref_d"](t)
-    return {**metrics, "phases": du2_phases(t, u, y_ref_d, stable_sliding_speed(FRICTION_PARAMS, law.model.b_v)),
+    return {**friction_metrics(sig, scenario.metric_window(), law.u_max),
+            "phases": du2_phases(t, u, y_ref_d, stable_sliding_speed(FRICTION_PARAMS, law.model.b_v)),
             "k_a": law.k2 * law.model.M / law.model.G}
 
 

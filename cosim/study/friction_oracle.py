@@ -163,12 +163,13 @@ def breakaway_share(t, y, u, speed: float = BREAKAWAY_SPEED, window: float = BRE
     return int(rises.size), float(du2[near].sum() / du2.sum()) if du2.sum() > 0 else 0.0
 
 
-def friction_loop(scenario: Scenario, loop) -> dict:
+def friction_loop(scenario: Scenario, loop, friction: bool = True) -> dict:
     """study.loops.run_loop of a Python controller (a LoopController) on the robustness study's
-    dry-friction plant, with the plant settings of the scenario's sensing."""
+    dry-friction plant (friction False: the nominal plant), with the plant settings of the
+    scenario's sensing."""
     from l1_pneumatic_cosim.fmu import store
     return run_loop(scenario, store.ensure_fmus([store.PLANT])[store.PLANT],
-                    {**dict(FRICTION), **SENSINGS[scenario.sensing].plant}, controller=loop)
+                    {**(dict(FRICTION) if friction else {}), **SENSINGS[scenario.sensing].plant}, controller=loop)
 
 
 def friction_metrics(sig: dict, window, u_max: float) -> dict:
