@@ -193,7 +193,7 @@ static Dual orifice_flow_d(Dual C, Dual p1, Dual p2, const Plant *p) {
 }
 
 static void valve_flows_d(Dual u, Dual pP, Dual pN, const Plant *p, const Tunables *q, Dual *qP, Dual *qN) {
-    Dual uc = u.v < -p->u_max ? d_scale(-1.0, q->u_max) : u.v > p->u_max ? q->u_max : u;
+    Dual uc = u.v < -q->u_max.v ? d_scale(-1.0, q->u_max) : u.v > q->u_max.v ? q->u_max : u;
     Dual open_A = uc.v > 0.0 ? uc : dual(0.0, 0.0), open_B = uc.v < 0.0 ? d_scale(-1.0, uc) : dual(0.0, 0.0);
     Dual per_volt = d_div(q->C_max, q->u_max);
     Dual A = d_add(d_mul(per_volt, open_A), q->C_leak);
