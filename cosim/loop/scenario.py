@@ -23,6 +23,11 @@ REFERENCE_SIGNALS = ("y_ref", "y_ref_d", "y_ref_dd", "y_ref_ddd")
 EXTERNAL_SIGNALS = (*REFERENCE_SIGNALS, "F_ext")
 
 
+def trajectory_text(trajectory: str) -> str:
+    """A trajectory's name as tables, titles and the study's text write it: "0.2pi" -> "0.2π"."""
+    return trajectory.replace("pi", "π")
+
+
 def trajectory_of(omega: float) -> str:
     """The trajectory name of a reference frequency omega (rad/s)."""
     for name, w_over_pi in TRAJECTORIES.items():

@@ -16,7 +16,7 @@ from l1_pneumatic_cosim.fmu import store as fmu_files
 from l1_pneumatic_cosim.fmu.interface import source_interface
 from l1_pneumatic_cosim.loop.controllers import CONTROLLERS, L1_MODEL
 from l1_pneumatic_cosim.loop.paper_values import PAPER_TABLES
-from l1_pneumatic_cosim.loop.scenario import Scenario
+from l1_pneumatic_cosim.loop.scenario import Scenario, trajectory_text
 from l1_pneumatic_cosim.loop.sensing import ESTIMATED, SENSINGS
 from l1_pneumatic_cosim.recording import StagedFolder, check_block, replace_block, write_json
 from l1_pneumatic_cosim.report.run import note_interfaces
@@ -25,7 +25,6 @@ if TYPE_CHECKING:                      # the annotations only
     from l1_pneumatic_cosim.loop import RunResult
 
 TABLE_NUMBER = {"0.2pi": 1, "0.4pi": 2}
-OMEGA_TEXT = {"0.2pi": "0.2π", "0.4pi": "0.4π"}
 #: the rows: the L1 FMU's default (variant 6), the best fixed law from the same signals, the
 #: paper's baselines, all under the run's sensing (bench by default); then the exact-state laws on
 #: exact v and a (EXACT_STATE): the former default (variant 5), its fixed twin, variant 3, the fixed
@@ -70,7 +69,7 @@ def render_table(trajectory: str, sim: Mapping[str, Mapping[str, float]], window
     labels = {k: v + (UNHEALTHY_MARK if k in health and not health[k]["healthy"] else "") for k, v in labels.items()}
     paper = PAPER_TABLES[trajectory]
     n = TABLE_NUMBER[trajectory]
-    lines = [f"## Table {n}. Comparisons of position error e when y_r(t) = 50 sin({OMEGA_TEXT[trajectory]} t) mm",
+    lines = [f"## Table {n}. Comparisons of position error e when y_r(t) = 50 sin({trajectory_text(trajectory)} t) mm",
              "",
              f"Errors in m over t in [{window[0]:g} s, {window[1]:g} s]; *sim* = this co-simulation, "
              "*paper* = the paper's measurements on the bench.",
@@ -155,8 +154,8 @@ def render_summary(results: Mapping[str, Mapping[str, "RunResult"]]) -> str:
     lo, hi = next(r.window for runs in results.values() for r in runs.values())
     trajectories = [t for t in TABLE_NUMBER if t in results]
     lines = ["| controller | it measures | "
-             + " | ".join(f"mean abs(e) {OMEGA_TEXT[t]}: sim / paper (m)" for t in trajectories)
-             + f" | du_rms [{lo:g}, {hi:g}] s {' / '.join(OMEGA_TEXT[t] for t in trajectories)} (V) |",
+             + " | ".join(f"mean abs(e) {trajectory_text(t)}: sim / paper (m)" for t in trajectories)
+             + f" | du_rms [{lo:g}, {hi:g}] s {' / '.join(trajectory_text(t) for t in trajectories)} (V) |",
              "|---|---|" + "---:|" * (len(trajectories) + 1)]
     for key in README_ROWS:
         runs = [results[t][key] for t in trajectories if key in results[t]]
@@ -204,13 +203,13 @@ def run_paper(out_dir: str | Path, stop: float | None = None, fmu_dir=None, buil
                                  for traj, runs in results.items()}, tmp / "metrics.json"))
         l1 = results[FIGURES_TRAJECTORY]["l1"]
         names += paper_figures(l1.data, tmp, suffix=f"_{FIGURES_TRAJECTORY}", subtitle=l1.request.subtitle(),
-                               title=f"{l1.label}, y_r = 50 sin({OMEGA_TEXT[FIGURES_TRAJECTORY]} t) mm")
+                               title=f"{l1.label}, y_r = 50 sin({trajectory_text(FIGURES_TRAJECTORY)} t) mm")
         for traj, runs in results.items():
             shown = {runs[k].label: runs[k].data for k in COMPARED if k in runs}
             names.append(plot_comparison(shown, tmp / f"compare_{traj}.png",
                                          subtitle=next(iter(runs.values())).request.subtitle(),
                                          title=f"Error and control of {len(shown)} controllers, "
-                                               f"y_r = 50 sin({OMEGA_TEXT[traj]} t) mm"))
+                                               f"y_r = 50 sin({trajectory_text(traj)} t) mm"))
         files = [out_dir / p.relative_to(tmp) for p in names]
     if readme is not None:
         files.append(update_readme(readme, render_summary(results)))

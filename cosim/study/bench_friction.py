@@ -15,9 +15,10 @@ import numpy as np
 from l1_pneumatic_cosim.loop import Scenario, run_closed_loop
 from l1_pneumatic_cosim.loop.controllers import controller_spec
 from l1_pneumatic_cosim.loop.paper_values import TARGET_DU_RMS, TARGET_MEAN_ABS_E
+from l1_pneumatic_cosim.loop.scenario import trajectory_text
 from l1_pneumatic_cosim.loop.sensing import SENSINGS
 from l1_pneumatic_cosim.study.bench_sensing import (BENCH_SENSINGS, TRAJECTORIES, _cell, badness, measure, off_target,
-                                                    on_target, run_metrics, scenario_runs, stribeck_pole, written)
+                                                    on_target, run_metrics, scenario_runs, stribeck_pole)
 from l1_pneumatic_cosim.study.default_runs import DEFAULT, FIXED, fmu_defaults, trace
 from l1_pneumatic_cosim.study.friction_damping import damping_intro, damping_note, damping_t4_clause, damping_table
 from l1_pneumatic_cosim.study.friction_learned import (BENCH_LAWS, learned_figure, learned_note, learned_reversal_figure,
@@ -227,7 +228,7 @@ def observer_speed_table() -> tuple[list[str], dict]:
     """`l1-bench` with its observer at each of OBSERVER_SPEEDS, without and with dry friction (bench
     sensing): the table's lines and the runs by (obs_w0, friction, trajectory)."""
     cases = (("no friction", ()), ("dry friction", FRICTION))
-    lines = ["| `l1-bench`, obs_w0 (rad/s) | " + " | ".join(f"{name} {written(t)}: mean abs(e) / du_rms"
+    lines = ["| `l1-bench`, obs_w0 (rad/s) | " + " | ".join(f"{name} {trajectory_text(t)}: mean abs(e) / du_rms"
                                                           for name, _ in cases for t in TRAJECTORIES) + " |",
              "|---|" + "---|" * (len(cases) * len(TRAJECTORIES))]
     runs = {}
@@ -350,7 +351,7 @@ def t4_note() -> str:
     spans = {k: (min(p[k] for p in prices), max(p[k] for p in prices)) for k in ("per_stop", "allowed")}
     return (f"the nearest to target of the dry-friction table's rows in both trajectories is {nearest}: "
             + " / ".join(f"x{badness(runs[(nearest, t)], t):.2f}" for t in TRAJECTORIES)
-            + f" of its targets ({' / '.join(written(t) for t in TRAJECTORIES)}, the larger of mean abs(e) and "
+            + f" of its targets ({' / '.join(trajectory_text(t) for t in TRAJECTORIES)}, the larger of mean abs(e) and "
             f"du_rms over its target); the default and `l1-bench` spend {spans['per_stop'][0]:.1f}-"
             f"{spans['per_stop'][1]:.1f} V^2 of du^2 a stop where the run's budget allows {spans['allowed'][0]:.2f}-"
             f"{spans['allowed'][1]:.2f} V^2 a stop (\"What each stop costs\"); " + damping_t4_clause())

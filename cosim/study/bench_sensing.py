@@ -107,11 +107,6 @@ def signal_metrics(t, e, u, u_max: float, mean_abs_e: float) -> dict:
             "sat_after_1s": health(t, e, u, u_max, (1.0, t[-1]))["saturation_fraction"], "finite": finite}
 
 
-def written(trajectory: str) -> str:
-    """A trajectory's name as the study's text writes it: "0.2pi" -> "0.2π"."""
-    return trajectory.replace("pi", "π")
-
-
 def on_target(m: dict, trajectory: str) -> bool:
     return (m["finite"] and m["mean_abs_e"] <= TARGET_MEAN_ABS_E[trajectory] and m["du_rms_all"] <= TARGET_DU_RMS
             and m["sat_after_1s"] == 0.0)

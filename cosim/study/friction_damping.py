@@ -41,9 +41,10 @@ from scipy.linalg import expm
 from l1_pneumatic_cosim.controller.observer import Observer
 from l1_pneumatic_cosim.loop import Scenario
 from l1_pneumatic_cosim.loop.paper_values import TARGET_DU_RMS
+from l1_pneumatic_cosim.loop.scenario import trajectory_text
 from l1_pneumatic_cosim.loop.sensing import SENSINGS
 from l1_pneumatic_cosim.study.bench_sensing import (TRAJECTORIES, _cell, badness, on_target, stribeck_damping,
-                                                    stribeck_pole, written)
+                                                    stribeck_pole)
 from l1_pneumatic_cosim.study.default_runs import fmu_defaults
 from l1_pneumatic_cosim.study.friction_oracle import friction_loop, friction_metrics
 from l1_pneumatic_cosim.study.friction_stops import force_rate_run, stable_sliding_speed
@@ -279,7 +280,7 @@ def damping_note(runs: dict) -> str:
     slow = {f: runs[(_row(f"bench observer, obs_w0 80{label}", SOFT_POLES), "0.2pi")]
             for f, label in ((True, ""), (False, ", no friction"))}
     fast = runs[(_row("bench observer, obs_w0 150, no friction", POLES), "0.2pi")]
-    on = [f"{_row_label(i)}, {written(t)}" for i in range(len(ROWS)) for t in TRAJECTORIES
+    on = [f"{_row_label(i)}, {trajectory_text(t)}" for i in range(len(ROWS)) for t in TRAJECTORIES
           if ROWS[i][4] and on_target(runs[(i, t)], t)]
     swing = valve_swing_time(model)
     stuck = {t: reference_stuck_time(t, v_t) for t in TRAJECTORIES}
@@ -338,7 +339,7 @@ def _searched_sentence(runs: dict) -> str:
             f"larger of mean abs(e) and du_rms over its target, from poles {p1:g}/{p2:g}/{p2:g} and obs_w0 {w0:g}), "
             f"the law it found, rounded (the table's last row: poles {'/'.join(f'{p:g}' for p in SEARCHED_POLES)}, k2 "
             f"{gains(SEARCHED_POLES)[0]:g}, obs_w0 {SEARCHED_W0:g}) gives "
-            + ", ".join(f"{_cell(got[t], t)} ({written(t)})" for t in TRAJECTORIES)
+            + ", ".join(f"{_cell(got[t], t)} ({trajectory_text(t)})" for t in TRAJECTORIES)
             + ", x" + " / x".join(f"{badness(got[t], t):.2f}" for t in TRAJECTORIES)
             + f" of its targets; at 0.2π its band still costs {got['0.2pi']['phases']['band']:.1f} V^2 of du^2: "
             "an observer slower than the branch's pole does not hold the sliding, and a faster one pays its noise.")
@@ -347,7 +348,7 @@ def _searched_sentence(runs: dict) -> str:
 def damping_t4_clause() -> str:
     """What the targets' T4 line adds from this probe: where the damping law is on target with dry friction."""
     _, runs = damping_table()
-    on = {sensing: [written(t) for i, r in enumerate(ROWS) for t in TRAJECTORIES
+    on = {sensing: [trajectory_text(t) for i, r in enumerate(ROWS) for t in TRAJECTORIES
                     if r[3] == sensing and r[4] and on_target(runs[(i, t)], t)] for sensing in ("exact", "bench")}
     return ("a law that damps the Stribeck pole (\"A law that damps the Stribeck pole\") is on target with dry "
             f"friction on the plant's exact states at {', '.join(on['exact']) or 'neither trajectory'}, and from "

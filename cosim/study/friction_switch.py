@@ -21,8 +21,9 @@ import numpy as np
 from l1_pneumatic_cosim.controller import L1FuzzyController, L1Params
 from l1_pneumatic_cosim.controller.observer import current_estimator_gain
 from l1_pneumatic_cosim.loop import Scenario
+from l1_pneumatic_cosim.loop.scenario import trajectory_text
 from l1_pneumatic_cosim.loop.controllers import reference_parameters
-from l1_pneumatic_cosim.study.bench_sensing import BENCH_SENSINGS, on_target, written
+from l1_pneumatic_cosim.study.bench_sensing import BENCH_SENSINGS, on_target
 from l1_pneumatic_cosim.study.friction_oracle import friction_loop, friction_metrics
 from l1_pneumatic_cosim.study.friction_stops import du_budget, run_grid
 from l1_pneumatic_cosim.study.loops import StepLoop
@@ -92,11 +93,11 @@ def switch_note(gains: dict, from_start: dict) -> str:
     retuned = switched_run(gains, TRAJECTORY, "bench", 0.0)
     left = budget - spent["bench"]
     return ("**Switching to the retune when friction shows** (l1_pneumatic_cosim.study.friction_switch). The retune "
-            f"above is on target at {written(TRAJECTORY)} only when it runs from the start. A default that "
+            f"above is on target at {trajectory_text(TRAJECTORY)} only when it runs from the start. A default that "
             "kept its shipped gains and changed to the retune on detecting friction would keep their accuracy "
             "elsewhere; its best case is an ideal detector, told the plant has friction, that switches at a chosen "
             "time (the default's Python reference, its states kept through the switch; never switched, or switched "
-            f"at 0, it gives the FMU's runs to 1e-9). At {written(TRAJECTORY)}, "
+            f"at 0, it gives the FMU's runs to 1e-9). At {trajectory_text(TRAJECTORY)}, "
             + "; ".join(parts)
             + f". Under bench sensing the retune from the start leaves {left:.1f} V^2 of the budget, and over the "
             f"first {first:g} s (the breakaway from rest) the shipped gains spend {du_squared(shipped, first):.1f} V^2 "
