@@ -219,16 +219,22 @@ def compare(jac, fd, rows, columns, values, where):
                 f"{where}: d{row}/d{col} = {jac[i][j]:.12g}, finite differences {fd[i][j]:.12g}"
 
 
-def central_differences(values_at, point, columns):
+def central_differences(values_at, point, columns, lower=None):
     """d values / d column by central differences with a relative step of 1e-6 (of the value or,
-    near 0, of its nominal size): O(h^2) truncation and O(eps/h) rounding, both ~1e-10 here."""
+    near 0, of its nominal size): O(h^2) truncation and O(eps/h) rounding, both ~1e-10 here. A
+    column whose step down would leave its range (below lower[col]) takes a forward difference
+    (exact where the values are linear in it)."""
     columns_fd = []
     for col in columns:
         h = 1e-6 * max(abs(point[col]), NOMINAL[col])
         up, down = dict(point), dict(point)
         up[col] += h
-        down[col] -= h
-        columns_fd.append([(a - b) / (2 * h) for a, b in zip(values_at(up), values_at(down))])
+        if lower is None or point[col] - h >= lower[col]:
+            down[col] -= h
+            span = 2 * h
+        else:
+            span = h
+        columns_fd.append([(a - b) / span for a, b in zip(values_at(up), values_at(down))])
     return [list(r) for r in zip(*columns_fd)]
 
 
@@ -347,17 +353,7 @@ def test_fmi3_jacobian_with_respect_to_the_tunable_parameters(fmu_dir, friction,
             assert p.call("EnterContinuousTimeMode") == OK
             return me_values(p, x, inputs, unknowns)
 
-        columns = []
-        for col in knowns:
-            h = 1e-6 * max(abs(start[col]), NOMINAL[col])
-            up, down = dict(start), dict(start)
-            up[col] += h
-            if start[col] - h >= 0.0:
-                down[col] -= h
-            else:
-                h /= 2  # a forward difference: (f(x + h) - f(x)) / h
-            columns.append([(a - b) / (2 * h) for a, b in zip(values_at(up), values_at(down))])
-        fd = [list(r) for r in zip(*columns)]
+        fd = central_differences(values_at, start, knowns, lower={k: 0.0 for k in knowns})  # every min is 0
         values = values_at(start)
         jac = [[0.0] * len(knowns) for _ in unknowns]
         for j in range(len(knowns)):
