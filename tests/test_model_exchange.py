@@ -270,14 +270,19 @@ def test_model_exchange_jacobian_equals_central_differences(fmu_dir, version, fr
         for i in range(len(unknowns)):
             expected = sum(jac[i][j] * seed[j] for j in range(len(knowns)))
             assert abs(mixed[i] - expected) <= 1e-10 * (sum(abs(jac[i][j] * seed[j]) for j in range(len(knowns))) + 1e-300)
-        if version == 3:  # the adjoint is the transpose: seed^T J
-            wseed = [rng.uniform(-1, 1) for _ in unknowns]
-            status, adj = p.adjoint(unknowns, knowns, wseed)
-            assert status == OK
-            for j in range(len(knowns)):
-                expected = sum(wseed[i] * jac[i][j] for i in range(len(unknowns)))
-                assert abs(adj[j] - expected) <= 1e-10 * (sum(abs(wseed[i] * jac[i][j]) for i in range(len(unknowns))) + 1e-300)
+        if version == 3:
+            assert_adjoint_is_the_transpose(p, unknowns, knowns, jac, rng)
     p.free()
+
+
+def assert_adjoint_is_the_transpose(p: Plant, unknowns, knowns, jac, rng):
+    """fmi3GetAdjointDerivative of a random seed w is w^T J, to 1e-10 of the sum of its terms' sizes."""
+    wseed = [rng.uniform(-1, 1) for _ in unknowns]
+    status, adj = p.adjoint(unknowns, knowns, wseed)
+    assert status == OK
+    for j in range(len(knowns)):
+        expected = sum(wseed[i] * jac[i][j] for i in range(len(unknowns)))
+        assert abs(adj[j] - expected) <= 1e-10 * (sum(abs(wseed[i] * jac[i][j]) for i in range(len(unknowns))) + 1e-300)
 
 
 def test_declared_dependencies_hold_every_known_that_moves_an_unknown(fmu_dir, version):
@@ -370,16 +375,9 @@ def test_fmi3_jacobian_with_respect_to_the_tunable_parameters(fmu_dir, friction,
         status, on_states = p.directional(unknowns, STATES + INPUTS, seed[:6])
         assert status == OK
         for i in range(len(unknowns)):
-            expected = on_states[i] + sum(jac[i][j] * seed[6 + j] for j in range(len(knowns)))
-            assert mixed[i] == pytest.approx(expected, rel=1e-10, abs=1e-10 * (abs(on_states[i]) + sum(
-                abs(jac[i][j] * seed[6 + j]) for j in range(len(knowns))) + 1e-300))
-        wseed = [rng.uniform(-1, 1) for _ in unknowns]
-        status, adj = p.adjoint(unknowns, knowns, wseed)
-        assert status == OK
-        for j in range(len(knowns)):
-            expected = sum(wseed[i] * jac[i][j] for i in range(len(unknowns)))
-            assert adj[j] == pytest.approx(expected, rel=1e-10, abs=1e-10 * (sum(abs(wseed[i] * jac[i][j])
-                                                                                for i in range(len(unknowns))) + 1e-300))
+            terms = [on_states[i]] + [jac[i][j] * seed[6 + j] for j in range(len(knowns))]
+            assert abs(mixed[i] - sum(terms)) <= 1e-10 * (sum(abs(x) for x in terms) + 1e-300)
+        assert_adjoint_is_the_transpose(p, unknowns, knowns, jac, rng)
         moved |= {k for j, k in enumerate(knowns) if any(row[j] != 0.0 for row in jac)}
     p.free()
     # every column is nonzero somewhere (the test can see it), but v_s and v_t without friction
