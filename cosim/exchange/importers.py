@@ -154,15 +154,44 @@ def _result(scenario: Scenario, columns: Mapping[str, np.ndarray]) -> np.ndarray
 
 # --- libcosim -------------------------------------------------------------------------------------
 
-def run_libcosim(setup: LoopSetup, scenario: Scenario) -> np.ndarray:
-    """The loop in libcosim's fixed-step algorithm; one row per communication point."""
-    # what libcosim cannot take is refused before its package is asked for: installing it would not help
+def _libcosim_step_ns(setup: LoopSetup, scenario: Scenario) -> int:
+    """The step in nanoseconds, once what libcosim cannot take is refused (before its package is
+    asked for: installing it would not help)."""
     for role, desc in setup.descriptions.items():
         if desc.fmi_version != 2:
             raise ImporterError(f"libcosim loads FMI 1.0/2.0 only; {setup.fmus[role].name} is FMI {desc.fmi_version}")
     step_ns = int(round(scenario.step * 1e9))
     if abs(step_ns * 1e-9 - scenario.step) > 1e-15:
         raise ImporterError(f"libcosim steps in whole nanoseconds; {scenario.step} s is not one")
+    return step_ns
+
+
+def _libcosim_ok(status, what: str) -> None:
+    if status not in (0, True):
+        raise ImporterError(f"libcosim: {what} failed")
+
+
+def _libcosim_wire(ex, index: dict, setup: LoopSetup) -> None:
+    """The internal connections and the parameters' initial values."""
+    for s_role, s_name, d_role, d_name in setup.internal:
+        _libcosim_ok(ex.connect_real_variables(index[s_role], setup.variable(s_role, s_name).vr,
+                                               index[d_role], setup.variable(d_role, d_name).vr),
+                     f"connect {s_name} -> {d_name}")
+    setters = {"Real": (ex.real_initial_value, float), "Integer": (ex.integer_initial_value, int),
+               "Boolean": (ex.boolean_initial_value, bool)}
+    for role, params in setup.parameters.items():
+        for name, value in params.items():
+            var = setup.variable(role, name)
+            if var.type not in setters:   # libcosim's FMI Library ignores Enumeration variables
+                raise ImporterError(f"libcosim cannot set {role}.{name}: it ignores {var.type} variables "
+                                    "(only the FMU's default can run)")
+            setter, cast = setters[var.type]
+            _libcosim_ok(setter(index[role], var.vr, cast(value)), f"initial value {role}.{name}")
+
+
+def run_libcosim(setup: LoopSetup, scenario: Scenario) -> np.ndarray:
+    """The loop in libcosim's fixed-step algorithm; one row per communication point."""
+    step_ns = _libcosim_step_ns(setup, scenario)
     require("libcosim")
     from libcosimpy.CosimExecution import CosimExecution
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
@@ -176,44 +205,27 @@ def run_libcosim(setup: LoopSetup, scenario: Scenario) -> np.ndarray:
              for role, path in setup.fmus.items()}
     if min(index.values()) < 0:
         raise ImporterError(f"libcosim could not load the FMUs ({index})")
-
-    def ok(status, what):
-        if status not in (0, True):
-            raise ImporterError(f"libcosim: {what} failed")
-
-    for s_role, s_name, d_role, d_name in setup.internal:
-        ok(ex.connect_real_variables(index[s_role], setup.variable(s_role, s_name).vr,
-                                     index[d_role], setup.variable(d_role, d_name).vr), f"connect {s_name} -> {d_name}")
-    setters = {"Real": (ex.real_initial_value, float), "Integer": (ex.integer_initial_value, int),
-               "Boolean": (ex.boolean_initial_value, bool)}
-    for role, params in setup.parameters.items():
-        for name, value in params.items():
-            var = setup.variable(role, name)
-            if var.type not in setters:   # libcosim's FMI Library ignores Enumeration variables
-                raise ImporterError(f"libcosim cannot set {role}.{name}: it ignores {var.type} variables "
-                                    "(only the FMU's default can run)")
-            setter, cast = setters[var.type]
-            ok(setter(index[role], var.vr, cast(value)), f"initial value {role}.{name}")
+    _libcosim_wire(ex, index, setup)
     signals = scenario.sampled()
     external = [(signals[sig], index[role], setup.variable(role, name).vr) for sig, role, name in setup.external]
     for values, slave, vr in external:           # the values of t_0, used by the initialisation
-        ok(ex.real_initial_value(slave, vr, float(values[0])), "initial value of an external input")
+        _libcosim_ok(ex.real_initial_value(slave, vr, float(values[0])), "initial value of an external input")
     manipulator = CosimManipulator.create_override()
     observer = CosimObserver.create_last_value()
-    ok(ex.add_manipulator(manipulator), "add_manipulator")
-    ok(ex.add_observer(observer), "add_observer")
+    _libcosim_ok(ex.add_manipulator(manipulator), "add_manipulator")
+    _libcosim_ok(ex.add_observer(observer), "add_observer")
 
     reads = [(ref, index[ref.split(".")[0]], setup.variable(*ref.split(".")).vr) for ref in RECORD]
     n = len(scenario.times())
     data = {ref: np.empty(n) for ref in RECORD}
     for k in range(n):
         for values, slave, vr in external:       # applied when the next step commences
-            ok(manipulator.slave_real_values(slave, [vr], [float(values[k])]), "slave_real_values")
+            _libcosim_ok(manipulator.slave_real_values(slave, [vr], [float(values[k])]), "slave_real_values")
         for ref, slave, vr in reads:
             # the last-value observer has no sample before the first step: row 0 is NaN
             data[ref][k] = observer.last_real_values(slave, [vr])[0] if k else np.nan
         if k < n - 1:
-            ok(ex.step(), f"step at t = {scenario.times()[k]:g}")
+            _libcosim_ok(ex.step(), f"step at t = {scenario.times()[k]:g}")
     return _result(scenario, data)
 
 

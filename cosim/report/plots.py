@@ -75,6 +75,18 @@ FIG6_CAPTION = ("s_hat is the prediction of s made one sample (Ts = 1 ms) earlie
                 "sample: a large s_hat beside a small s is that correction at work, not a tracking error.")
 
 
+#: the paper's figures of one trace each: (number, what, file name, column, scale, colour, line width, y label)
+SINGLE_TRACE_FIGURES = (
+    (5, "control input", "fig05_control", "u", 1.0, "C2", 0.6, "control input $u$ (V)"),
+    (7, "pressure in chamber N", "fig07_pressure_N", "p_N", BAR, "C4", 1.0, "pressure $p_N$ (bar)"),
+    (8, "pressure in chamber P", "fig08_pressure_P", "p_P", BAR, "C5", 1.0, "pressure $p_P$ (bar)"),
+    (9, "estimate Omega_hat of the input gain", "fig09_omega_hat", "Omega_hat", 1.0, "C0", 1.0,
+     r"$\hat{\Omega}$ (m/s$^3$/V)"),
+    (10, "Euclidean norm of the fuzzy estimates theta_hat", "fig10_theta_norm", "theta_norm", 1.0, "C0", 1.0,
+     r"$\|\hat{\theta}\|$ (m/s$^3$)"),
+)
+
+
 def paper_figures(data: np.ndarray, out_dir: str | Path, suffix: str = "", title: str = "",
                   subtitle: str = "") -> list[Path]:
     """The counterparts of the paper's Figs. 3-10 for an L1 run; returns the files written,
@@ -82,11 +94,14 @@ def paper_figures(data: np.ndarray, out_dir: str | Path, suffix: str = "", title
     out_dir = Path(out_dir)
     t = data["time"]
     tag = f" - {title}" if title else ""
-    files = []
+    written = {}
 
     def page(number: int, what: str, rows: int = 1, height: float = 3.0):
         fig, axes = _figure(rows, height)
         return fig, axes, f"Fig. {number}: {what}{tag}"
+
+    def save(number: int, fig, file: str) -> None:
+        written[number] = figure.save(fig, out_dir / f"{file}{suffix}.png")
 
     fig, (a1, a2), name = page(3, "tracking error (top), perturbation force (bottom)", 2, 2.4)
     a1.plot(t, data["e"] * MM, "C3", lw=0.8)
@@ -94,7 +109,7 @@ def paper_figures(data: np.ndarray, out_dir: str | Path, suffix: str = "", title
     a2.plot(t, data["F_ext"], "C1", lw=1.0)
     a2.set_ylabel("perturbation $F_{ext}$ (N)")
     _titles(fig, name, subtitle)
-    files.append(figure.save(fig, out_dir / f"fig03_error_force{suffix}.png"))
+    save(3, fig, "fig03_error_force")
 
     fig, (ax,), name = page(4, "position and reference")
     ax.plot(t, data["y_ref"] * MM, "k:", lw=1.4, label="reference $y_r$", zorder=3)
@@ -102,13 +117,7 @@ def paper_figures(data: np.ndarray, out_dir: str | Path, suffix: str = "", title
     ax.set_ylabel("position (mm)")
     _legend(ax)
     _titles(fig, name, subtitle)
-    files.append(figure.save(fig, out_dir / f"fig04_position{suffix}.png"))
-
-    fig, (ax,), name = page(5, "control input")
-    ax.plot(t, data["u"], "C2", lw=0.6)
-    ax.set_ylabel("control input $u$ (V)")
-    _titles(fig, name, subtitle)
-    files.append(figure.save(fig, out_dir / f"fig05_control{suffix}.png"))
+    save(4, fig, "fig04_position")
 
     fig, (ax,), name = page(6, "filtered tracking error s and its one-sample prediction s_hat")
     tk, s, s_hat = prediction_aligned(data)
@@ -117,27 +126,15 @@ def paper_figures(data: np.ndarray, out_dir: str | Path, suffix: str = "", title
     ax.set_ylabel("s, $\\hat{s}$ (m/s$^2$)")
     _legend(ax)
     _titles(fig, name, subtitle, FIG6_CAPTION)
-    files.append(figure.save(fig, out_dir / f"fig06_s_prediction{suffix}.png"))
+    save(6, fig, "fig06_s_prediction")
 
-    for num, chamber in ((7, "N"), (8, "P")):
-        fig, (ax,), name = page(num, f"pressure in chamber {chamber}")
-        ax.plot(t, data[f"p_{chamber}"] * BAR, "C4" if chamber == "N" else "C5", lw=1.0)
-        ax.set_ylabel(f"pressure $p_{chamber}$ (bar)")
+    for number, what, file, column, scale, colour, lw, ylabel in SINGLE_TRACE_FIGURES:
+        fig, (ax,), name = page(number, what)
+        ax.plot(t, data[column] * scale, colour, lw=lw)
+        ax.set_ylabel(ylabel)
         _titles(fig, name, subtitle)
-        files.append(figure.save(fig, out_dir / f"fig{num:02d}_pressure_{chamber}{suffix}.png"))
-
-    fig, (ax,), name = page(9, "estimate Omega_hat of the input gain")
-    ax.plot(t, data["Omega_hat"], "C0", lw=1.0)
-    ax.set_ylabel(r"$\hat{\Omega}$ (m/s$^3$/V)")
-    _titles(fig, name, subtitle)
-    files.append(figure.save(fig, out_dir / f"fig09_omega_hat{suffix}.png"))
-
-    fig, (ax,), name = page(10, "Euclidean norm of the fuzzy estimates theta_hat")
-    ax.plot(t, data["theta_norm"], "C0", lw=1.0)
-    ax.set_ylabel(r"$\|\hat{\theta}\|$ (m/s$^3$)")
-    _titles(fig, name, subtitle)
-    files.append(figure.save(fig, out_dir / f"fig10_theta_norm{suffix}.png"))
-    return files
+        save(number, fig, file)
+    return [written[n] for n in sorted(written)]
 
 
 def _roughness(data: np.ndarray) -> float:

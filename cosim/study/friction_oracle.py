@@ -354,24 +354,20 @@ def figure_note(fig: dict) -> str:
             "turn its command as abruptly as the friction's rate turns; that swing is what keeps du_rms off target.")
 
 
-def oracle_note(runs: dict, fmu_default: dict, fmu_perturbed: dict) -> str:
-    """What oracle_table shows, in numbers: per law and trajectory its best compensated run against
-    its uncompensated one, where the du^2 of the exact-state laws' best run at the harder
-    trajectory falls, and what that leaves for a compensation learned from bench signals.
-    fmu_default: trajectory -> the default FMU's uncompensated run (measure()'s metrics), beside
-    the reference's; fmu_perturbed: trajectory -> the same runs with the plant's b_v changed by each
-    of PERTURBATIONS (relative)."""
-    def change(law, t, source=None):
-        k = best_run(runs, law, t, source)
-        return (f"{runs[(law, None, None, t)]['du_rms_all']:.3f} -> {runs[k]['du_rms_all']:.3f} V "
-                f"(M Omega {k[1]:g})")
-    exact = [law for law, spec in LAWS.items() if spec[2] == "exact"]
-    bench = [law for law, spec in LAWS.items() if spec[2] != "exact"]
+def _change(runs: dict, law: str, t: str, source: str | None = None) -> str:
+    """A law's uncompensated du_rms -> its best compensated run's, and that run's M Omega."""
+    k = best_run(runs, law, t, source)
+    return f"{runs[(law, None, None, t)]['du_rms_all']:.3f} -> {runs[k]['du_rms_all']:.3f} V (M Omega {k[1]:g})"
+
+
+def _exact_sentences(runs: dict, exact: list) -> list[str]:
+    """The exact-state laws' best compensations and, at the trajectory none is on target, where the
+    du^2 of the best run falls."""
     on = {t: [law for law in exact if any(on_target(runs[(law, g, src, t)], t)
                                           for g, src in _compensations(law) if g is not None)] for t in TRAJECTORIES}
     hard = next((t for t in TRAJECTORIES if not on[t]), None)
     parts = ["With exact v and a the best feed-forward takes du_rms, "
-             + "; ".join(f"at {t} " + ", ".join(f"{law_name(law)} {change(law, t)}" for law in exact)
+             + "; ".join(f"at {t} " + ", ".join(f"{law_name(law)} {_change(runs, law, t)}" for law in exact)
                          + (" (on target)" if on[t] else " (off target)") for t in TRAJECTORIES) + "."]
     if hard is not None:
         k = best_of(runs, exact, hard)
@@ -383,38 +379,60 @@ def oracle_note(runs: dict, fmu_default: dict, fmu_perturbed: dict) -> str:
                      f"{100 * m['breakaway_du2_share']:.0f} % of sum(du^2) falls within {1e3 * BREAKAWAY_WINDOW:g} ms "
                      f"of the {m['breakaways']} moments where the piston breaks away (|v| rising through "
                      f"{1e3 * BREAKAWAY_SPEED:g} mm/s), {slip}.")
+    return parts
+
+
+def _bench_sentence(runs: dict, bench: list) -> str:
+    """The bench laws' best compensations per source of v and a, and the best with the observer told."""
     short = {"plant": "on the plant's states", "plant-told": "the same with the observer told",
              "reference": "on the reference"}
-    parts.append("On the bench laws the same curve takes du_rms, "
-                 + "; ".join(f"for {law_name(law)}, " + ", ".join(
-                     f"at {t} " + ", ".join(f"{change(law, t, src)} {short[src]}" for src in LAWS[law][4])
-                     for t in TRAJECTORIES) for law in bench)
-                 + ". The observer's model has no friction, so to it a compensation it is given is a command whose "
-                 "effect never shows (the friction takes it). Told (it then takes the command without the "
-                 "compensation), the bench laws reach at best, still off target: "
-                 + "; ".join(f"{law_name(law)} at best "
-                             + ", ".join(_cell(runs[best_run(runs, law, t, 'plant-told')], t) for t in TRAJECTORIES)
-                             for law in bench if "plant-told" in LAWS[law][4])
-                 + " (0.2π, 0.4π). On the reference the compensation's swing comes when the reference reverses, not "
-                 "when the piston sticks and breaks away.")
+    return ("On the bench laws the same curve takes du_rms, "
+            + "; ".join(f"for {law_name(law)}, " + ", ".join(
+                f"at {t} " + ", ".join(f"{_change(runs, law, t, src)} {short[src]}" for src in LAWS[law][4])
+                for t in TRAJECTORIES) for law in bench)
+            + ". The observer's model has no friction, so to it a compensation it is given is a command whose "
+            "effect never shows (the friction takes it). Told (it then takes the command without the "
+            "compensation), the bench laws reach at best, still off target: "
+            + "; ".join(f"{law_name(law)} at best "
+                        + ", ".join(_cell(runs[best_run(runs, law, t, 'plant-told')], t) for t in TRAJECTORIES)
+                        for law in bench if "plant-told" in LAWS[law][4])
+            + " (0.2π, 0.4π). On the reference the compensation's swing comes when the reference reverses, not "
+            "when the piston sticks and breaks away.")
+
+
+def _spread_sentence(runs: dict, fmu_default: dict, fmu_perturbed: dict) -> str:
+    """How far one friction run at 0.2π is from its neighbours: the FMU's runs with b_v perturbed."""
     def span(t):
         ms = [fmu_default[t], *fmu_perturbed[t]]
         e, du = [m["mean_abs_e"] for m in ms], [m["du_rms_all"] for m in ms]
         return f"{min(e):.2e}-{max(e):.2e} m / {min(du):.3f}-{max(du):.3f} V"
     ref, fmu = runs[("l1", None, None, "0.2pi")], fmu_default["0.2pi"]
-    parts.append(f"(The uncompensated bench rows are the reference's. At 0.2π the default's, {_cell(ref, '0.2pi')}, "
-                 f"differs from the FMU's in the table above, {_cell(fmu, '0.2pi')}: that stick-slip run follows the "
-                 f"last digits. The FMU's own run and {len(PERTURBATIONS)} more with the plant's b_v changed by a "
-                 f"relative {PERTURBATIONS[0]:g}-{PERTURBATIONS[-1]:g} span {span('0.2pi')} at 0.2π and {span('0.4pi')} "
-                 "at 0.4π, and the reference equals the FMU to 1e-9 V per sample (tests/test_bench_sensing.py): "
-                 "a friction number at 0.2π is one sample of that spread.)")
+    return (f"(The uncompensated bench rows are the reference's. At 0.2π the default's, {_cell(ref, '0.2pi')}, "
+            f"differs from the FMU's in the table above, {_cell(fmu, '0.2pi')}: that stick-slip run follows the "
+            f"last digits. The FMU's own run and {len(PERTURBATIONS)} more with the plant's b_v changed by a "
+            f"relative {PERTURBATIONS[0]:g}-{PERTURBATIONS[-1]:g} span {span('0.2pi')} at 0.2π and {span('0.4pi')} "
+            "at 0.4π, and the reference equals the FMU to 1e-9 V per sample (tests/test_bench_sensing.py): "
+            "a friction number at 0.2π is one sample of that spread.)")
+
+
+def oracle_note(runs: dict, fmu_default: dict, fmu_perturbed: dict) -> str:
+    """What oracle_table shows, in numbers: per law and trajectory its best compensated run against
+    its uncompensated one, where the du^2 of the exact-state laws' best run at the harder
+    trajectory falls, and what that leaves for a compensation learned from bench signals.
+    fmu_default: trajectory -> the default FMU's uncompensated run (measure()'s metrics), beside
+    the reference's; fmu_perturbed: trajectory -> the same runs with the plant's b_v changed by each
+    of PERTURBATIONS (relative)."""
+    exact = [law for law, spec in LAWS.items() if spec[2] == "exact"]
+    bench = [law for law, spec in LAWS.items() if spec[2] != "exact"]
     bench_on = [law for law in bench for g, src in _compensations(law)
                 if g is not None and all(on_target(runs[(law, g, src, t)], t) for t in TRAJECTORIES)]
-    parts.append("A compensation learned from bench signals can at best learn this curve: "
-                 + ("some bench law is on target with it on both trajectories, so a learned one could be."
-                    if bench_on else
-                    "with the curve given, no bench law is on target, so a compensation of this kind that learns the "
-                    "plant's friction (the fuzzy approximator on the velocity, an adaptive Coulomb/Stribeck model) "
-                    "would not do the work here either (one learned from bench signals is measured below), and the "
-                    "fuzzy approximator stays off."))
+    parts = [*_exact_sentences(runs, exact), _bench_sentence(runs, bench),
+             _spread_sentence(runs, fmu_default, fmu_perturbed),
+             "A compensation learned from bench signals can at best learn this curve: "
+             + ("some bench law is on target with it on both trajectories, so a learned one could be."
+                if bench_on else
+                "with the curve given, no bench law is on target, so a compensation of this kind that learns the "
+                "plant's friction (the fuzzy approximator on the velocity, an adaptive Coulomb/Stribeck model) "
+                "would not do the work here either (one learned from bench signals is measured below), and the "
+                "fuzzy approximator stays off.")]
     return " ".join(parts)

@@ -142,6 +142,62 @@ def _label(name: str, units: Mapping[str, str]) -> str:
     return f"{name} ({unit})" if unit else name
 
 
+def _case(row: dict) -> tuple[str, bool]:
+    """A run's colour in the summary: its trajectory and whether the perturbation is on."""
+    return (row.get("trajectory") or f"{row['w_over_pi']:g}pi", bool(row.get("F_amp")))
+
+
+def _legend_handles(rows: Sequence[dict], cases: list, colors) -> list:
+    from matplotlib.lines import Line2D
+    handles = [Line2D([], [], color=colors(c % 10), marker=".", label=f"{traj}, {'F on' if pert else 'F off'}")
+               for c, (traj, pert) in enumerate(cases)]
+    if any(r.get("healthy") is False and r.get("finite") for r in rows):
+        handles.append(Line2D([], [], color="0.3", marker="x", ls="none", label="unhealthy run"))
+    handles.append(Line2D([], [], color="0.3", ls="-", label="median over the other parameters"))
+    return handles
+
+
+def _plot_parameter(column, name: str, rows: Sequence[dict], cases: list, colors, log_axes: set) -> None:
+    """One column of the summary: mean |e| (top) and du_rms (bottom) against the parameter `name`."""
+    numeric = all(_is_number(r.get(name)) for r in rows)
+    distinct = _order([r.get(name) for r in rows])
+    pos = {x: (x if numeric else i) for i, x in enumerate(distinct)}
+    for c, cs in enumerate(cases):
+        sel = [r for r in rows if _case(r) == cs and r.get("finite")]
+        if not sel:
+            continue
+        for ax, metric in zip(column, ("mean_abs_e", "du_rms")):
+            for bad in (False, True):
+                pts = [r for r in sel if (r.get("healthy") is False) == bad]
+                if pts:
+                    ax.plot([pos[r[name]] for r in pts], [max(r[metric], 1e-6) for r in pts],
+                            "x" if bad else ".", color=colors(c % 10), alpha=0.45, ms=4 if bad else 5)
+            lx, ly = median_line([r[name] for r in sel], [r[metric] for r in sel])
+            ax.plot([pos.get(x, x) for x in lx], np.maximum(ly, 1e-6), "-", color=colors(c % 10), lw=1.4)
+    for ax in column:
+        ax.set_yscale("log")
+        log_x = numeric and (name in log_axes or _spans_decades([r[name] for r in rows]))
+        if log_x:
+            ax.set_xscale("log")
+        if not numeric:
+            ax.set_xticks(range(len(distinct)), [str(x) for x in distinct])
+        elif not log_x and len(distinct) <= 8 and all(float(x).is_integer() for x in distinct):
+            ax.set_xticks([float(x) for x in distinct], [f"{x:g}" for x in distinct])
+        ax.grid(True, which="both", alpha=0.25)
+
+
+def _summary_title(rows: Sequence[dict], title: str, subtitle: str, width: float) -> str:
+    """The title with the run counts, wrapped to the figure's width, and the subtitle under it."""
+    n_bad = sum(1 for r in rows if not r.get("finite"))
+    n_ill = sum(1 for r in rows if r.get("healthy") is False and r.get("finite"))
+    counts = f"{len(rows)} runs" + (f", {n_bad} failed" if n_bad else "") + (f", {n_ill} unhealthy" if n_ill else "")
+    chars = int(width * 72 / 7.5)       # characters of an 11 pt title per figure width
+    head = textwrap.fill(f"{title} ({counts})" if title else counts, chars)
+    if subtitle:
+        head += "\n" + textwrap.fill(subtitle, int(chars * 1.2))
+    return head
+
+
 def plot_summary(rows: Sequence[dict], axes: Sequence[str], path: Path, title: str = "",
                  log_axes: Iterable[str] = (), units: Mapping[str, str] | None = None, subtitle: str = "",
                  window: tuple[float, float] | None = None) -> None:
@@ -150,62 +206,21 @@ def plot_summary(rows: Sequence[dict], axes: Sequence[str], path: Path, title: s
     cross), the median over the other parameters a line. units: parameter -> unit for the
     x labels; subtitle: a second title line (e.g. what every run shares); window: the metric
     window (s) for the y labels. Written atomically."""
-    from matplotlib.lines import Line2D
     from l1_pneumatic_cosim import figure
     axes = list(axes) or ["run"]
     log_axes, units = set(log_axes), dict(units or {})
     width = 4.6 * len(axes) + 1.0
     fig, ax = figure.subplots(2, len(axes), figsize=(width, 7.6), squeeze=False, layout="constrained")
-
-    def case(r):
-        return (r.get("trajectory") or f"{r['w_over_pi']:g}pi", bool(r.get("F_amp")))
-
-    cases = sorted({case(r) for r in rows})
+    cases = sorted({_case(r) for r in rows})
     colors = figure.colormap("tab10")
-    handles = []
-    for c, (traj, pert) in enumerate(cases):
-        handles.append(Line2D([], [], color=colors(c % 10), marker=".", label=f"{traj}, {'F on' if pert else 'F off'}"))
-    if any(r.get("healthy") is False and r.get("finite") for r in rows):
-        handles.append(Line2D([], [], color="0.3", marker="x", ls="none", label="unhealthy run"))
-    handles.append(Line2D([], [], color="0.3", ls="-", label="median over the other parameters"))
     for j, name in enumerate(axes):
-        numeric = all(_is_number(r.get(name)) for r in rows)
-        distinct = _order([r.get(name) for r in rows])
-        pos = {x: (x if numeric else i) for i, x in enumerate(distinct)}
-        for c, cs in enumerate(cases):
-            sel = [r for r in rows if case(r) == cs and r.get("finite")]
-            if not sel:
-                continue
-            for i, metric in enumerate(("mean_abs_e", "du_rms")):
-                for bad in (False, True):
-                    pts = [r for r in sel if (r.get("healthy") is False) == bad]
-                    if pts:
-                        ax[i, j].plot([pos[r[name]] for r in pts], [max(r[metric], 1e-6) for r in pts],
-                                      "x" if bad else ".", color=colors(c % 10), alpha=0.45, ms=4 if bad else 5)
-                lx, ly = median_line([r[name] for r in sel], [r[metric] for r in sel])
-                ax[i, j].plot([pos.get(x, x) for x in lx], np.maximum(ly, 1e-6), "-", color=colors(c % 10), lw=1.4)
-        for i in range(2):
-            ax[i, j].set_yscale("log")
-            log_x = numeric and (name in log_axes or _spans_decades([r[name] for r in rows]))
-            if log_x:
-                ax[i, j].set_xscale("log")
-            if not numeric:
-                ax[i, j].set_xticks(range(len(distinct)), [str(x) for x in distinct])
-            elif not log_x and len(distinct) <= 8 and all(float(x).is_integer() for x in distinct):
-                ax[i, j].set_xticks([float(x) for x in distinct], [f"{x:g}" for x in distinct])
-            ax[i, j].grid(True, which="both", alpha=0.25)
+        _plot_parameter(ax[:, j], name, rows, cases, colors, log_axes)
         ax[1, j].set_xlabel(_label(name, units))
     span = "in the window" if window is None else f"over [{window[0]:g}, {window[1]:g}] s"
     ax[0, 0].set_ylabel(f"mean |e| {span} (m)")
     ax[1, 0].set_ylabel(f"du_rms {span} (V)")
-    n_bad = sum(1 for r in rows if not r.get("finite"))
-    n_ill = sum(1 for r in rows if r.get("healthy") is False and r.get("finite"))
-    counts = f"{len(rows)} runs" + (f", {n_bad} failed" if n_bad else "") + (f", {n_ill} unhealthy" if n_ill else "")
-    chars = int(width * 72 / 7.5)       # characters of an 11 pt title per figure width
-    head = textwrap.fill(f"{title} ({counts})" if title else counts, chars)
-    if subtitle:
-        head += "\n" + textwrap.fill(subtitle, int(chars * 1.2))
-    fig.suptitle(head, fontsize=11)
+    fig.suptitle(_summary_title(rows, title, subtitle, width), fontsize=11)
+    handles = _legend_handles(rows, cases, colors)
     fig.legend(handles=handles, loc="outside lower center", ncol=min(len(handles), 4), fontsize=8, frameon=False)
     figure.save(fig, path)
 
