@@ -189,3 +189,54 @@ def test_the_search_finds_the_minimum_of_a_known_landscape(monkeypatch):
     assert found["poles"][0] == pytest.approx(300.0, rel=0.05) and found["obs_w0"] == pytest.approx(60.0, rel=0.05)
     assert found["poles"][1] == found["poles"][2] == pytest.approx(20.0, rel=0.05)
     assert all(p[1] == p[2] and s == "bench" and f for p, s, f in seen)
+
+
+def _inputs(k: int, rng) -> dict:
+    """Made-up inputs of sample k: a reference, and exact y, v, a drawn at random."""
+    return {"y_ref": 0.01 * k, "y_ref_d": 0.02, "y_ref_dd": 0.0, "y_ref_ddd": 0.0, "y": rng.normal(0.0, 1e-3),
+            "v": rng.normal(0.0, 0.02), "a": rng.normal(0.0, 0.5)}
+
+
+def test_a_delay_gives_the_law_the_exact_states_of_samples_before():
+    """The law `delay` samples late computes, at each sample, what the law on time computes when given
+    that sample's reference and y with v and a from `delay` samples before (the first sample's until
+    there are that many)."""
+    model = fd.ForceModel(M=17.0, b_v=150.0, G=481.0, K=22100.0)
+    rng = np.random.default_rng(4)
+    samples = [_inputs(k, rng) for k in range(12)]
+    for delay in (1, 2):
+        late, on_time = fd.DampingLaw(model, delay=delay, u_max=1e9), fd.DampingLaw(model, u_max=1e9)
+        for k, inputs in enumerate(samples):
+            old = samples[max(k - delay, 0)]
+            late.do_step(1e-3, inputs)
+            on_time.do_step(1e-3, {**inputs, "v": old["v"], "a": old["a"]})
+            assert late.u == on_time.u
+    with pytest.raises(ValueError):
+        fd.DampingLaw(model, obs_w0=100.0, delay=1)         # the observer's estimates are not delayed
+    with pytest.raises(ValueError):
+        fd.DampingLaw(model, delay=-1)
+
+
+def test_the_friction_loop_takes_the_plant_settings_it_is_given(fmu_dir):
+    """friction_loop's plant settings come after the sensing's: with a 0.1 mm encoder the law measures
+    y on that grid; without them, on the bench's 1 µm grid, most samples off the 0.1 mm one."""
+    from l1_pneumatic_cosim.loop import Scenario
+    from l1_pneumatic_cosim.study.friction_oracle import friction_loop
+
+    class Recorder:
+        def __init__(self):
+            self.u, self.y = 0.0, []
+
+        def do_step(self, h, inputs):
+            self.y.append(inputs["y"])
+            self.u = 5.0                               # the piston moves through many steps of 0.1 mm
+    scenario = Scenario(trajectory="0.2pi", sensing="bench", stop=0.3)
+    measured = {}
+    for resolution, plant in ((1e-4, {"y_resolution": 1e-4}), (1e-6, None)):
+        law = Recorder()
+        friction_loop(scenario, law, friction=False, plant=plant)
+        y = measured[resolution] = np.asarray(law.y)
+        assert np.allclose(y, np.round(y / resolution) * resolution, rtol=0, atol=1e-12)
+    assert len(set(np.round(measured[1e-4] / 1e-4))) > 10
+    off_grid = np.abs(measured[1e-6] - np.round(measured[1e-6] / 1e-4) * 1e-4) > 1e-9
+    assert np.mean(off_grid) > 0.5

@@ -113,9 +113,53 @@ def test_t4_note_names_the_nearest_row_and_the_price_of_a_stop(monkeypatch):
             runs[(what, t)].update(du_rms_all=0.1 * (k + 1), stick_events=10)
     monkeypatch.setattr(bf, "friction_table", lambda: ([], runs))
     monkeypatch.setattr(bf, "damping_t4_clause", lambda: "the damping law's clause")   # its own test
+    monkeypatch.setattr(bf, "latency_t4_clause", lambda: "; the latency clause")        # its own test
     text = bf.t4_note()
-    assert text.endswith("(\"What each stop costs\"); the damping law's clause")
+    assert text.endswith("(\"What each stop costs\"); the damping law's clause; the latency clause")
     assert text.startswith(f"the nearest to target of the dry-friction table's rows in both trajectories is "
                            f"{bf.FRICTION_LEVERS[5][0]}: x1.30 / x1.30 of its targets")
     # 150 / 10 = 15 and 600 / 10 = 60 V^2 a stop; 37.5 / 10 = 3.75 allowed for both
     assert "spend 15.0-60.0 V^2 of du^2 a stop where the run's budget allows 3.75-3.75 V^2 a stop" in text
+
+
+def _latency_runs(du: dict, fine_du: dict, late_du: dict) -> tuple[dict, dict]:
+    """encoder_table's runs with du_rms per (friction) on the bench encoder and on the fine one (the same
+    for every law and trajectory, errors within target), and latency_runs' with du_rms per delay."""
+    from l1_pneumatic_cosim.study import bench_friction as bf
+    base = {"finite": True, "sat_after_1s": 0.0, "mean_abs_e": 1e-4}
+    laws = [what for what, *_ in bf.ENCODER_LAWS] + [bf.DAMPING_WHAT]
+    encoder = {(what, r, f, t): {**base, "du_rms_all": (du if r == bf.bench_resolution() else fine_du)[f]}
+               for what in laws for r in (bf.bench_resolution(), bf.ENCODER_FINE) for f in (False, True)
+               for t in ("0.2pi", "0.4pi")}
+    late = {("delay", d, t): {**base, "du_rms_all": late_du[d]} for d in bf.DELAYS for t in ("0.2pi", "0.4pi")}
+    return encoder, late
+
+
+def test_latency_note_reads_the_encoder_and_the_delay_from_the_runs(monkeypatch):
+    from l1_pneumatic_cosim.study import bench_friction as bf
+    # the fine encoder takes the noise off (0.04 -> 0.004 V) and leaves the chatter (0.2 -> 0.18 V);
+    # a sample of delay takes the exact-state law from 0.03 V to 2 V
+    encoder, late = _latency_runs({False: 0.04, True: 0.2}, {False: 0.004, True: 0.18}, {0: 0.03, 1: 2.0, 2: 3.0})
+    assert bf.latency_limited(encoder, late)
+    text = bf.latency_note(encoder, late)
+    assert text.startswith("**What limits the bench laws: latency, not resolution.** The same laws with an encoder "
+                           "1000 times finer (1 nm instead of 1 µm")
+    assert "falls to x0.10-x0.10 of the bench encoder's" in text and "it stays at x0.90-x0.90" in text
+    assert "So their chatter with friction is not the sensor's noise." in text
+    assert "One sample (1 ms) of delay takes it off target at 0.2π, 0.4π" in text
+    assert text.endswith("which no finer encoder gives.")
+    monkeypatch.setattr(bf, "encoder_table", lambda: ([], encoder))
+    monkeypatch.setattr(bf, "latency_runs", lambda: late)
+    assert bf.latency_t4_clause().startswith("; what keeps the bench laws off target with dry friction is the delay")
+    # a fine encoder that takes the chatter off too: resolution, not latency
+    encoder, _ = _latency_runs({False: 0.04, True: 0.2}, {False: 0.004, True: 0.04}, {0: 0.03, 1: 2.0, 2: 3.0})
+    assert not bf.latency_limited(encoder, late)
+    text = bf.latency_note(encoder, late)
+    assert "a finer encoder takes off more than 50 % of some friction run's chatter" in text
+    assert "(on target with friction on the finer encoder: `l1-bench` (0.2π)" in text
+    monkeypatch.setattr(bf, "encoder_table", lambda: ([], encoder))
+    assert bf.latency_t4_clause() == ""
+    # a delay that changes nothing
+    encoder, late = _latency_runs({False: 0.04, True: 0.2}, {False: 0.004, True: 0.18}, {0: 0.03, 1: 0.03, 2: 0.03})
+    assert not bf.latency_limited(encoder, late)
+    assert bf.latency_note(encoder, late).endswith("does not take it off target where it is on target without.")

@@ -4,7 +4,9 @@ bench sensing), the default retuned for friction alone (study.friction_search) a
 by an ideal friction detector (study.friction_switch), and the upper bound
 for friction compensation (study.friction_oracle) with its figure of one reversal, and the Coulomb level
 learned from bench signals with what compensating it does (study.friction_learned); beside the observer's
-speed, a law that damps the Stribeck pole on exact states and on the bench observer (study.friction_damping).
+speed, a law that damps the Stribeck pole on exact states and on the bench observer (study.friction_damping),
+and what limits the bench laws: the same laws on a far finer encoder, and the damping law on exact states
+one or two samples old (encoder_table, latency_note).
 """
 from __future__ import annotations
 
@@ -20,7 +22,9 @@ from l1_pneumatic_cosim.loop.sensing import SENSINGS
 from l1_pneumatic_cosim.study.bench_sensing import (BENCH_SENSINGS, TRAJECTORIES, _cell, badness, measure, off_target,
                                                     on_target, run_metrics, scenario_runs, stribeck_pole)
 from l1_pneumatic_cosim.study.default_runs import DEFAULT, FIXED, fmu_defaults, trace
-from l1_pneumatic_cosim.study.friction_damping import damping_intro, damping_note, damping_t4_clause, damping_table
+from l1_pneumatic_cosim.study.friction_damping import (DELAYS, ENCODER_FINE, LATENCY_W0, POLES, bench_resolution,
+                                                       damping_intro, damping_note, damping_t4_clause, damping_table,
+                                                       latency_runs)
 from l1_pneumatic_cosim.study.friction_learned import (BENCH_LAWS, learned_figure, learned_note, learned_reversal_figure,
                                                        learned_table, reversal_note)
 from l1_pneumatic_cosim.study.friction_oracle import (PERTURBATIONS, figure_note, oracle_note, oracle_table,
@@ -277,6 +281,105 @@ def observer_speed_note(runs: dict) -> str:
                "An observer as fast as the Stribeck pole stays within the chatter target without friction here."))
 
 
+#: the laws of encoder_table, run with the bench's encoder and a finer one: (what, controller, overrides)
+ENCODER_LAWS = (
+    ("`l1-bench` (obs_w0 100)", FIXED, {}),
+    ("`l1-bench`, faster observer (obs_w0 200)", FIXED, {"controller.obs_w0": 200.0}),
+    ("the default (variant 6)", DEFAULT, {}),
+)
+DAMPING_WHAT = f"the damping law (poles {'/'.join(f'{p:g}' for p in POLES)}) on the bench observer, obs_w0 {LATENCY_W0:g}"
+FRICTION_CASES = (("no friction", False), ("dry friction", True))
+
+
+def _encoder_text(r: float) -> str:
+    return f"{r * 1e6:g} µm" if r >= 1e-7 else f"{r * 1e9:g} nm"
+
+
+def encoder_table() -> tuple[list[str], dict]:
+    """ENCODER_LAWS and the damping law (friction_damping.latency_runs) with the bench's encoder and
+    one of ENCODER_FINE, the pressures as the bench's, without and with dry friction: the table's lines
+    and the runs by (what, resolution, friction, trajectory)."""
+    lines = ["| law | encoder | " + " | ".join(f"{name} {trajectory_text(t)}: mean abs(e) / du_rms"
+                                            for name, _ in FRICTION_CASES for t in TRAJECTORIES) + " |",
+             "|---|---|" + "---|" * (len(FRICTION_CASES) * len(TRAJECTORIES))]
+    runs, damping = {}, latency_runs()
+    for what, controller, overrides in (*ENCODER_LAWS, (DAMPING_WHAT, None, None)):
+        for r in (bench_resolution(), ENCODER_FINE):
+            cells = []
+            for name, friction in FRICTION_CASES:
+                for t in TRAJECTORIES:
+                    if controller is None:
+                        m = damping[("encoder", r, friction, t)]
+                    else:
+                        plant = (*(FRICTION if friction else ()), ("y_resolution", r))
+                        m = measure(controller, t, "bench", overrides, plant=plant)
+                    runs[(what, r, friction, t)] = m
+                    cells.append(_cell(m, t))
+            lines.append(f"| {what} | {_encoder_text(r)} | " + " | ".join(cells) + " |")
+    return lines, runs
+
+
+def _du_ratios(runs: dict, friction: bool) -> tuple[float, float]:
+    """The least and the largest du_rms of a law on the fine encoder over its run on the bench's."""
+    coarse, fine = bench_resolution(), ENCODER_FINE
+    ratios = [runs[(what, fine, friction, t)]["du_rms_all"] / runs[(what, coarse, friction, t)]["du_rms_all"]
+              for what, *_ in (*ENCODER_LAWS, (DAMPING_WHAT,)) for t in TRAJECTORIES]
+    return min(ratios), max(ratios)
+
+
+#: a finer encoder "leaves" a friction run's chatter if its du_rms stays above this share of the bench encoder's
+CHATTER_LEFT = 0.5
+
+
+def _late_text(d: int) -> str:
+    return "those of its sample" if d == 0 else "one sample older" if d == 1 else f"{d} samples older"
+
+
+def _late_off(latency: dict) -> list[str]:
+    """The trajectories where the exact-state damping law is on target with v and a of each sample and
+    off with those one sample older."""
+    return [t for t in TRAJECTORIES if on_target(latency[("delay", 0, t)], t)
+            and not on_target(latency[("delay", 1, t)], t)]
+
+
+def latency_limited(encoder_runs: dict, latency: dict) -> bool:
+    """Whether the runs say that latency, not resolution, keeps the bench laws off target with dry
+    friction: the fine encoder leaves every friction run's chatter, and one sample of delay takes the
+    exact-state damping law off target where it is on target without."""
+    return _du_ratios(encoder_runs, True)[0] > CHATTER_LEFT and bool(_late_off(latency))
+
+
+def latency_note(encoder_runs: dict, latency: dict, step: float = 1e-3) -> str:
+    """What encoder_table and the damping law on late exact states show: whether the chatter with dry
+    friction is the encoder's noise, and what one sample of delay on v and a does."""
+    quiet, chatter = _du_ratios(encoder_runs, False), _du_ratios(encoder_runs, True)
+    on_fine = [f"{what.split(' (')[0]} ({trajectory_text(t)})" for what, *_ in (*ENCODER_LAWS, (DAMPING_WHAT,))
+               for t in TRAJECTORIES if on_target(encoder_runs[(what, ENCODER_FINE, True, t)], t)]
+    late_off = _late_off(latency)
+    late = "; ".join(f"{trajectory_text(t)}: " + ", ".join(
+        f"{_late_text(d)} {_cell(latency[('delay', d, t)], t)}" for d in DELAYS) for t in TRAJECTORIES)
+    title = ("What limits the bench laws: latency, not resolution." if latency_limited(encoder_runs, latency)
+             else "What limits the bench laws: a finer encoder and late states.")
+    text = (f"**{title}** The same laws with an encoder {bench_resolution() / ENCODER_FINE:.0f} times finer "
+            f"({_encoder_text(ENCODER_FINE)} instead of {_encoder_text(bench_resolution())}; the pressures as the "
+            f"bench's; the table): without friction their du_rms falls to x{quiet[0]:.2f}-x{quiet[1]:.2f} of the bench "
+            f"encoder's, the quantiser's noise gone; with dry friction it stays at x{chatter[0]:.2f}-x{chatter[1]:.2f} "
+            "(on target with friction on the finer encoder: " + (", ".join(on_fine) if on_fine else "none") + "). "
+            + ("So their chatter with friction is not the sensor's noise. " if chatter[0] > CHATTER_LEFT else
+               f"So a finer encoder takes off more than {100 * (1 - CHATTER_LEFT):.0f} % of some friction run's "
+               "chatter. ")
+            + f"The damping law on the plant's exact v and a (poles {'/'.join(f'{p:g}' for p in POLES)}, dry "
+            f"friction), given those of each sample or older ones: {late}. ")
+    if not late_off:
+        return text + "A sample of delay does not take it off target where it is on target without."
+    return text + (f"One sample ({step * 1e3:g} ms) of delay takes it off target at "
+                   f"{', '.join(map(trajectory_text, late_off))}, where it is on target without. An "
+                   f"estimate from y sampled every {step * 1e3:g} ms sees a change of the acceleration only through y, "
+                   "by Δa Ts^2 / 2 in the first sample, so it cannot give v and a of the sample they change in"
+                   + ("; what the bench laws lack with dry friction is that, which no finer encoder gives."
+                      if chatter[0] > CHATTER_LEFT else "."))
+
+
 def model_gain_note(runs: dict) -> str:
     """What dry friction does to the default's model gain (bench): Omega_hat over the metric window with
     and without friction, how much of the time the floor k_hf gain_hf sets it rather than the
@@ -354,7 +457,17 @@ def t4_note() -> str:
             + f" of its targets ({' / '.join(trajectory_text(t) for t in TRAJECTORIES)}, the larger of mean abs(e) and "
             f"du_rms over its target); the default and `l1-bench` spend {spans['per_stop'][0]:.1f}-"
             f"{spans['per_stop'][1]:.1f} V^2 of du^2 a stop where the run's budget allows {spans['allowed'][0]:.2f}-"
-            f"{spans['allowed'][1]:.2f} V^2 a stop (\"What each stop costs\"); " + damping_t4_clause())
+            f"{spans['allowed'][1]:.2f} V^2 a stop (\"What each stop costs\"); " + damping_t4_clause()
+            + latency_t4_clause())
+
+
+def latency_t4_clause() -> str:
+    """What the T4 line adds from the latency probe, if its runs say that latency limits (else nothing)."""
+    if not latency_limited(encoder_table()[1], latency_runs()):
+        return ""
+    return ("; what keeps the bench laws off target with dry friction is the delay of their v and a, not the "
+            f"encoder (\"What limits the bench laws\": one {bench_resolution() / ENCODER_FINE:.0f} times finer leaves "
+            "their chatter, one sample of delay takes the exact-state damping law off target)")
 
 
 def friction_subsection(res: dict, img_dir) -> list[str]:
@@ -364,6 +477,7 @@ def friction_subsection(res: dict, img_dir) -> list[str]:
     fr_lines, fr_runs = friction_table()
     speed_lines, speed_runs = observer_speed_table()
     damping_lines, damping_runs = damping_table()
+    encoder_lines, encoder_runs = encoder_table()
     oracle_lines, oracle_runs = oracle_table()
     retune = {s: scenario_runs(DEFAULT, s, RETUNE_OVERRIDES) for s in BENCH_SENSINGS}
     return [
@@ -385,6 +499,8 @@ def friction_subsection(res: dict, img_dir) -> list[str]:
         damping_intro(), "",
         *damping_lines, "",
         damping_note(damping_runs), "",
+        *encoder_lines, "",
+        latency_note(encoder_runs, latency_runs()), "",
         stop_cost_note({t: force_rate_run(t) for t in TRAJECTORIES}, stop_runs(fr_runs), *run_grid()), "",
         retune_note(retune, {s: res[s]["mine"] for s in BENCH_SENSINGS}, {s: res[s]["fixed"] for s in BENCH_SENSINGS}),
         "",

@@ -24,6 +24,9 @@ that holds the branch linearised at a given slope (LQG in the limit of the least
 stabiliser, with the Kalman filter of the sensors' noise), and averaged_bound, that bound averaged
 over the speeds the reference passes through.
 
+latency_runs: the law on exact v and a one or two samples old (DampingLaw's delay), and on the bench
+observer with the bench's encoder and a far finer one (what limits the bench laws: study.bench_friction).
+
 search (python -m l1_pneumatic_cosim.study.friction_damping --search) looks for the poles and the
 observer's obs_w0 that bring the law nearest to target with dry friction on the bench observer;
 the study keeps what it prints as SEARCHED_POLES and SEARCHED_W0 and measures that law again.
@@ -32,6 +35,7 @@ A study probe in Python with the plant FMU (study.loops.run_loop), not part of t
 """
 from __future__ import annotations
 
+import collections
 import functools
 from dataclasses import dataclass
 
@@ -107,13 +111,17 @@ def plant_u_max() -> float:
 
 class DampingLaw:
     """The law of the module docstring as a study.loops LoopController (u a state, do_step per step);
-    obs_w0 None: exact v and a from the inputs, else the bench observer at obs_w0 (rad/s)."""
+    obs_w0 None: exact v and a from the inputs, `delay` samples late (0: those of this sample), else
+    the bench observer at obs_w0 (rad/s)."""
 
     def __init__(self, model: ForceModel, poles=POLES, obs_w0: float | None = None, h: float = 1e-3,
-                 soft_start: float = SOFT_START, u_max: float | None = None):
+                 soft_start: float = SOFT_START, u_max: float | None = None, delay: int = 0):
+        if delay < 0 or (delay and obs_w0 is not None):
+            raise ValueError("delay: a number of samples >= 0, for exact v and a only")
         self.model, self.u_max = model, plant_u_max() if u_max is None else u_max
         self.k2, self.k1, self.k0 = gains(poles)
         self.observer = Observer(obs_w0, h, 3) if obs_w0 is not None else None
+        self.exact = collections.deque(maxlen=delay + 1)     # (v, a) of this sample and the `delay` before it
         p = soft_start
         self.soft = np.array([p ** 3, 3 * p ** 2, 3 * p])       # eps''' = -soft . eps
         self.E = soft_start_step(h, p)
@@ -123,7 +131,8 @@ class DampingLaw:
     def states(self, inputs) -> tuple[float, float]:
         """v and a: the inputs' (exact sensing) or the observer's, corrected with this sample's y."""
         if self.observer is None:
-            return inputs["v"], inputs["a"]
+            self.exact.append((inputs["v"], inputs["a"]))
+            return self.exact[0]                         # until `delay` samples have come: the first
         self.observer.correct(inputs["y"])
         return float(self.observer.x[1]), float(self.observer.x[2])
 
@@ -178,14 +187,15 @@ def du2_phases(t, u, y_ref_d, v_stable: float, settle: float = 1.0) -> dict:
             "budget": TARGET_DU_RMS ** 2 * du2.size}
 
 
-def run_law(poles, obs_w0: float | None, sensing: str, friction: bool, trajectory: str) -> dict:
-    """The damping law with these poles (obs_w0 None: exact v and a) on the trajectory
-    (perturbation on, dry friction or the nominal plant): the study's metrics (study.bench_sensing:
-    mean |e| over the window on the true position, du_rms over the run, saturation after 1 s)
-    and du2_phases."""
+def run_law(poles, obs_w0: float | None, sensing: str, friction: bool, trajectory: str, delay: int = 0,
+            plant: dict | None = None) -> dict:
+    """The damping law with these poles (obs_w0 None: exact v and a, `delay` samples late) on the
+    trajectory (perturbation on, dry friction or the nominal plant, then `plant`'s settings): the
+    study's metrics (study.bench_sensing: mean |e| over the window on the true position, du_rms over
+    the run, saturation after 1 s) and du2_phases."""
     scenario = Scenario(trajectory=trajectory, sensing=sensing)
-    law = DampingLaw(ForceModel.fitted(), poles, obs_w0, scenario.step)
-    sig = friction_loop(scenario, law, friction)
+    law = DampingLaw(ForceModel.fitted(), poles, obs_w0, scenario.step, delay=delay)
+    sig = friction_loop(scenario, law, friction, plant)
     t, u = sig["t"], sig["u"]
     y_ref_d = scenario.signals()["y_ref_d"](t)
     return {**friction_metrics(sig, scenario.metric_window(), law.u_max),
@@ -198,6 +208,33 @@ def run(row: int, trajectory: str) -> dict:
     """run_law of ROWS[row] on the trajectory."""
     _, poles, obs_w0, sensing, friction = ROWS[row]
     return run_law(poles, obs_w0, sensing, friction, trajectory)
+
+
+#: the latency probe: the damping law (POLES) on the plant's exact v and a, this many samples late
+DELAYS = (0, 1, 2)
+#: ... and on the bench observer at LATENCY_W0 (rad/s) with the bench's encoder and one of ENCODER_FINE (m)
+LATENCY_W0, ENCODER_FINE = 150.0, 1e-9
+
+
+def bench_resolution() -> float:
+    """The bench's position resolution (m)."""
+    return float(SENSINGS["bench"].plant["y_resolution"])
+
+
+@functools.lru_cache(maxsize=None)
+def latency_runs() -> dict:
+    """The damping law (POLES) with dry friction on exact v and a `d` samples late, ("delay", d, t) ->
+    run_law; and on the bench observer at LATENCY_W0 with the encoder's resolution r, with and
+    without friction, ("encoder", r, friction, t) -> run_law."""
+    runs = {}
+    for t in TRAJECTORIES:
+        for d in DELAYS:
+            runs[("delay", d, t)] = run_law(POLES, None, "exact", True, t, delay=d)
+        for r in (bench_resolution(), ENCODER_FINE):
+            for friction in (False, True):
+                runs[("encoder", r, friction, t)] = run_law(POLES, LATENCY_W0, "bench", friction, t,
+                                                            plant={"y_resolution": r})
+    return runs
 
 
 def search_badness(x) -> float:
@@ -342,7 +379,8 @@ def _searched_sentence(runs: dict) -> str:
             + ", ".join(f"{_cell(got[t], t)} ({trajectory_text(t)})" for t in TRAJECTORIES)
             + ", x" + " / x".join(f"{badness(got[t], t):.2f}" for t in TRAJECTORIES)
             + f" of its targets; at 0.2π its band still costs {got['0.2pi']['phases']['band']:.1f} V^2 of du^2: "
-            "an observer slower than the branch's pole does not hold the sliding, and a faster one pays its noise.")
+            "an observer slower than the branch's pole does not hold the sliding, and a faster one chatters more, "
+            "which is not its noise (\"What limits the bench laws\").")
 
 
 def damping_t4_clause() -> str:
