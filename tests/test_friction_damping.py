@@ -240,3 +240,24 @@ def test_the_friction_loop_takes_the_plant_settings_it_is_given(fmu_dir):
     assert len(set(np.round(measured[1e-4] / 1e-4))) > 10
     off_grid = np.abs(measured[1e-6] - np.round(measured[1e-6] / 1e-4) * 1e-4) > 1e-9
     assert np.mean(off_grid) > 0.5
+
+
+def test_the_delayed_search_finds_the_minimum_of_a_known_landscape(monkeypatch):
+    """search_delayed() on a stand-in for the runs whose badness is a bowl in log(p1, p2) with its
+    minimum 1.05 at p1 450, p2 = p3 7: found, and every run it asks for is the exact-state law one
+    sample late at its trajectory, with dry friction."""
+    best = np.log([450.0, 7.0])
+    seen = []
+
+    def bowl(poles, obs_w0, sensing, friction, trajectory, delay=0, plant=None):
+        seen.append((poles, obs_w0, sensing, friction, trajectory, delay))
+        d = np.log(poles[:2]) - best
+        return {"finite": True, "mean_abs_e": TARGET_MEAN_ABS_E[trajectory] * (1.05 + float(d @ d)),
+                "du_rms_all": 0.01, "sat_after_1s": 0.0}
+    monkeypatch.setattr(fd, "run_law", bowl)
+    found = fd.search_delayed(evaluations=300)
+    assert found["badness"] == pytest.approx(1.05, abs=1e-3) and found["delay"] == 1
+    assert found["poles"][0] == pytest.approx(450.0, rel=0.05)
+    assert found["poles"][1] == found["poles"][2] == pytest.approx(7.0, rel=0.05)
+    assert all(p[1] == p[2] and w is None and s == "exact" and f and t == fd.DELAYED_TRAJECTORY and d == 1
+               for p, w, s, f, t, d in seen)

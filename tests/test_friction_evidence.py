@@ -132,7 +132,13 @@ def _latency_runs(du: dict, fine_du: dict, late_du: dict) -> tuple[dict, dict]:
                for what in laws for r in (bf.bench_resolution(), bf.ENCODER_FINE) for f in (False, True)
                for t in ("0.2pi", "0.4pi")}
     late = {("delay", d, t): {**base, "du_rms_all": late_du[d]} for d in bf.DELAYS for t in ("0.2pi", "0.4pi")}
+    late[("delayed-searched", bf.DELAYED_TRAJECTORY)] = {**base, "du_rms_all": 0.055}      # x1.10 of 0.05 V
     return encoder, late
+
+
+#: the law searched on the bench observer, x1.20 of its du_rms target
+BENCH_SEARCHED = {t: {"finite": True, "sat_after_1s": 0.0, "mean_abs_e": 1e-4, "du_rms_all": 0.06}
+                  for t in ("0.2pi", "0.4pi")}
 
 
 def test_latency_note_reads_the_encoder_and_the_delay_from_the_runs(monkeypatch):
@@ -141,12 +147,14 @@ def test_latency_note_reads_the_encoder_and_the_delay_from_the_runs(monkeypatch)
     # a sample of delay takes the exact-state law from 0.03 V to 2 V
     encoder, late = _latency_runs({False: 0.04, True: 0.2}, {False: 0.004, True: 0.18}, {0: 0.03, 1: 2.0, 2: 3.0})
     assert bf.latency_limited(encoder, late)
-    text = bf.latency_note(encoder, late)
+    text = bf.latency_note(encoder, late, BENCH_SEARCHED)
     assert text.startswith("**What limits the bench laws: latency, not resolution.** The same laws with an encoder "
                            "1000 times finer (1 nm instead of 1 µm")
     assert "falls to x0.10-x0.10 of the bench encoder's" in text and "it stays at x0.90-x0.90" in text
     assert "So their chatter with friction is not the sensor's noise." in text
     assert "One sample (1 ms) of delay takes it off target at 0.2π, 0.4π" in text
+    assert "x1.10 of its targets there, against x1.20 for the law searched on the bench observer. One sample of " \
+           "latency alone, with no sensor noise, keeps this law off target." in text
     assert text.endswith("which no finer encoder gives.")
     monkeypatch.setattr(bf, "encoder_table", lambda: ([], encoder))
     monkeypatch.setattr(bf, "latency_runs", lambda: late)
@@ -154,7 +162,7 @@ def test_latency_note_reads_the_encoder_and_the_delay_from_the_runs(monkeypatch)
     # a fine encoder that takes the chatter off too: resolution, not latency
     encoder, _ = _latency_runs({False: 0.04, True: 0.2}, {False: 0.004, True: 0.04}, {0: 0.03, 1: 2.0, 2: 3.0})
     assert not bf.latency_limited(encoder, late)
-    text = bf.latency_note(encoder, late)
+    text = bf.latency_note(encoder, late, BENCH_SEARCHED)
     assert "a finer encoder takes off more than 50 % of some friction run's chatter" in text
     assert "(on target with friction on the finer encoder: `l1-bench` (0.2π)" in text
     monkeypatch.setattr(bf, "encoder_table", lambda: ([], encoder))
@@ -162,4 +170,7 @@ def test_latency_note_reads_the_encoder_and_the_delay_from_the_runs(monkeypatch)
     # a delay that changes nothing
     encoder, late = _latency_runs({False: 0.04, True: 0.2}, {False: 0.004, True: 0.18}, {0: 0.03, 1: 0.03, 2: 0.03})
     assert not bf.latency_limited(encoder, late)
-    assert bf.latency_note(encoder, late).endswith("does not take it off target where it is on target without.")
+    late[("delayed-searched", bf.DELAYED_TRAJECTORY)]["du_rms_all"] = 0.04                 # on target
+    text = bf.latency_note(encoder, late, BENCH_SEARCHED)
+    assert "does not take it off target where it is on target without." in text
+    assert text.endswith("With one sample of latency and no sensor noise this law can be on target.")

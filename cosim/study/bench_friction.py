@@ -22,9 +22,9 @@ from l1_pneumatic_cosim.loop.sensing import SENSINGS
 from l1_pneumatic_cosim.study.bench_sensing import (BENCH_SENSINGS, TRAJECTORIES, _cell, badness, measure, off_target,
                                                     on_target, run_metrics, scenario_runs, stribeck_pole)
 from l1_pneumatic_cosim.study.default_runs import DEFAULT, FIXED, fmu_defaults, trace
-from l1_pneumatic_cosim.study.friction_damping import (DELAYS, ENCODER_FINE, LATENCY_W0, POLES, bench_resolution,
-                                                       damping_intro, damping_note, damping_t4_clause, damping_table,
-                                                       latency_runs)
+from l1_pneumatic_cosim.study.friction_damping import (DELAYED_POLES, DELAYED_TRAJECTORY, DELAYS, ENCODER_FINE,
+                                                       LATENCY_W0, POLES, SEARCHED_ROW, bench_resolution, damping_intro,
+                                                       damping_note, damping_t4_clause, damping_table, latency_runs)
 from l1_pneumatic_cosim.study.friction_learned import (BENCH_LAWS, learned_figure, learned_note, learned_reversal_figure,
                                                        learned_table, reversal_note)
 from l1_pneumatic_cosim.study.friction_oracle import (PERTURBATIONS, figure_note, oracle_note, oracle_table,
@@ -349,9 +349,23 @@ def latency_limited(encoder_runs: dict, latency: dict) -> bool:
     return _du_ratios(encoder_runs, True)[0] > CHATTER_LEFT and bool(_late_off(latency))
 
 
-def latency_note(encoder_runs: dict, latency: dict, step: float = 1e-3) -> str:
+def _delayed_search_sentence(latency: dict, bench_searched: dict) -> str:
+    """The law searched on exact v and a one sample late against the law searched on the bench observer."""
+    t = DELAYED_TRAJECTORY
+    got = latency[("delayed-searched", t)]
+    b_late, b_bench = badness(got, t), badness(bench_searched[t], t)
+    return (f"Searched on exact v and a one sample older (Nelder-Mead on its poles at {trajectory_text(t)}: `python -m "
+            "l1_pneumatic_cosim.study.friction_damping --search-delayed`), the best law found, rounded (poles "
+            f"{'/'.join(f'{p:g}' for p in DELAYED_POLES)}), gives {_cell(got, t)}: x{b_late:.2f} of its targets "
+            f"there, against x{b_bench:.2f} for the law searched on the bench observer. "
+            + ("One sample of latency alone, with no sensor noise, keeps this law off target. " if b_late > 1.0 else
+               "With one sample of latency and no sensor noise this law can be on target. "))
+
+
+def latency_note(encoder_runs: dict, latency: dict, bench_searched: dict, step: float = 1e-3) -> str:
     """What encoder_table and the damping law on late exact states show: whether the chatter with dry
-    friction is the encoder's noise, and what one sample of delay on v and a does."""
+    friction is the encoder's noise, and what one sample of delay on v and a does. bench_searched:
+    trajectory -> the run of the damping law searched on the bench observer (its table's last row)."""
     quiet, chatter = _du_ratios(encoder_runs, False), _du_ratios(encoder_runs, True)
     on_fine = [f"{what.split(' (')[0]} ({trajectory_text(t)})" for what, *_ in (*ENCODER_LAWS, (DAMPING_WHAT,))
                for t in TRAJECTORIES if on_target(encoder_runs[(what, ENCODER_FINE, True, t)], t)]
@@ -371,13 +385,15 @@ def latency_note(encoder_runs: dict, latency: dict, step: float = 1e-3) -> str:
             + f"The damping law on the plant's exact v and a (poles {'/'.join(f'{p:g}' for p in POLES)}, dry "
             f"friction), given those of each sample or older ones: {late}. ")
     if not late_off:
-        return text + "A sample of delay does not take it off target where it is on target without."
-    return text + (f"One sample ({step * 1e3:g} ms) of delay takes it off target at "
-                   f"{', '.join(map(trajectory_text, late_off))}, where it is on target without. An "
-                   f"estimate from y sampled every {step * 1e3:g} ms sees a change of the acceleration only through y, "
-                   "by Δa Ts^2 / 2 in the first sample, so it cannot give v and a of the sample they change in"
-                   + ("; what the bench laws lack with dry friction is that, which no finer encoder gives."
-                      if chatter[0] > CHATTER_LEFT else "."))
+        return (text + "A sample of delay does not take it off target where it is on target without. "
+                + _delayed_search_sentence(latency, bench_searched).rstrip())
+    return (text + f"One sample ({step * 1e3:g} ms) of delay takes it off target at "
+            f"{', '.join(map(trajectory_text, late_off))}, where it is on target without. "
+            + _delayed_search_sentence(latency, bench_searched)
+            + f"An estimate from y sampled every {step * 1e3:g} ms sees a change of the acceleration only through y, "
+            "by Δa Ts^2 / 2 in the first sample, so it cannot give v and a of the sample they change in"
+            + ("; what the bench laws lack with dry friction is that, which no finer encoder gives."
+               if chatter[0] > CHATTER_LEFT else "."))
 
 
 def model_gain_note(runs: dict) -> str:
@@ -500,7 +516,7 @@ def friction_subsection(res: dict, img_dir) -> list[str]:
         *damping_lines, "",
         damping_note(damping_runs), "",
         *encoder_lines, "",
-        latency_note(encoder_runs, latency_runs()), "",
+        latency_note(encoder_runs, latency_runs(), {t: damping_runs[(SEARCHED_ROW, t)] for t in TRAJECTORIES}), "",
         stop_cost_note({t: force_rate_run(t) for t in TRAJECTORIES}, stop_runs(fr_runs), *run_grid()), "",
         retune_note(retune, {s: res[s]["mine"] for s in BENCH_SENSINGS}, {s: res[s]["fixed"] for s in BENCH_SENSINGS}),
         "",

@@ -212,6 +212,12 @@ def run(row: int, trajectory: str) -> dict:
 
 #: the latency probe: the damping law (POLES) on the plant's exact v and a, this many samples late
 DELAYS = (0, 1, 2)
+#: the law searched on exact v and a one sample late, at 0.2π (search_delayed(); printed by `python -m
+#: l1_pneumatic_cosim.study.friction_damping --search-delayed`), rounded; where that search starts: the
+#: law searched on the bench observer
+DELAYED_POLES, DELAYED_START = (442.5, 7.08, 7.08), SEARCHED_POLES[:2]
+#: the trajectory of the delayed search: at 0.4π the exact-state law saturates at the reversals on time too
+DELAYED_TRAJECTORY = "0.2pi"
 #: ... and on the bench observer at LATENCY_W0 (rad/s) with the bench's encoder and one of ENCODER_FINE (m)
 LATENCY_W0, ENCODER_FINE = 150.0, 1e-9
 
@@ -225,11 +231,14 @@ def bench_resolution() -> float:
 def latency_runs() -> dict:
     """The damping law (POLES) with dry friction on exact v and a `d` samples late, ("delay", d, t) ->
     run_law; and on the bench observer at LATENCY_W0 with the encoder's resolution r, with and
-    without friction, ("encoder", r, friction, t) -> run_law."""
+    without friction, ("encoder", r, friction, t) -> run_law; DELAYED_POLES one sample late at
+    DELAYED_TRAJECTORY, ("delayed-searched", t)."""
     runs = {}
     for t in TRAJECTORIES:
         for d in DELAYS:
             runs[("delay", d, t)] = run_law(POLES, None, "exact", True, t, delay=d)
+        if t == DELAYED_TRAJECTORY:
+            runs[("delayed-searched", t)] = run_law(DELAYED_POLES, None, "exact", True, t, delay=1)
         for r in (bench_resolution(), ENCODER_FINE):
             for friction in (False, True):
                 runs[("encoder", r, friction, t)] = run_law(POLES, LATENCY_W0, "bench", friction, t,
@@ -252,6 +261,22 @@ def search(start=SEARCH_START, evaluations: int = 70) -> dict:
                    options={"maxfev": evaluations, "xatol": 0.02, "fatol": 0.005})
     p1, p2, obs_w0 = (float(v) for v in np.exp(res.x))
     return {"poles": (p1, p2, p2), "obs_w0": obs_w0, "badness": float(res.fun), "evaluations": int(res.nfev)}
+
+
+def search_delayed(start=DELAYED_START, evaluations: int = 40, delay: int = 1) -> dict:
+    """Nelder-Mead (scipy) on the badness at DELAYED_TRAJECTORY of the law on exact v and a `delay`
+    samples late, over log(p1, p2) (p3 = p2), from `start`: how near this law comes to target with no
+    sensor noise and that latency alone. 40 evaluations take about a minute."""
+    from scipy.optimize import minimize
+
+    def badness_at(x):
+        p1, p2 = np.exp(np.asarray(x, dtype=float))
+        b = badness(run_law((p1, p2, p2), None, "exact", True, DELAYED_TRAJECTORY, delay=delay), DELAYED_TRAJECTORY)
+        return b if np.isfinite(b) else 1e3
+    res = minimize(badness_at, np.log(start), method="Nelder-Mead",
+                   options={"maxfev": evaluations, "xatol": 0.02, "fatol": 0.005})
+    p1, p2 = (float(v) for v in np.exp(res.x))
+    return {"poles": (p1, p2, p2), "delay": delay, "badness": float(res.fun), "evaluations": int(res.nfev)}
 
 
 def _row_label(row: int) -> str:
@@ -489,14 +514,22 @@ def main(argv=None) -> int:
     import json
     p = argparse.ArgumentParser(prog="python -m l1_pneumatic_cosim.study.friction_damping",
                                 description="search the damping law's poles and observer for dry friction on the "
-                                            "bench observer (the study keeps the result as SEARCHED_POLES, SEARCHED_W0)")
-    p.add_argument("--search", action="store_true", help="run the search and print the best law found")
-    p.add_argument("--evaluations", type=int, default=70, help="Nelder-Mead's evaluations (default 70)")
+                                            "bench observer (the study keeps the result as SEARCHED_POLES, "
+                                            "SEARCHED_W0), or its poles on exact v and a one sample late "
+                                            "(DELAYED_POLES)")
+    which = p.add_mutually_exclusive_group()
+    which.add_argument("--search", action="store_true", help="run the search and print the best law found")
+    which.add_argument("--search-delayed", action="store_true",
+                       help=f"search the poles on the plant's exact v and a one sample late, at {DELAYED_TRAJECTORY}")
+    p.add_argument("--evaluations", type=int, default=None,
+                   help="Nelder-Mead's evaluations (default 70 for --search, 40 for --search-delayed)")
     args = p.parse_args(argv)
-    if not args.search:
+    if args.search:
+        print(json.dumps(search(evaluations=args.evaluations or 70)))
+    elif args.search_delayed:
+        print(json.dumps(search_delayed(evaluations=args.evaluations or 40)))
+    else:
         p.print_help()
-        return 0
-    print(json.dumps(search(evaluations=args.evaluations)))
     return 0
 
 
