@@ -33,11 +33,11 @@ def test_soft_start_step_follows_the_closed_form():
     assert eps[0] == pytest.approx(_soft_start_closed_form(eps0, 2.0, p), rel=1e-9, abs=1e-15)
 
 
-def _law_on_its_model(h: float, stop: float, model: fd.ForceModel, amplitude=0.05, w=0.4 * np.pi):
-    """The law in the loop with the model it inverts (M a = F - b_v v, F' = G u - K v; no friction,
-    no load), stepped as study.loops.run_loop does (u read before the controller's step), each step
-    integrated exactly with u held; returns t, y and y_ref."""
-    law = fd.DampingLaw(model, h=h)
+def _law_on_its_model(h: float, stop: float, model: fd.ForceModel, amplitude=0.05, w=0.4 * np.pi, law=None):
+    """The law (default: on exact v and a) in the loop with the model it inverts (M a = F - b_v v,
+    F' = G u - K v; no friction, no load, y exact), stepped as study.loops.run_loop does (u read before
+    the controller's step), each step integrated exactly with u held; returns t, y and y_ref."""
+    law = fd.DampingLaw(model, h=h) if law is None else law
     A = np.array([[0.0, 1.0, 0.0], [0.0, -model.b_v / model.M, 1.0 / model.M], [0.0, -model.K, 0.0]])
     Bu = np.array([0.0, 0.0, model.G])
     aug = np.zeros((4, 4))
@@ -71,6 +71,30 @@ def test_on_its_model_the_piston_follows_the_soft_started_reference():
         expected = y_ref - _soft_start_closed_form(eps0, t, fd.SOFT_START)
         gaps.append(float(np.max(np.abs(y - expected))))
     assert gaps[0] < 2e-5 and gaps[1] < gaps[0] / 3, gaps        # first order in the step
+
+
+class _Seeing(fd.DampingLaw):
+    """The damping law that keeps the v and a it used and the plant's at each sample."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.seen = []
+
+    def states(self, inputs):
+        v, a = super().states(inputs)
+        self.seen.append((v - inputs["v"], a - inputs["a"]))
+        return v, a
+
+
+def test_on_its_model_the_observer_follows_the_plant_with_the_command_it_gets():
+    """With y exact and no friction the bench observer's model is the plant's but for holding its input
+    q over a sample: after 1 s its v and a are the plant's to 1e-6 m/s and 1e-4 m/s^2. Predicting with
+    the command computed at the sample, one step before the plant gets it, misses the a bound (1.6e-4)."""
+    model = fd.ForceModel(M=17.0, b_v=150.0, G=480.0, K=22000.0)
+    law = _Seeing(model, obs_w0=100.0, h=1e-3)
+    t, _, _ = _law_on_its_model(1e-3, 3.0, model, law=law)
+    dv, da = np.abs(np.array(law.seen)[t >= 1.0]).max(axis=0)
+    assert dv < 1e-6 and da < 1e-4, (dv, da)
 
 
 def test_du2_phases_splits_a_command_by_where_it_falls():

@@ -17,7 +17,8 @@ y_c is the reference through a soft start: y_c = y_ref - eps, eps''' + 3 p eps''
 eps = 0 from eps(0) = (y_ref(0) - y(0), y_ref'(0), y_ref''(0)), so the piston leaves rest at its own
 position and follows y_ref once eps has decayed (p = SOFT_START: e^(-15) of it is left at 5 s).
 With exact sensing v and a are the plant's states; with bench sensing they come from the bench
-observer (controller.observer, m = 3, its q from the same model: (G u - K v - b_v a) / M) at obs_w0.
+observer (controller.observer, m = 3, its q from the same model: (G u - K v - b_v a) / M, u the
+command held over the step, as the controller FMU's observer takes it) at obs_w0.
 
 How far any linear law could go from the bench's sensors: stabilization_bound, the least du_rms
 that holds the branch linearised at a given slope (LQG in the limit of the least-energy
@@ -64,9 +65,9 @@ SOFT_POLES = (260.0, 15.0, 15.0)
 BELOW_POLES = (180.0, 30.0, 30.0)
 #: the law searched for dry friction on the bench observer (search(); printed by
 #: `python -m l1_pneumatic_cosim.study.friction_damping --search`): poles p1, p2 = p3, and obs_w0,
-#: rounded (the friction runs are a rough landscape: the search's own point scores 1.19 at 0.2π,
-#: this one and its 1 % neighbours 1.21-1.22)
-SEARCHED_POLES, SEARCHED_W0 = (310.4, 16.55, 16.55), 58.5
+#: rounded (the friction runs are a rough landscape: the search's own point scores 1.20 at 0.2π,
+#: this one 1.22 and its 1 % neighbours 1.22-1.24)
+SEARCHED_POLES, SEARCHED_W0 = (307.9, 16.6, 16.6), 58.5
 #: where the search starts: the softest poles tried, obs_w0 80
 SEARCH_START = (SOFT_POLES[0], SOFT_POLES[1], 80.0)
 #: the soft start's triple pole (1/s)
@@ -138,6 +139,7 @@ class DampingLaw:
 
     def do_step(self, h: float, inputs) -> None:
         m = self.model
+        held = self.u                                   # the command the plant gets over this step
         v, a = self.states(inputs)
         ref = np.array([inputs["y_ref"], inputs["y_ref_d"], inputs["y_ref_dd"]])
         if self.eps is None:                            # the piston at rest where it is
@@ -149,7 +151,7 @@ class DampingLaw:
         self.eps = self.E @ self.eps
         if self.observer is not None:
             x = self.observer.x
-            self.observer.predict((m.G * self.u - m.K * x[1] - m.b_v * x[2]) / m.M)
+            self.observer.predict((m.G * held - m.K * x[1] - m.b_v * x[2]) / m.M)
 
 
 #: the table's rows: (label, poles, obs_w0 or None for exact v and a, sensing, dry friction)
@@ -215,7 +217,7 @@ DELAYS = (0, 1, 2)
 #: the law searched on exact v and a one sample late, at 0.2π (search_delayed(); printed by `python -m
 #: l1_pneumatic_cosim.study.friction_damping --search-delayed`), rounded; where that search starts: the
 #: law searched on the bench observer
-DELAYED_POLES, DELAYED_START = (442.5, 7.08, 7.08), SEARCHED_POLES[:2]
+DELAYED_POLES, DELAYED_START = (442.7, 7.05, 7.05), SEARCHED_POLES[:2]
 #: the trajectory of the delayed search: at 0.4π the exact-state law saturates at the reversals on time too
 DELAYED_TRAJECTORY = "0.2pi"
 #: ... and on the bench observer at LATENCY_W0 (rad/s) with the bench's encoder and one of ENCODER_FINE (m)
