@@ -33,10 +33,12 @@ def test_soft_start_step_follows_the_closed_form():
     assert eps[0] == pytest.approx(_soft_start_closed_form(eps0, 2.0, p), rel=1e-9, abs=1e-15)
 
 
-def _law_on_its_model(h: float, stop: float, model: fd.ForceModel, amplitude=0.05, w=0.4 * np.pi, law=None):
+def _law_on_its_model(h: float, stop: float, model: fd.ForceModel, amplitude=0.05, w=0.4 * np.pi, law=None,
+                      feedthrough=False):
     """The law (default: on exact v and a) in the loop with the model it inverts (M a = F - b_v v,
     F' = G u - K v; no friction, no load, y exact), stepped as study.loops.run_loop does (u read before
-    the controller's step), each step integrated exactly with u held; returns t, y and y_ref."""
+    the controller's step; with feedthrough, after it), each step integrated exactly with u held;
+    returns t, y and y_ref."""
     law = fd.DampingLaw(model, h=h) if law is None else law
     A = np.array([[0.0, 1.0, 0.0], [0.0, -model.b_v / model.M, 1.0 / model.M], [0.0, -model.K, 0.0]])
     Bu = np.array([0.0, 0.0, model.G])
@@ -53,9 +55,12 @@ def _law_on_its_model(h: float, stop: float, model: fd.ForceModel, amplitude=0.0
         inputs = {"y_ref": amplitude * np.sin(w * tk), "y_ref_d": amplitude * w * np.cos(w * tk),
                   "y_ref_dd": -amplitude * w ** 2 * np.sin(w * tk), "y_ref_ddd": -amplitude * w ** 3 * np.cos(w * tk),
                   "y": x[0], "v": x[1], "a": (x[2] - model.b_v * x[1]) / model.M}
+        if feedthrough:
+            law.do_step(h, inputs)
         u = law.u
         x = (Phi @ np.append(x, u))[:3]
-        law.do_step(h, inputs)
+        if not feedthrough:
+            law.do_step(h, inputs)
     return t, y, amplitude * np.sin(w * t)
 
 
@@ -86,13 +91,15 @@ class _Seeing(fd.DampingLaw):
         return v, a
 
 
-def test_on_its_model_the_observer_follows_the_plant_with_the_command_it_gets():
+@pytest.mark.parametrize("feedthrough", [False, True])
+def test_on_its_model_the_observer_follows_the_plant_with_the_command_it_gets(feedthrough):
     """With y exact and no friction the bench observer's model is the plant's but for holding its input
-    q over a sample: after 1 s its v and a are the plant's to 1e-6 m/s and 1e-4 m/s^2. Predicting with
-    the command computed at the sample, one step before the plant gets it, misses the a bound (1.6e-4)."""
+    q over a sample: after 1 s its v and a are the plant's to 1e-6 m/s and 1e-4 m/s^2, whether u is
+    the law's state (the plant gets it one step after it is computed) or fed through. Predicting with
+    the other timing's command misses the a bound (1.6e-4 without feedthrough)."""
     model = fd.ForceModel(M=17.0, b_v=150.0, G=480.0, K=22000.0)
-    law = _Seeing(model, obs_w0=100.0, h=1e-3)
-    t, _, _ = _law_on_its_model(1e-3, 3.0, model, law=law)
+    law = _Seeing(model, obs_w0=100.0, h=1e-3, feedthrough=feedthrough)
+    t, _, _ = _law_on_its_model(1e-3, 3.0, model, law=law, feedthrough=feedthrough)
     dv, da = np.abs(np.array(law.seen)[t >= 1.0]).max(axis=0)
     assert dv < 1e-6 and da < 1e-4, (dv, da)
 
@@ -201,8 +208,8 @@ def test_the_search_finds_the_minimum_of_a_known_landscape(monkeypatch):
     best = np.log([300.0, 20.0, 60.0])
     seen = []
 
-    def bowl(poles, obs_w0, sensing, friction, trajectory):
-        seen.append((poles, sensing, friction))
+    def bowl(poles, obs_w0, sensing, friction, trajectory, feedthrough=False):
+        seen.append((poles, sensing, friction and not feedthrough))
         d = np.log([poles[0], poles[1], obs_w0]) - best
         scale = {"0.2pi": 1.0, "0.4pi": 0.5}[trajectory]
         e = TARGET_MEAN_ABS_E[trajectory] * (0.8 + scale * float(d @ d))
@@ -285,3 +292,24 @@ def test_the_delayed_search_finds_the_minimum_of_a_known_landscape(monkeypatch):
     assert found["poles"][1] == found["poles"][2] == pytest.approx(7.0, rel=0.05)
     assert all(p[1] == p[2] and w is None and s == "exact" and f and t == fd.DELAYED_TRAJECTORY and d == 1
                for p, w, s, f, t, d in seen)
+
+
+@pytest.mark.parametrize("feedthrough", [False, True])
+def test_the_loop_applies_a_fed_through_command_at_its_own_sample(fmu_dir, feedthrough):
+    """A Python controller whose u is the reference it was given: as a state, the plant gets y_ref of
+    the sample before (u_k = y_ref(t_k-1), 0 at the start); fed through, that of its own sample."""
+    from l1_pneumatic_cosim.loop import Scenario
+    from l1_pneumatic_cosim.study.loops import run_loop
+
+    class Echo:
+        u = 0.0
+
+        def do_step(self, h, inputs):
+            self.u = inputs["y_ref"]
+    scenario = Scenario(trajectory="0.2pi", sensing="bench", stop=0.05)
+    r = run_loop(scenario, fmu_dir / "PneumaticActuator.fmu", {}, controller=Echo(), feedthrough=feedthrough)
+    want = r["y_ref"] if feedthrough else np.concatenate([[0.0], r["y_ref"][:-1]])
+    assert np.array_equal(r["u"], want) and np.any(r["u"] != 0.0)
+    with pytest.raises(ValueError, match="feedthrough"):
+        run_loop(scenario, fmu_dir / "PneumaticActuator.fmu", {}, controller_fmu=fmu_dir / "PIDController.fmu",
+                 feedthrough=True)

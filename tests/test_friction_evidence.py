@@ -133,6 +133,8 @@ def _latency_runs(du: dict, fine_du: dict, late_du: dict) -> tuple[dict, dict]:
                for t in ("0.2pi", "0.4pi")}
     late = {("delay", d, t): {**base, "du_rms_all": late_du[d]} for d in bf.DELAYS for t in ("0.2pi", "0.4pi")}
     late[("delayed-searched", bf.DELAYED_TRAJECTORY)] = {**base, "du_rms_all": 0.055}      # x1.10 of 0.05 V
+    for t, du in (("0.2pi", 0.058), ("0.4pi", 0.049)):                                    # x1.16, on target
+        late[("feedthrough-searched", t)] = {**base, "du_rms_all": du}
     return encoder, late
 
 
@@ -155,10 +157,13 @@ def test_latency_note_reads_the_encoder_and_the_delay_from_the_runs(monkeypatch)
     assert "One sample (1 ms) of delay takes it off target at 0.2π, 0.4π" in text
     assert "x1.10 of its targets there, against x1.20 for the law searched on the bench observer. One sample of " \
            "latency alone, with no sensor noise, keeps this law off target." in text
+    assert ": x1.16 / x0.98 of its targets, against x1.20 / x1.20 without (on target with feedthrough: 0.4π)." in text
     assert text.endswith("which no finer encoder gives.")
     monkeypatch.setattr(bf, "encoder_table", lambda: ([], encoder))
     monkeypatch.setattr(bf, "latency_runs", lambda: late)
-    assert bf.latency_t4_clause().startswith("; what keeps the bench laws off target with dry friction is the delay")
+    clause = bf.latency_t4_clause()
+    assert clause.startswith("; what keeps the bench laws off target with dry friction is the delay")
+    assert clause.endswith("the damping law searched for it is x1.16 / x0.98, on target at 0.4π)")
     # a fine encoder that takes the chatter off too: resolution, not latency
     encoder, _ = _latency_runs({False: 0.04, True: 0.2}, {False: 0.004, True: 0.04}, {0: 0.03, 1: 2.0, 2: 3.0})
     assert not bf.latency_limited(encoder, late)
@@ -173,4 +178,5 @@ def test_latency_note_reads_the_encoder_and_the_delay_from_the_runs(monkeypatch)
     late[("delayed-searched", bf.DELAYED_TRAJECTORY)]["du_rms_all"] = 0.04                 # on target
     text = bf.latency_note(encoder, late, BENCH_SEARCHED)
     assert "does not take it off target where it is on target without." in text
-    assert text.endswith("With one sample of latency and no sensor noise this law can be on target.")
+    assert "With one sample of latency and no sensor noise this law can be on target. The loop itself" in text
+    assert text.endswith("without (on target with feedthrough: 0.4π).")

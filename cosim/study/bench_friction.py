@@ -23,8 +23,9 @@ from l1_pneumatic_cosim.study.bench_sensing import (BENCH_SENSINGS, TRAJECTORIES
                                                     on_target, run_metrics, scenario_runs, stribeck_pole)
 from l1_pneumatic_cosim.study.default_runs import DEFAULT, FIXED, fmu_defaults, trace
 from l1_pneumatic_cosim.study.friction_damping import (DELAYED_POLES, DELAYED_TRAJECTORY, DELAYS, ENCODER_FINE,
-                                                       LATENCY_W0, POLES, SEARCHED_ROW, bench_resolution, damping_intro,
-                                                       damping_note, damping_t4_clause, damping_table, latency_runs)
+                                                       FEEDTHROUGH_POLES, FEEDTHROUGH_W0, LATENCY_W0, POLES,
+                                                       SEARCHED_ROW, bench_resolution, damping_intro, damping_note,
+                                                       damping_t4_clause, damping_table, latency_runs)
 from l1_pneumatic_cosim.study.friction_learned import (BENCH_LAWS, learned_figure, learned_note, learned_reversal_figure,
                                                        learned_table, reversal_note)
 from l1_pneumatic_cosim.study.friction_oracle import (PERTURBATIONS, figure_note, oracle_note, oracle_table,
@@ -362,6 +363,25 @@ def _delayed_search_sentence(latency: dict, bench_searched: dict) -> str:
                "With one sample of latency and no sensor noise this law can be on target. "))
 
 
+def _feedthrough_badness(latency: dict) -> str:
+    return " / ".join(f"x{badness(latency[('feedthrough-searched', t)], t):.2f}" for t in TRAJECTORIES)
+
+
+def _feedthrough_sentence(latency: dict, bench_searched: dict) -> str:
+    """The law searched on the bench observer with direct feedthrough against the one searched without."""
+    got = {t: latency[("feedthrough-searched", t)] for t in TRAJECTORIES}
+    on = [trajectory_text(t) for t in TRAJECTORIES if on_target(got[t], t)]
+    return ("The loop itself holds one sample: the L1 FMU's u is its filter state, computed at the sample before "
+            "the plant gets it, and so is this law's. With direct feedthrough instead (u from the sample it is applied "
+            "at, as the PID FMU does; study.loops.run_loop's feedthrough), the law searched on the bench observer "
+            "(`python -m l1_pneumatic_cosim.study.friction_damping --search --feedthrough`), rounded (poles "
+            f"{'/'.join(f'{p:g}' for p in FEEDTHROUGH_POLES)}, obs_w0 {FEEDTHROUGH_W0:g}), gives "
+            + ", ".join(f"{_cell(got[t], t)} ({trajectory_text(t)})" for t in TRAJECTORIES)
+            + f": {_feedthrough_badness(latency)} of its targets, against "
+            + " / ".join(f"x{badness(bench_searched[t], t):.2f}" for t in TRAJECTORIES)
+            + " without (on target with feedthrough: " + (", ".join(on) if on else "neither") + "). ")
+
+
 def latency_note(encoder_runs: dict, latency: dict, bench_searched: dict, step: float = 1e-3) -> str:
     """What encoder_table and the damping law on late exact states show: whether the chatter with dry
     friction is the encoder's noise, and what one sample of delay on v and a does. bench_searched:
@@ -386,10 +406,12 @@ def latency_note(encoder_runs: dict, latency: dict, bench_searched: dict, step: 
             f"friction), given those of each sample or older ones: {late}. ")
     if not late_off:
         return (text + "A sample of delay does not take it off target where it is on target without. "
-                + _delayed_search_sentence(latency, bench_searched).rstrip())
+                + _delayed_search_sentence(latency, bench_searched)
+                + _feedthrough_sentence(latency, bench_searched).rstrip())
     return (text + f"One sample ({step * 1e3:g} ms) of delay takes it off target at "
             f"{', '.join(map(trajectory_text, late_off))}, where it is on target without. "
             + _delayed_search_sentence(latency, bench_searched)
+            + _feedthrough_sentence(latency, bench_searched)
             + f"An estimate from y sampled every {step * 1e3:g} ms sees a change of the acceleration only through y, "
             "by Δa Ts^2 / 2 in the first sample, so it cannot give v and a of the sample they change in"
             + ("; what the bench laws lack with dry friction is that, which no finer encoder gives."
@@ -483,7 +505,10 @@ def latency_t4_clause() -> str:
         return ""
     return ("; what keeps the bench laws off target with dry friction is the delay of their v and a, not the "
             f"encoder (\"What limits the bench laws\": one {bench_resolution() / ENCODER_FINE:.0f} times finer leaves "
-            "their chatter, one sample of delay takes the exact-state damping law off target)")
+            "their chatter, one sample of delay takes the exact-state damping law off target; with direct "
+            f"feedthrough, one sample less, the damping law searched for it is {_feedthrough_badness(latency_runs())}"
+            + "".join(f", on target at {trajectory_text(t)}" for t in TRAJECTORIES
+                      if on_target(latency_runs()[("feedthrough-searched", t)], t)) + ")")
 
 
 def friction_subsection(res: dict, img_dir) -> list[str]:

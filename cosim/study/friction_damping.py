@@ -116,13 +116,15 @@ class DampingLaw:
     the bench observer at obs_w0 (rad/s)."""
 
     def __init__(self, model: ForceModel, poles=POLES, obs_w0: float | None = None, h: float = 1e-3,
-                 soft_start: float = SOFT_START, u_max: float | None = None, delay: int = 0):
+                 soft_start: float = SOFT_START, u_max: float | None = None, delay: int = 0,
+                 feedthrough: bool = False):
         if delay < 0 or (delay and obs_w0 is not None):
             raise ValueError("delay: a number of samples >= 0, for exact v and a only")
         self.model, self.u_max = model, plant_u_max() if u_max is None else u_max
         self.k2, self.k1, self.k0 = gains(poles)
         self.observer = Observer(obs_w0, h, 3) if obs_w0 is not None else None
         self.exact = collections.deque(maxlen=delay + 1)     # (v, a) of this sample and the `delay` before it
+        self.feedthrough = feedthrough      # run with direct feedthrough: the u computed now is held over this step
         p = soft_start
         self.soft = np.array([p ** 3, 3 * p ** 2, 3 * p])       # eps''' = -soft . eps
         self.E = soft_start_step(h, p)
@@ -139,7 +141,7 @@ class DampingLaw:
 
     def do_step(self, h: float, inputs) -> None:
         m = self.model
-        held = self.u                                   # the command the plant gets over this step
+        before = self.u
         v, a = self.states(inputs)
         ref = np.array([inputs["y_ref"], inputs["y_ref_d"], inputs["y_ref_dd"]])
         if self.eps is None:                            # the piston at rest where it is
@@ -150,6 +152,7 @@ class DampingLaw:
         self.u = float(np.clip((m.M * w + m.K * v + m.b_v * a) / m.G, -self.u_max, self.u_max))
         self.eps = self.E @ self.eps
         if self.observer is not None:
+            held = self.u if self.feedthrough else before   # the command the plant gets over this step
             x = self.observer.x
             self.observer.predict((m.G * held - m.K * x[1] - m.b_v * x[2]) / m.M)
 
@@ -190,14 +193,14 @@ def du2_phases(t, u, y_ref_d, v_stable: float, settle: float = 1.0) -> dict:
 
 
 def run_law(poles, obs_w0: float | None, sensing: str, friction: bool, trajectory: str, delay: int = 0,
-            plant: dict | None = None) -> dict:
+            plant: dict | None = None, feedthrough: bool = False) -> dict:
     """The damping law with these poles (obs_w0 None: exact v and a, `delay` samples late) on the
-    trajectory (perturbation on, dry friction or the nominal plant, then `plant`'s settings): the
-    study's metrics (study.bench_sensing: mean |e| over the window on the true position, du_rms over
-    the run, saturation after 1 s) and du2_phases."""
+    trajectory (perturbation on, dry friction or the nominal plant, then `plant`'s settings; with
+    direct feedthrough if asked): the study's metrics (study.bench_sensing: mean |e| over the window
+    on the true position, du_rms over the run, saturation after 1 s) and du2_phases."""
     scenario = Scenario(trajectory=trajectory, sensing=sensing)
-    law = DampingLaw(ForceModel.fitted(), poles, obs_w0, scenario.step, delay=delay)
-    sig = friction_loop(scenario, law, friction, plant)
+    law = DampingLaw(ForceModel.fitted(), poles, obs_w0, scenario.step, delay=delay, feedthrough=feedthrough)
+    sig = friction_loop(scenario, law, friction, plant, feedthrough)
     t, u = sig["t"], sig["u"]
     y_ref_d = scenario.signals()["y_ref_d"](t)
     return {**friction_metrics(sig, scenario.metric_window(), law.u_max),
@@ -220,6 +223,9 @@ DELAYS = (0, 1, 2)
 DELAYED_POLES, DELAYED_START = (442.7, 7.05, 7.05), SEARCHED_POLES[:2]
 #: the trajectory of the delayed search: at 0.4π the exact-state law saturates at the reversals on time too
 DELAYED_TRAJECTORY = "0.2pi"
+#: the law searched on the bench observer with direct feedthrough (search(feedthrough=True); printed by
+#: `python -m l1_pneumatic_cosim.study.friction_damping --search --feedthrough`), rounded (its own point 1.15)
+FEEDTHROUGH_POLES, FEEDTHROUGH_W0 = (255.9, 16.7, 16.7), 60.0
 #: ... and on the bench observer at LATENCY_W0 (rad/s) with the bench's encoder and one of ENCODER_FINE (m)
 LATENCY_W0, ENCODER_FINE = 150.0, 1e-9
 
@@ -234,13 +240,16 @@ def latency_runs() -> dict:
     """The damping law (POLES) with dry friction on exact v and a `d` samples late, ("delay", d, t) ->
     run_law; and on the bench observer at LATENCY_W0 with the encoder's resolution r, with and
     without friction, ("encoder", r, friction, t) -> run_law; DELAYED_POLES one sample late at
-    DELAYED_TRAJECTORY, ("delayed-searched", t)."""
+    DELAYED_TRAJECTORY, ("delayed-searched", t); the law searched with direct feedthrough on the bench
+    observer, ("feedthrough-searched", t)."""
     runs = {}
     for t in TRAJECTORIES:
         for d in DELAYS:
             runs[("delay", d, t)] = run_law(POLES, None, "exact", True, t, delay=d)
         if t == DELAYED_TRAJECTORY:
             runs[("delayed-searched", t)] = run_law(DELAYED_POLES, None, "exact", True, t, delay=1)
+        runs[("feedthrough-searched", t)] = run_law(FEEDTHROUGH_POLES, FEEDTHROUGH_W0, "bench", True, t,
+                                                    feedthrough=True)
         for r in (bench_resolution(), ENCODER_FINE):
             for friction in (False, True):
                 runs[("encoder", r, friction, t)] = run_law(POLES, LATENCY_W0, "bench", friction, t,
@@ -248,21 +257,24 @@ def latency_runs() -> dict:
     return runs
 
 
-def search_badness(x) -> float:
+def search_badness(x, feedthrough: bool = False) -> float:
     """The search's objective at x = log(p1, p2, obs_w0) (p3 = p2): the worse of the two dry-friction
     runs' badness on the bench observer (study.bench_sensing.badness: 1 on the edge of the target)."""
     p1, p2, obs_w0 = np.exp(np.asarray(x, dtype=float))
-    return max(badness(run_law((p1, p2, p2), obs_w0, "bench", True, t), t) for t in TRAJECTORIES)
+    return max(badness(run_law((p1, p2, p2), obs_w0, "bench", True, t, feedthrough=feedthrough), t)
+               for t in TRAJECTORIES)
 
 
-def search(start=SEARCH_START, evaluations: int = 70) -> dict:
-    """Nelder-Mead (scipy) on search_badness from `start` (p1, p2, obs_w0): the best law found.
-    Each evaluation is two 15 s runs of the Python law (about 2 s); 70 take about 2.5 minutes."""
+def search(start=SEARCH_START, evaluations: int = 70, feedthrough: bool = False) -> dict:
+    """Nelder-Mead (scipy) on search_badness from `start` (p1, p2, obs_w0): the best law found (with
+    direct feedthrough if asked). Each evaluation is two 15 s runs of the Python law (about 2 s); 70
+    take about 2.5 minutes."""
     from scipy.optimize import minimize
-    res = minimize(search_badness, np.log(start), method="Nelder-Mead",
+    res = minimize(search_badness, np.log(start), args=(feedthrough,), method="Nelder-Mead",
                    options={"maxfev": evaluations, "xatol": 0.02, "fatol": 0.005})
     p1, p2, obs_w0 = (float(v) for v in np.exp(res.x))
-    return {"poles": (p1, p2, p2), "obs_w0": obs_w0, "badness": float(res.fun), "evaluations": int(res.nfev)}
+    return {"poles": (p1, p2, p2), "obs_w0": obs_w0, "feedthrough": feedthrough, "badness": float(res.fun),
+            "evaluations": int(res.nfev)}
 
 
 def search_delayed(start=DELAYED_START, evaluations: int = 40, delay: int = 1) -> dict:
@@ -523,11 +535,15 @@ def main(argv=None) -> int:
     which.add_argument("--search", action="store_true", help="run the search and print the best law found")
     which.add_argument("--search-delayed", action="store_true",
                        help=f"search the poles on the plant's exact v and a one sample late, at {DELAYED_TRAJECTORY}")
+    p.add_argument("--feedthrough", action="store_true",
+                   help="with --search: the law with direct feedthrough (u from the sample it is applied at)")
     p.add_argument("--evaluations", type=int, default=None,
                    help="Nelder-Mead's evaluations (default 70 for --search, 40 for --search-delayed)")
     args = p.parse_args(argv)
+    if args.feedthrough and not args.search:
+        p.error("--feedthrough goes with --search")
     if args.search:
-        print(json.dumps(search(evaluations=args.evaluations or 70)))
+        print(json.dumps(search(evaluations=args.evaluations or 70, feedthrough=args.feedthrough)))
     elif args.search_delayed:
         print(json.dumps(search_delayed(evaluations=args.evaluations or 40)))
     else:

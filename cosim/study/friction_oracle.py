@@ -163,14 +163,15 @@ def breakaway_share(t, y, u, speed: float = BREAKAWAY_SPEED, window: float = BRE
     return int(rises.size), float(du2[near].sum() / du2.sum()) if du2.sum() > 0 else 0.0
 
 
-def friction_loop(scenario: Scenario, loop, friction: bool = True, plant: dict | None = None) -> dict:
+def friction_loop(scenario: Scenario, loop, friction: bool = True, plant: dict | None = None,
+                  feedthrough: bool = False) -> dict:
     """study.loops.run_loop of a Python controller (a LoopController) on the robustness study's
     dry-friction plant (friction False: the nominal plant), with the plant settings of the
-    scenario's sensing and then `plant`'s (e.g. another y_resolution)."""
+    scenario's sensing and then `plant`'s (e.g. another y_resolution); feedthrough: run_loop's."""
     from l1_pneumatic_cosim.fmu import store
     return run_loop(scenario, store.ensure_fmus([store.PLANT])[store.PLANT],
                     {**(dict(FRICTION) if friction else {}), **SENSINGS[scenario.sensing].plant, **(plant or {})},
-                    controller=loop)
+                    controller=loop, feedthrough=feedthrough)
 
 
 def friction_metrics(sig: dict, window, u_max: float) -> dict:

@@ -112,6 +112,23 @@ class _PythonSide:
         pass
 
 
+class _FeedthroughSide(_PythonSide):
+    """A LoopController with direct feedthrough: its step runs on the inputs of t_k before its u is
+    read, so the u applied over [t_k, t_k+1] comes from the sample at t_k (the PID FMU's timing; the L1
+    FMU's u is its filter state, computed one step before)."""
+
+    def __init__(self, controller: LoopController, h: float):
+        super().__init__(controller)
+        self.h = h
+
+    def output(self, values: Mapping[str, float]) -> float:
+        self.controller.do_step(self.h, values)
+        return self.controller.u
+
+    def step(self, t: float, h: float, values: Mapping[str, float]) -> None:
+        pass
+
+
 def _set_up(role: str, fmu, scenario: Scenario, params: Mapping | None) -> FMUInstance:
     """The FMU loaded and set up for the scenario's run with these parameters (closed if that fails)."""
     instance = FMUInstance(role, fmu)
@@ -204,12 +221,15 @@ class _PlantSide:
 def run_loop(scenario: Scenario, plant_fmu, plant_params: Mapping | None = None, *,
              controller: LoopController | None = None, controller_fmu=None,
              controller_params: Mapping | None = None, f_substeps: int = 1,
-             noise: MeasurementNoise | None = None) -> dict:
+             noise: MeasurementNoise | None = None, feedthrough: bool = False) -> dict:
     """One run on the scenario's grid; returns the arrays t, y_ref, y (true), u, F_ext, p_P, p_N
     and wall_s (the loop). Exactly one of `controller` (a LoopController) and `controller_fmu`
-    (with `controller_params`) is given."""
+    (with `controller_params`) is given; feedthrough: the Python controller's u comes from the
+    inputs of the step it is applied over (_FeedthroughSide)."""
     if (controller is None) == (controller_fmu is None):
         raise ValueError("give exactly one of controller (a Python object) and controller_fmu")
+    if feedthrough and controller is None:
+        raise ValueError("feedthrough is for a Python controller: a controller FMU has its own timing")
     t, h = scenario.times(), scenario.step
     n = t.size - 1
     sig, force, dF = _signal_arrays(scenario, t, f_substeps)
@@ -219,8 +239,10 @@ def run_loop(scenario: Scenario, plant_fmu, plant_params: Mapping | None = None,
     plant = _PlantSide(plant_fmu, scenario, plant_params, max(1, int(f_substeps)), force)
     ctrl = None
     try:
-        ctrl = _PythonSide(controller) if controller is not None else _FMUSide(controller_fmu, scenario,
-                                                                                  controller_params)
+        if controller is None:
+            ctrl = _FMUSide(controller_fmu, scenario, controller_params)
+        else:
+            ctrl = _FeedthroughSide(controller, h) if feedthrough else _PythonSide(controller)
         wall = time.perf_counter()
         for k in range(n + 1):
             yk, vk, ak, pPk, pNk, ytk = plant.read(float(sig["F_ext"][k]), None if dF is None else float(dF[k]))
