@@ -158,7 +158,8 @@ def test_latency_note_reads_the_encoder_and_the_delay_from_the_runs(monkeypatch)
     assert "x1.10 of its targets there, against x1.20 for the law searched on the bench observer. One sample of " \
            "latency alone, with no sensor noise, keeps this law off target." in text
     assert ": x1.16 / x0.98 of its targets, against x1.20 / x1.20 without (on target with feedthrough: 0.4π)." in text
-    assert text.endswith("which no finer encoder gives.")
+    assert "which no finer encoder gives. Searched on exact v and a one sample older" in text
+    assert text.endswith("without (on target with feedthrough: 0.4π).")
     monkeypatch.setattr(bf, "encoder_table", lambda: ([], encoder))
     monkeypatch.setattr(bf, "latency_runs", lambda: late)
     clause = bf.latency_t4_clause()

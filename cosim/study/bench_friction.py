@@ -409,13 +409,13 @@ def latency_note(encoder_runs: dict, latency: dict, bench_searched: dict, step: 
                 + _delayed_search_sentence(latency, bench_searched)
                 + _feedthrough_sentence(latency, bench_searched).rstrip())
     return (text + f"One sample ({step * 1e3:g} ms) of delay takes it off target at "
-            f"{', '.join(map(trajectory_text, late_off))}, where it is on target without. "
+            f"{', '.join(map(trajectory_text, late_off))}, where it is on target without. An estimate from y sampled "
+            f"every {step * 1e3:g} ms sees a change of the acceleration only through y, by Δa Ts^2 / 2 in the first "
+            "sample, so it cannot give v and a of the sample they change in"
+            + ("; what the bench laws lack with dry friction is that, which no finer encoder gives. "
+               if chatter[0] > CHATTER_LEFT else ". ")
             + _delayed_search_sentence(latency, bench_searched)
-            + _feedthrough_sentence(latency, bench_searched)
-            + f"An estimate from y sampled every {step * 1e3:g} ms sees a change of the acceleration only through y, "
-            "by Δa Ts^2 / 2 in the first sample, so it cannot give v and a of the sample they change in"
-            + ("; what the bench laws lack with dry friction is that, which no finer encoder gives."
-               if chatter[0] > CHATTER_LEFT else "."))
+            + _feedthrough_sentence(latency, bench_searched).rstrip())
 
 
 def model_gain_note(runs: dict) -> str:
