@@ -529,7 +529,8 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m l1_pneumatic_cosim.study.friction_damping",
                                 description="search the damping law's poles and observer for dry friction on the "
                                             "bench observer (the study keeps the result as SEARCHED_POLES, "
-                                            "SEARCHED_W0), or its poles on exact v and a one sample late "
+                                            "SEARCHED_W0; with --feedthrough, FEEDTHROUGH_POLES and "
+                                            "FEEDTHROUGH_W0), or its poles on exact v and a one sample late "
                                             "(DELAYED_POLES)")
     which = p.add_mutually_exclusive_group()
     which.add_argument("--search", action="store_true", help="run the search and print the best law found")

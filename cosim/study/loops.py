@@ -10,14 +10,16 @@
   StepLoop (a controller with `do_step(h, y_ref, ..., p_N)`: controller.L1FuzzyController with
   its study options) give the controllers of the study that shape,
 
-with two options beyond docs/model.md section 4:
+with three options beyond docs/model.md section 4:
 
 * f_substeps > 1: the plant steps h/f_substeps at a time with F_ext(t) refreshed before each
   sub-step while the controller still runs at h (a finer hold of the force, to locate the error
   floor: not docs/model.md section 4);
 * noise (MeasurementNoise): seeded white noise added by the loop to the y, v and a the
   controller gets (the plant FMU's own noise, plant parameters noise_std / noise_seed, is on the
-  measured y only).
+  measured y only);
+* feedthrough (a Python controller only): its step runs before its u is read, so the plant gets
+  the u of its own sample (the PID FMU's timing), not of the sample before.
 
 Used by l1_pneumatic_cosim.study.runs for the yardstick "spi" and f_substeps > 1 (through `simulate_special`),
 by l1_pneumatic_cosim.study.remedies for the remedies (the reference with options) and the v/a-noise runs, and
