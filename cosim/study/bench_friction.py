@@ -289,6 +289,8 @@ ENCODER_LAWS = (
     ("the default (variant 6)", DEFAULT, {}),
 )
 DAMPING_WHAT = f"the damping law (poles {'/'.join(f'{p:g}' for p in POLES)}) on the bench observer, obs_w0 {LATENCY_W0:g}"
+#: encoder_table's rows, in order: ENCODER_LAWS, then the damping law
+ENCODER_ROWS = (*(what for what, *_ in ENCODER_LAWS), DAMPING_WHAT)
 FRICTION_CASES = (("no friction", False), ("dry friction", True))
 
 
@@ -324,7 +326,7 @@ def _du_ratios(runs: dict, friction: bool) -> tuple[float, float]:
     """The least and the largest du_rms of a law on the fine encoder over its run on the bench's."""
     coarse, fine = bench_resolution(), ENCODER_FINE
     ratios = [runs[(what, fine, friction, t)]["du_rms_all"] / runs[(what, coarse, friction, t)]["du_rms_all"]
-              for what, *_ in (*ENCODER_LAWS, (DAMPING_WHAT,)) for t in TRAJECTORIES]
+              for what in ENCODER_ROWS for t in TRAJECTORIES]
     return min(ratios), max(ratios)
 
 
@@ -387,7 +389,7 @@ def latency_note(encoder_runs: dict, latency: dict, bench_searched: dict, step: 
     friction is the encoder's noise, and what one sample of delay on v and a does. bench_searched:
     trajectory -> the run of the damping law searched on the bench observer (its table's last row)."""
     quiet, chatter = _du_ratios(encoder_runs, False), _du_ratios(encoder_runs, True)
-    on_fine = [f"{what.split(' (')[0]} ({trajectory_text(t)})" for what, *_ in (*ENCODER_LAWS, (DAMPING_WHAT,))
+    on_fine = [f"{what.split(' (')[0]} ({trajectory_text(t)})" for what in ENCODER_ROWS
                for t in TRAJECTORIES if on_target(encoder_runs[(what, ENCODER_FINE, True, t)], t)]
     late_off = _late_off(latency)
     late = "; ".join(f"{trajectory_text(t)}: " + ", ".join(
@@ -501,14 +503,15 @@ def t4_note() -> str:
 
 def latency_t4_clause() -> str:
     """What the T4 line adds from the latency probe, if its runs say that latency limits (else nothing)."""
-    if not latency_limited(encoder_table()[1], latency_runs()):
+    latency = latency_runs()
+    if not latency_limited(encoder_table()[1], latency):
         return ""
     return ("; what keeps the bench laws off target with dry friction is the delay of their v and a, not the "
             f"encoder (\"What limits the bench laws\": one {bench_resolution() / ENCODER_FINE:.0f} times finer leaves "
             "their chatter, one sample of delay takes the exact-state damping law off target; with direct "
-            f"feedthrough, one sample less, the damping law searched for it is {_feedthrough_badness(latency_runs())}"
+            f"feedthrough, one sample less, the damping law searched for it is {_feedthrough_badness(latency)}"
             + "".join(f", on target at {trajectory_text(t)}" for t in TRAJECTORIES
-                      if on_target(latency_runs()[("feedthrough-searched", t)], t)) + ")")
+                      if on_target(latency[("feedthrough-searched", t)], t)) + ")")
 
 
 def friction_subsection(res: dict, img_dir) -> list[str]:

@@ -197,10 +197,19 @@ def run_law(poles, obs_w0: float | None, sensing: str, friction: bool, trajector
     """The damping law with these poles (obs_w0 None: exact v and a, `delay` samples late) on the
     trajectory (perturbation on, dry friction or the nominal plant, then `plant`'s settings; with
     direct feedthrough if asked): the study's metrics (study.bench_sensing: mean |e| over the window
-    on the true position, du_rms over the run, saturation after 1 s) and du2_phases."""
+    on the true position, du_rms over the run, saturation after 1 s) and du2_phases. Each run is
+    made once: the plant settings it is keyed by are the sensing's with `plant`'s over them, so the
+    sensing's own encoder asked for by name is the same run as without it."""
+    settings = {**SENSINGS[sensing].plant, **(plant or {})}
+    return dict(_run_law(tuple(poles), obs_w0, sensing, friction, trajectory, delay, tuple(sorted(settings.items())),
+                         feedthrough))
+
+
+@functools.lru_cache(maxsize=None)
+def _run_law(poles: tuple, obs_w0, sensing, friction, trajectory, delay, settings: tuple, feedthrough) -> dict:
     scenario = Scenario(trajectory=trajectory, sensing=sensing)
     law = DampingLaw(ForceModel.fitted(), poles, obs_w0, scenario.step, delay=delay, feedthrough=feedthrough)
-    sig = friction_loop(scenario, law, friction, plant, feedthrough)
+    sig = friction_loop(scenario, law, friction, dict(settings), feedthrough)
     t, u = sig["t"], sig["u"]
     y_ref_d = scenario.signals()["y_ref_d"](t)
     return {**friction_metrics(sig, scenario.metric_window(), law.u_max),
@@ -208,7 +217,6 @@ def run_law(poles, obs_w0: float | None, sensing: str, friction: bool, trajector
             "k_a": law.k2 * law.model.M / law.model.G}
 
 
-@functools.lru_cache(maxsize=None)
 def run(row: int, trajectory: str) -> dict:
     """run_law of ROWS[row] on the trajectory."""
     _, poles, obs_w0, sensing, friction = ROWS[row]
@@ -265,32 +273,37 @@ def search_badness(x, feedthrough: bool = False) -> float:
                for t in TRAJECTORIES)
 
 
+def _nelder_mead_in_logs(objective, start, evaluations: int, *args) -> tuple[list[float], float, int]:
+    """scipy's Nelder-Mead on objective(log x, *args) from `start`: the best x, its value and the
+    evaluations it took (the searches' tolerances: 2 % in x, 0.005 in badness)."""
+    from scipy.optimize import minimize
+    res = minimize(objective, np.log(start), args=args, method="Nelder-Mead",
+                   options={"maxfev": evaluations, "xatol": 0.02, "fatol": 0.005})
+    return [float(v) for v in np.exp(res.x)], float(res.fun), int(res.nfev)
+
+
 def search(start=SEARCH_START, evaluations: int = 70, feedthrough: bool = False) -> dict:
     """Nelder-Mead (scipy) on search_badness from `start` (p1, p2, obs_w0): the best law found (with
     direct feedthrough if asked). Each evaluation is two 15 s runs of the Python law (about 2 s); 70
     take about 2.5 minutes."""
-    from scipy.optimize import minimize
-    res = minimize(search_badness, np.log(start), args=(feedthrough,), method="Nelder-Mead",
-                   options={"maxfev": evaluations, "xatol": 0.02, "fatol": 0.005})
-    p1, p2, obs_w0 = (float(v) for v in np.exp(res.x))
-    return {"poles": (p1, p2, p2), "obs_w0": obs_w0, "feedthrough": feedthrough, "badness": float(res.fun),
-            "evaluations": int(res.nfev)}
+    (p1, p2, obs_w0), best, n = _nelder_mead_in_logs(search_badness, start, evaluations, feedthrough)
+    return {"poles": (p1, p2, p2), "obs_w0": obs_w0, "feedthrough": feedthrough, "badness": best, "evaluations": n}
+
+
+def delayed_badness(x, delay: int = 1) -> float:
+    """search_delayed's objective at x = log(p1, p2) (p3 = p2): the badness at DELAYED_TRAJECTORY of the
+    law on exact v and a `delay` samples late (1e3 where it saturates or diverges: the simplex then
+    still has an order)."""
+    p1, p2 = np.exp(np.asarray(x, dtype=float))
+    b = badness(run_law((p1, p2, p2), None, "exact", True, DELAYED_TRAJECTORY, delay=delay), DELAYED_TRAJECTORY)
+    return b if np.isfinite(b) else 1e3
 
 
 def search_delayed(start=DELAYED_START, evaluations: int = 40, delay: int = 1) -> dict:
-    """Nelder-Mead (scipy) on the badness at DELAYED_TRAJECTORY of the law on exact v and a `delay`
-    samples late, over log(p1, p2) (p3 = p2), from `start`: how near this law comes to target with no
-    sensor noise and that latency alone. 40 evaluations take about a minute."""
-    from scipy.optimize import minimize
-
-    def badness_at(x):
-        p1, p2 = np.exp(np.asarray(x, dtype=float))
-        b = badness(run_law((p1, p2, p2), None, "exact", True, DELAYED_TRAJECTORY, delay=delay), DELAYED_TRAJECTORY)
-        return b if np.isfinite(b) else 1e3
-    res = minimize(badness_at, np.log(start), method="Nelder-Mead",
-                   options={"maxfev": evaluations, "xatol": 0.02, "fatol": 0.005})
-    p1, p2 = (float(v) for v in np.exp(res.x))
-    return {"poles": (p1, p2, p2), "delay": delay, "badness": float(res.fun), "evaluations": int(res.nfev)}
+    """Nelder-Mead (scipy) on delayed_badness from `start` (p1, p2): how near this law comes to
+    target with no sensor noise and that latency alone. 40 evaluations take about a minute."""
+    (p1, p2), best, n = _nelder_mead_in_logs(delayed_badness, start, evaluations, delay)
+    return {"poles": (p1, p2, p2), "delay": delay, "badness": best, "evaluations": n}
 
 
 def _row_label(row: int) -> str:
