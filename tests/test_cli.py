@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from l1_pneumatic_cosim.fmu import build
 from l1_pneumatic_cosim.fmu import store as fmu_files
 from l1_pneumatic_cosim.cli import main
 from l1_pneumatic_cosim.loop.metrics import compute_metrics
@@ -183,9 +184,12 @@ def test_build_on_first_use_and_when_stale(tmp_path, monkeypatch, capsys):
     stamp = pid.stat().st_mtime_ns
     fmu_files.ensure_fmus(["PIDController"])                    # up to date: untouched
     assert pid.stat().st_mtime_ns == stamp
-    os.utime(pid, (1_000_000, 1_000_000))                       # older than its sources
+    built_from = build.digest_path(pid)                          # built from other sources
+    assert built_from.read_text().strip() == build.sources_digest("PIDController")
+    built_from.write_text("0" * 64 + "\n")
+    os.utime(pid, (1_000_000, 1_000_000))
     fmu_files.ensure_fmus(["PIDController"])
-    assert pid.stat().st_mtime > 1_000_000
+    assert pid.stat().st_mtime > 1_000_000 and built_from.read_text().strip() == build.sources_digest("PIDController")
     said = []                                                   # FMI 3.0: the folder it is built into
     fmu_files.ensure_fmus(["PIDController"], log=said.append, fmi_version=3)
     assert f"building PIDController.fmu into {cache / 'fmi3'} ..." in said and (cache / "fmi3" / "PIDController.fmu").is_file()
@@ -206,7 +210,7 @@ def test_own_fmus_older_than_the_sources_run_as_they_are_without_a_compiler(tmp_
     assert main(["run", "--controller", "pid", "--stop", "0.02", "--fmu-dir", str(folder),
                  "--out", str(tmp_path / "r")]) == 0
     err = capsys.readouterr().err
-    assert err.count("older than the sources") == 1 and "used as they are" in err and "--no-build" in err, err
+    assert err.count("not built from the sources in") == 1 and "used as they are" in err and "--no-build" in err, err
     assert sorted(p.name for p in folder.iterdir()) == ["PIDController.fmu", "PneumaticActuator.fmu"]
     os.remove(folder / "PIDController.fmu")                                # a missing one cannot be used
     assert main(["run", "--controller", "pid", "--stop", "0.02", "--fmu-dir", str(folder),

@@ -1,6 +1,7 @@
 """The one source of truth: model.toml -> modelDescription.xml, variables.h, variables.c."""
 from __future__ import annotations
 
+import os
 import re
 import shutil
 import subprocess
@@ -188,6 +189,36 @@ def test_the_inputs_digest_follows_every_source_and_the_compiler(tmp_path, monke
     assert changed != first
     monkeypatch.setattr(build.compiler, "compiler_id", lambda cc: "gcc (other) 99.1")
     assert build.inputs_digest() != changed
+
+
+def test_an_fmu_is_stale_when_its_sources_change_whatever_their_dates(tmp_path, fmu_dir, monkeypatch):
+    """Staleness goes by the digest of the sources an FMU was built from (build_fmu writes it
+    beside the FMU), not by dates: a cache folder shared by two checkouts never serves one the
+    other's FMU, and a source touched without a change rebuilds nothing. An FMU without that
+    digest (copied in) is stale when older than its sources."""
+    built = fmu_dir / "PIDController.fmu"
+    assert build.digest_path(built).read_text().strip() == build.sources_digest("PIDController")
+    fmu = tmp_path / "PIDController.fmu"
+    shutil.copyfile(built, fmu)
+    extra = tmp_path / "model.c"                           # a source of this FMU, from one checkout
+    extra.write_text("int x;\n")
+    listed = build.source_files
+    monkeypatch.setattr(build, "source_files", lambda *a: [*listed(*a), extra])
+    build.digest_path(fmu).write_text(build.sources_digest("PIDController") + "\n")    # as build_fmu does
+    assert not build.is_stale(fmu, "PIDController")
+    past = fmu.stat().st_mtime - 1000
+    extra.write_text("int x = 1;\n")                     # another checkout's source, dated before the FMU
+    os.utime(extra, (past, past))
+    assert build.is_stale(fmu, "PIDController")
+    extra.write_text("int x;\n")                          # back to what it was built from, dated after it
+    os.utime(extra, (past + 2000, past + 2000))
+    assert not build.is_stale(fmu, "PIDController")
+    assert build.is_stale(fmu, "PIDController", fmi_version=3)     # the digest is per FMI version
+    build.digest_path(fmu).unlink()                        # copied in: its date against the sources'
+    assert build.is_stale(fmu, "PIDController")
+    os.utime(extra, (past, past))
+    assert not build.is_stale(fmu, "PIDController")       # the copy is newer than every source
+    assert build.is_stale(tmp_path / "missing.fmu", "PIDController")
 
 
 @pytest.mark.slow       # compiles the FMUs

@@ -271,6 +271,7 @@ def build_fmu(name: str, out_dir: Path, cc: str | None = None, sanitize: bool = 
         raise BuildError(f"no model {name!r} in {FMU_SRC} (models: {', '.join(model_names())})")
     out_dir = version_dir(out_dir, fmi_version)
     out_dir.mkdir(parents=True, exist_ok=True)
+    built_from = sources_digest(name, fmi_version)
     linux, windows = PLATFORMS[fmi_version]
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
@@ -297,7 +298,9 @@ def build_fmu(name: str, out_dir: Path, cc: str | None = None, sanitize: bool = 
         date = xml.split('generationDateAndTime="')[1].split('"')[0]
         _write_documentation(root, model_dir, guid, platforms, date, fmi_version, sanitize, cc)
         target = out_dir / f"{name}.fmu"
+        digest_path(target).unlink(missing_ok=True)     # an FMU half written is never taken as built
         _zip_dir(root, target, date)
+        digest_path(target).write_text(built_from + "\n")
     return BuiltFMU(name, target, guid, output, tuple(platforms), fmi_version)
 
 
@@ -311,12 +314,31 @@ def build_all(out_dir: Path, cc: str | None = None, sanitize: bool = False,
     return [build_fmu(n, out_dir, cc, sanitize, win64, log, v) for v in fmi_versions for n in model_names()]
 
 
+def sources_digest(name: str, fmi_version: int = 2) -> str:
+    """A hash of the contents of source_files: what an FMU of `name` is made from."""
+    h = hashlib.sha256()
+    for f in source_files(FMU_SRC / name, fmi_version):
+        h.update(f.name.encode() + b"\0" + f.read_bytes() + b"\0")
+    return h.hexdigest()
+
+
+def digest_path(fmu: Path) -> Path:
+    """The file beside an FMU that build_fmu writes with the sources_digest it was built from."""
+    return fmu.with_name(fmu.name + ".sources.sha256")
+
+
 def is_stale(fmu: Path, name: str, fmi_version: int = 2) -> bool:
-    """True if the FMU is missing or older than any of its sources."""
+    """True if the FMU is missing or was built from other sources than fmu_src/'s: by the digest
+    build_fmu left beside it, so that a cache folder shared by two checkouts (or versions) never
+    serves one the other's FMU, and a source touched without a change rebuilds nothing. An FMU
+    without that digest (one copied in) is stale when older than any of its sources."""
     if not fmu.is_file():
         return True
-    built = fmu.stat().st_mtime
-    return any(f.stat().st_mtime > built for f in source_files(FMU_SRC / name, fmi_version))
+    try:
+        return digest_path(fmu).read_text().strip() != sources_digest(name, fmi_version)
+    except FileNotFoundError:
+        built = fmu.stat().st_mtime
+        return any(f.stat().st_mtime > built for f in source_files(FMU_SRC / name, fmi_version))
 
 
 def inputs_digest(cc: str | None = None) -> str:

@@ -17,7 +17,8 @@ The folder is, in this order:
 the package; to run your own build in an installation with packaged FMUs, name its folder with
 --fmu-dir or COSIM_FMU_DIR. `cosim build`, `run`, `paper`, `sweep`, `study`, `validate`, `ssp`,
 `crosscheck`, `bench` and `fmus` all use it. `ensure_fmus` builds an FMU in the folder (1. or 3.)
-with l1_pneumatic_cosim.fmu.build when it is missing or older than its sources in fmu_src/, under a file lock
+with l1_pneumatic_cosim.fmu.build when it is missing or built from other sources than fmu_src/'s (the
+digest the build left beside it; build.is_stale), under a file lock
 so that concurrent runs do not build the same FMU at once. The FMI 2.0 FMUs are
 <folder>/<name>.fmu, the FMI 3.0 ones <folder>/fmi3/<name>.fmu (``fmi_version=3``), in the
 package as in any other folder.
@@ -152,7 +153,7 @@ def _sources_available(name: str) -> bool:
 
 
 def needs_build(path: Path, name: str, fmi_version: int = 2) -> bool:
-    """Missing, or older than its sources (when the sources are there to tell)."""
+    """Missing, or built from other sources (when the sources are there to tell: build.is_stale)."""
     if not path.is_file():
         return True
     return _sources_available(name) and _fmu_build().is_stale(path, name, fmi_version)
@@ -183,10 +184,11 @@ def ensure_fmus(names: Iterable[str], fmu_dir: str | os.PathLike | None = None, 
         missing = [paths[n] for n in stale if not paths[n].is_file()]
         if missing:
             raise FMUNotFoundError(f"FMU not found: {missing[0]}, and {_compiler().no_compiler_message()} to build it")
-        # FMUs of one's own build, older than the sources of this installation (pip stamps them
-        # with the install time): used as they are, said once
-        (log or _warn)(f"note: {', '.join(f'{n}.fmu' for n in stale)} in {folder}: older than the sources in "
-                       f"{_fmu_build().FMU_SRC}, with no C compiler to rebuild: used as "
+        # FMUs built from other sources than this installation's, or copied in and older than
+        # them (pip stamps them with the install time): used as they are, said once
+        (log or _warn)(f"note: {', '.join(f'{n}.fmu' for n in stale)} in {folder}: not built from the sources in "
+                       f"{_fmu_build().FMU_SRC} (built from others, or older than them), with no C compiler to "
+                       "rebuild: used as "
                        f"{'it is' if len(stale) == 1 else 'they are'} ({_compiler().no_compiler_message()}; "
                        "--no-build skips this check)")
         return paths
@@ -228,6 +230,8 @@ def build_packaged(folder: str | os.PathLike, version: str = "", log: Callable[[
     folder.mkdir(parents=True, exist_ok=True)
     with build_lock(folder):
         built = _fmu_build().build_all(folder, log=log)
+    for f in built:         # the manifest says what they are, and packaged FMUs are never rebuilt
+        _fmu_build().digest_path(f.path).unlink(missing_ok=True)
     cc = compiler.find_compiler()
     mingw = compiler.find_mingw()
     manifest = {
