@@ -1,6 +1,6 @@
 """The subsection "Dry friction" of the study's bench-adaptive section (study.bench_adaptive): what
 friction does to the default and its model gain, what each lever available does (a table of runs,
-bench sensing), the default retuned for friction alone (study.friction_search) and switched to that retune
+bench sensing; a dither among them, study.friction_dither), the default retuned for friction alone (study.friction_search) and switched to that retune
 by an ideal friction detector (study.friction_switch), and the upper bound
 for friction compensation (study.friction_oracle) with its figure of one reversal, and the Coulomb level
 learned from bench signals with what compensating it does (study.friction_learned); beside the observer's
@@ -26,6 +26,7 @@ from l1_pneumatic_cosim.study.friction_damping import (DELAYED_POLES, DELAYED_TR
                                                        FEEDTHROUGH_POLES, FEEDTHROUGH_W0, LATENCY_W0, POLES,
                                                        SEARCHED_ROW, bench_resolution, damping_intro, damping_note,
                                                        damping_t4_clause, damping_table, latency_runs)
+from l1_pneumatic_cosim.study.friction_dither import DITHER_LEVERS, dither_note
 from l1_pneumatic_cosim.study.friction_learned import (BENCH_LAWS, learned_figure, learned_note, learned_reversal_figure,
                                                        learned_table, reversal_note)
 from l1_pneumatic_cosim.study.friction_oracle import (PERTURBATIONS, figure_note, oracle_note, oracle_table,
@@ -61,11 +62,12 @@ FLOOR_WHAT = "the default, its model gain held at {:g} or above (Omega_lo {:g})"
 OBSERVER_SPEEDS = (100.0, 150.0, 200.0, 300.0, 400.0)
 #: the sliding speeds at which observer_speed_note gives the Stribeck branch's unstable pole (m/s)
 SLIDING_SPEEDS = (0.002, 0.015, 0.02)
+FIXED_WHAT = "`l1-bench` (its model gain fixed at 40)"
 #: dry friction, what each lever does (bench sensing): (what, controller, overrides)
 FRICTION_LEVERS = (
     ("the default (variant 6)", DEFAULT, {}),
     *((FLOOR_WHAT.format(lo, lo), DEFAULT, {"controller.Omega_lo": lo}) for lo in FLOORS_HELD),
-    ("`l1-bench` (its model gain fixed at 40)", FIXED, {}),
+    (FIXED_WHAT, FIXED, {}),
     ("`l1-bench` with the fuzzy approximator on: variant 3, Gamma 100", FIXED,
      {"controller.variant": 3, "controller.Gamma": 100.0}),
     ("`l1-bench` with the fuzzy approximator on: variant 3, Gamma 1e4", FIXED,
@@ -78,6 +80,7 @@ FRICTION_LEVERS = (
      {"controller.obs_input": 1}),
     (RETUNE_WHAT, DEFAULT, RETUNE_OVERRIDES),
     (FIXED_SEARCH_WHAT, FIXED, FIXED_SEARCH_OVERRIDES),
+    *DITHER_LEVERS,
 )
 
 
@@ -531,13 +534,14 @@ def friction_subsection(res: dict, img_dir) -> list[str]:
                     for s in BENCH_SENSINGS)
         + "; `l1-bench`: " + ", ".join(_cell(res["bench"]["fixed"][(FRICTION_CASE, t)], t) for t in TRAJECTORIES)
         + ". " + model_gain_note(fr_runs) + " No part of this controller compensates friction: the fuzzy "
-        "approximator is measured in the table below, and a Coulomb level learned from bench signals at the end "
-        "of this subsection; neither does the work, and neither is on in the controller FMU. What each lever "
+        "approximator and a dither are measured in the table below, and a Coulomb level learned from bench signals "
+        "at the end of this subsection; none of them does the work, and none is on in the controller FMU. What each lever "
         "available here does (\"at rest\": the share of the run with |v| below the plant's v_t = 1 mm/s; \"comes "
         "to rest\": how many times the piston stops, where a smooth run stops once per reversal of the "
         "reference):", "",
         *fr_lines, "",
         friction_summary(fr_runs), "",
+        dither_note(fr_runs, {t: fr_runs[(FIXED_WHAT, t)] for t in TRAJECTORIES}), "",
         *speed_lines, "",
         observer_speed_note(speed_runs), "",
         damping_intro(), "",
