@@ -182,7 +182,8 @@ def test_two_builds_into_one_folder_both_succeed(tmp_path):
         assert [p.exitcode for p in procs] == [0, 0]
         with zipfile.ZipFile(out / "PIDController.fmu") as z:
             assert z.testzip() is None
-        assert [p.name for p in out.iterdir()] == ["PIDController.fmu"]
+        assert sorted(p.name for p in out.iterdir()) == ["PIDController.fmu", "PIDController.fmu.sources.sha256"]
+        assert not fmu_build.is_stale(out / "PIDController.fmu", "PIDController")    # what it was built from
 
 
 def test_types_platform_and_version(fmu):

@@ -300,7 +300,8 @@ def build_fmu(name: str, out_dir: Path, cc: str | None = None, sanitize: bool = 
         target = out_dir / f"{name}.fmu"
         digest_path(target).unlink(missing_ok=True)     # an FMU half written is never taken as built
         _zip_dir(root, target, date)
-        digest_path(target).write_text(built_from + "\n")
+        with atomic_path(digest_path(target)) as tmp:   # a concurrent build may read it meanwhile
+            tmp.write_text(built_from + "\n")
     return BuiltFMU(name, target, guid, output, tuple(platforms), fmi_version)
 
 
