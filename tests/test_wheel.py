@@ -46,6 +46,28 @@ def test_copy_to_a_folder_for_a_toolchain(fmu_dir, tmp_path, capsys):
     assert "is the FMU folder itself" in capsys.readouterr().err
 
 
+def test_the_list_comes_after_every_build(fmu_dir, tmp_path, monkeypatch, capsys):
+    """`cosim fmus` on a folder where FMUs are missing: every "building" line comes before the list,
+    which is one piece (stdout and stderr on one terminal here)."""
+    folder = tmp_path / "fmus"
+    built = []
+
+    def fake_build(name, out_dir, log=None, fmi_version=2, **kw):      # the session's FMU, copied in
+        path = store._fmu_build().version_dir(out_dir, fmi_version) / f"{name}.fmu"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(store._fmu_build().version_dir(fmu_dir, fmi_version) / f"{name}.fmu", path)
+        built.append((name, fmi_version))
+
+    monkeypatch.setattr(store._fmu_build(), "build_fmu", fake_build)
+    monkeypatch.setattr(sys, "stderr", sys.stdout)
+    assert main(["fmus", "--fmu-dir", str(folder)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    listed = [i for i, line in enumerate(lines) if line.startswith("  FMI ")]
+    building = [i for i, line in enumerate(lines) if line.startswith("building ")]
+    assert len(built) == len(building) == len(listed) == 6
+    assert max(building) < min(listed) and listed == list(range(min(listed), min(listed) + 6))
+
+
 # --- the FMU folder's order with packaged FMUs ------------------------------------------------
 
 def _fake_package(fmu_dir: Path, folder: Path, platforms=("linux64", "x86_64-linux")) -> Path:

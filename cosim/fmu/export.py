@@ -26,9 +26,11 @@ def cmd_fmus(args) -> int:
             print(f"  {path}")
         print(f"copied {len(copies)} FMUs to {args.copy_to}")
         return 0
-    for version in versions:
-        for name, path in store.ensure_fmus(store.MODELS, args.fmu_dir, build=not args.no_build, log=log,
-                                            fmi_version=version).items():
+    # every build first (its lines on stderr), then the list in one piece
+    found = {version: store.ensure_fmus(store.MODELS, args.fmu_dir, build=not args.no_build, log=log,
+                                        fmi_version=version) for version in versions}
+    for version, paths in found.items():
+        for path in paths.values():
             print(f"  FMI {version}.0  {path}")
     return 0
 
