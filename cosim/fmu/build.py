@@ -316,9 +316,10 @@ def build_all(out_dir: Path, cc: str | None = None, sanitize: bool = False,
 
 
 def sources_digest(name: str, fmi_version: int = 2) -> str:
-    """A hash of the contents of source_files: what an FMU of `name` is made from."""
+    """A hash of the contents of what an FMU of `name` is made from: its source_files and fmpy's
+    FMI headers, which it compiles against."""
     h = hashlib.sha256()
-    for f in source_files(FMU_SRC / name, fmi_version):
+    for f in [*source_files(FMU_SRC / name, fmi_version), *sorted(FMI_HEADERS_DIR.glob("*.h"))]:
         h.update(f.name.encode() + b"\0" + f.read_bytes() + b"\0")
     return h.hexdigest()
 
@@ -343,14 +344,14 @@ def is_stale(fmu: Path, name: str, fmi_version: int = 2) -> bool:
 
 
 def inputs_digest(cc: str | None = None) -> str:
-    """A hash of everything build_all(out_dir, cc) makes its FMUs from: every model's source_files
-    in every FMI version, their generation dates, the compilers (and whether mingw-w64 is there),
-    fmpy's FMI headers and the platform. A folder built from equal digests is the same build, so
+    """A hash of everything build_all(out_dir, cc) makes its FMUs from: every model's sources_digest
+    in every FMI version (its source_files and fmpy's FMI headers), their generation dates, the
+    compilers (and whether mingw-w64 is there) and the platform. A folder built from equal digests is the same build, so
     it can be reused (tests/conftest.py keeps the test session's FMUs by it)."""
     h = hashlib.sha256()
-    files = sorted({f for v in FMI_VERSIONS for n in model_names() for f in source_files(FMU_SRC / n, v)})
-    for f in [*files, *sorted(FMI_HEADERS_DIR.glob("*.h"))]:
-        h.update(f.name.encode() + b"\0" + f.read_bytes())
+    for v in FMI_VERSIONS:
+        for n in model_names():
+            h.update(sources_digest(n, v).encode())
     dates = [generation_date(FMU_SRC / n, v) for v in FMI_VERSIONS for n in model_names()]
     compilers = [compiler.compiler_id(c) if c else "none" for c in (cc or compiler.find_compiler(), mingw_compiler())]
     h.update("\0".join([*dates, *compilers, sys.platform, *platform.libc_ver()]).encode())
