@@ -346,8 +346,9 @@ def is_stale(fmu: Path, name: str, fmi_version: int = 2) -> bool:
 def inputs_digest(cc: str | None = None) -> str:
     """A hash of everything build_all(out_dir, cc) makes its FMUs from: every model's sources_digest
     in every FMI version (its source_files and fmpy's FMI headers), their generation dates, the
-    compilers (and whether mingw-w64 is there) and the platform. A folder built from equal digests is the same build, so
-    it can be reused (tests/conftest.py keeps the test session's FMUs by it)."""
+    compilers (and whether mingw-w64 is there) and the platform. A folder built from equal
+    digests is the same build, so it can be reused (tests/conftest.py keeps the test session's
+    FMUs by it)."""
     h = hashlib.sha256()
     for v in FMI_VERSIONS:
         for n in model_names():
