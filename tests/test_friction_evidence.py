@@ -181,3 +181,33 @@ def test_latency_note_reads_the_encoder_and_the_delay_from_the_runs(monkeypatch)
     assert "does not take it off target where it is on target without." in text
     assert "With one sample of latency and no sensor noise this law can be on target. The loop itself" in text
     assert text.endswith("without (on target with feedthrough: 0.4π).")
+
+
+def _run(e: float, du: float) -> dict:
+    return {"finite": True, "sat_after_1s": 0.0, "mean_abs_e": e, "du_rms_all": du}
+
+
+def test_off_friction_note_names_the_misses_and_the_nominal_comparison():
+    """The damping law's runs without friction, made up: it misses only at one C_max (the note says
+    so, and that it is no default); on every plant on target and more accurate than `l1-bench`, the
+    note says neither."""
+    from l1_pneumatic_cosim.study.bench_friction import off_friction_note
+    from l1_pneumatic_cosim.study.bench_sensing import TARGET_MEAN_ABS_E
+    from l1_pneumatic_cosim.study.robustness import cases
+    plants = [c for c in cases() if c.grid is not None or c.name == "nominal"]
+    good = {(c.name, t): _run(0.5 * TARGET_MEAN_ABS_E[t], 0.01) for c in plants for t in ("0.2pi", "0.4pi")}
+    fixed = {t: _run(0.6 * TARGET_MEAN_ABS_E[t], 0.01) for t in ("0.2pi", "0.4pi")}
+    default = {t: _run(0.3 * TARGET_MEAN_ABS_E[t], 0.01) for t in ("0.2pi", "0.4pi")}
+    text = off_friction_note(good, fixed, default)
+    assert f"is on target in {len(good)} of the {len(good)} runs" in text and "no default" not in text
+    low = [c.name for c in plants if c.grid and c.grid[1] == 6e-9]
+    bad = dict(good)
+    for name in low:
+        bad[(name, "0.2pi")] = _run(1.5 * TARGET_MEAN_ABS_E["0.2pi"], 0.01)
+    bad[(low[0], "0.2pi")] = _run(1.7 * TARGET_MEAN_ABS_E["0.2pi"], 0.01)
+    text = off_friction_note(bad, fixed, default)
+    assert f"on target in {len(good) - len(low)} of the {len(good)} runs" in text
+    assert f"its worst is {low[0]}, 0.2π" in text and "x1.70, and every miss is at C_max 6e-09" in text
+    assert text.endswith("it would need its G and K learned per plant.")
+    bad[("nominal", "0.4pi")] = _run(0.7 * TARGET_MEAN_ABS_E["0.4pi"], 0.01)   # on target, behind l1-bench
+    assert off_friction_note(bad, fixed, default).endswith("less accurate than `l1-bench` at 0.4π.")

@@ -6,7 +6,8 @@ for friction compensation (study.friction_oracle) with its figure of one reversa
 learned from bench signals with what compensating it does (study.friction_learned); beside the observer's
 speed, a law that damps the Stribeck pole on exact states and on the bench observer (study.friction_damping),
 and what limits the bench laws: the same laws on a far finer encoder, and the damping law on exact states
-one or two samples old (encoder_table, latency_note).
+one or two samples old (encoder_table, latency_note); whether the damping law could be a default, its
+runs without friction (off_friction_note).
 """
 from __future__ import annotations
 
@@ -25,7 +26,8 @@ from l1_pneumatic_cosim.study.default_runs import DEFAULT, FIXED, fmu_defaults, 
 from l1_pneumatic_cosim.study.friction_damping import (DELAYED_POLES, DELAYED_TRAJECTORY, DELAYS, ENCODER_FINE,
                                                        FEEDTHROUGH_POLES, FEEDTHROUGH_W0, LATENCY_W0, POLES,
                                                        SEARCHED_ROW, bench_resolution, damping_intro, damping_note,
-                                                       damping_t4_clause, damping_table, latency_runs)
+                                                       damping_t4_clause, damping_table, latency_runs,
+                                                       off_friction_runs)
 from l1_pneumatic_cosim.study.friction_dither import DITHER_LEVERS, dither_note
 from l1_pneumatic_cosim.study.friction_learned import (BENCH_LAWS, learned_figure, learned_note, learned_reversal_figure,
                                                        learned_table, reversal_note)
@@ -34,7 +36,7 @@ from l1_pneumatic_cosim.study.friction_oracle import (PERTURBATIONS, figure_note
 from l1_pneumatic_cosim.study.friction_stops import force_rate_run, run_grid, stop_cost_note, stop_prices
 from l1_pneumatic_cosim.study.friction_switch import TRAJECTORY as SWITCH_TRAJECTORY
 from l1_pneumatic_cosim.study.friction_switch import switch_note
-from l1_pneumatic_cosim.study.robustness import FRICTION, FRICTION_CASE
+from l1_pneumatic_cosim.study.robustness import FRICTION, FRICTION_CASE, cases
 
 FIGURE_FRICTION = "tracking-study-friction-reversal.png"
 FIGURE_LEARNED = "tracking-study-friction-learned.png"
@@ -387,6 +389,35 @@ def _feedthrough_sentence(latency: dict, bench_searched: dict) -> str:
             + " without (on target with feedthrough: " + (", ".join(on) if on else "neither") + "). ")
 
 
+def off_friction_note(off: dict, fixed: dict, default: dict) -> str:
+    """Whether the damping law searched with feedthrough could be a default: its runs without friction
+    (friction_damping.off_friction_runs) on target or not, and on the nominal plant against `l1-bench`
+    and the default (fixed, default: trajectory -> their nominal bench runs)."""
+    misses = [(name, t) for (name, t), m in off.items() if not on_target(m, t)]
+    grid = {case.name: case.grid for case in cases() if case.grid is not None}
+    worst = max(off, key=lambda k: badness(off[k], k[1]))
+    nominal = {t: off[("nominal", t)] for t in TRAJECTORIES}
+    worse = [t for t in TRAJECTORIES if nominal[t]["mean_abs_e"] > fixed[t]["mean_abs_e"]]
+    text = (f"Without friction the same law (feedthrough, poles {'/'.join(f'{p:g}' for p in FEEDTHROUGH_POLES)}, "
+            f"obs_w0 {FEEDTHROUGH_W0:g}) is on target in {len(off) - len(misses)} of the {len(off)} runs on the "
+            "nominal plant and the M x C_max grid (both references)")
+    if misses:
+        valves = sorted({grid[name][1] for name, _ in misses if name in grid})
+        text += (f"; its worst is {worst[0]}, {trajectory_text(worst[1])}: {_cell(off[worst], worst[1])}, "
+                 f"x{badness(off[worst], worst[1]):.2f}"
+                 + (f", and every miss is at C_max {', '.join(f'{c:g}' for c in valves)}, whatever M: its G and K "
+                    "are one plant's fit, and the valve's gain follows C_max" if len(valves) == 1
+                    and all(name in grid for name, _ in misses) else ""))
+    text += ("; on the nominal plant it gives " + " / ".join(f"{nominal[t]['mean_abs_e']:.2e}" for t in TRAJECTORIES)
+             + " m (0.2π / 0.4π), against `l1-bench`'s " + " / ".join(f"{fixed[t]['mean_abs_e']:.2e}" for t in TRAJECTORIES)
+             + " and the default's " + " / ".join(f"{default[t]['mean_abs_e']:.2e}" for t in TRAJECTORIES) + ". ")
+    if misses or worse:
+        text += ("So it is no default as it stands: it would need its G and K learned per plant"
+                 + (", and on the nominal plant it is less accurate than `l1-bench` at "
+                    + ", ".join(map(trajectory_text, worse)) if worse else "") + ".")
+    return text
+
+
 def latency_note(encoder_runs: dict, latency: dict, bench_searched: dict, step: float = 1e-3) -> str:
     """What encoder_table and the damping law on late exact states show: whether the chatter with dry
     friction is the encoder's noise, and what one sample of delay on v and a does. bench_searched:
@@ -549,6 +580,8 @@ def friction_subsection(res: dict, img_dir) -> list[str]:
         damping_note(damping_runs), "",
         *encoder_lines, "",
         latency_note(encoder_runs, latency_runs(), {t: damping_runs[(SEARCHED_ROW, t)] for t in TRAJECTORIES}), "",
+        off_friction_note(off_friction_runs(), {t: measure(FIXED, t, "bench") for t in TRAJECTORIES},
+                          {t: measure(DEFAULT, t, "bench") for t in TRAJECTORIES}), "",
         stop_cost_note({t: force_rate_run(t) for t in TRAJECTORIES}, stop_runs(fr_runs), *run_grid()), "",
         retune_note(retune, {s: res[s]["mine"] for s in BENCH_SENSINGS}, {s: res[s]["fixed"] for s in BENCH_SENSINGS}),
         "",

@@ -27,6 +27,8 @@ over the speeds the reference passes through.
 
 latency_runs: the law on exact v and a one or two samples old (DampingLaw's delay), and on the bench
 observer with the bench's encoder and a far finer one (what limits the bench laws: study.bench_friction).
+off_friction_runs: the law searched with direct feedthrough on the plants without friction (whether it
+could be a default).
 
 search (python -m l1_pneumatic_cosim.study.friction_damping --search) looks for the poles and the
 observer's obs_w0 that bring the law nearest to target with dry friction on the bench observer;
@@ -53,7 +55,7 @@ from l1_pneumatic_cosim.study.bench_sensing import (TRAJECTORIES, _cell, badness
 from l1_pneumatic_cosim.study.default_runs import fmu_defaults
 from l1_pneumatic_cosim.study.friction_oracle import friction_loop, friction_metrics
 from l1_pneumatic_cosim.study.friction_stops import force_rate_run, stable_sliding_speed
-from l1_pneumatic_cosim.study.robustness import FRICTION
+from l1_pneumatic_cosim.study.robustness import FRICTION, cases
 
 FRICTION_PARAMS = dict(FRICTION)
 
@@ -263,6 +265,15 @@ def latency_runs() -> dict:
                 runs[("encoder", r, friction, t)] = run_law(POLES, LATENCY_W0, "bench", friction, t,
                                                             plant={"y_resolution": r})
     return runs
+
+
+def off_friction_runs() -> dict:
+    """The law searched with direct feedthrough (FEEDTHROUGH_POLES, FEEDTHROUGH_W0) on the bench
+    observer without friction, on the nominal plant and the M x C_max grid of the robustness
+    scenarios: (case name, trajectory) -> run_law."""
+    return {(case.name, t): run_law(FEEDTHROUGH_POLES, FEEDTHROUGH_W0, "bench", False, t, plant=dict(case.plant),
+                                    feedthrough=True)
+            for case in cases() if case.grid is not None or case.name == "nominal" for t in TRAJECTORIES}
 
 
 def search_badness(x, feedthrough: bool = False) -> float:
