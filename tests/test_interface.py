@@ -214,6 +214,8 @@ def test_an_fmu_is_stale_when_its_sources_change_whatever_their_dates(tmp_path, 
     os.utime(extra, (past + 2000, past + 2000))
     assert not build.is_stale(fmu, "PIDController")
     assert build.is_stale(fmu, "PIDController", fmi_version=3)     # the digest is per FMI version
+    build.digest_path(fmu).write_bytes(b"\xff\xfe not a digest")   # damaged: not what it was built from
+    assert build.is_stale(fmu, "PIDController")
     build.digest_path(fmu).unlink()                        # copied in: its date against the sources'
     assert build.is_stale(fmu, "PIDController")
     os.utime(extra, (past, past))

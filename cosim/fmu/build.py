@@ -333,12 +333,15 @@ def is_stale(fmu: Path, name: str, fmi_version: int = 2) -> bool:
     """True if the FMU is missing or was built from other sources than fmu_src/'s: by the digest
     build_fmu left beside it, so that a cache folder shared by two checkouts (or versions) never
     serves one the other's FMU, and a source touched without a change rebuilds nothing. An FMU
-    without that digest (one copied in) is stale when older than any of its sources."""
+    without that digest (one copied in), or whose digest cannot be read, is stale when older than
+    any of its sources; a digest that is not text is another build's."""
     if not fmu.is_file():
         return True
     try:
-        return digest_path(fmu).read_text().strip() != sources_digest(name, fmi_version)
-    except FileNotFoundError:
+        return digest_path(fmu).read_text(encoding="ascii").strip() != sources_digest(name, fmi_version)
+    except UnicodeDecodeError:
+        return True
+    except OSError:
         built = fmu.stat().st_mtime
         return any(f.stat().st_mtime > built for f in source_files(FMU_SRC / name, fmi_version))
 
