@@ -188,6 +188,7 @@ def test_the_wheel_runs_without_a_c_compiler(tmp_path):
             assert "sources/all.c" in fmu.namelist() and "binaries/linux64/PneumaticActuator.so" in fmu.namelist()
         assert any(n.endswith("fmu_src/PneumaticActuator/model.toml") for n in names)   # cosim build still works
         assert not [n for n in names if "__pycache__" in n or n.endswith("variables.h") or n.startswith("tests/")]
+        assert not [n for n in names if n.endswith(".sources.sha256")]     # the manifest says what they are
 
     env_dir = tmp_path / "venv"
     venv.create(env_dir, with_pip=True)
