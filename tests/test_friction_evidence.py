@@ -193,8 +193,8 @@ def test_off_friction_note_names_the_misses_and_the_nominal_comparison():
     note says neither."""
     from l1_pneumatic_cosim.study.bench_friction import off_friction_note
     from l1_pneumatic_cosim.study.bench_sensing import TARGET_MEAN_ABS_E
-    from l1_pneumatic_cosim.study.robustness import cases
-    plants = [c for c in cases() if c.grid is not None or c.name == "nominal"]
+    from l1_pneumatic_cosim.study.robustness import plant_cases
+    plants = plant_cases()
     good = {(c.name, t): _run(0.5 * TARGET_MEAN_ABS_E[t], 0.01) for c in plants for t in ("0.2pi", "0.4pi")}
     fixed = {t: _run(0.6 * TARGET_MEAN_ABS_E[t], 0.01) for t in ("0.2pi", "0.4pi")}
     default = {t: _run(0.3 * TARGET_MEAN_ABS_E[t], 0.01) for t in ("0.2pi", "0.4pi")}

@@ -56,3 +56,11 @@ def test_a_payload_change_run_differs_from_the_nominal_one_after_the_change(fmu_
     before_nominal = replace(nominal, scenario=replace(nominal.scenario, window=(7.0, 7.5)))
     assert simulate(before)["mean_abs_e"] == simulate(before_nominal)["mean_abs_e"]
     assert simulate(short)["mean_abs_e"] != simulate(nominal)["mean_abs_e"]
+
+
+def test_plant_cases_are_the_nominal_plant_and_the_grid():
+    from l1_pneumatic_cosim.study.robustness import MASSES, C_MAXES, cases, plant_cases
+    got = plant_cases()
+    assert [c.name for c in got] == [c.name for c in cases()][:len(MASSES) * len(C_MAXES)]
+    assert got[0].name == "nominal" and all(c.grid is not None for c in got[1:])
+    assert not any(c.events or "F_c" in dict(c.plant) for c in got)

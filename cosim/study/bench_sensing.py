@@ -30,7 +30,7 @@ from l1_pneumatic_cosim.loop.paper_values import TARGET_DU_RMS, TARGET_MEAN_ABS_
 from l1_pneumatic_cosim.loop.sensing import SENSINGS
 from l1_pneumatic_cosim.plant.params import PlantParams
 from l1_pneumatic_cosim.recording import check_block, check_section, replace_block, write_section
-from l1_pneumatic_cosim.study.robustness import cases
+from l1_pneumatic_cosim.study.robustness import cases, plant_cases
 
 TRAJECTORIES = ("0.2pi", "0.4pi")
 BENCH_SENSINGS = ("bench", "noisy-bench")
@@ -153,7 +153,7 @@ def scenario_runs(controller: str, sensing: str, overrides=None, grid_only: bool
     """(case name, trajectory) -> measure() over the robustness scenarios (grid_only: the nominal
     plant and the M x C_max grid)."""
     return {(case.name, traj): measure(controller, traj, sensing, overrides, plant=case.plant, events=case.events)
-            for case in cases() if not grid_only or case.grid is not None or case.name == "nominal"
+            for case in (plant_cases() if grid_only else cases())
             for traj in TRAJECTORIES}
 
 

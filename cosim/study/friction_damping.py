@@ -55,7 +55,7 @@ from l1_pneumatic_cosim.study.bench_sensing import (TRAJECTORIES, _cell, badness
 from l1_pneumatic_cosim.study.default_runs import fmu_defaults
 from l1_pneumatic_cosim.study.friction_oracle import friction_loop, friction_metrics
 from l1_pneumatic_cosim.study.friction_stops import force_rate_run, stable_sliding_speed
-from l1_pneumatic_cosim.study.robustness import FRICTION, cases
+from l1_pneumatic_cosim.study.robustness import FRICTION, plant_cases
 
 FRICTION_PARAMS = dict(FRICTION)
 
@@ -273,7 +273,7 @@ def off_friction_runs() -> dict:
     scenarios: (case name, trajectory) -> run_law."""
     return {(case.name, t): run_law(FEEDTHROUGH_POLES, FEEDTHROUGH_W0, "bench", False, t, plant=dict(case.plant),
                                     feedthrough=True)
-            for case in cases() if case.grid is not None or case.name == "nominal" for t in TRAJECTORIES}
+            for case in plant_cases() for t in TRAJECTORIES}
 
 
 def search_badness(x, feedthrough: bool = False) -> float:

@@ -52,6 +52,11 @@ def cases() -> list[Case]:
     return out
 
 
+def plant_cases() -> list[Case]:
+    """The cases of cases() without friction or a jump: the nominal plant and the M x C_max grid."""
+    return [case for case in cases() if case.grid is not None or case.name == "nominal"]
+
+
 def specs(controllers=CONTROLLERS, fmu_dir=None, extra: dict | None = None, sensing: str = "exact") -> list[StudySpec]:
     """One run per controller x case x trajectory; extra: controller key -> its parameters
     (for variants under study that are not presets); sensing: what the controllers measure
