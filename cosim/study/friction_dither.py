@@ -90,10 +90,11 @@ def dither_note(runs: dict, plain: dict) -> str:
     friction run without a dither."""
     v_s = dict(FRICTION)["v_s"]
     u_max = float(fmu_defaults("controller")["u_max"])
-    probes = "; ".join(f"{1e3 * motion_at_dither(a, n, False)['v'] / a:.2f} mm/s per volt at {frequency(n):.3g} Hz, "
-                       f"so {needed_amplitude(v_s, (a, n)):.1f} V for v_s"
-                       + (f", above u_max = {u_max:g} V" if needed_amplitude(v_s, (a, n)) > u_max else "")
-                       for a, n in PROBES)
+    probes = []
+    for a, n in PROBES:
+        needed = needed_amplitude(v_s, (a, n))
+        probes.append(f"{1e3 * motion_at_dither(a, n, False)['v'] / a:.2f} mm/s per volt at {frequency(n):.3g} Hz, "
+                      f"so {needed:.1f} V for v_s" + (f", above u_max = {u_max:g} V" if needed > u_max else ""))
     rows = []
     for a, n in DITHERS:
         free, stuck = motion_at_dither(a, n, False), motion_at_dither(a, n, True)
@@ -108,7 +109,7 @@ def dither_note(runs: dict, plain: dict) -> str:
             f"that branch (|v| up to about v_s = {1e3 * v_s:g} mm/s). Probes of 1 V on `l1-bench`'s law "
             "(l1_pneumatic_cosim.study.friction_dither; lock-ins of the plant's v and the applied u at the "
             f"dither's frequency over [{WINDOW_START:g}, 15] s, {TRAJECTORY}, bench sensing, no friction) give "
-            + probes + ". The table's dither rows are those amplitudes: " + "; ".join(rows)
+            + "; ".join(probes) + ". The table's dither rows are those amplitudes: " + "; ".join(rows)
             + ". With friction they stop the piston "
             + "; ".join(f"{'/'.join(map(str, ns))} times at {t}, against {n0} without a dither" for t, (n0, ns)
                         in stops.items())
