@@ -6,10 +6,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from scipy.linalg import expm
 
 from l1_pneumatic_cosim.loop.paper_values import TARGET_MEAN_ABS_E
 from l1_pneumatic_cosim.study import friction_damping as fd
+from model_loops import law_on_its_model
 
 
 def test_gains_expand_the_poles():
@@ -33,35 +33,10 @@ def test_soft_start_step_follows_the_closed_form():
     assert eps[0] == pytest.approx(_soft_start_closed_form(eps0, 2.0, p), rel=1e-9, abs=1e-15)
 
 
-def _law_on_its_model(h: float, stop: float, model: fd.ForceModel, amplitude=0.05, w=0.4 * np.pi, law=None,
-                      feedthrough=False):
-    """The law (default: on exact v and a) in the loop with the model it inverts (M a = F - b_v v,
-    F' = G u - K v; no friction, no load, y exact), stepped as study.loops.run_loop does (u read before
-    the controller's step; with feedthrough, after it), each step integrated exactly with u held;
-    returns t, y and y_ref."""
-    law = fd.DampingLaw(model, h=h) if law is None else law
-    A = np.array([[0.0, 1.0, 0.0], [0.0, -model.b_v / model.M, 1.0 / model.M], [0.0, -model.K, 0.0]])
-    Bu = np.array([0.0, 0.0, model.G])
-    aug = np.zeros((4, 4))
-    aug[:3, :3], aug[:3, 3] = A, Bu
-    Phi = expm(aug * h)                          # [x; u] over one step with u held
-    x = np.zeros(3)                              # y, v, F: at rest
-    n = int(round(stop / h))
-    t = np.arange(n + 1) * h
-    y = np.empty(n + 1)
-    for k in range(n + 1):
-        y[k] = x[0]
-        tk = t[k]
-        inputs = {"y_ref": amplitude * np.sin(w * tk), "y_ref_d": amplitude * w * np.cos(w * tk),
-                  "y_ref_dd": -amplitude * w ** 2 * np.sin(w * tk), "y_ref_ddd": -amplitude * w ** 3 * np.cos(w * tk),
-                  "y": x[0], "v": x[1], "a": (x[2] - model.b_v * x[1]) / model.M}
-        if feedthrough:
-            law.do_step(h, inputs)
-        u = law.u
-        x = (Phi @ np.append(x, u))[:3]
-        if not feedthrough:
-            law.do_step(h, inputs)
-    return t, y, amplitude * np.sin(w * t)
+def _law_on_its_model(h: float, stop: float, model: fd.ForceModel, w=0.4 * np.pi, law=None, feedthrough=False):
+    """The law (default: on exact v and a) in the loop with the model it inverts (model_loops)."""
+    return law_on_its_model(fd.DampingLaw(model, h=h) if law is None else law, h, stop, model, w=w,
+                            feedthrough=feedthrough)
 
 
 def test_on_its_model_the_piston_follows_the_soft_started_reference():

@@ -3,7 +3,8 @@ the default controller from bench signals against the best fixed law from the sa
 (`l1-bench`) on the 24 robustness runs under both bench sensings, against the per-plant oracle of
 the observer's gain, the estimate against the plant's true gain over time (figures), its settling
 after the payload and supply jumps, the dry-friction case (study.bench_friction: what each lever does
-there, a joint retune of the default's gains, an upper bound for friction compensation), the
+there, a joint retune of the default's gains, an upper bound for friction compensation), a law of
+another structure (study.lqg_tracker: an LQG tracker with one model and with each plant's), the
 ablation of its parts, and the targets T1-T6 (its section "Targets") met or missed.
 
     python -m l1_pneumatic_cosim.study.bench_adaptive [--out docs/tracking-study.md]
@@ -31,7 +32,9 @@ from l1_pneumatic_cosim.loop.sensing import SENSINGS
 from l1_pneumatic_cosim.plant.params import PlantParams
 from l1_pneumatic_cosim.plant.valve import valve_flows
 from l1_pneumatic_cosim.recording import check_section, write_section
-from l1_pneumatic_cosim.study.bench_sensing import (BENCH_SENSINGS, CORNER, ORACLE_PLANTS, TRAJECTORIES, _cell, measure,
+from l1_pneumatic_cosim.study import lqg_tracker
+from l1_pneumatic_cosim.study.bench_sensing import (BENCH_SENSINGS, CORNER, ORACLE_PLANTS, TRAJECTORIES, _cell,
+                                                    error_ratio, measure,
                                                     observer_gain_oracle, on_target, scenario_runs)
 from l1_pneumatic_cosim.study.bench_friction import friction_subsection, t4_note
 from l1_pneumatic_cosim.study.default_runs import DEFAULT, FIXED, fmu_defaults, trace
@@ -206,14 +209,10 @@ def settling_time(t, x, t0: float, final_window: float = 1.0, tol: float = 0.10)
     return float(t[after][np.nonzero(outside)[0][-1]] - t0)
 
 
-def _ratio(a: dict, b: dict, name: str) -> float:
-    return float(np.sqrt(np.prod([b[(name, t)]["mean_abs_e"] / a[(name, t)]["mean_abs_e"] for t in TRAJECTORIES])))
-
-
 def comparison(sensing: str) -> dict:
     """The default and the best fixed law on the 24 runs under one sensing."""
     mine, fixed = scenario_runs(DEFAULT, sensing), scenario_runs(FIXED, sensing)
-    ratios = {c.name: _ratio(mine, fixed, c.name) for c in cases()}
+    ratios = {c.name: error_ratio(fixed, mine, c.name) for c in cases()}
     hits = sum(on_target(m, t) for (_, t), m in mine.items())
     return {"mine": mine, "fixed": fixed, "ratios": ratios, "hits": hits, "n": len(mine),
             "fixed_hits": sum(on_target(m, t) for (_, t), m in fixed.items())}
@@ -487,7 +486,7 @@ def _t2_bullet(tg: Targets) -> str:
             f"{_met(all(n >= 4 and w[1] >= 0.9 for n, w in tg.T2.values()))}: "
             + "; ".join(f"{s}: >= 1.5x in {n} scenarios, the lowest {w[1]:.2f} ({w[0]})" for s, (n, w) in tg.T2.items())
             + f". Against the per-plant oracle the default is within x{tg.oracle_worst:.2f} of it on the four oracle "
-            f"plants (aim: 1.2x; {'met' if tg.oracle_worst <= 1.2 else 'missed'}).")
+            f"plants (aim: 1.2x; {'met' if tg.oracle_worst <= 1.2 else 'missed'}). " + lqg_tracker.t2_clause())
 
 
 def _t3_verdict_text(t3: JumpSettling) -> str:
@@ -603,7 +602,7 @@ def section(img_dir: Path) -> tuple[str, dict]:
     L = [BEGIN, "", *_intro_lines(label, fixed_label), *_comparison_lines(res), *_oracle_lines(oracle),
          *_estimate_lines(grid, jumps),
          *friction_subsection(res, img_dir),      # runs the dry-friction case: before _target_lines' T4
-         *_ablation_lines(abl), *_target_lines(tg, res, jumps), END]
+         *lqg_tracker.subsection(res), *_ablation_lines(abl), *_target_lines(tg, res, jumps), END]
     return "\n".join(L), tg.numbers(res)
 
 

@@ -184,8 +184,9 @@ def best_fixed(structure: str) -> tuple[dict, float, list[tuple[dict, float]]]:
     return best, worst, scored
 
 
-def _ratio(a: dict, b: dict, name: str) -> float:
-    """Geometric mean over the trajectories of mean |e| of a / mean |e| of b in a scenario."""
+def error_ratio(a: dict, b: dict, name: str) -> float:
+    """Geometric mean over the trajectories of mean |e| of a / mean |e| of b in a scenario (runs by
+    (scenario, trajectory))."""
     return float(np.sqrt(np.prod([a[(name, t)]["mean_abs_e"] / b[(name, t)]["mean_abs_e"] for t in TRAJECTORIES])))
 
 
@@ -200,9 +201,9 @@ def adaptation_against_fixed(structure: str, fixed_ov: dict) -> tuple[list[str],
     adaptive, fixed = scenario_runs(key, sensing, ov), scenario_runs(fixed_key, sensing, fixed_ov)
     lines = [f"| scenario ({SENSINGS[sensing].label}) | adaptive 0.2π | adaptive 0.4π | best fixed 0.2π | "
              "best fixed 0.4π | fixed / adaptive |", "|---|---|---|---|---|---|"]
-    wins, nominal = [], _ratio(fixed, adaptive, "nominal")
+    wins, nominal = [], error_ratio(fixed, adaptive, "nominal")
     for case in cases():
-        r = _ratio(fixed, adaptive, case.name)
+        r = error_ratio(fixed, adaptive, case.name)
         smooth = [all(m[(case.name, t)]["finite"] and m[(case.name, t)]["du_rms_all"] <= TARGET_DU_RMS
                       and m[(case.name, t)]["sat_after_1s"] == 0.0 for t in TRAJECTORIES) for m in (adaptive, fixed)]
         if r >= 2.0 or (smooth[0] and not smooth[1]):

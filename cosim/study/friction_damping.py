@@ -484,13 +484,16 @@ class LQGLoop:
 
 
 def lqg_loop(model: ForceModel, slope: float, h: float = 1e-3, y_noise: float = Y_NOISE,
-             force_noise: float | None = None, process_noise: float = PROCESS_NOISE) -> LQGLoop:
+             force_noise: float | None = None, process_noise=PROCESS_NOISE, position_weight: float = 1e-6,
+             force_sensor: bool = True) -> LQGLoop:
     """The LQG law of stabilization_bound on the branch linearised where the friction's slope is
     -slope (N s/m): y' = v, M v' = F - (b_v - slope) v, F' = G u - K v, sampled at h with u held and
     applied one step after it is computed (the controller's u is its state), the law's input the
-    step du; a vanishing weight on y against du^2 (the least-energy stabiliser) and the Kalman filter
-    of the sensors' noise (y_noise m rms, force_noise N rms, default the bench's) and a small
-    process noise (process_noise per step in µm, mm/s and N), by scipy's discrete Riccati solvers."""
+    step du; a weight position_weight on y (µm^2) against du^2 (V^2; the default 1e-6 is close to
+    the least-energy stabiliser) and the Kalman filter of the sensors' noise (y_noise m rms,
+    force_noise N rms, default the bench's; force_sensor False: y and the law's own u alone) and a
+    process noise (process_noise per step in µm, mm/s and N: one number for all three, or a
+    triple), by scipy's discrete Riccati solvers."""
     from scipy.linalg import solve_discrete_are
     force_noise = _pressure_force_noise() if force_noise is None else force_noise
     c = model.b_v - slope
@@ -501,12 +504,12 @@ def lqg_loop(model: ForceModel, slope: float, h: float = 1e-3, y_noise: float = 
     A = np.eye(4)                                      # (y, v, F, u applied): u_{k+1} = u_k + du_k
     A[:3, :3], A[:3, 3] = Eh[:3, :3], Eh[:3, 3]
     B = np.array([[0.0], [0.0], [0.0], [1.0]])
-    C = np.array([[1.0, 0, 0, 0], [0, 0, 1.0, 0], [0, 0, 0, 1.0]])
+    rows = ((1e6, 0, 0, 0), (0, 0, 1.0, 0), (0, 0, 0, 1.0)) if force_sensor else ((1e6, 0, 0, 0), (0, 0, 0, 1.0))
     D = np.diag([1e6, 1e3, 1.0, 1.0])                  # in µm, mm/s, N, V: the Riccati solvers need it
-    A, B, C = D @ A @ np.linalg.inv(D), D @ B, np.diag([1e6, 1.0, 1.0]) @ C @ np.linalg.inv(D)
-    V = np.diag([(1e6 * y_noise) ** 2, force_noise ** 2, 1e-8])
-    W = np.diag([process_noise ** 2] * 3 + [1e-12])
-    P = solve_discrete_are(A, B, np.diag([1e-6, 0.0, 0.0, 1e-9]), np.eye(1))
+    A, B, C = D @ A @ np.linalg.inv(D), D @ B, np.array(rows, dtype=float) @ np.linalg.inv(D)
+    V = np.diag([(1e6 * y_noise) ** 2, force_noise ** 2, 1e-8] if force_sensor else [(1e6 * y_noise) ** 2, 1e-8])
+    W = np.diag([*np.broadcast_to(np.asarray(process_noise, dtype=float), 3) ** 2, 1e-12])
+    P = solve_discrete_are(A, B, np.diag([position_weight, 0.0, 0.0, 1e-9]), np.eye(1))
     gain = np.linalg.solve(np.eye(1) + B.T @ P @ B, B.T @ P @ A)
     Pf = solve_discrete_are(A.T, C.T, W, V)
     return LQGLoop(A=A, B=B, C=C, gain=gain, L=Pf @ C.T @ np.linalg.inv(C @ Pf @ C.T + V), W=W, V=V)

@@ -28,7 +28,7 @@ from l1_pneumatic_cosim.loop.closed_loop import describe
 from l1_pneumatic_cosim.loop.controllers import l1_variants
 from l1_pneumatic_cosim.loop.paper_values import PAPER_LABELS, PAPER_TABLES, TARGET_MEAN_ABS_E
 from l1_pneumatic_cosim.loop.sensing import SENSINGS
-from l1_pneumatic_cosim.study import bench_adaptive, bench_sensing, gain_ablation
+from l1_pneumatic_cosim.study import bench_adaptive, bench_sensing, gain_ablation, lqg_tracker
 from l1_pneumatic_cosim.study import remedies as study_remedies
 from l1_pneumatic_cosim.study import robustness
 from l1_pneumatic_cosim.study.grid import GAIN, GAMMAS, KS, W_FAST, W_SLOW, best_gamma, finish_gamma_figure, run_tracking_grid
@@ -258,8 +258,9 @@ def _summary_lines(adaptive: dict, sweep: SweepRuns, tables: TableRuns, rem, lab
       f"{ad['mine'][('nominal', '0.4pi')]['mean_abs_e']:.2e} m against the best fixed law `l1-bench`'s "
       f"{ad['fixed'][('nominal', '0.2pi')]['mean_abs_e']:.2e} / {ad['fixed'][('nominal', '0.4pi')]['mean_abs_e']:.2e} m; "
       f"on target in {adaptive['T1']['bench'][0]} / {adaptive['T1']['noisy-bench'][0]} of 24 robustness runs (bench / "
-      "noisy bench; dry friction missed). The sections up to \"What a bench measures\" study variants 0-5 on "
-      "exact states (v and a from the plant), as in the previous releases.")
+      "noisy bench; dry friction missed). " + lqg_tracker.summary_clause(adaptive["res"])
+      + " The sections up to \"What a bench measures\" study variants 0-5 on exact states (v and a from the plant), "
+      "as in the previous releases.")
     lab, pair = tables.labels, tables.pair
     d2 = {wp: tables.row("l1-v5", wp) for wp in (0.2, 0.4)}
     met = all(d2[wp]["mean_abs_e"] <= TARGET[wp] and d2[wp]["du_rms"] <= 0.05 for wp in d2)
