@@ -8,10 +8,11 @@ from scipy.linalg import expm
 
 
 def law_on_its_model(law, h: float, stop: float, model, amplitude: float = 0.05, w: float = 0.4 * np.pi,
-                     feedthrough: bool = False, load: float = 0.0):
+                     feedthrough: bool = False, load: float = 0.0, area: float = 0.0045):
     """The law (a study.loops LoopController) from rest on y_ref = amplitude sin(w t), stepped as
     study.loops.run_loop does (u read before the controller's step; with feedthrough, after it), a
-    constant load the law is not told of; returns t, y and y_ref."""
+    constant load the law is not told of, the force F measured as p_P - p_N = F / area (p_N 0);
+    returns t, y and y_ref."""
     A = np.array([[0.0, 1.0, 0.0], [0.0, -model.b_v / model.M, 1.0 / model.M], [0.0, -model.K, 0.0]])
     aug = np.zeros((5, 5))
     aug[:3, :3], aug[:3, 3], aug[1, 4] = A, (0.0, 0.0, model.G), -1.0 / model.M
@@ -25,7 +26,7 @@ def law_on_its_model(law, h: float, stop: float, model, amplitude: float = 0.05,
         tk = t[k]
         inputs = {"y_ref": amplitude * np.sin(w * tk), "y_ref_d": amplitude * w * np.cos(w * tk),
                   "y_ref_dd": -amplitude * w ** 2 * np.sin(w * tk), "y_ref_ddd": -amplitude * w ** 3 * np.cos(w * tk),
-                  "y": x[0], "v": x[1], "a": (x[2] - model.b_v * x[1] - load) / model.M}
+                  "y": x[0], "v": x[1], "a": (x[2] - model.b_v * x[1] - load) / model.M, "p_P": x[2] / area, "p_N": 0.0}
         if feedthrough:
             law.do_step(h, inputs)
         u = law.u

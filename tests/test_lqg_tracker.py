@@ -1,7 +1,9 @@
 """The study probe of an LQG tracker (l1_pneumatic_cosim.study.lqg_tracker): its noise levels and
 per-plant model against closed forms, the law on the model it is designed on against the soft
 start's closed-form solution (with a constant load it was not told of), its scheduled designs
-stable on their branch, the search on a known landscape, and with the plant FMU the nominal run."""
+stable on their branch, the search on a known landscape, with the plant FMU the nominal run; the
+estimated model: its mapping from the readings, its rising weight, and its convergence on a linear
+plant of known gains."""
 from __future__ import annotations
 
 import numpy as np
@@ -110,3 +112,70 @@ def test_on_the_nominal_plant_the_tracker_is_on_target(fmu_dir, monkeypatch):
         lt._run.cache_clear()
     assert m["finite"] and m["sat_after_1s"] == 0.0
     assert m["mean_abs_e"] < TARGET_MEAN_ABS_E["0.4pi"] / 3 and m["du_rms_all"] < TARGET_DU_RMS / 2, m
+
+
+NOMINAL_READINGS = (0.02, 30.0)
+
+
+def _estimated(model=None, **options):
+    model = fd.ForceModel(M=17.0, b_v=150.0, G=480.0, K=22000.0) if model is None else model
+    return lt.EstimatedModelTracker(model, 1e-3, fd.Y_NOISE, NOMINAL_READINGS, options=options)
+
+
+def test_the_estimated_model_follows_the_readings_within_its_bounds():
+    """G = G_n r_vel and M = m_s + (M_n - m_s) r_vel / r_hf (m_s = K / w^2 at the dither's w), the
+    first reading taken whole, later ones low-passed, each ratio clamped; the design is lqg_loop's
+    for that model."""
+    law = _estimated()
+    o = law.o
+    w = 2 * np.pi / (64 * 1e-3)
+    assert law.spring_mass() == pytest.approx(22000.0 / w ** 2)
+    law.samples = int((o["hold"] + o["ramp"]) / 1e-3)            # the weight risen to the tuned one
+    law.estimator.gain_vel, law.estimator.gain_hf = 0.6 * 0.02, 0.3 * 30.0
+    law._redesign()
+    m_s = law.spring_mass()
+    M = m_s + (17.0 - m_s) * 0.6 / 0.3
+    assert (law.model.G, law.model.M) == pytest.approx((0.6 * 480.0, M), rel=1e-12)
+    q = fd.lqg_loop(law.model, 0.0, 1e-3, y_noise=fd.Y_NOISE, force_sensor=False, **lt.TUNING)
+    assert np.allclose(law.gain[0], q.gain[0], rtol=1e-12) and np.allclose(law.L[0], q.L, rtol=1e-12)
+    law.estimator.gain_vel = 1.0 * 0.02                           # r_vel 1: G moves a step towards G_n
+    law._redesign()
+    step = 1 - np.exp(-o["redesign"] * 1e-3 / o["model_tau"])
+    assert law.model.G == pytest.approx(480.0 * (0.6 + step * 0.4), rel=1e-12)
+    far = _estimated()
+    far.samples = law.samples
+    far.estimator.gain_vel, far.estimator.gain_hf = 10 * 0.02, 100 * 30.0   # out of both bounds
+    far._redesign()
+    assert (far.model.G / 480.0, far.model.M / 17.0) == pytest.approx((o["G_bounds"][1], o["M_bounds"][0]))
+
+
+def test_the_estimated_model_s_weight_rises_from_the_soft_design():
+    """At the hold's end the design is the soft one, half the ramp later the geometric mean weight,
+    after the ramp the tuned one."""
+    for rise, weight in ((0.0, lt.ESTIMATED["start_weight"]),
+                         (0.5, np.sqrt(lt.ESTIMATED["start_weight"] * lt.TUNING["position_weight"])),
+                         (1.0, lt.TUNING["position_weight"])):
+        law = _estimated()
+        law.samples = int(round((law.o["hold"] + rise * law.o["ramp"]) / 1e-3))
+        law.estimator.gain_vel, law.estimator.gain_hf = NOMINAL_READINGS
+        law._redesign()
+        q = fd.lqg_loop(law.model, 0.0, 1e-3, y_noise=fd.Y_NOISE, force_sensor=False,
+                        **{**lt.TUNING, "position_weight": weight})
+        assert np.allclose(law.gain[0], q.gain[0], rtol=1e-9), rise
+
+
+@pytest.mark.slow
+def test_on_a_linear_plant_the_estimated_model_converges_to_the_plant_s():
+    """Calibrated on a linear plant (its readings with the model held), the tracker on one with its
+    valve gain x0.6 and its mass x2 finds both within 2 % in 5 s (the plants simulated exactly apart
+    from the tracker: model_loops), and tracks it."""
+    nominal = fd.ForceModel(M=17.0, b_v=150.0, G=480.0, K=22000.0)
+    held = lt.EstimatedModelTracker(nominal, 1e-3, fd.Y_NOISE, (1.0, 1.0),
+                                    options={"hold": float("inf"), "start_weight": lt.TUNING["position_weight"]})
+    law_on_its_model(held, 1e-3, 5.0, nominal)
+    readings = np.mean(np.asarray(held.readings)[3000:], axis=0)
+    plant = fd.ForceModel(M=34.0, b_v=150.0, G=0.6 * 480.0, K=22000.0)
+    law = lt.EstimatedModelTracker(nominal, 1e-3, fd.Y_NOISE, tuple(readings))
+    t, y, y_ref = law_on_its_model(law, 1e-3, 5.0, plant)
+    assert law.ratios == pytest.approx((0.6, 2.0), rel=0.02), law.ratios
+    assert np.mean(np.abs(y - y_ref)[t >= 4.0]) < 2e-5

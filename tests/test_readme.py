@@ -1,7 +1,8 @@
 """The README's results are generated from a real run, CI runs the README's test command, the
 README stays a five-minute read (its first screen, its length, its picture, the default
 controller's paragraph above the headline table), every generated block stands in the file its
-command writes, and every link of the README and of the docs it leads to resolves."""
+command writes, every link of the README and of the docs it leads to resolves, and no generated text
+carries a format field its f-string left unfilled."""
 from __future__ import annotations
 
 import re
@@ -172,3 +173,14 @@ def test_the_readme_leads_to_every_doc():
     readme = (ROOT / "README.md").read_text()
     for doc in [*DOCUMENTS[1:], ROOT / "docs" / "model.md", ROOT / "docs" / "tracking-study.md"]:
         assert f"](docs/{doc.name})" in readme, doc.name
+
+
+#: a Python format field that a generating f-string left unfilled, e.g. {n_vel:.4f} or {name}
+UNFILLED = re.compile(r"\{[A-Za-z_]\w*(\[[^\]{}]*\])?(![rsa])?(:[^{}]*)?\}")
+
+
+@pytest.mark.parametrize("doc", [ROOT / "README.md", ROOT / "docs" / "tracking-study.md"], ids=lambda p: p.name)
+def test_no_generated_text_carries_an_unfilled_format_field(doc):
+    text = re.sub(r"```.*?```", "", doc.read_text(), flags=re.S)
+    assert not UNFILLED.findall(text), [m.group(0) for m in UNFILLED.finditer(text)][:5]
+    assert UNFILLED.search("as read ({n_vel:.4f} m/s)") and not UNFILLED.search("u_{k+1} = e^{-alpha Ts}")
