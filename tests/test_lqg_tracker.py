@@ -12,6 +12,7 @@ import pytest
 from l1_pneumatic_cosim.loop.paper_values import TARGET_DU_RMS, TARGET_MEAN_ABS_E
 from l1_pneumatic_cosim.study import friction_damping as fd
 from l1_pneumatic_cosim.study import lqg_tracker as lt
+from l1_pneumatic_cosim.study.bench_sensing import stribeck_damping
 from l1_pneumatic_cosim.study.robustness import FRICTION_CASE, cases
 from model_loops import law_on_its_model
 
@@ -78,7 +79,6 @@ def test_the_scheduled_law_interpolates_its_designs_at_the_reference_s_speed():
     v = 0.01 / np.sqrt(2.0)                           # the branch's steepest: the last design
     _, g_last, _ = law._design(v)
     assert g_last == pytest.approx(law.gain[-1], rel=1e-9)
-    from l1_pneumatic_cosim.study.bench_sensing import stribeck_damping
     s_mid = (law.slopes[3] + law.slopes[4]) / 2
     speed = next(x for x in np.linspace(1e-4, v, 200_001) if stribeck_damping(dict(fd.FRICTION_PARAMS), x) >= s_mid)
     _, g_mid, _ = law._design(speed)

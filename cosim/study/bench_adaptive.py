@@ -4,12 +4,13 @@ the default controller from bench signals against the best fixed law from the sa
 the observer's gain, the estimate against the plant's true gain over time (figures), its settling
 after the payload and supply jumps, the dry-friction case (study.bench_friction: what each lever does
 there, a joint retune of the default's gains, an upper bound for friction compensation), a law of
-another structure (study.lqg_tracker: an LQG tracker with one model and with each plant's), the
-ablation of its parts, and the targets T1-T6 (its section "Targets") met or missed.
+another structure (study.lqg_tracker: an LQG tracker with one model, with each plant's, and with its
+model estimated by the default's own gain estimator), the ablation of its parts, and the targets
+T1-T6 (its section "Targets") met or missed.
 
     python -m l1_pneumatic_cosim.study.bench_adaptive [--out docs/tracking-study.md]
 
-rewrites the section between its markers (serial runs, about three minutes) and its three figures next
+rewrites the section between its markers (serial runs, about eight minutes) and its three figures next
 to the file. `cosim study` includes it. Errors on the true position, mean |e| over [5, 15] s,
 du_rms and the saturation over the whole run [0, 15] s (l1_pneumatic_cosim.study.bench_sensing.measure).
 

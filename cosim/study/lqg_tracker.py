@@ -138,8 +138,9 @@ class EstimatedModelTracker(LQGTracker):
         G = G_n r_vel,   M = m_s + (M_n - m_s) r_vel / r_hf,   m_s = K / w^2,
 
     with r each reading over the nominal plant's (`nominal`). G / G_n and M / M_n are clamped to
-    ESTIMATED's bounds and low-passed over its model_tau, the design redone every `redesign` samples. Until `hold` s, while the estimates settle, it runs the soft design of
-    start_weight; the weight then rises geometrically to `tuning`'s over `ramp` s."""
+    ESTIMATED's bounds and low-passed over its model_tau, the design redone every `redesign`
+    samples. Until `hold` s, while the estimates settle, it runs the soft design of start_weight;
+    the weight then rises geometrically to `tuning`'s over `ramp` s."""
 
     def __init__(self, model: ForceModel, h: float, y_noise: float, nominal: tuple[float, float],
                  tuning: dict = TUNING, options: dict | None = None):
@@ -148,7 +149,7 @@ class EstimatedModelTracker(LQGTracker):
         self.base, self.h, self.y_noise, self.tuning, self.o = model, h, y_noise, tuning, o
         self.nominal = nominal
         self.estimator = GainEstimator(GainEstimatorParams(Ts=h))
-        self.ratios = None                              # (r_G, r_M) of the model, once adapted
+        self.ratios = None                              # (G / G_n, M / M_n) of the model, once adapted
         self.samples = 0
         self.readings = []                              # (gain_vel, gain_hf) after each sample
 

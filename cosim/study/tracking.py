@@ -551,7 +551,7 @@ def _target_lines(tables: TableRuns, labels: dict[str, str], gain: dict) -> list
 def run_study(fmu_dir: Path, doc: Path, grid_dir: Path | None, workers: int = 2, readme: Path | None = None,
               sensing: str = "exact", log: Callable[[str], None] = lambda message: None) -> str:
     """Runs the study and writes it to doc; log(message) hears of each of its parts as it starts
-    (about 12 minutes in all on 2 workers)."""
+    (about 17 minutes in all on 2 workers)."""
     t0 = time.perf_counter()
 
     def part(k: int, what: str) -> None:
