@@ -90,6 +90,26 @@ def soft_start_step(h: float, p: float) -> np.ndarray:
     return expm(A * h)
 
 
+class SoftStart:
+    """The soft start of the module docstring: y_c = y_ref - eps, eps from the piston at rest where
+    the first sample finds it. reference(inputs) gives (y_c, y_c', y_c'') and y_c''' at a sample,
+    advance() steps eps to the next."""
+
+    def __init__(self, h: float, p: float = SOFT_START):
+        self.gains = np.array([p ** 3, 3 * p ** 2, 3 * p])        # eps''' = -gains . eps
+        self.E = soft_start_step(h, p)
+        self.eps = None
+
+    def reference(self, inputs) -> tuple[np.ndarray, float]:
+        ref = np.array([inputs["y_ref"], inputs["y_ref_d"], inputs["y_ref_dd"]])
+        if self.eps is None:                            # the piston at rest where it is
+            self.eps = ref - np.array([inputs["y"], 0.0, 0.0])
+        return ref - self.eps, inputs["y_ref_ddd"] + self.gains @ self.eps
+
+    def advance(self) -> None:
+        self.eps = self.E @ self.eps
+
+
 @dataclass(frozen=True)
 class ForceModel:
     """The plant model the law inverts: M a = F - b_v v, F' = G u - K v."""
@@ -127,10 +147,7 @@ class DampingLaw:
         self.observer = Observer(obs_w0, h, 3) if obs_w0 is not None else None
         self.exact = collections.deque(maxlen=delay + 1)     # (v, a) of this sample and the `delay` before it
         self.feedthrough = feedthrough      # run with direct feedthrough: the u computed now is held over this step
-        p = soft_start
-        self.soft = np.array([p ** 3, 3 * p ** 2, 3 * p])       # eps''' = -soft . eps
-        self.E = soft_start_step(h, p)
-        self.eps = None
+        self.start = SoftStart(h, soft_start)
         self.u = 0.0
 
     def states(self, inputs) -> tuple[float, float]:
@@ -145,14 +162,10 @@ class DampingLaw:
         m = self.model
         before = self.u
         v, a = self.states(inputs)
-        ref = np.array([inputs["y_ref"], inputs["y_ref_d"], inputs["y_ref_dd"]])
-        if self.eps is None:                            # the piston at rest where it is
-            self.eps = ref - np.array([inputs["y"], 0.0, 0.0])
-        c = ref - self.eps
-        w = (inputs["y_ref_ddd"] + self.soft @ self.eps + self.k2 * (c[2] - a) + self.k1 * (c[1] - v)
-             + self.k0 * (c[0] - inputs["y"]))
+        c, c3 = self.start.reference(inputs)
+        w = c3 + self.k2 * (c[2] - a) + self.k1 * (c[1] - v) + self.k0 * (c[0] - inputs["y"])
         self.u = float(np.clip((m.M * w + m.K * v + m.b_v * a) / m.G, -self.u_max, self.u_max))
-        self.eps = self.E @ self.eps
+        self.start.advance()
         if self.observer is not None:
             held = self.u if self.feedthrough else before   # the command the plant gets over this step
             x = self.observer.x

@@ -40,8 +40,7 @@ from l1_pneumatic_cosim.loop import Scenario
 from l1_pneumatic_cosim.loop.sensing import SENSINGS
 from l1_pneumatic_cosim.study.bench_sensing import (TRAJECTORIES, _cell, badness, error_ratio, on_target,
                                                     stribeck_damping)
-from l1_pneumatic_cosim.study.friction_damping import (FRICTION_PARAMS, SOFT_START, ForceModel, lqg_loop,
-                                                       plant_u_max, soft_start_step)
+from l1_pneumatic_cosim.study.friction_damping import FRICTION_PARAMS, ForceModel, SoftStart, lqg_loop, plant_u_max
 from l1_pneumatic_cosim.study.friction_oracle import friction_metrics
 from l1_pneumatic_cosim.study.loops import run_loop
 from l1_pneumatic_cosim.study.robustness import FRICTION_CASE, cases, plant_cases
@@ -91,9 +90,7 @@ class LQGTracker:
         self.gain = np.array([q.gain[0] for q in designs])
         self.L = np.array([q.L for q in designs])
         self.C = designs[0].C
-        self.soft = np.array([SOFT_START ** 3, 3 * SOFT_START ** 2, 3 * SOFT_START])
-        self.E = soft_start_step(h, SOFT_START)
-        self.eps = None
+        self.start = SoftStart(h)
         self.x = np.zeros(4)
         self.u = 0.0
         self.u_r = None                                 # the feed-forward of the sample before
@@ -110,11 +107,7 @@ class LQGTracker:
 
     def do_step(self, h: float, inputs) -> None:
         m = self.model
-        ref = np.array([inputs["y_ref"], inputs["y_ref_d"], inputs["y_ref_dd"]])
-        if self.eps is None:                            # the piston at rest where it is
-            self.eps = ref - np.array([inputs["y"], 0.0, 0.0])
-        c = ref - self.eps
-        c3 = inputs["y_ref_ddd"] + self.soft @ self.eps
+        c, c3 = self.start.reference(inputs)
         A, gain, L = self._design(c[1])
         z = np.array([1e6 * (inputs["y"] - c[0]), self.x[3]])
         self.x = self.x + L @ (z - self.C @ self.x)
@@ -126,7 +119,7 @@ class LQGTracker:
         self.x = A @ self.x
         self.x[:3] += A[:3, 3] * self.extra_held       # the filter knows the whole command
         self.x[3] = self.u - ahead                      # the deviation the plant gets over the next step
-        self.eps = self.E @ self.eps
+        self.start.advance()
 
 
 class EstimatedModelTracker(LQGTracker):
