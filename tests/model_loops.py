@@ -1,6 +1,7 @@
 """A study law in the loop with the linear model it is designed on (M a = F - b_v v - load,
 F' = G u - K v; no friction, y exact), each step integrated exactly with u and the load held:
-the closed-form check of study.friction_damping's and study.lqg_tracker's laws."""
+the closed-form check of study.friction_damping's and study.lqg_tracker's laws, and the soft start's
+closed form they are checked against."""
 from __future__ import annotations
 
 import numpy as np
@@ -34,3 +35,10 @@ def law_on_its_model(law, h: float, stop: float, model, amplitude: float = 0.05,
         if not feedthrough:
             law.do_step(h, inputs)
     return t, y, amplitude * np.sin(w * t)
+
+
+def soft_start_closed_form(eps0, t, p):
+    """eps(t) of eps''' + 3 p eps'' + 3 p^2 eps' + p^3 eps = 0: e^(-p t) (c0 + c1 t + c2 t^2)."""
+    e0, e1, e2 = eps0
+    c0, c1, c2 = e0, e1 + p * e0, (e2 + 2 * p * e1 + p * p * e0) / 2
+    return np.exp(-p * t) * (c0 + c1 * t + c2 * t * t)

@@ -9,7 +9,7 @@ import pytest
 
 from l1_pneumatic_cosim.loop.paper_values import TARGET_MEAN_ABS_E
 from l1_pneumatic_cosim.study import friction_damping as fd
-from model_loops import law_on_its_model
+from model_loops import law_on_its_model, soft_start_closed_form
 
 
 def test_gains_expand_the_poles():
@@ -18,19 +18,12 @@ def test_gains_expand_the_poles():
     assert (k2, k1, k0) == pytest.approx((660.0, 36900.0, 540000.0))
 
 
-def _soft_start_closed_form(eps0, t, p):
-    """eps(t) of eps''' + 3 p eps'' + 3 p^2 eps' + p^3 eps = 0: e^(-p t) (c0 + c1 t + c2 t^2)."""
-    e0, e1, e2 = eps0
-    c0, c1, c2 = e0, e1 + p * e0, (e2 + 2 * p * e1 + p * p * e0) / 2
-    return np.exp(-p * t) * (c0 + c1 * t + c2 * t * t)
-
-
 def test_soft_start_step_follows_the_closed_form():
     p, h, eps0 = 3.0, 1e-3, np.array([0.002, 0.0314, -0.05])
     E, eps = fd.soft_start_step(h, p), eps0.copy()
     for _ in range(2000):
         eps = E @ eps
-    assert eps[0] == pytest.approx(_soft_start_closed_form(eps0, 2.0, p), rel=1e-9, abs=1e-15)
+    assert eps[0] == pytest.approx(soft_start_closed_form(eps0, 2.0, p), rel=1e-9, abs=1e-15)
 
 
 def _law_on_its_model(h: float, stop: float, model: fd.ForceModel, w=0.4 * np.pi, law=None, feedthrough=False):
@@ -48,7 +41,7 @@ def test_on_its_model_the_piston_follows_the_soft_started_reference():
     gaps = []
     for h in (1e-3, 2.5e-4):
         t, y, y_ref = _law_on_its_model(h, 2.0, model, w=w)
-        expected = y_ref - _soft_start_closed_form(eps0, t, fd.SOFT_START)
+        expected = y_ref - soft_start_closed_form(eps0, t, fd.SOFT_START)
         gaps.append(float(np.max(np.abs(y - expected))))
     assert gaps[0] < 2e-5 and gaps[1] < gaps[0] / 3, gaps        # first order in the step
 
@@ -116,7 +109,7 @@ def test_with_exact_states_the_law_holds_the_stribeck_band(fmu_dir):
     r = run_loop(scenario, fmu_dir / "PneumaticActuator.fmu", dict(FRICTION), controller=law)
     t = r["t"]
     ph = fd.du2_phases(t, r["u"], scenario.signals()["y_ref_d"](t), stable_sliding_speed(dict(FRICTION), 150.0))
-    y_c = r["y_ref"] - _soft_start_closed_form((0.0, 0.05 * 0.2 * np.pi, 0.0), t, fd.SOFT_START)
+    y_c = r["y_ref"] - soft_start_closed_form((0.0, 0.05 * 0.2 * np.pi, 0.0), t, fd.SOFT_START)
     assert ph["band"] < 0.5 and np.mean(np.abs(y_c - r["y"])[t >= 1.0]) < 5e-5, ph
 
 

@@ -14,7 +14,7 @@ from l1_pneumatic_cosim.study import friction_damping as fd
 from l1_pneumatic_cosim.study import lqg_tracker as lt
 from l1_pneumatic_cosim.study.bench_sensing import stribeck_damping
 from l1_pneumatic_cosim.study.robustness import FRICTION_CASE, cases
-from model_loops import law_on_its_model
+from model_loops import law_on_its_model, soft_start_closed_form
 
 
 def test_the_position_noise_of_each_sensing():
@@ -41,10 +41,8 @@ def _tracker_on_its_model(model: fd.ForceModel, load: float, stop: float = 4.0, 
     amplitude, w = 0.05, 0.4 * np.pi
     t, y, y_ref = law_on_its_model(lt.LQGTracker(model, h, y_noise=fd.Y_NOISE), h, stop, model, amplitude, w,
                                    load=load)
-    p = fd.SOFT_START
-    e0, e1, e2 = 0.0, amplitude * w, 0.0              # eps(0) = y_ref(0) - y(0), y_ref'(0), y_ref''(0)
-    c0, c1, c2 = e0, e1 + p * e0, (e2 + 2 * p * e1 + p * p * e0) / 2
-    return t, y, y_ref - np.exp(-p * t) * (c0 + c1 * t + c2 * t * t)
+    eps0 = (0.0, amplitude * w, 0.0)                  # y_ref(0) - y(0), y_ref'(0), y_ref''(0)
+    return t, y, y_ref - soft_start_closed_form(eps0, t, fd.SOFT_START)
 
 
 @pytest.mark.parametrize("load", [0.0, 80.0])
