@@ -133,10 +133,11 @@ class EstimatedModelTracker(LQGTracker):
     with r each reading over the nominal plant's (`nominal`). G / G_n and M / M_n are clamped to
     ESTIMATED's bounds and low-passed over its model_tau, the design redone every `redesign`
     samples. Until `hold` s, while the estimates settle, it runs the soft design of start_weight;
-    the weight then rises geometrically to `tuning`'s over `ramp` s."""
+    the weight then rises geometrically to `tuning`'s over `ramp` s. With record it keeps its
+    readings (gain_vel, gain_hf) after each sample in `readings` (its calibration reads them)."""
 
     def __init__(self, model: ForceModel, h: float, y_noise: float, nominal: tuple[float, float],
-                 tuning: dict = TUNING, options: dict | None = None):
+                 tuning: dict = TUNING, options: dict | None = None, record: bool = False):
         o = {**ESTIMATED, **(options or {})}
         super().__init__(model, h, y_noise, {**tuning, "position_weight": o["start_weight"]})
         self.base, self.h, self.y_noise, self.tuning, self.o = model, h, y_noise, tuning, o
@@ -144,7 +145,7 @@ class EstimatedModelTracker(LQGTracker):
         self.estimator = GainEstimator(GainEstimatorParams(Ts=h))
         self.ratios = None                              # (G / G_n, M / M_n) of the model, once adapted
         self.samples = 0
-        self.readings = []                              # (gain_vel, gain_hf) after each sample
+        self.readings = [] if record else None
 
     def spring_mass(self) -> float:
         """K / w^2 at the dither's w: what the air spring takes off the mass in the high-frequency gain."""
@@ -174,7 +175,8 @@ class EstimatedModelTracker(LQGTracker):
         est.update(float(inputs["y"]), float(inputs["y_ref"]), self.u, est.phasor(),
                    float(inputs["p_P"]) - float(inputs["p_N"]))
         self.samples += 1
-        self.readings.append((est.gain_vel, est.gain_hf))
+        if self.readings is not None:
+            self.readings.append((est.gain_vel, est.gain_hf))
         if self.samples * h > self.o["hold"] and self.samples % self.o["redesign"] == 0:
             self._redesign()
         super().do_step(h, inputs)
@@ -197,7 +199,7 @@ def _law(case, sc: Scenario, sensing: str, model: str, tuning: dict, scheduled: 
         return EstimatedModelTracker(ForceModel.fitted(), sc.step, noise, nominal_readings(), tuning)
     if model == "estimated-held":         # its calibration: the estimator runs, the model stays the nominal
         return EstimatedModelTracker(ForceModel.fitted(), sc.step, noise, (1.0, 1.0), tuning,
-                                     {"hold": float("inf"), "start_weight": tuning["position_weight"]})
+                                     {"hold": float("inf"), "start_weight": tuning["position_weight"]}, record=True)
     return LQGTracker(plant_model(dict(case.plant)) if model == "plant" else ForceModel.fitted(), sc.step, noise,
                       tuning, scheduled)
 
