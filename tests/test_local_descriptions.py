@@ -136,3 +136,13 @@ def test_each_claimed_local_moves_in_every_run_no_claim_covers(described, runs):
         wants = [0.0 if value == "0" else starts[value] for value, _, _ in found]
         still = [key for key in free if not np.any(~np.isin(runs[key][names[0]], wants))]
         assert not still, f"{base} keeps its claimed value in (variant, sensing) {still}, which no claim names"
+
+
+def test_the_pid_fmus_velocity_estimate_is_0_in_exact_sensing_as_described(pid_fmu, recorded):
+    inst = Instance(pid_fmu)
+    described_as = {v.name: v.description for v in inst.md.modelVariables}["v_est"]
+    inst.free()
+    assert claims(described_as, set()) == [("0", None, 0)]
+    names = ("y_ref", "y_ref_d", "y", "v")
+    (_, exact), (_, bench) = (replay(pid_fmu, recorded, {"sensing": s}, ("v_est",), names=names) for s in (0, 1))
+    assert np.all(exact == 0.0) and np.ptp(bench) > 0.01     # the loop moves at up to 0.16 m/s
