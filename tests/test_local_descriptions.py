@@ -60,6 +60,7 @@ def test_claims_are_read_as_written():
                   params) == [("0", {0, 1, 2, 6}, None), ("0", None, 1)]
     assert claims("estimate used by the last sample (0 in exact sensing)", params) == [("0", None, 0)]
     assert claims("a, or a + beta in variants 3-5", params) == []
+    assert claims("0 in variants 4 and 6, and in variant 5 at its default theta_rate 0", params) == [("0", {4, 6}, None)]
 
 
 @pytest.fixture(scope="module")
