@@ -1,4 +1,10 @@
-"""What the L1 FMU's modelDescription says a diagnostic holds in the variants that do not compute it
+"""What the FMUs' modelDescriptions say of their variables, held to the FMUs.
+
+A parameter described as "variant 5: ..." or "variants 5 and 6: ..." is used by exactly those
+variants, as the variant table of model.toml declares (which tests/test_variant_parameters.py holds
+to the FMU's behaviour).
+
+What the L1 FMU's modelDescription says a diagnostic holds in the variants that do not compute it
 ("0 in variants 4 and 6", "theta_0 in variants 4 and 6", "Omega_0 in variant 4", "0 in exact
 sensing", "... and in bench sensing") is what the FMU gives: each variant, under each sensing it
 accepts, is fed the inputs of a recorded closed loop, and every such local keeps that value at every
@@ -147,3 +153,19 @@ def test_the_pid_fmus_velocity_estimate_is_0_in_exact_sensing_as_described(pid_f
     names = ("y_ref", "y_ref_d", "y", "v")
     (_, exact), (_, bench) = (replay(pid_fmu, recorded, {"sensing": s}, ("v_est",), names=names) for s in (0, 1))
     assert np.all(exact == 0.0) and np.ptp(bench) > 0.01     # the loop moves at up to 0.16 m/s
+
+
+#: a parameter's description that opens with the variants using it: "variant 5: ", "variants 5 and 6: "
+OPENING = re.compile(r"variants? (\d+(?:-\d+)?(?:(?:, | and )\d+(?:-\d+)?)*): ")
+
+
+def test_a_parameter_described_as_some_variants_is_used_by_exactly_those(l1_fmu):
+    from l1_pneumatic_cosim.loop.controllers import l1_variants
+    items = l1_variants().items
+    inst = Instance(l1_fmu)
+    opened = {v.name: OPENING.match(v.description or "") for v in inst.md.modelVariables if v.causality == "parameter"}
+    inst.free()
+    opened = {name: variant_list(m[1]) for name, m in opened.items() if m}
+    assert {"Omega_lo", "w_beta", "dither_A", "psi_0"} <= set(opened)
+    for name, said in opened.items():
+        assert {i.value for i in items if name in i.uses} == said, name
