@@ -17,7 +17,7 @@ import re
 import numpy as np
 import pytest
 
-from fmu_util import EXACT_L1, Instance
+from fmu_util import EXACT_L1, unpacked
 from recordings import record_closed_loop, replay
 
 N_SAMPLES = 1500
@@ -26,10 +26,14 @@ VARIANTS = range(7)
 MOVING = {**{v: {"Gamma": 1e4} for v in range(4)}, 5: {"theta_rate": 1.0}}
 #: the parameters of each sensing (exact: the exact-state gains the other FMU tests use)
 SENSING_PARAMETERS = {0: EXACT_L1, 1: {"sensing": 1}}
-#: "<value> in variant(s) <list>" or "<value> in <exact|bench> sensing"; the list as "0-2 and 6" or "0, 4 and 6"
+#: a list of variants as the descriptions write it: "4", "0-2 and 6", "0, 4 and 6" (variant_list reads it)
+VARIANT_LIST = r"\d+(?:-\d+)?(?:(?:, | and )\d+(?:-\d+)?)*"
+#: "<value> in variant(s) <list>" or "<value> in <exact|bench> sensing"
 CLAIM = re.compile(r"(?<![\w.])(?P<value>0|[A-Za-z]\w*)(?: at the first communication point,)? in "
-                   r"(?:(?P<sensing>exact|bench) sensing|variants? (?P<variants>\d+(?:-\d+)?(?:(?:, | and )\d+(?:-\d+)?)*)"
+                   rf"(?:(?P<sensing>exact|bench) sensing|variants? (?P<variants>{VARIANT_LIST})"
                    r"(?P<bench> and in bench sensing)?)")
+#: a parameter's description that opens with the variants using it: "variant 5: ", "variants 5 and 6: "
+OPENING = re.compile(rf"variants? ({VARIANT_LIST}): ")
 
 
 def variant_list(text: str) -> set[int]:
@@ -73,9 +77,7 @@ def test_claims_are_read_as_written():
 def described(l1_fmu):
     """{local's name: (its FMU variable names, its claims)} for each local of the FMU with claims,
     and the parameters' start values."""
-    inst = Instance(l1_fmu)
-    md = inst.md
-    inst.free()
+    md, _ = unpacked(str(l1_fmu))
     params = {v.name: v for v in md.modelVariables if v.causality == "parameter"}
     out = {}
     for v in md.modelVariables:
@@ -146,25 +148,19 @@ def test_each_claimed_local_moves_in_every_run_no_claim_covers(described, runs):
 
 
 def test_the_pid_fmus_velocity_estimate_is_0_in_exact_sensing_as_described(pid_fmu, recorded):
-    inst = Instance(pid_fmu)
-    described_as = {v.name: v.description for v in inst.md.modelVariables}["v_est"]
-    inst.free()
+    described_as = {v.name: v.description for v in unpacked(str(pid_fmu))[0].modelVariables}["v_est"]
     assert claims(described_as, set()) == [("0", None, 0)]
     names = ("y_ref", "y_ref_d", "y", "v")
     (_, exact), (_, bench) = (replay(pid_fmu, recorded, {"sensing": s}, ("v_est",), names=names) for s in (0, 1))
     assert np.all(exact == 0.0) and np.ptp(bench) > 0.01     # the loop moves at up to 0.16 m/s
 
 
-#: a parameter's description that opens with the variants using it: "variant 5: ", "variants 5 and 6: "
-OPENING = re.compile(r"variants? (\d+(?:-\d+)?(?:(?:, | and )\d+(?:-\d+)?)*): ")
-
 
 def test_a_parameter_described_as_some_variants_is_used_by_exactly_those(l1_fmu):
     from l1_pneumatic_cosim.loop.controllers import l1_variants
     items = l1_variants().items
-    inst = Instance(l1_fmu)
-    opened = {v.name: OPENING.match(v.description or "") for v in inst.md.modelVariables if v.causality == "parameter"}
-    inst.free()
+    opened = {v.name: OPENING.match(v.description or "") for v in unpacked(str(l1_fmu))[0].modelVariables
+              if v.causality == "parameter"}
     opened = {name: variant_list(m[1]) for name, m in opened.items() if m}
     assert {"Omega_lo", "w_beta", "dither_A", "psi_0"} <= set(opened)
     for name, said in opened.items():
