@@ -35,7 +35,7 @@ from l1_pneumatic_cosim.plant.valve import valve_flows
 from l1_pneumatic_cosim.recording import check_section, write_section
 from l1_pneumatic_cosim.study import lqg_tracker
 from l1_pneumatic_cosim.study.bench_sensing import (BENCH_SENSINGS, CORNER, ORACLE_PLANTS, TRAJECTORIES, _cell,
-                                                    error_ratio, measure,
+                                                    error_ratio, hits, measure,
                                                     observer_gain_oracle, on_target, scenario_runs)
 from l1_pneumatic_cosim.study.bench_friction import friction_subsection, t4_note
 from l1_pneumatic_cosim.study.default_runs import DEFAULT, FIXED, fmu_defaults, trace
@@ -214,9 +214,8 @@ def comparison(sensing: str) -> dict:
     """The default and the best fixed law on the 24 runs under one sensing."""
     mine, fixed = scenario_runs(DEFAULT, sensing), scenario_runs(FIXED, sensing)
     ratios = {c.name: error_ratio(fixed, mine, c.name) for c in cases()}
-    hits = sum(on_target(m, t) for (_, t), m in mine.items())
-    return {"mine": mine, "fixed": fixed, "ratios": ratios, "hits": hits, "n": len(mine),
-            "fixed_hits": sum(on_target(m, t) for (_, t), m in fixed.items())}
+    return {"mine": mine, "fixed": fixed, "ratios": ratios, "hits": hits(mine), "n": len(mine),
+            "fixed_hits": hits(fixed)}
 
 
 def comparison_table(res: dict) -> list[str]:
@@ -236,7 +235,7 @@ def ablation() -> list[str]:
     for what, ov in ABLATION:
         cells = [_cell(measure(DEFAULT, t, s, ov), t) for s in BENCH_SENSINGS for t in TRAJECTORIES]
         cells += [_cell(measure(DEFAULT, "0.2pi", "bench", ov, plant=p), "0.2pi") for _, p in ABLATION_PLANTS]
-        counts = [sum(on_target(m, t) for (_, t), m in scenario_runs(DEFAULT, s, ov).items()) for s in BENCH_SENSINGS]
+        counts = [hits(scenario_runs(DEFAULT, s, ov)) for s in BENCH_SENSINGS]
         lines.append(f"| {what} | " + " | ".join(cells) + f" | {counts[0]} / {counts[1]} |")
     return lines
 

@@ -112,6 +112,11 @@ def on_target(m: dict, trajectory: str) -> bool:
             and m["sat_after_1s"] == 0.0)
 
 
+def hits(runs: dict) -> int:
+    """How many runs of a {(scenario name, trajectory): metrics} dict are on target."""
+    return sum(on_target(m, t) for (_, t), m in runs.items())
+
+
 def badness(m: dict, trajectory: str) -> float:
     """How far a run is from its target: the larger of mean |e| / target and du_rms / target
     (1 is on the edge); a run that saturates after start-up or diverges is infinitely bad."""

@@ -38,7 +38,7 @@ import numpy as np
 from l1_pneumatic_cosim.controller.gain_estimator import GainEstimator, GainEstimatorParams
 from l1_pneumatic_cosim.loop import Scenario
 from l1_pneumatic_cosim.loop.sensing import SENSINGS
-from l1_pneumatic_cosim.study.bench_sensing import (TRAJECTORIES, _cell, badness, error_ratio, on_target,
+from l1_pneumatic_cosim.study.bench_sensing import (TRAJECTORIES, _cell, badness, error_ratio, hits, on_target,
                                                     stribeck_damping)
 from l1_pneumatic_cosim.study.friction_damping import FRICTION_PARAMS, ForceModel, SoftStart, lqg_loop, plant_u_max
 from l1_pneumatic_cosim.study.friction_oracle import friction_metrics
@@ -254,17 +254,13 @@ def tracker_runs(sensings=("bench", "noisy-bench")) -> dict:
     return {"fixed": fixed, "estimated": estimated, "plant": per_plant, "friction": friction}
 
 
-def _hits(runs: dict) -> int:
-    return sum(on_target(m, t) for (_, t), m in runs.items())
-
-
 def _badness_text(m: dict, trajectory: str) -> str:
     b = badness(m, trajectory)
     return f"x{b:.2f}" if np.isfinite(b) else ("saturating" if m["finite"] else "diverging")
 
 
 def _counts(runs_by_sensing: dict) -> str:
-    return " / ".join(str(_hits(r)) for r in runs_by_sensing.values())
+    return " / ".join(str(hits(r)) for r in runs_by_sensing.values())
 
 
 def t2_clause() -> str:
@@ -361,8 +357,7 @@ def subsection(res: dict) -> list[str]:
                 for n in _smooth_names() for t in TRAJECTORIES)
     est_du = [m["du_rms_all"] for (n, _), m in est["noisy-bench"].items() if n != FRICTION_CASE]
     default_du = [m["du_rms_all"] for (n, _), m in res["noisy-bench"]["mine"].items() if n != FRICTION_CASE]
-    est_missed = {n for (n, t), m in est["bench"].items() if not on_target(m, t)} | \
-        {n for (n, t), m in est["noisy-bench"].items() if not on_target(m, t)}
+    est_missed = {n for runs in est.values() for (n, t), m in runs.items() if not on_target(m, t)}
     n_vel, n_hf = nominal_readings()
     fr_laws = [_run(FRICTION_CASE, t, "bench", "estimated", _tuning_key(TUNING), False)[1] for t in TRAJECTORIES]
     spring = fr_laws[0].spring_mass()
