@@ -168,9 +168,7 @@ def test_on_a_linear_plant_the_estimated_model_converges_to_the_plant_s():
     valve gain x0.6 and its mass x2 finds both within 2 % in 5 s (the plants simulated exactly apart
     from the tracker: model_loops), and tracks it."""
     nominal = fd.ForceModel(M=17.0, b_v=150.0, G=480.0, K=22000.0)
-    held = lt.EstimatedModelTracker(nominal, 1e-3, fd.Y_NOISE, (1.0, 1.0),
-                                    options={"hold": float("inf"), "start_weight": lt.TUNING["position_weight"]},
-                                    record=True)
+    held = lt.EstimatedModelTracker.calibration(nominal, 1e-3, fd.Y_NOISE)
     law_on_its_model(held, 1e-3, 5.0, nominal)
     readings = np.mean(np.asarray(held.readings)[3000:], axis=0)
     plant = fd.ForceModel(M=34.0, b_v=150.0, G=0.6 * 480.0, K=22000.0)

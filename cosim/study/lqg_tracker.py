@@ -147,6 +147,13 @@ class EstimatedModelTracker(LQGTracker):
         self.samples = 0
         self.readings = [] if record else None
 
+    @classmethod
+    def calibration(cls, model: ForceModel, h: float, y_noise: float, tuning: dict = TUNING) -> "EstimatedModelTracker":
+        """The tracker for its own calibration: its model held at `model` (each reading over itself),
+        the tuned weight from the start, its readings recorded (nominal_readings averages them)."""
+        return cls(model, h, y_noise, (1.0, 1.0), tuning,
+                   {"hold": float("inf"), "start_weight": tuning["position_weight"]}, record=True)
+
     def spring_mass(self) -> float:
         """K / w^2 at the dither's w: what the air spring takes off the mass in the high-frequency gain."""
         w = 2.0 * np.pi / (self.estimator.p.dither_N * self.h)
@@ -198,8 +205,7 @@ def _law(case, sc: Scenario, sensing: str, model: str, tuning: dict, scheduled: 
     if model == "estimated":
         return EstimatedModelTracker(ForceModel.fitted(), sc.step, noise, nominal_readings(), tuning)
     if model == "estimated-held":         # its calibration: the estimator runs, the model stays the nominal
-        return EstimatedModelTracker(ForceModel.fitted(), sc.step, noise, (1.0, 1.0), tuning,
-                                     {"hold": float("inf"), "start_weight": tuning["position_weight"]}, record=True)
+        return EstimatedModelTracker.calibration(ForceModel.fitted(), sc.step, noise, tuning)
     return LQGTracker(plant_model(dict(case.plant)) if model == "plant" else ForceModel.fitted(), sc.step, noise,
                       tuning, scheduled)
 
