@@ -133,3 +133,46 @@ def test_a_busy_machine_is_said_and_an_idle_one_is_not():
     busy = {**quiet, "c_loop_s": [0.0247, 0.0535, 0.0251]}
     note = bench.noise_note({"samples": busy, "round_spread": bench.round_spread(busy)})
     assert note.startswith("noise: the rounds of c_loop_s range 24.7-53.5 ms (x2.17, above x1.3)")
+
+
+def test_the_default_and_l1_bench_take_turns_at_going_first(monkeypatch):
+    """_time_rounds with every contender replaced by a recorder: in the master and in the C loop,
+    the default runs first in even rounds and l1-bench in odd ones, so that what ran just before
+    (the last round's loops) weighs on both alike; each sample lands under its own key."""
+    order = []
+
+    def master_run(factory, kernel):
+        order.append((factory(), kernel))
+        return 1.0, 2.0, None, kernel
+
+    class Loop:
+        def __init__(self, name):
+            self.name = name
+
+        def run(self, reps=None):
+            """the C loops: a time per repetition; the fmpy loop: one time"""
+            order.append((self.name, reps))
+            stamp = float(len(order))
+            return ([stamp] * reps if reps else stamp), None
+
+    monkeypatch.setattr(bench, "master_run", master_run)
+    runs = bench._Runs(None, None, {}, {}, {})
+    monkeypatch.setattr(bench._Runs, "preset", lambda self, key=bench.CONTROLLER: "default")
+    monkeypatch.setattr(bench._Runs, "baseline", lambda self: "l1-bench")
+    monkeypatch.setattr(bench._Runs, "fmi3", lambda self: "fmi3")
+    monkeypatch.setattr(bench._Runs, "model_exchange", lambda self: "me")
+    contenders = bench._Contenders(Loop("c default"), Loop("c l1-bench"), Loop("fmpy"), None, "disabled")
+    samples, kernels = bench._time_rounds(runs, contenders, 3, lambda line: None)
+
+    def firsts(a, b):
+        """which of a and b came first in each round (the default's Python-kernel run is another contender)"""
+        seen = [name for name, how in order if name in (a, b) and how != "python"]
+        return [seen[i] for i in range(0, len(seen), 2)]
+    assert firsts("default", "l1-bench") == ["default", "l1-bench", "default"]
+    assert firsts("c default", "c l1-bench") == ["c default", "c l1-bench", "c default"]
+    assert len(samples["master_s"]) == len(samples["master_l1_bench_s"]) == 3
+    assert len(samples["c_loop_s"]) == len(samples["c_loop_l1_bench_s"]) == 3 * bench.C_LOOP_REPETITIONS
+    # the C loops' samples are the stamps of their own runs, so a swap of keys would show
+    c_runs = [i + 1 for i, (name, _) in enumerate(order) if name == "c default"]
+    assert samples["c_loop_s"] == [float(i) for i in c_runs for _ in range(bench.C_LOOP_REPETITIONS)]
+    assert kernels == {"auto"}

@@ -36,8 +36,9 @@ the controller as in the benchmark.
 
 All measurements are interleaved round by round in this one process (the C program is a
 child process timing itself), and every figure is the median over the rounds (default 7), so
-the ratios are meaningful on a noisy machine. Before the timings, the peak RSS growth of a run
-and the RSS growth over repeated runs are measured (resource.getrusage, VmRSS and VmHWM of
+the ratios are meaningful on a noisy machine; the default and l1-bench take turns at going first
+(in the master and in the C loop), so an order effect weighs on both alike. Before the timings,
+the peak RSS growth of a run and the RSS growth over repeated runs are measured (resource.getrusage, VmRSS and VmHWM of
 /proc/self/status, tracemalloc). After them, the trajectories are cross-checked: the C kernel against the Python
 kernel and the fmpy loop (bit for bit), the C program against the master (the default L1,
 l1-bench and PID: the same signal values and calls, bit for bit), and OMSimulator against the
@@ -222,19 +223,31 @@ def _warm_up(runs: _Runs, contenders: _Contenders) -> None:
         contenders.oms_running.run()
 
 
-def _time_round(runs: _Runs, contenders: _Contenders, samples: dict[str, list[float]], kernels: set[str]) -> None:
-    """One round: every contender once (the C loops C_LOOP_REPETITIONS times), appended to samples."""
-    loop, total, _, used = master_run(runs.preset, "auto")
-    kernels.add(used)
-    samples["master_s"].append(loop)
-    samples["master_total_s"].append(total)
-    for key, sim_factory, kernel in (("master_l1_bench_s", runs.baseline, "auto"),
-                                     ("master_python_s", runs.preset, "python"),
+def _in_turn(pair: tuple, r: int) -> tuple:
+    """The pair in round r's order: the default first in even rounds, BASELINE first in odd ones, so
+    that what runs just before a contender (the last round's loops) weighs on both alike."""
+    return pair if r % 2 == 0 else pair[::-1]
+
+
+def _time_round(runs: _Runs, contenders: _Contenders, samples: dict[str, list[float]], kernels: set[str],
+                r: int) -> None:
+    """Round r: every contender once (the C loops C_LOOP_REPETITIONS times), appended to samples."""
+    def default() -> None:
+        loop, total, _, used = master_run(runs.preset, "auto")
+        kernels.add(used)
+        samples["master_s"].append(loop)
+        samples["master_total_s"].append(total)
+
+    def baseline() -> None:
+        samples["master_l1_bench_s"].append(master_run(runs.baseline, "auto")[0])
+    for timed in _in_turn((default, baseline), r):
+        timed()
+    for key, sim_factory, kernel in (("master_python_s", runs.preset, "python"),
                                      ("master_fmi3_s", runs.fmi3, "auto"),
                                      ("master_me_s", runs.model_exchange, "auto")):
         samples[key].append(master_run(sim_factory, kernel)[0])
-    samples["c_loop_s"] += contenders.c_loop.run(C_LOOP_REPETITIONS)[0]
-    samples["c_loop_l1_bench_s"] += contenders.c_loop_base.run(C_LOOP_REPETITIONS)[0]
+    for key, loop in _in_turn((("c_loop_s", contenders.c_loop), ("c_loop_l1_bench_s", contenders.c_loop_base)), r):
+        samples[key] += loop.run(C_LOOP_REPETITIONS)[0]
     samples["fmpy_loop_s"].append(contenders.fmpy_loop.run()[0])
     oms = contenders.oms_running
     if oms is not None:
@@ -255,7 +268,7 @@ def _time_rounds(runs: _Runs, contenders: _Contenders, repeats: int, log) -> tup
     samples: dict[str, list[float]] = {k: [] for k in SAMPLE_KEYS}
     kernels: set[str] = set()
     for r in range(repeats):
-        _time_round(runs, contenders, samples, kernels)
+        _time_round(runs, contenders, samples, kernels, r)
         log(_round_line(r, repeats, samples, contenders.oms_running is not None))
     return samples, kernels
 
