@@ -155,7 +155,6 @@ def test_the_pid_fmus_velocity_estimate_is_0_in_exact_sensing_as_described(pid_f
     assert np.all(exact == 0.0) and np.ptp(bench) > 0.01     # the loop moves at up to 0.16 m/s
 
 
-
 def test_a_parameter_described_as_some_variants_is_used_by_exactly_those(l1_fmu):
     from l1_pneumatic_cosim.loop.controllers import l1_variants
     items = l1_variants().items

@@ -472,8 +472,18 @@ def damping_t4_clause() -> str:
 
 #: the bound's process noise per step, in µm, mm/s and N (a small fraction of the sensors')
 PROCESS_NOISE = 1e-3
-#: the bench's sensor noise: the 1 µm quantiser's (m rms) and the pressure force's, S sqrt(2) 200 Pa (N rms)
-Y_NOISE = 1e-6 / np.sqrt(12.0)
+
+
+def position_noise(sensing: str) -> float:
+    """The rms noise (m) of the position a sensing gives: the quantiser's step / sqrt(12) and the
+    noise added before it."""
+    plant = SENSINGS[sensing].plant
+    return float(np.hypot(plant.get("y_resolution", 0.0) / np.sqrt(12.0), plant.get("noise_std", 0.0)))
+
+
+#: the bench's position noise (m rms: its 1 µm quantiser's); _pressure_force_noise gives its pressure force's
+#: (S sqrt(2) 200 Pa, N rms)
+Y_NOISE = position_noise("bench")
 
 
 def _pressure_force_noise() -> float:

@@ -40,7 +40,8 @@ from l1_pneumatic_cosim.loop import Scenario
 from l1_pneumatic_cosim.loop.sensing import SENSINGS
 from l1_pneumatic_cosim.study.bench_sensing import (TRAJECTORIES, _cell, badness, error_ratio, hits, on_target,
                                                     stribeck_damping)
-from l1_pneumatic_cosim.study.friction_damping import FRICTION_PARAMS, ForceModel, SoftStart, lqg_loop, plant_u_max
+from l1_pneumatic_cosim.study.friction_damping import (FRICTION_PARAMS, ForceModel, SoftStart, lqg_loop, plant_u_max,
+                                                      position_noise)
 from l1_pneumatic_cosim.study.friction_oracle import friction_metrics
 from l1_pneumatic_cosim.study.loops import run_loop
 from l1_pneumatic_cosim.study.robustness import FRICTION_CASE, cases, plant_cases
@@ -61,13 +62,6 @@ ESTIMATED = {"start_weight": 1e-9, "hold": 1.5, "ramp": 2.0, "redesign": 20, "mo
              "G_bounds": (0.4, 2.5), "M_bounds": (0.25, 4.0)}
 #: the plant's C_max that ForceModel.fitted's G belongs to (the nominal plant's)
 NOMINAL_C_MAX = 1e-8
-
-
-def position_noise(sensing: str) -> float:
-    """The rms noise (m) of the position a sensing gives: the quantiser's step / sqrt(12) and the
-    noise added before it."""
-    plant = SENSINGS[sensing].plant
-    return float(np.hypot(plant.get("y_resolution", 0.0) / np.sqrt(12.0), plant.get("noise_std", 0.0)))
 
 
 def plant_model(plant: dict | None = None) -> ForceModel:
