@@ -7,6 +7,11 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg import expm
 
+from l1_pneumatic_cosim.study.friction_damping import ForceModel
+
+#: the linear model the closed-form checks run the laws on (near the nominal plant's fit)
+LINEAR_MODEL = ForceModel(M=17.0, b_v=150.0, G=480.0, K=22000.0)
+
 
 def law_on_its_model(law, h: float, stop: float, model, amplitude: float = 0.05, w: float = 0.4 * np.pi,
                      feedthrough: bool = False, load: float = 0.0, area: float = 0.0045):

@@ -9,7 +9,7 @@ import pytest
 
 from l1_pneumatic_cosim.loop.paper_values import TARGET_MEAN_ABS_E
 from l1_pneumatic_cosim.study import friction_damping as fd
-from model_loops import law_on_its_model, soft_start_closed_form
+from model_loops import LINEAR_MODEL, law_on_its_model, soft_start_closed_form
 
 
 def test_gains_expand_the_poles():
@@ -35,7 +35,7 @@ def _law_on_its_model(h: float, stop: float, model: fd.ForceModel, w=0.4 * np.pi
 def test_on_its_model_the_piston_follows_the_soft_started_reference():
     """Without friction and load the error to y_c is zero from rest on: y = y_ref - eps(t), the soft
     start's closed form (up to the sampling, which vanishes with the step)."""
-    model = fd.ForceModel(M=17.0, b_v=150.0, G=480.0, K=22000.0)
+    model = LINEAR_MODEL
     w = 0.4 * np.pi
     eps0 = (0.0, 0.05 * w, 0.0)
     gaps = []
@@ -65,7 +65,7 @@ def test_on_its_model_the_observer_follows_the_plant_with_the_command_it_gets(fe
     q over a sample: after 1 s its v and a are the plant's to 1e-6 m/s and 1e-4 m/s^2, whether u is
     the law's state (the plant gets it one step after it is computed) or fed through. Predicting with
     the other timing's command misses the a bound (1.6e-4 without feedthrough)."""
-    model = fd.ForceModel(M=17.0, b_v=150.0, G=480.0, K=22000.0)
+    model = LINEAR_MODEL
     law = _Seeing(model, obs_w0=100.0, h=1e-3, feedthrough=feedthrough)
     t, _, _ = _law_on_its_model(1e-3, 3.0, model, law=law, feedthrough=feedthrough)
     dv, da = np.abs(np.array(law.seen)[t >= 1.0]).max(axis=0)

@@ -14,7 +14,7 @@ from l1_pneumatic_cosim.study import friction_damping as fd
 from l1_pneumatic_cosim.study import lqg_tracker as lt
 from l1_pneumatic_cosim.study.bench_sensing import stribeck_damping
 from l1_pneumatic_cosim.study.robustness import FRICTION_CASE, cases
-from model_loops import law_on_its_model, soft_start_closed_form
+from model_loops import LINEAR_MODEL, law_on_its_model, soft_start_closed_form
 
 
 def test_the_position_noise_of_each_sensing():
@@ -51,7 +51,7 @@ def test_on_its_model_the_tracker_follows_the_soft_started_reference(load):
     constant load it was not told of too (the net-force state takes it: no offset). A law that
     inverted the model with a wrong sign of its feed-forward, or without the load's state, misses
     this by far."""
-    model = fd.ForceModel(M=17.0, b_v=150.0, G=480.0, K=22000.0)
+    model = LINEAR_MODEL
     t, y, y_c = _tracker_on_its_model(model, load)
     late = t >= 2.0
     assert np.max(np.abs(y - y_c)[late]) < 1e-6, np.max(np.abs(y - y_c)[late])
@@ -116,7 +116,7 @@ NOMINAL_READINGS = (0.02, 30.0)
 
 
 def _estimated(model=None, **options):
-    model = fd.ForceModel(M=17.0, b_v=150.0, G=480.0, K=22000.0) if model is None else model
+    model = LINEAR_MODEL if model is None else model
     return lt.EstimatedModelTracker(model, 1e-3, fd.Y_NOISE, NOMINAL_READINGS, options=options)
 
 
@@ -167,7 +167,7 @@ def test_on_a_linear_plant_the_estimated_model_converges_to_the_plant_s():
     """Calibrated on a linear plant (its readings with the model held), the tracker on one with its
     valve gain x0.6 and its mass x2 finds both within 2 % in 5 s (the plants simulated exactly apart
     from the tracker: model_loops), and tracks it."""
-    nominal = fd.ForceModel(M=17.0, b_v=150.0, G=480.0, K=22000.0)
+    nominal = LINEAR_MODEL
     held = lt.EstimatedModelTracker.calibration(nominal, 1e-3, fd.Y_NOISE)
     law_on_its_model(held, 1e-3, 5.0, nominal)
     readings = np.mean(np.asarray(held.readings)[3000:], axis=0)
