@@ -9,7 +9,9 @@ law on the bench observer, whose model gain follows the plant's gains read from 
     within 10 % of the plant's |P(e^jwTs)| w^3 (scipy's frequency response), the velocity gain to
     within 10 % of b / k, in 3 s; the model gain stays in its bounds; the lock-in's one-period
     average keeps the swings of a load force out of gain_hf;
-  * the FMU state (get, set, serialize) round trip with the estimator's state, bit-exact;
+  * the FMU state (get, set, serialize) round trip with the estimator's state, bit-exact; a failed
+    step puts back all it changed, the lock-in ring (which the rollback saves only as far as
+    dither_N reaches) included;
   * with the dither off, or the estimate frozen (k_vel = k_hf = 0 and Omega_lo = Omega_hi =
     Omega_n), the law is variant 4's (l1-bench), so the ablation measures the parts it removes.
 """
@@ -19,6 +21,7 @@ import math
 
 import numpy as np
 import pytest
+from fmpy.fmi1 import FMICallException
 from scipy import signal
 
 from l1_pneumatic_cosim.controller import L1FuzzyController, L1Params
@@ -131,6 +134,43 @@ def test_variant6_state_round_trip_is_bit_exact(l1_fmu, recorded):
     assert drive(1000, 800) == first
     inst.slave.setFMUstate(inst.slave.deSerializeFMUstate(blob))
     assert drive(1000, 800) == first
+
+
+def serialized_data(blob: bytes) -> np.ndarray:
+    """The instance data of a serialized state as bytes: fmu_state.c writes an 8-byte magic, the
+    48-byte token field, the data's size (uint64), the data, then an 8-byte checksum."""
+    size = int(np.frombuffer(blob[56:64], dtype=np.uint64)[0])
+    assert len(blob) == 64 + size + 8
+    return np.frombuffer(blob[64:64 + size], dtype=np.uint8)
+
+
+#: (params, entries of the lock-in ring a step writes): the ring is the tail of the instance data
+RING_USE = [({**BENCH, "dither_N": 64}, 64), ({**BENCH, "dither_N": DITHER_N_MAX}, DITHER_N_MAX),
+            ({**BENCH, "lockin_comb": 0}, 0), ({**BENCH, "variant": 4}, 0)]
+
+
+@pytest.mark.parametrize("params, used", RING_USE)
+def test_a_failed_step_puts_back_all_it_changed(l1_fmu, recorded, params, used):
+    """A step that fails (inputs that overflow the position error) leaves the instance as before
+    it, apart from the error phase, the lock-in ring's last entry included, which the step wrote;
+    and no step writes the ring's room past dither_N (the rollback does not save it)."""
+    inst = Instance(l1_fmu).initialize(**params, gain_warmup=0.3)
+    steps = 2 * used - 1 if used else 500  # the next fresh sample goes into the ring's last entry
+    for k in range(steps):
+        inst.set(**{name: recorded[name][k] for name in L1_INPUTS})
+        inst.slave.doStep(k * H, H)
+    inst.set(y_ref=1e308, y=-1e308)
+    before = serialized_data(inst.slave.serializeFMUstate(inst.slave.getFMUstate()))
+    with pytest.raises(FMICallException):
+        inst.slave.doStep(steps * H, H)
+    assert "not a finite number" in inst.errors()[-1]
+    after = serialized_data(inst.slave.serializeFMUstate(inst.slave.getFMUstate()))
+    assert np.flatnonzero(before != after).tolist() == [0]    # the phase (the first field) only
+    ring = before[before.size - DITHER_N_MAX * 32:].reshape(DITHER_N_MAX, 32)  # [i][signal][re, im]
+    assert np.all(ring[used:] == 0)
+    if used:
+        assert np.all(ring[:used].any(axis=1))                 # every entry the step may write is filled
+    inst.free()
 
 
 def test_variant6_frozen_is_variant4(l1_fmu, recorded):

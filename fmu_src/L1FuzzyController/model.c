@@ -6,6 +6,7 @@
  * filter with the new estimates). Expressions are written in the evaluation order of
  * controller/l1_fuzzy.py, the reference that the tests hold this code to within 1e-9 V. */
 #include <math.h>
+#include <stddef.h>
 #include <string.h>
 
 /* this model's own generated value references and state first: fmu_core.h needs them */
@@ -286,8 +287,8 @@ static void lock_in_gain(FmuInstance *inst, const double x[2], double cos_t, dou
         double z[2] = {xf * cos_t, -(xf * sin_t)};
         if (comb)
             for (int c = 0; c < 2; c++) {
-                g->comb_sum[i][c] = g->comb_sum[i][c] + (z[c] - g->comb[i][c][g->comb_pos]);
-                g->comb[i][c][g->comb_pos] = z[c];
+                g->comb_sum[i][c] = g->comb_sum[i][c] + (z[c] - g->comb[g->comb_pos][i][c]);
+                g->comb[g->comb_pos][i][c] = z[c];
                 z[c] = g->comb_sum[i][c] / N;
             }
         double re = low_pass(&g->lock[i][0][0], g->c_lock, z[0]);
@@ -387,6 +388,17 @@ static void update6(FmuInstance *inst, double v_meas, double a_meas, int fresh) 
     V(a_used) = a_meas;
     V(gain_hf) = g->gain_hf;
     V(gain_vel) = g->gain_vel;
+}
+
+/* The lock-in's ring ends FmuData (model.h); a step writes its first dither_N entries when
+ * variant 6 averages over a dither period (lockin_comb = 1), none otherwise. */
+typedef char ring_ends_the_data[offsetof(FmuData, model.est.comb) + sizeof(((FmuData *)0)->model.est.comb) ==
+                                        sizeof(FmuData) ? 1 : -1];
+
+size_t model_step_extent(const FmuInstance *inst) {
+    const int ring = (int)V(variant) == L1Variant_bench_adaptive && (int)V(lockin_comb) == 1;
+    const size_t used = ring ? (size_t)V(dither_N) : 0;
+    return offsetof(FmuData, model.est.comb) + used * sizeof inst->data.model.est.comb[0];
 }
 
 FmuStatus model_check_parameters(FmuInstance *inst) {

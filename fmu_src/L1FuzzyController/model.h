@@ -14,9 +14,7 @@
 typedef struct {
     double c_hp, c_lock, c_vlp, c_vhp, c_vel, c_model;  /* e^(-w Ts) of each filter, set at the start */
     double hp_in[2][3], hp_out[2][3];  /* [signal][section]: the high-passes of y - y_ref and u */
-    double comb[2][2][MAX_dither_N];   /* [signal][re, im][i]: the demodulated products of the last
-                                        * dither period (lockin_comb = 1; dither_N's max from model.toml) ... */
-    double comb_sum[2][2];             /* ... and their running sums */
+    double comb_sum[2][2];             /* [signal][re, im]: the running sums of the ring below */
     int comb_pos;                      /* the ring's oldest entry, 0 .. dither_N - 1 */
     double lock[2][2][2];              /* [signal][re, im][section]: the lock-in's low-passes */
     double vlp[3][2];                  /* [signal][section]: the low-passes of the measured velocity, u and
@@ -29,6 +27,10 @@ typedef struct {
     double y_prev;                     /* y of the last fresh sample */
     long n_fresh;                      /* fresh samples since the start */
     int phase;                         /* the dither's phase, 0 .. dither_N - 1 */
+    /* last, so that the entries a step never writes (dither_N's max, from model.toml, holds the
+     * ring of the longest period) are the tail of FmuData (model_step_extent) */
+    double comb[MAX_dither_N][2][2];   /* [i][signal][re, im]: the demodulated products of the last
+                                        * dither period (lockin_comb = 1) */
 } GainEstimator;
 
 typedef struct {
@@ -46,9 +48,12 @@ typedef struct {
     double u1, u2, u3;      /* variant 5: u of the last three samples */
     int n_fresh;            /* variant 5: consecutive one-sample communication steps, capped at 4 */
     int phase;              /* variant 5: phase of the probing square wave, 0 .. N_probe - 1 */
-    GainEstimator est;      /* variant 6: the gain estimates */
     WiringWatch watch;      /* exact sensing: v and a never set while y moves (one warning) */
     Observer obs;           /* bench sensing: the estimate of y, v, a and the lumped disturbance */
+    GainEstimator est;      /* variant 6: the gain estimates; last, its ring ends FmuData */
 } ModelState;
+
+/* A failed step puts back only the leading bytes of FmuData that it may change (fmu_core.h). */
+#define MODEL_STEP_EXTENT 1
 
 #endif

@@ -650,6 +650,17 @@ static FmuStatus samples_in_step(const FmuInstance *inst, const char *function, 
 }
 #endif
 
+/* The part of FmuData that a step may change (from its start): what a failed step puts back. */
+static size_t step_extent(const FmuInstance *inst) {
+#ifdef MODEL_STEP_EXTENT
+    const size_t n = model_step_extent(inst);
+    return n < sizeof(FmuData) ? n : sizeof(FmuData);
+#else
+    (void)inst;
+    return sizeof(FmuData);
+#endif
+}
+
 FmuStatus fmu_do_step(FmuInstance *inst, const char *function, unsigned allowed, double t, double h) {
     const double now = inst->data.time;
     if (fmu_cs_check(inst, function, allowed) != FMU_OK) return FMU_ERROR;
@@ -675,7 +686,8 @@ FmuStatus fmu_do_step(FmuInstance *inst, const char *function, unsigned allowed,
         return FMU_ERROR;
 #endif
     FmuData before;
-    memcpy(&before, &inst->data, sizeof before);
+    const size_t extent = step_extent(inst);
+    memcpy(&before, &inst->data, extent);
     inst->calling = function;
     FmuStatus status = model_do_step(inst, t, h);
     inst->calling = NULL;
@@ -685,7 +697,7 @@ FmuStatus fmu_do_step(FmuInstance *inst, const char *function, unsigned allowed,
         status = core_check_results(inst, function, FMU_ERROR);
     }
     if (status != FMU_OK) {
-        memcpy(&inst->data, &before, sizeof before);
+        memcpy(&inst->data, &before, extent);
         inst->data.phase = PHASE_ERROR;
         inst->outputs_stale = 1;
         return FMU_ERROR;

@@ -368,6 +368,14 @@ void model_update_outputs(FmuInstance *inst);
  * that h is a whole number of periods. */
 FmuStatus model_do_step(FmuInstance *inst, double t, double h);
 
+#ifdef MODEL_STEP_EXTENT
+/* Optional, for a model whose model.h defines MODEL_STEP_EXTENT: how many leading bytes of
+ * FmuData a step may change under the current parameters, when FmuData ends in room that they
+ * leave unused (the L1 controller's lock-in ring). A failed step puts back only those, so the
+ * rollback does not copy what no step writes; without it, the whole of FmuData. */
+size_t model_step_extent(const FmuInstance *inst);
+#endif
+
 #if N_CONTINUOUS_STATES > 0
 /* Model Exchange: the continuous states, N_CONTINUOUS_STATES values in the order of FMU_STATE_VRS. */
 double *model_continuous_states(FmuInstance *inst);
