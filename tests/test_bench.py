@@ -124,6 +124,18 @@ def test_sweep_scaling_report(fmu_dir, tmp_path, capsys):
     assert "runs/s" in capsys.readouterr().out
 
 
+def test_the_performance_block_says_what_a_step_costs():
+    """docs/usage.md's block from a result: the wall times and the step costs it compares."""
+    r = {"master_s": 0.024, "master_fmi3_s": 0.025, "master_me_s": 0.031, "master_python_s": 0.12, "c_loop_s": 0.025,
+         "fmpy_loop_s": 0.44, "omsimulator_s": None, "real_time_factor": 625.0, "master_over_c_loop": 0.96,
+         "master_fmi3_over_c_loop": 1.0, "memory": {"peak_rss_growth_per_run_mb": 3.2, "peak_rss_growth_first_run_mb": 4.2},
+         "step_us": 1.6, "l1_bench_step_us": 1.44, "default_over_l1_bench": 1.6 / 1.44, "c_loop_default_over_l1_bench": 1.08}
+    text = bench.readme_table(r)
+    assert "| this master (C stepping kernel executing the master's call plan) | 24.0 ms |" in text
+    assert "OMSimulator" not in text and "peak RSS growth 4.2 MB per run" in text
+    assert "costs 1.60 µs in the master against `l1-bench`'s 1.44 µs (1.11x; in the C loop 1.08x)" in text
+
+
 def test_a_busy_machine_is_said_and_an_idle_one_is_not():
     """noise_note on made-up rounds: the spread is slowest / fastest of the loops that enter a ratio."""
     quiet = {"master_s": [0.024, 0.025, 0.026], "c_loop_s": [0.0245, 0.0250], "fmpy_loop_s": [0.4, 0.9]}

@@ -575,7 +575,10 @@ def readme_table(r: dict) -> str:
     m = r["memory"]
     lines += ["", f"Real-time factor {r['real_time_factor']:.0f}, master / C loop {r['master_over_c_loop']:.2f} "
               f"(FMI 3.0 pair: {r['master_fmi3_over_c_loop']:.2f}), peak RSS growth "
-              f"{max(m['peak_rss_growth_per_run_mb'], m['peak_rss_growth_first_run_mb']):.1f} MB per run."]
+              f"{max(m['peak_rss_growth_per_run_mb'], m['peak_rss_growth_first_run_mb']):.1f} MB per run. "
+              f"A step of the default controller (variant 6) costs {r['step_us']:.2f} µs in the master against "
+              f"`l1-bench`'s {r['l1_bench_step_us']:.2f} µs ({r['default_over_l1_bench']:.2f}x; in the C loop "
+              f"{r['c_loop_default_over_l1_bench']:.2f}x)."]
     return "\n".join(lines)
 
 
