@@ -84,7 +84,8 @@ def test_a_stale_header_beside_the_sources_is_never_used(tmp_path):
     model_dir = _broken_copy(tmp_path, "PIDController", 'start = 250.0', 'start = 250.0')
     (model_dir / "variables.h").write_text("#error stale copy\n")
     guid, _ = build.write_sources(model_dir, tmp_path / "sources")
-    assert (tmp_path / "sources" / "variables.h").read_text() == render_header(load_interface(model_dir), guid)
+    assert (tmp_path / "sources" / "variables.h").read_text() == render_header(load_interface(model_dir), guid, 2,
+                                                                                 build.state_layout(model_dir))
 
 
 # --- sizes for the C code ---------------------------------------------------------------------

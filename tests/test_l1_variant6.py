@@ -138,10 +138,11 @@ def test_variant6_state_round_trip_is_bit_exact(l1_fmu, recorded):
 
 def serialized_data(blob: bytes) -> np.ndarray:
     """The instance data of a serialized state as bytes: fmu_state.c writes an 8-byte magic, the
-    48-byte token field, the data's size (uint64), the data, then an 8-byte checksum."""
-    size = int(np.frombuffer(blob[56:64], dtype=np.uint64)[0])
-    assert len(blob) == 64 + size + 8
-    return np.frombuffer(blob[64:64 + size], dtype=np.uint8)
+    48-byte token field, the 16-byte layout field, the data's size (uint64), the data, then an
+    8-byte checksum."""
+    size = int(np.frombuffer(blob[72:80], dtype=np.uint64)[0])
+    assert len(blob) == 80 + size + 8
+    return np.frombuffer(blob[80:80 + size], dtype=np.uint8)
 
 
 #: (params, entries of the lock-in ring a step writes): the ring is the tail of the instance data

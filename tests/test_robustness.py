@@ -7,11 +7,13 @@ from __future__ import annotations
 
 import math
 import random
+import shutil
 from ctypes import byref, c_char, c_char_p, c_double, c_int, c_size_t, c_void_p
 
 import numpy as np
 import pytest
 
+from l1_pneumatic_cosim.fmu import build
 from l1_pneumatic_cosim.fmu.checks.binaries import FMI2_CS_FUNCTIONS, FMI2_ME_FUNCTIONS, FMI3_FUNCTIONS
 from fmu_util import ABSURD_INPUTS, RawFMU, RawFMU3, vr_array
 
@@ -400,6 +402,35 @@ def assert_corrupted_blobs_rejected(f: RawFMU | RawFMU3, c, blob: bytes, rng: ra
         n_log = len(f.log)
         assert f.deserialize(c, b)[0] == ERROR, (m, len(b))
         assert len(f.log) > n_log
+
+
+@pytest.mark.slow       # over a second: builds an FMU
+def test_a_state_of_another_build_is_refused(fmu_dir, tmp_path, monkeypatch):
+    """A build whose headers lay out the FMU state otherwise (here the PID's model.h with one more
+    comment: the same interface, so the same GUID and the same data size) has another state
+    layout; a state it serialized is refused by this build with a message, not misread."""
+    src = tmp_path / "fmu_src"
+    shutil.copytree(build.FMU_SRC, src)
+    header = src / "PIDController" / "model.h"
+    header.write_text(header.read_text() + "/* another build */\n")
+    assert build.state_layout(src / "PIDController") != build.state_layout(build.FMU_SRC / "PIDController")
+    monkeypatch.setattr(build, "FMU_SRC", src)
+    other = RawFMU(build.build_fmu("PIDController", tmp_path / "out", win64=False).path)
+    this = RawFMU(fmu_dir / "PIDController.fmu")
+    assert other.md.guid == this.md.guid
+    blobs = {}
+    for name, f in (("other", other), ("this", this)):
+        c = f.instantiate()
+        assert f.initialize(c) == OK
+        _, state = f.get_state(c)
+        _, blobs[name] = f.serialize(c, state)
+        blobs[name, "instance"] = c
+    assert len(blobs["other"]) == len(blobs["this"])
+    c = blobs["this", "instance"]
+    assert this.deserialize(c, blobs["other"])[0] == ERROR
+    assert "another build of PIDController" in this.messages()[-1]
+    assert this.deserialize(c, blobs["this"])[0] == OK          # its own state it takes
+    assert other.deserialize(blobs["other", "instance"], blobs["this"])[0] == ERROR
 
 
 def test_foreign_and_corrupted_states_are_rejected(fmu_dir):

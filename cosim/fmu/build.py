@@ -115,6 +115,19 @@ def hand_written_c(folder: Path) -> list[Path]:
     return sorted(f for f in folder.glob("*.[ch]") if f.name not in GENERATED)
 
 
+def state_layout(model_dir: Path, fmi_version: int = 2) -> str:
+    """The fingerprint of the hand-written C headers of an FMU (its layer's, the common ones, the
+    model's): they lay out FmuData, so a serialized FMU state carries it and a build whose
+    headers differ refuses the state instead of misreading its bytes (the GUID follows the
+    interface only)."""
+    headers = [f for folder in (LAYER_DIRS[fmi_version], COMMON_DIR, model_dir) for f in hand_written_c(folder)
+               if f.suffix == ".h"]
+    digest = hashlib.sha256()
+    for f in headers:
+        digest.update(f.name.encode() + b"\0" + f.read_bytes() + b"\0")
+    return digest.hexdigest()[:16]
+
+
 def source_files(model_dir: Path, fmi_version: int = 2) -> list[Path]:
     """Everything an FMU is made from (for staleness checks and for sources/)."""
     files = [FMU_SRC / "units.toml", *hand_written_c(LAYER_DIRS[fmi_version]), *hand_written_c(COMMON_DIR),
@@ -161,7 +174,7 @@ def write_sources(model_dir: Path, dest: Path, fmi_version: int = 2) -> tuple[st
     iface = load_interface(model_dir)
     token = interface_guid(iface) if fmi_version == 2 else description3.instantiation_token(iface)
     dest.mkdir(parents=True, exist_ok=True)
-    (dest / "variables.h").write_text(render_header(iface, token, fmi_version))
+    (dest / "variables.h").write_text(render_header(iface, token, fmi_version, state_layout(model_dir, fmi_version)))
     (dest / "variables.c").write_text(render_table(iface))
     layer = LAYER_DIRS[fmi_version]
     shipped = [*hand_written_c(layer), *hand_written_c(COMMON_DIR), *hand_written_c(model_dir)]

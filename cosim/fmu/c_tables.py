@@ -11,13 +11,16 @@ C_TYPES = {"Real": "FMU_REAL", "Integer": "FMU_INTEGER", "Boolean": "FMU_BOOLEAN
             "Enumeration": "FMU_ENUMERATION"}
 
 
-def render_header(iface: ModelInterface, token: str, fmi_version: int = 2) -> str:
-    """variables.h for the FMI `fmi_version` build (token: its GUID / instantiationToken)."""
+def render_header(iface: ModelInterface, token: str, fmi_version: int = 2, state_layout: str = "") -> str:
+    """variables.h for the FMI `fmi_version` build (token: its GUID / instantiationToken;
+    state_layout: the fingerprint of the C headers that lay out the FMU state, which a serialized
+    state carries, so that a state of another build is refused; "" for none)."""
     lines = ["/* Generated from model.toml by l1_pneumatic_cosim.fmu.c_tables: do not edit. */",
              "#ifndef VARIABLES_H", "#define VARIABLES_H", "",
              f'#define MODEL_IDENTIFIER "{iface.name}"',
              f'#define MODEL_GUID "{token}"  /* the FMI {fmi_version}.0 GUID / instantiationToken */',
              "#define MODEL_TOKEN MODEL_GUID",
+             f'#define MODEL_STATE_LAYOUT "{state_layout}"  /* the fingerprint of the headers that lay out FmuData */',
              f"#define N_VARIABLES {len(iface.variables)}",
              f"#define MAX_INPUT_DERIVATIVE_ORDER {iface.max_input_derivative_order}",
              f"#define N_CONTINUOUS_STATES {len(iface.states)}",

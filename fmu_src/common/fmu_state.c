@@ -14,12 +14,15 @@
 
 /* --- FMU state ------------------------------------------------------------------------------ */
 
-/* Serialized layout: magic, token (so a state of another model or FMI version is refused),
- * payload size, the FmuData bytes, and an FNV-1a checksum over all that precedes it (so
- * corruption is caught). */
-#define STATE_MAGIC "L1PCST01"
+/* Serialized layout: magic, token (so a state of another model or FMI version is refused), the
+ * fingerprint of the headers that lay out FmuData (MODEL_STATE_LAYOUT: so a state of a build
+ * whose data differs is refused, not misread), payload size, the FmuData bytes, and an FNV-1a
+ * checksum over all that precedes it (so corruption is caught). */
+#define STATE_MAGIC "L1PCST02"
 #define TOKEN_FIELD 48
-#define STATE_HEADER (8 + TOKEN_FIELD + 8)
+#define LAYOUT_FIELD 16
+#define STATE_HEADER (8 + TOKEN_FIELD + LAYOUT_FIELD + 8)
+typedef char layout_fits_its_field[sizeof MODEL_STATE_LAYOUT <= LAYOUT_FIELD + 1 ? 1 : -1];
 #define SERIALIZED_SIZE (STATE_HEADER + sizeof(FmuData) + 8)
 
 static uint64_t fnv1a(const unsigned char *bytes, size_t n) {
@@ -171,7 +174,8 @@ FmuStatus fmu_serialize_state(FmuInstance *inst, const char *function, unsigned 
     memset(out, 0, STATE_HEADER);
     memcpy(out, STATE_MAGIC, 8);
     memcpy(out + 8, MODEL_TOKEN, strlen(MODEL_TOKEN));
-    memcpy(out + 8 + TOKEN_FIELD, &payload, 8);
+    memcpy(out + 8 + TOKEN_FIELD, MODEL_STATE_LAYOUT, strlen(MODEL_STATE_LAYOUT));
+    memcpy(out + 8 + TOKEN_FIELD + LAYOUT_FIELD, &payload, 8);
     memcpy(out + STATE_HEADER, &s->data, sizeof(FmuData));
     uint64_t sum = fnv1a(out, STATE_HEADER + sizeof(FmuData));
     memcpy(out + STATE_HEADER + sizeof(FmuData), &sum, 8);
@@ -185,14 +189,15 @@ FmuStatus fmu_deserialize_state(FmuInstance *inst, const char *function, unsigne
         LOG_ERROR(inst, "%s: serializedState is NULL", function);
         return FMU_ERROR;
     }
-    char token[TOKEN_FIELD + 1] = {0};
+    char token[TOKEN_FIELD + 1] = {0}, layout[LAYOUT_FIELD + 1] = {0};
     uint64_t payload = 0, sum = 0;
     if (size != SERIALIZED_SIZE || memcmp(in, STATE_MAGIC, 8) != 0) {
         LOG_ERROR(inst, "%s: not a serialized %s state (%zu bytes)", function, MODEL_IDENTIFIER, size);
         return FMU_ERROR;
     }
     memcpy(token, in + 8, TOKEN_FIELD);
-    memcpy(&payload, in + 8 + TOKEN_FIELD, 8);
+    memcpy(layout, in + 8 + TOKEN_FIELD, LAYOUT_FIELD);
+    memcpy(&payload, in + 8 + TOKEN_FIELD + LAYOUT_FIELD, 8);
     memcpy(&sum, in + STATE_HEADER + sizeof(FmuData), 8);
     if (strcmp(token, MODEL_TOKEN) != 0 || payload != sizeof(FmuData)) {
         LOG_ERROR(inst, "%s: the state belongs to another model or build (token %.40s)", function, token);
@@ -200,6 +205,12 @@ FmuStatus fmu_deserialize_state(FmuInstance *inst, const char *function, unsigne
     }
     if (sum != fnv1a(in, STATE_HEADER + sizeof(FmuData))) {
         LOG_ERROR(inst, "%s: the serialized state is corrupted (checksum mismatch)", function);
+        return FMU_ERROR;
+    }
+    if (strcmp(layout, MODEL_STATE_LAYOUT) != 0) {
+        LOG_ERROR(inst, "%s: the state was serialized by another build of %s, whose state data is laid out "
+                  "differently (layout %.16s, this build's %s)", function, MODEL_IDENTIFIER, layout,
+                  MODEL_STATE_LAYOUT);
         return FMU_ERROR;
     }
     FmuData data;
