@@ -171,6 +171,19 @@ ME_SIGNATURES = {
 }
 
 
+#: where each field of a serialized FMU state starts (fmu_state.c): an 8-byte magic, the 48-byte
+#: token field, the 16-byte layout fingerprint, the data's size (uint64), the data, then an 8-byte checksum
+STATE_FIELDS = {"magic": 0, "token": 8, "layout": 56, "size": 72, "data": 80}
+
+
+def serialized_data(blob: bytes) -> np.ndarray:
+    """The instance data of a serialized FMU state, as bytes."""
+    start = STATE_FIELDS["data"]
+    size = int(np.frombuffer(blob[STATE_FIELDS["size"]:start], dtype=np.uint64)[0])
+    assert len(blob) == start + size + 8
+    return np.frombuffer(blob[start:start + size], dtype=np.uint8)
+
+
 def vr_array(refs):
     return (c_uint * len(refs))(*refs)
 

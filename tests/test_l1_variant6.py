@@ -27,7 +27,7 @@ from scipy import signal
 from l1_pneumatic_cosim.controller import L1FuzzyController, L1Params
 from l1_pneumatic_cosim.controller.gain_estimator import DITHER_N_MAX, GainEstimator, GainEstimatorParams
 from l1_pneumatic_cosim.controller.l1_fuzzy import L1_INPUTS
-from fmu_util import Instance
+from fmu_util import Instance, serialized_data
 from l1_pneumatic_cosim.loop.controllers import l1_interface
 from l1_pneumatic_cosim.loop.sensing import BENCH_SENSORS
 from recordings import record_closed_loop
@@ -134,15 +134,6 @@ def test_variant6_state_round_trip_is_bit_exact(l1_fmu, recorded):
     assert drive(1000, 800) == first
     inst.slave.setFMUstate(inst.slave.deSerializeFMUstate(blob))
     assert drive(1000, 800) == first
-
-
-def serialized_data(blob: bytes) -> np.ndarray:
-    """The instance data of a serialized state as bytes: fmu_state.c writes an 8-byte magic, the
-    48-byte token field, the 16-byte layout field, the data's size (uint64), the data, then an
-    8-byte checksum."""
-    size = int(np.frombuffer(blob[72:80], dtype=np.uint64)[0])
-    assert len(blob) == 80 + size + 8
-    return np.frombuffer(blob[80:80 + size], dtype=np.uint8)
 
 
 #: (params, entries of the lock-in ring a step writes): the ring is the tail of the instance data

@@ -15,7 +15,7 @@ import pytest
 
 from l1_pneumatic_cosim.fmu import build
 from l1_pneumatic_cosim.fmu.checks.binaries import FMI2_CS_FUNCTIONS, FMI2_ME_FUNCTIONS, FMI3_FUNCTIONS
-from fmu_util import ABSURD_INPUTS, RawFMU, RawFMU3, vr_array
+from fmu_util import ABSURD_INPUTS, STATE_FIELDS, RawFMU, RawFMU3, vr_array
 
 OK, DISCARD, ERROR = 0, 2, 3
 MODELS = ["PneumaticActuator", "L1FuzzyController", "PIDController"]
@@ -394,7 +394,7 @@ def assert_corrupted_blobs_rejected(f: RawFMU | RawFMU3, c, blob: bytes, rng: ra
     """Truncated, extended, zeroed, random and bit-flipped copies of c's serialised state blob are
     errors with a message."""
     bad = [b"", blob[:-1], blob + b"\0", bytes(len(blob)), bytes(rng.getrandbits(8) for _ in range(len(blob)))]
-    for pos in [0, 7, 8, 30, 56, 64, 72, len(blob) // 2, len(blob) - 9, len(blob) - 1]:
+    for pos in [*STATE_FIELDS.values(), 7, 30, 64, len(blob) // 2, len(blob) - 9, len(blob) - 1]:
         flipped = bytearray(blob)
         flipped[pos] ^= 1 << rng.randrange(8)
         bad.append(bytes(flipped))
