@@ -418,19 +418,12 @@ def test_a_state_of_another_build_is_refused(fmu_dir, tmp_path, monkeypatch):
     other = RawFMU(build.build_fmu("PIDController", tmp_path / "out", win64=False).path)
     this = RawFMU(fmu_dir / "PIDController.fmu")
     assert other.md.guid == this.md.guid
-    blobs = {}
-    for name, f in (("other", other), ("this", this)):
-        c = f.instantiate()
-        assert f.initialize(c) == OK
-        _, state = f.get_state(c)
-        _, blobs[name] = f.serialize(c, state)
-        blobs[name, "instance"] = c
+    comps, _, blobs = initialized_states({"other": other, "this": this})
     assert len(blobs["other"]) == len(blobs["this"])
-    c = blobs["this", "instance"]
-    assert this.deserialize(c, blobs["other"])[0] == ERROR
+    assert this.deserialize(comps["this"], blobs["other"])[0] == ERROR
     assert "another build of PIDController" in this.messages()[-1]
-    assert this.deserialize(c, blobs["this"])[0] == OK          # its own state it takes
-    assert other.deserialize(blobs["other", "instance"], blobs["this"])[0] == ERROR
+    assert this.deserialize(comps["this"], blobs["this"])[0] == OK          # its own state it takes
+    assert other.deserialize(comps["other"], blobs["this"])[0] == ERROR
 
 
 def test_foreign_and_corrupted_states_are_rejected(fmu_dir):
