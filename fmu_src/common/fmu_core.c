@@ -702,9 +702,12 @@ FmuStatus fmu_do_step(FmuInstance *inst, const char *function, unsigned allowed,
         inst->outputs_stale = 1;
         return FMU_ERROR;
     }
+#if MAX_INPUT_DERIVATIVE_ORDER > 0
     /* the derivatives applied to this step only: from t + h the inputs are held at their values
-     * until the host sets new values or new derivatives */
+     * until the host sets new values or new derivatives (a model none of whose inputs takes
+     * derivatives never writes them: they stay zero without a clear at every step) */
     memset(inst->data.input_derivatives, 0, sizeof inst->data.input_derivatives);
+#endif
     inst->outputs_stale = 0;
     return FMU_OK;
 }
