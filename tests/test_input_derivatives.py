@@ -117,6 +117,36 @@ def test_zero_derivatives_of_u_are_the_held_input_bit_for_bit(raw_plant):
     assert np.array_equal(ctypes_run(raw_plant, inputs, 2), ctypes_run(raw_plant, INPUTS[2], 0))
 
 
+def test_derivatives_apply_to_their_step_only(raw_plant):
+    """Derivatives set before one step are gone after it (FMI 2.0 section 4.2.1: they are for the
+    step from the current communication point): a second step without a derivative call equals,
+    bit for bit, one after the derivatives were set to 0 by hand, and differs from one after they
+    were set again."""
+    names = continuous_inputs(raw_plant)
+    refs = vr_array([raw_plant.vr[n] for n in names])
+    orders = (c_int * len(names))(*[1] * len(names))
+
+    def second_step_y(again):
+        c = raw_plant.instantiate("expiry")
+        assert c and raw_plant.initialize(c) == 0
+        values = {"u": 5.0, "F_ext": 100.0}
+        assert raw_plant.fmi2SetReal(c, refs, len(names), (c_double * len(names))(*[values[n] for n in names])) == 0
+        rates = (c_double * len(names))(*[{"u": 400.0, "F_ext": 5e4}[n] for n in names])
+        assert raw_plant.fmi2SetRealInputDerivatives(c, refs, len(names), orders, rates) == 0
+        assert raw_plant.fmi2DoStep(c, 0.0, H, 1) == 0
+        if again is not None:
+            again_rates = (c_double * len(names))(*[again] * len(names))
+            assert raw_plant.fmi2SetRealInputDerivatives(c, refs, len(names), orders, again_rates) == 0
+        assert raw_plant.fmi2DoStep(c, H, H, 1) == 0, raw_plant.messages()
+        status, (y,) = raw_plant.get(c, "y_true")
+        assert status == 0
+        raw_plant.free_instance(c)
+        return y
+
+    assert second_step_y(None) == second_step_y(0.0)
+    assert second_step_y(None) != second_step_y(400.0)
+
+
 # --- OMSimulator with its input extrapolation, behind a controller with output derivatives ------
 
 RAMP_SOURCES = Path(__file__).resolve().parent / "ramp_fmu"
