@@ -246,6 +246,17 @@ def test_badness_is_the_larger_ratio_to_target_and_infinite_when_saturated():
     assert badness({**m, "finite": False}, "0.4pi") == math.inf
 
 
+def test_on_target_is_smooth_and_within_the_papers_error():
+    """A run is smooth when its command is within the targets (finite, du_rms <= 0.05 V, no
+    saturation after 1 s), and on target when it is smooth and its mean |e| within the paper's
+    (4.19e-4 m at 0.2pi, 7.22e-4 m at 0.4pi); each condition alone can take it off."""
+    from l1_pneumatic_cosim.study.bench_sensing import is_smooth, on_target
+    m = {"finite": True, "mean_abs_e": 5e-4, "du_rms_all": 0.05, "sat_after_1s": 0.0}
+    assert is_smooth(m) and on_target(m, "0.4pi") and not on_target(m, "0.2pi")
+    for off in ({"du_rms_all": 0.051}, {"sat_after_1s": 1e-4}, {"finite": False}):
+        assert not is_smooth({**m, **off}) and not on_target({**m, **off}, "0.4pi")
+    assert is_smooth({**m, "mean_abs_e": 1.0}) and not on_target({**m, "mean_abs_e": 7.3e-4}, "0.4pi")
+
 
 @pytest.mark.parametrize("share, shown", [(0.0, None), (0.00034, "sat 0.03 %"), (0.0049, "sat 0.5 %"),
                                           (0.063, "sat 6 %")])

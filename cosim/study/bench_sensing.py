@@ -107,9 +107,13 @@ def signal_metrics(t, e, u, u_max: float, mean_abs_e: float) -> dict:
             "sat_after_1s": health(t, e, u, u_max, (1.0, t[-1]))["saturation_fraction"], "finite": finite}
 
 
+def is_smooth(m: dict) -> bool:
+    """The run's command within the targets: finite, du_rms within its target, no saturation after 1 s."""
+    return m["finite"] and m["du_rms_all"] <= TARGET_DU_RMS and m["sat_after_1s"] == 0.0
+
+
 def on_target(m: dict, trajectory: str) -> bool:
-    return (m["finite"] and m["mean_abs_e"] <= TARGET_MEAN_ABS_E[trajectory] and m["du_rms_all"] <= TARGET_DU_RMS
-            and m["sat_after_1s"] == 0.0)
+    return is_smooth(m) and m["mean_abs_e"] <= TARGET_MEAN_ABS_E[trajectory]
 
 
 def hits(runs: dict) -> int:
@@ -209,8 +213,7 @@ def adaptation_against_fixed(structure: str, fixed_ov: dict) -> tuple[list[str],
     wins, nominal = [], error_ratio(fixed, adaptive, "nominal")
     for case in cases():
         r = error_ratio(fixed, adaptive, case.name)
-        smooth = [all(m[(case.name, t)]["finite"] and m[(case.name, t)]["du_rms_all"] <= TARGET_DU_RMS
-                      and m[(case.name, t)]["sat_after_1s"] == 0.0 for t in TRAJECTORIES) for m in (adaptive, fixed)]
+        smooth = [all(is_smooth(m[(case.name, t)]) for t in TRAJECTORIES) for m in (adaptive, fixed)]
         if r >= 2.0 or (smooth[0] and not smooth[1]):
             wins.append(case.name)
         lines.append(f"| {case.name} | " + " | ".join(_cell(m[(case.name, t)], t) for m in (adaptive, fixed)
@@ -261,7 +264,7 @@ def observer_gain_oracle() -> tuple[list[str], dict]:
     for name, plant in ORACLE_PLANTS:
         runs = {g: measure("l1-bench", "0.2pi", "bench", {"controller.Omega_n": g}, plant=plant) for g in ORACLE_GAINS}
         lines.append(f"| {name} | " + " | ".join(_cell(m, "0.2pi") for m in runs.values()) + " |")
-        smooth = {g: m for g, m in runs.items() if badness(m, "0.2pi") < float("inf") and m["du_rms_all"] <= TARGET_DU_RMS}
+        smooth = {g: m for g, m in runs.items() if is_smooth(m)}
         g = min(smooth, key=lambda k: smooth[k]["mean_abs_e"])
         shipped = measure("l1-bench", "0.2pi", "bench", plant=plant)["mean_abs_e"]
         best[name] = (g, smooth[g]["mean_abs_e"], shipped)
