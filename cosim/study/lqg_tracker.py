@@ -331,7 +331,7 @@ def _off_text(runs: dict) -> str:
     """The scenarios other than dry friction that runs miss, each grid plant with its gain, and where they lie."""
     names = [c.name for c in cases()]
     ratios = {c.name: gain_ratio(c) for c in cases()}
-    off = sorted({n for (n, t), m in runs.items() if n != FRICTION_CASE and not on_target(m, t)}, key=names.index)
+    off = sorted({n for n in _smooth_names() for t in TRAJECTORIES if not on_target(runs[(n, t)], t)}, key=names.index)
     on_grid = [n for n in names if ratios[n] is not None]
     extremes = {min(on_grid, key=ratios.get), max(on_grid, key=ratios.get)}
     where = ("the grid's lowest and highest input gain (of s', with C_max / M), the farthest from its model's"
@@ -355,8 +355,8 @@ def subsection(res: dict) -> list[str]:
     est_lo, est_hi = accuracy_gain(res, est["bench"], _smooth_names())
     worst = min((default_runs[(n, t)]["mean_abs_e"] / est["bench"][(n, t)]["mean_abs_e"], n, t)
                 for n in _smooth_names() for t in TRAJECTORIES)
-    est_du = [m["du_rms_all"] for (n, _), m in est["noisy-bench"].items() if n != FRICTION_CASE]
-    default_du = [m["du_rms_all"] for (n, _), m in res["noisy-bench"]["mine"].items() if n != FRICTION_CASE]
+    est_du = [est["noisy-bench"][(n, t)]["du_rms_all"] for n in _smooth_names() for t in TRAJECTORIES]
+    default_du = [res["noisy-bench"]["mine"][(n, t)]["du_rms_all"] for n in _smooth_names() for t in TRAJECTORIES]
     est_missed = {n for runs in est.values() for (n, t), m in runs.items() if not on_target(m, t)}
     n_vel, n_hf = nominal_readings()
     fr_laws = [_run(FRICTION_CASE, t, "bench", "estimated", _tuning_key(TUNING), False)[1] for t in TRAJECTORIES]
