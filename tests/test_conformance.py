@@ -324,11 +324,13 @@ def test_win64_binary_is_self_contained_and_exports_its_api_only(any_fmu, tmp_pa
 @pytest.mark.slow       # compiles the FMUs
 def test_sources_build_warning_free_for_gcc_and_mingw(any_fmu, tmp_path):
     """The shipped sources/all.c alone compiles without a warning under -Wall -Wextra -pedantic
-    (an FMI 3.0 source FMU with the importer's fmi3*.h headers: here fmpy's copy)."""
+    -Wshadow (an FMI 3.0 source FMU with the importer's fmi3*.h headers: here fmpy's copy).
+    -Wshadow because the amalgamation puts every C file in one scope: a name one file declares
+    at file scope must not be one another file uses for its own."""
     zipfile.ZipFile(any_fmu).extractall(tmp_path)
     compilers = [c for c in ("gcc", "x86_64-w64-mingw32-gcc") if shutil.which(c)]
     for cc in compilers:
-        proc = subprocess.run([cc, "-std=c99", "-O2", "-Wall", "-Wextra", "-pedantic", "-c",
+        proc = subprocess.run([cc, "-std=c99", "-O2", "-Wall", "-Wextra", "-pedantic", "-Wshadow", "-c",
                                f"-I{tmp_path / 'sources'}", f"-I{fmu_build.FMI_HEADERS_DIR}",
                                str(tmp_path / "sources" / "all.c"), "-o", str(tmp_path / "all.o")],
                               capture_output=True, text=True)
