@@ -7,7 +7,9 @@ from __future__ import annotations
 
 import math
 import random
+import re
 import shutil
+from pathlib import Path
 from ctypes import byref, c_char, c_char_p, c_double, c_int, c_size_t, c_void_p
 
 import numpy as np
@@ -15,7 +17,7 @@ import pytest
 
 from l1_pneumatic_cosim.fmu import build
 from l1_pneumatic_cosim.fmu.checks.binaries import FMI2_CS_FUNCTIONS, FMI2_ME_FUNCTIONS, FMI3_FUNCTIONS
-from fmu_util import ABSURD_INPUTS, STATE_FIELDS, RawFMU, RawFMU3, vr_array
+from fmu_util import ABSURD_INPUTS, STATE_FIELDS, RawFMU, RawFMU3, serialized_data, vr_array
 
 OK, DISCARD, ERROR = 0, 2, 3
 MODELS = ["PneumaticActuator", "L1FuzzyController", "PIDController"]
@@ -455,6 +457,118 @@ def test_foreign_and_corrupted_states_are_rejected(fmu_dir):
     for m, f in fs.items():
         f.free_instance(comps[m])
 
+
+
+# --- states with a valid checksum whose content is impossible ------------------------------------
+
+def fnv1a64(data: bytes) -> int:
+    """The 64-bit FNV-1a hash (its published offset basis and prime), the serialized state's checksum."""
+    h = 0xCBF29CE484222325
+    for b in data:
+        h = ((h ^ b) * 0x100000001B3) & 0xFFFFFFFFFFFFFFFF
+    return h
+
+
+def resealed(blob: bytes, patches: dict[int, bytes]) -> bytes:
+    """blob with bytes of its instance data replaced (offset into the data -> bytes) and its checksum
+    made right again, so that only the checks behind the checksum can refuse it."""
+    out = bytearray(blob)
+    for offset, value in patches.items():
+        out[STATE_FIELDS["data"] + offset:STATE_FIELDS["data"] + offset + len(value)] = value
+    out[-8:] = fnv1a64(bytes(out[:-8])).to_bytes(8, "little")
+    return bytes(out)
+
+
+def header_define(f: RawFMU, name: str) -> int:
+    """A #define of the FMU's generated sources/variables.h."""
+    text = (Path(f.folder) / "sources" / "variables.h").read_text()
+    return int(re.search(rf"#define {name} (\d+)", text).group(1))
+
+
+def data_offsets(f: RawFMU, blob_of) -> dict:
+    """Where FmuData's fields lie in a serialized state's data, each found by a value put there
+    through the API (blob_of(values, derivatives) serializes an instance given them): the time,
+    the value table (indexed by value reference) and the input-derivative table ([vr][order - 1])."""
+    slots = max(header_define(f, "MAX_INPUT_DERIVATIVE_ORDER"), 1)
+    name = first(f, "input")
+    data = bytes(serialized_data(blob_of({name: 0.123456789}, {})))
+    values = data.index(np.float64(0.123456789).tobytes()) - 8 * f.vr[name]
+    derivatives = values + 8 * header_define(f, "N_VARIABLES")
+    interpolated = INTERPOLATED.get(f.identifier)
+    if interpolated:      # the table where a derivative set through the API lands
+        data = bytes(serialized_data(blob_of({}, {interpolated: (2, 987.654321)})))
+        assert data.index(np.float64(987.654321).tobytes()) == derivatives + 8 * (slots * f.vr[interpolated] + 1)
+    return {"time": 8, "values": values, "derivatives": derivatives, "slots": slots}
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_states_resealed_with_impossible_content_are_refused(fmu_dir, model):
+    """A serialized state whose checksum is right but whose content no instance can reach (a phase
+    that is none or two, a time or value that is not finite, a derivative of a variable that
+    takes none) is refused with a message; the same state
+    resealed with content an instance can reach (a derivative it takes) is taken, and the
+    derivative applies to the next step as if set through the API."""
+    f = RawFMU(fmu_dir / f"{model}.fmu")
+    c = f.instantiate(model)
+    assert f.initialize(c, start=0.25) == OK
+
+    def blob_of(values: dict, derivatives: dict) -> bytes:
+        assert f.set(c, **values) == OK
+        for name, (order, value) in derivatives.items():
+            assert f.fmi2SetRealInputDerivatives(c, vr_array([f.vr[name]]), 1, (c_int * 1)(order),
+                                                 (c_double * 1)(value)) == OK
+        state = f.get_state(c)[1]
+        blob = f.serialize(c, state)[1]
+        assert f.free_state(c, state) == OK
+        return blob
+
+    at = data_offsets(f, blob_of)
+    blob = blob_of({}, {})
+    data = serialized_data(blob)
+    assert np.frombuffer(data[8:16].tobytes())[0] == 0.25       # the time where data_offsets says
+    output = first(f, "output")
+    impossible = {
+        "phase 0": ({0: (0).to_bytes(4, "little")}, "phase 0"),
+        "two phases": ({0: (4 | 2).to_bytes(4, "little")}, "phase 6"),
+        "no such phase": ({0: (128).to_bytes(4, "little")}, "phase 128"),
+        "time NaN": ({at["time"]: np.float64("nan").tobytes()}, "is not finite"),
+        "output inf": ({at["values"] + 8 * f.vr[output]: np.float64("inf").tobytes()}, f"{output} is not finite"),
+        "a derivative of an output": ({at["derivatives"] + 8 * at["slots"] * f.vr[output]: np.float64(1.0).tobytes()},
+                                      f"derivative of {output}, which takes none"),
+    }
+    if model not in INTERPOLATED:          # its inputs are held over each step: they take none
+        held = first(f, "input")
+        impossible["a derivative of a held input"] = (
+            {at["derivatives"] + 8 * at["slots"] * f.vr[held]: np.float64(1.0).tobytes()},
+            f"derivative of {held}, which takes none")
+    for case, (patch, message) in impossible.items():
+        n_log = len(f.log)
+        assert f.deserialize(c, resealed(blob, patch))[0] == ERROR, case
+        assert len(f.log) > n_log and "corrupted" in f.messages()[-1] and message in f.messages()[-1], \
+            (case, f.messages()[-1])
+    assert f.deserialize(c, resealed(blob, {}))[0] == OK        # resealing alone changes nothing
+    earlier = bytearray(blob)       # a state of the format before: its magic "L1PCST02"
+    earlier[6:8] = b"02"
+    assert f.deserialize(c, bytes(earlier))[0] == ERROR
+    assert "serialized by an earlier build (format 02; this build reads 03)" in f.messages()[-1]
+
+    name = INTERPOLATED.get(model)
+    if name:            # a derivative the input takes: taken, and it drives the next step
+        entry = at["derivatives"] + 8 * (at["slots"] * f.vr[name] + 1)
+        ok, state = f.deserialize(c, resealed(blob, {entry: np.float64(4.0e5).tobytes()}))
+        assert ok == OK and f.fmi2SetFMUstate(c, state) == OK
+        assert f.fmi2DoStep(c, 0.25, 1e-3, 1) == OK
+        restored = f.get(c, "a")[1]
+        assert f.deserialize(c, blob)[0] == OK
+        ok, state = f.deserialize(c, blob)
+        assert f.fmi2SetFMUstate(c, state) == OK
+        assert f.fmi2SetRealInputDerivatives(c, vr_array([f.vr[name]]), 1, (c_int * 1)(2),
+                                             (c_double * 1)(4.0e5)) == OK
+        assert f.fmi2DoStep(c, 0.25, 1e-3, 1) == OK
+        through_api = f.get(c, "a")[1]
+        assert f.fmi2SetFMUstate(c, state) == OK and f.fmi2DoStep(c, 0.25, 1e-3, 1) == OK
+        assert restored == through_api != f.get(c, "a")[1]
+    f.free_instance(c)
 
 # --- FMI 2.0 Model Exchange (the plant) ----------------------------------------------------------
 

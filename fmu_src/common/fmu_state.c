@@ -18,7 +18,8 @@
  * fingerprint of the headers that lay out FmuData (MODEL_STATE_LAYOUT: so a state of a build
  * whose data differs is refused, not misread), payload size, the FmuData bytes, and an FNV-1a
  * checksum over all that precedes it (so corruption is caught). */
-#define STATE_MAGIC "L1PCST02"
+#define STATE_MAGIC "L1PCST03" /* the last two characters: the format (03: FNV-1a's published offset basis) */
+#define MAGIC_FAMILY 6          /* "L1PCST": a state of this project, in one format or another */
 #define TOKEN_FIELD 48
 #define LAYOUT_FIELD 16
 #define STATE_HEADER (8 + TOKEN_FIELD + LAYOUT_FIELD + 8)
@@ -26,7 +27,7 @@ typedef char layout_fits_its_field[sizeof MODEL_STATE_LAYOUT <= LAYOUT_FIELD + 1
 #define SERIALIZED_SIZE (STATE_HEADER + sizeof(FmuData) + 8)
 
 static uint64_t fnv1a(const unsigned char *bytes, size_t n) {
-    uint64_t h = 1469598103934665603ull;
+    uint64_t h = 14695981039346656037ull; /* FNV-1a 64: offset basis, then the prime */
     for (size_t i = 0; i < n; i++) h = (h ^ bytes[i]) * 1099511628211ull;
     return h;
 }
@@ -191,6 +192,11 @@ FmuStatus fmu_deserialize_state(FmuInstance *inst, const char *function, unsigne
     }
     char token[TOKEN_FIELD + 1] = {0}, layout[LAYOUT_FIELD + 1] = {0};
     uint64_t payload = 0, sum = 0;
+    if (size >= 8 && memcmp(in, STATE_MAGIC, MAGIC_FAMILY) == 0 && memcmp(in, STATE_MAGIC, 8) != 0) {
+        LOG_ERROR(inst, "%s: the state was serialized by an earlier build (format %.2s; this build reads %s)",
+                  function, (const char *)in + MAGIC_FAMILY, STATE_MAGIC + MAGIC_FAMILY);
+        return FMU_ERROR;
+    }
     if (size != SERIALIZED_SIZE || memcmp(in, STATE_MAGIC, 8) != 0) {
         LOG_ERROR(inst, "%s: not a serialized %s state (%zu bytes)", function, MODEL_IDENTIFIER, size);
         return FMU_ERROR;
@@ -227,6 +233,19 @@ FmuStatus fmu_deserialize_state(FmuInstance *inst, const char *function, unsigne
             LOG_ERROR(inst, "%s: the serialized state is corrupted (%s is not finite)", function, FMU_VARIABLES[i].name);
             return FMU_ERROR;
         }
+        /* only what fmu_set_input_derivatives accepts: the next step would apply anything else */
+        const FmuVariable *var = &FMU_VARIABLES[i];
+        int takes = core_is_independent((unsigned)i) || var->causality != FMU_INPUT ? 0 : var->max_derivative_order;
+        for (size_t k = (size_t)takes; k < FMU_DERIVATIVE_SLOTS; k++)
+            if (data.input_derivatives[i][k] != 0.0) {
+                if (takes > 0)
+                    LOG_ERROR(inst, "%s: the serialized state is corrupted (it holds a derivative of order %zu of %s, "
+                              "which takes them up to order %d)", function, k + 1, var->name, takes);
+                else
+                    LOG_ERROR(inst, "%s: the serialized state is corrupted (it holds a derivative of %s, which takes "
+                              "none)", function, var->name);
+                return FMU_ERROR;
+            }
     }
     return store_state(inst, function, state, &data);
 }
