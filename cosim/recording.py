@@ -136,12 +136,23 @@ def _unended(path: Path, begin: str, end: str) -> str:
     return f"{path} has {begin} but no {end} after it"
 
 
+def _refuse_a_file_in_the_way(folder: Path) -> None:
+    """CosimError if `folder`, or a folder it would be created in, is a file (mkdir would only
+    say 'File exists' or 'Not a directory')."""
+    if folder.exists() and not folder.is_dir():
+        raise CosimError(f"output folder {folder} is a file")
+    for parent in folder.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise CosimError(f"cannot write the output folder {folder}: {parent} is a file, not a folder")
+            return
+
+
 def check_writable(folder: str | Path) -> Path:
     """CosimError unless `folder` is (or can be created as) a folder this process can write
     into; creates it. For a command that writes there only after its work."""
     folder = Path(folder)
-    if folder.exists() and not folder.is_dir():
-        raise CosimError(f"output folder {folder} is a file")
+    _refuse_a_file_in_the_way(folder)
     try:
         folder.mkdir(parents=True, exist_ok=True)
         tempfile.TemporaryFile(dir=folder).close()
@@ -227,8 +238,7 @@ class StagedFolder:
 
     def __enter__(self) -> Path:
         target = self.target
-        if target.exists() and not target.is_dir():
-            raise CosimError(f"output folder {target} is a file")
+        _refuse_a_file_in_the_way(target)
         home = target if target.is_dir() else target.parent
         try:
             home.mkdir(parents=True, exist_ok=True)

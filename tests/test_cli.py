@@ -299,6 +299,7 @@ def test_study_refuses_bad_options_before_any_run(tmp_path, fmu_dir, monkeypatch
 
 @pytest.mark.parametrize("argv,msg", [
     (["build", "--fmu-dir", "FILE"], "output folder FILE is a file"),
+    (["build", "--fmu-dir", "FILE/fmus"], "output folder FILE/fmus: FILE is a file, not a folder"),
     (["bench", "--out", "FILE", "--no-omsimulator"], "output folder FILE is a file"),
     (["bench", "--out", "new", "--readme", "NOBLOCK", "--no-omsimulator"], "has no block <!-- bench"),
 ])

@@ -214,6 +214,9 @@ def test_output_problems_are_found_before_the_run(tmp_path, fmu_dir, capsys):
     readme.write_text("no block here\n")
     for argv, msg in ((["run", "--out", str(tmp_path / "file")], "is a file"),
                       (["paper", "--out", str(tmp_path / "file")], "is a file"),
+                      (["run", "--out", str(tmp_path / "file" / "sub")], f"{tmp_path / 'file'} is a file, not a folder"),
+                      (["paper", "--out", str(tmp_path / "file" / "a" / "b")],
+                       f"{tmp_path / 'file'} is a file, not a folder"),
                       (["paper", "--out", str(tmp_path / "p"), "--readme", str(readme)], "has no block")):
         assert main([*argv, "--fmu-dir", str(fmu_dir), "--no-build"]) == 1
         err = capsys.readouterr().err
