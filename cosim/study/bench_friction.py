@@ -1,6 +1,7 @@
 """The subsection "Dry friction" of the study's bench-adaptive section (study.bench_adaptive): what
 friction does to the default and its model gain, what each lever available does (a table of runs,
-bench sensing; a dither among them, study.friction_dither), the default retuned for friction alone (study.friction_search) and switched to that retune
+bench sensing; a dither among them, study.friction_dither), how much friction the default and
+`l1-bench` take around that plant (study.friction_map), the default retuned for friction alone (study.friction_search) and switched to that retune
 by an ideal friction detector (study.friction_switch), and the upper bound
 for friction compensation (study.friction_oracle) with its figure of one reversal, and the Coulomb level
 learned from bench signals with what compensating it does (study.friction_learned); beside the observer's
@@ -28,6 +29,7 @@ from l1_pneumatic_cosim.study.friction_damping import (DELAYED_POLES, DELAYED_TR
                                                        SEARCHED_ROW, bench_resolution, damping_intro, damping_note,
                                                        damping_t4_clause, damping_table, latency_runs,
                                                        off_friction_runs)
+from l1_pneumatic_cosim.study import friction_map
 from l1_pneumatic_cosim.study.friction_dither import DITHER_LEVERS, dither_note
 from l1_pneumatic_cosim.study.friction_learned import (BENCH_LAWS, learned_figure, learned_note, learned_reversal_figure,
                                                        learned_table, reversal_note)
@@ -532,7 +534,7 @@ def t4_note() -> str:
             f"du_rms over its target); the default and `l1-bench` spend {spans['per_stop'][0]:.1f}-"
             f"{spans['per_stop'][1]:.1f} V^2 of du^2 a stop where the run's budget allows {spans['allowed'][0]:.2f}-"
             f"{spans['allowed'][1]:.2f} V^2 a stop (\"What each stop costs\"); " + damping_t4_clause()
-            + latency_t4_clause())
+            + latency_t4_clause() + friction_map.t4_clause())
 
 
 def latency_t4_clause() -> str:
@@ -573,6 +575,7 @@ def friction_subsection(res: dict, img_dir) -> list[str]:
         *fr_lines, "",
         friction_summary(fr_runs), "",
         dither_note(fr_runs, {t: fr_runs[(FIXED_WHAT, t)] for t in TRAJECTORIES}), "",
+        *friction_map_part(), "",
         *speed_lines, "",
         observer_speed_note(speed_runs), "",
         damping_intro(), "",
@@ -603,6 +606,17 @@ def friction_subsection(res: dict, img_dir) -> list[str]:
         figure_note(reversal_figure(img_dir / FIGURE_FRICTION, oracle_runs)), "",
         *learned_part(oracle_runs, img_dir),
     ]
+
+
+def friction_map_part() -> list[str]:
+    """The paragraph on how much friction the default and `l1-bench` take (study.friction_map): its
+    lead, the table over the Coulomb level and the Stribeck excess, and the note that reads it."""
+    runs = {s: friction_map.map_runs(s) for s in BENCH_SENSINGS}
+    return ["**How much friction the laws take.** The robustness case is one plant. Around it, the Coulomb "
+            "level F_c and the Stribeck excess F_s - F_c (v_s 10 mm/s as there, the perturbation on; "
+            "study.friction_map):", "",
+            *friction_map.map_table(runs), "",
+            friction_map.map_note(runs)]
 
 
 def learned_part(oracle_runs: dict, img_dir) -> list[str]:
