@@ -17,7 +17,11 @@ over the sample (dither included), and every filter a first-order section with c
                 gain_vel = (<v u><p p> - <v p><u p>) / (<u u><p p> - <u p>^2)   (vel_pressure = 1), or
                 gain_vel = <v u> / <u u>   (vel_pressure = 0, or while <u u><p p> - <u p>^2 <= DET_MIN <u u><p p>:
                 on u alone)
-    model gain  after gain_warmup: Omega_k+1 = LP_model_tau(clamp(max(k_vel gain_vel, k_hf gain_hf),
+    hunting     c = LP_hunt_lp(LP_hunt_lp(r_k - r_k-1)), chatter = sqrt(LP_hunt_tau(c^2)), r the law's command
+                before the dither (0 change at the first sample); after gain_warmup, with hunt_floor > Omega_lo:
+                floor_k = hunt_floor - (hunt_floor - floor_k-1) e^(-Ts/hunt_rise) while chatter > hunt_level,
+                else floor_k = Omega_lo + (floor_k-1 - Omega_lo) e^(-Ts/hunt_fall); floor starts at Omega_lo
+    model gain  after gain_warmup: Omega_k+1 = LP_model_tau(clamp(max(k_vel gain_vel, k_hf gain_hf, floor),
                 Omega_lo, Omega_hi)), from Omega_n
 
 The first sample sets the filters' previous inputs to its own values (no start-up step). This
@@ -80,6 +84,12 @@ class GainEstimatorParams:
     Omega_n: float = 40.0       # start of the model gain
     Omega_lo: float = 2.8
     Omega_hi: float = 280.0
+    hunt_floor: float = 40.0    # the model gain the floor rises to while the command hunts (<= Omega_lo: none)
+    hunt_level: float = 0.04    # V, the chatter above which the command hunts
+    hunt_lp: float = 250.0      # rad/s, the two low-passes on the change of the law's command
+    hunt_tau: float = 0.3       # s, the chatter's mean square
+    hunt_rise: float = 0.05     # s
+    hunt_fall: float = 5.0      # s
 
 
 @dataclass
@@ -103,6 +113,10 @@ class GainEstimator:
         self._sums = {k: _LowPass(math.exp(-p.Ts / p.vel_tau)) for k in ("vu", "uu", "vp", "up", "pp")}
         self._model = _LowPass(math.exp(-p.Ts / p.model_tau), p.Omega_n)
         self.gain_hf = self.gain_vel = 0.0
+        self._hunt_lp = [_LowPass(c(p.hunt_lp)) for _ in range(2)]
+        self._hunt_power = _LowPass(math.exp(-p.Ts / p.hunt_tau))
+        self._raw_prev = None
+        self.chatter, self.floor = 0.0, p.Omega_lo
         self.Omega = p.Omega_n
         self.n_fresh = 0
         self.phase = 0
@@ -118,8 +132,24 @@ class GainEstimator:
         self.phase = (self.phase + 1) % self.p.dither_N
         return self.p.dither_A * math.sin(2.0 * math.pi * self.phase / self.p.dither_N)
 
-    def update(self, y: float, y_ref: float, u: float, phasor: complex, dp: float = 0.0) -> float:
-        """Takes one fresh sample (dp: p_P - p_N in Pa); returns the model gain."""
+    def _hunting(self, raw: float, warm: bool) -> None:
+        """The chatter of the law's command raw and, once warm, the floor it moves."""
+        p = self.p
+        du = 0.0 if self._raw_prev is None else raw - self._raw_prev
+        z = self._hunt_lp[1](self._hunt_lp[0](du))
+        self.chatter = math.sqrt(self._hunt_power(z * z))
+        self._raw_prev = raw
+        if not warm or not p.hunt_floor > p.Omega_lo:
+            return
+        if self.chatter > p.hunt_level:
+            self.floor = p.hunt_floor - (p.hunt_floor - self.floor) * math.exp(-p.Ts / p.hunt_rise)
+        else:
+            self.floor = p.Omega_lo + (self.floor - p.Omega_lo) * math.exp(-p.Ts / p.hunt_fall)
+
+    def update(self, y: float, y_ref: float, u: float, phasor: complex, dp: float = 0.0,
+               raw: float | None = None) -> float:
+        """Takes one fresh sample (dp: p_P - p_N in Pa; raw: the law's next command before the dither,
+        None: no hunting floor); returns the model gain."""
         p = self.p
         mags = []
         for i, x in enumerate((y - y_ref, u)):
@@ -146,9 +176,12 @@ class GainEstimator:
             self.gain_vel = (S["vu"] * S["pp"] - S["vp"] * S["up"]) / det
         elif S["uu"] > 0.0:          # on u alone: vel_pressure 0, or pressures that do not move
             self.gain_vel = S["vu"] / S["uu"]
+        warm = (self.n_fresh + 1) * p.Ts > p.gain_warmup
+        if raw is not None:
+            self._hunting(raw, warm)
         self._y_prev, self._dp_prev = y, dp
         self.n_fresh += 1
-        if self.n_fresh * p.Ts > p.gain_warmup:
-            target = min(max(max(p.k_vel * self.gain_vel, p.k_hf * self.gain_hf), p.Omega_lo), p.Omega_hi)
-            self.Omega = self._model(target)
+        if warm:
+            need = max(max(p.k_vel * self.gain_vel, p.k_hf * self.gain_hf), self.floor)
+            self.Omega = self._model(min(max(need, p.Omega_lo), p.Omega_hi))
         return self.Omega

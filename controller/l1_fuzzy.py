@@ -147,6 +147,8 @@ class L1Params(GainEstimatorParams):
             raise ValueError("need sensing and obs_input in (0, 1) and obs_w0 > 0")
         if not (self.lockin_tau > 0.0 and self.vel_tau > 0.0 and self.model_tau > 0.0):
             raise ValueError("need lockin_tau, vel_tau and model_tau > 0")
+        if not (self.hunt_lp > 0.0 and self.hunt_tau > 0.0 and self.hunt_rise > 0.0 and self.hunt_fall > 0.0):
+            raise ValueError("need hunt_lp, hunt_tau, hunt_rise and hunt_fall > 0")
         if not (isinstance(self.dither_N, int) and 4 <= self.dither_N <= DITHER_N_MAX):
             raise ValueError(f"dither_N must be an integer in 4 .. {DITHER_N_MAX}")
         if self.vel_pressure not in (0, 1) or self.lockin_comb not in (0, 1):
@@ -217,6 +219,7 @@ class L1FuzzyController:
         self.K_eff = 0.0                             # variant 5: the normalised filter gain of the last sample
         self.estimator = GainEstimator(p.gain_estimator_params())   # variant 6
         self.gain_hf = self.gain_vel = 0.0           # variant 6: the estimates after the last sample
+        self.chatter, self.Omega_floor = 0.0, p.Omega_lo   # variant 6: the hunting detector after it
         self._fresh = False                          # variant 6: this step has one sample (fresh inputs)
         self.observer = Observer(p.obs_w0, p.Ts, 2 if p.obs_input == 1 else 3)   # bench sensing
         self.v_est = self.a_est = 0.0                # bench sensing: the estimates of the last sample
@@ -424,12 +427,13 @@ class L1FuzzyController:
         raw = self._filter2_raw(r, p.K_pc)
         phasor = est.phasor()
         if self._fresh:
-            self.Omega_hat = est.update(float(y), float(y_ref), u, phasor, float(p_P) - float(p_N))
+            self.Omega_hat = est.update(float(y), float(y_ref), u, phasor, float(p_P) - float(p_N), raw)
         self.u = _clamp(raw + est.dither(), -p.u_max, p.u_max)
         self._first = False
         self._s_prev, self._m_prev = s, m
         self.s, self.d, self.a_used = s, d, float(a)
         self.gain_hf, self.gain_vel = est.gain_hf, est.gain_vel
+        self.chatter, self.Omega_floor = est.chatter, est.floor
         return self.u
 
     def _update5(self, y_ref, y_ref_d, y_ref_dd, y_ref_ddd, y, v, a, p_P, p_N) -> float:
@@ -476,6 +480,7 @@ class L1FuzzyController:
           u          output at sample k = state u_k *before* update k (what the FMU
                      shows at t_k); u_next[k] = u_{k+1} = u[k+1]
           s, d, s_tilde, eta, s_hat, Omega_hat, theta_norm, sigma_hat, a_used, beta, K_eff   after update k
+          gain_hf, gain_vel, chatter, Omega_floor              variant 6, after update k
           theta_hat, phi                                     (N, 27), after update k
         With reset=True (default) the controller is reset first.
         """
@@ -486,7 +491,8 @@ class L1FuzzyController:
         if any(c.shape != (n,) for c in cols):
             raise ValueError("inputs must be 1-D arrays of equal length")
         scalars = ("u", "u_next", "s", "d", "s_tilde", "eta", "s_hat", "Omega_hat",
-                   "theta_norm", "sigma_hat", "a_used", "beta", "K_eff", "gain_hf", "gain_vel")
+                   "theta_norm", "sigma_hat", "a_used", "beta", "K_eff", "gain_hf", "gain_vel", "chatter",
+                   "Omega_floor")
         out = {k: np.empty(n) for k in scalars}
         out["theta_hat"] = np.empty((n, N_RULES))
         out["phi"] = np.empty((n, N_RULES))

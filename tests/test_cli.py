@@ -134,7 +134,7 @@ def test_paper_tables_and_figures(tmp_path, fmu_dir, capsys):
     tables = (out / "tables.md").read_text()
     assert "Table 1." in tables and "Table 2." in tables and "[5 s, 5.5 s]" in tables
     rows = ("| L1 default: variant 6 (linear law, its model gain adapted from bench signals; dither 0.05 V, k_vel 720, "
-            "k_hf 0.38) |",
+            "k_hf 0.38, hunting floor 40) |",
             "| l1-bench: fixed linear law (variant 4, lambda 12, K_pc 4, z_D 20) on the observer (obs_w0 100, input gain "
             "Omega_n 40, stiffness obs_k 1262); adaptive parts off |",
             "| L1 variant 5 (the former exact-state default: input-gain estimate normalising the loop gain), Omega_rate 1, "

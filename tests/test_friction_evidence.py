@@ -105,8 +105,8 @@ def test_observer_speed_note_reads_the_crossing_and_the_verdict_from_the_runs():
 
 def test_t4_note_names_the_nearest_row_and_the_price_of_a_stop(monkeypatch):
     from l1_pneumatic_cosim.study import bench_friction as bf
-    # row 5 is 1.3x off in its worse trajectory (e), row 2 1.4x (du): row 5 is the nearest
-    runs = _made_up_lever_runs({5: 1.3, 2: 0.5}, {5: 0.9, 2: 1.4})
+    # row 6 is 1.3x off in its worse trajectory (e), row 2 1.4x (du): row 6 is the nearest
+    runs = _made_up_lever_runs({6: 1.3, 2: 0.5}, {6: 0.9, 2: 1.4})
     shipped = [what for what, _, ov in bf.FRICTION_LEVERS if not ov]
     for k, what in enumerate(shipped):        # 10 stops; 0.1 / 0.2 V over 15000 steps: 150 / 600 V^2
         for t in ("0.2pi", "0.4pi"):
@@ -114,10 +114,11 @@ def test_t4_note_names_the_nearest_row_and_the_price_of_a_stop(monkeypatch):
     monkeypatch.setattr(bf, "friction_table", lambda: ([], runs))
     monkeypatch.setattr(bf, "damping_t4_clause", lambda: "the damping law's clause")   # its own test
     monkeypatch.setattr(bf, "latency_t4_clause", lambda: "; the latency clause")        # its own test
+    monkeypatch.setattr(bf.friction_map, "t4_clause", lambda: "; the map's clause")     # tests/test_friction_map.py
     text = bf.t4_note()
-    assert text.endswith("(\"What each stop costs\"); the damping law's clause; the latency clause")
+    assert text.endswith("(\"What each stop costs\"); the damping law's clause; the latency clause; the map's clause")
     assert text.startswith(f"the nearest to target of the dry-friction table's rows in both trajectories is "
-                           f"{bf.FRICTION_LEVERS[5][0]}: x1.30 / x1.30 of its targets")
+                           f"{bf.FRICTION_LEVERS[6][0]}: x1.30 / x1.30 of its targets")
     # 150 / 10 = 15 and 600 / 10 = 60 V^2 a stop; 37.5 / 10 = 3.75 allowed for both
     assert "spend 15.0-60.0 V^2 of du^2 a stop where the run's budget allows 3.75-3.75 V^2 a stop" in text
 

@@ -7,7 +7,7 @@ import pytest
 from l1_pneumatic_cosim.loop.paper_values import TARGET_DU_RMS, TARGET_MEAN_ABS_E
 from l1_pneumatic_cosim.study import friction_map as fm
 from l1_pneumatic_cosim.loop import Scenario, run_closed_loop
-from l1_pneumatic_cosim.study.bench_sensing import TRAJECTORIES, measure, run_metrics
+from l1_pneumatic_cosim.study.bench_sensing import TRAJECTORIES, badness, measure, run_metrics
 from l1_pneumatic_cosim.study.default_runs import DEFAULT, FIXED
 from l1_pneumatic_cosim.study.robustness import FRICTION
 
@@ -18,7 +18,7 @@ def runs_from(scores: dict) -> dict:
     """A map_runs()-shaped dict from {(law, F_c, excess): (e_over, du_over, sat)}, every plant of the
     grid given (missing ones: far on target)."""
     out = {}
-    for law, _ in fm.LAWS:
+    for law, *_ in fm.LAWS:
         for c in fm.COULOMB:
             for x in fm.EXCESS:
                 e, du, sat = scores.get((law, c, x), (0.1, 0.05, 0.0))
@@ -59,21 +59,26 @@ def test_largest_excess_counts_only_an_unbroken_run_from_no_excess():
 
 
 def test_the_note_says_which_law_takes_more_only_where_the_table_shows_it():
-    # l1-bench reaches further in one row and as far elsewhere: the note says so, with the count
+    # l1-bench reaches further in one row and as far elsewhere: the note says so, with the counts
     runs = runs_from({**{(DEFAULT, 100.0, x): (1.5, 0.5, 0.0) for x in fm.EXCESS if x >= 10.0}})
     note = fm.map_note({"bench": runs})
-    assert "takes at least the default's excess everywhere and a larger one in 1 of the 3 rows" in note
+    assert ("`l1-bench` reaches the larger excess in 1 of the 3 rows, the default in 0, the two the same one in 2: "
+            "on a cylinder with marked stiction `l1-bench` is the better choice of the two") in note
     assert "the default, 50 N at F_c 50 N, 5 N at F_c 100 N, 50 N at F_c 200 N" in note
     assert "`l1-bench`, 50 N at F_c 50 N, 50 N at F_c 100 N, 50 N at F_c 200 N" in note
     assert "the Stribeck excess, the break-away force above the sliding one, not the friction's level" in note
     # the default reaching further somewhere: no such claim
     runs = runs_from({(FIXED, 50.0, 0.0): (1.5, 0.5, 0.0)})
     note = fm.map_note({"bench": runs})
-    assert "better choice" not in note and "neither law takes the larger excess in every row" in note
+    assert "better choice" not in note
+    assert ("`l1-bench` reaches the larger excess in 0 of the 3 rows, the default in 1, the two the same one in 2: "
+            "the default takes at least `l1-bench`'s excess everywhere") in note
     assert "`l1-bench`, none (off target without one) at F_c 50 N" in note
     # each law reaching further in one row: no such claim either
     runs = runs_from({(FIXED, 50.0, 0.0): (1.5, 0.5, 0.0), (DEFAULT, 200.0, 5.0): (1.5, 0.5, 0.0)})
-    assert "better choice" not in fm.map_note({"bench": runs})
+    note = fm.map_note({"bench": runs})
+    assert "better choice" not in note and "everywhere" not in note
+    assert "`l1-bench` reaches the larger excess in 1 of the 3 rows, the default in 1, the two the same one in 1." in note
     # Coulomb friction alone at the robustness case's level off target: the level is named too
     runs = runs_from({(DEFAULT, 100.0, 0.0): (1.2, 0.5, 0.0)})
     assert "the friction's level as well as its Stribeck excess" in fm.map_note({"bench": runs})
@@ -86,8 +91,8 @@ def test_the_table_has_a_cell_per_excess_and_marks_the_misses():
     row = next(line for line in lines if line.startswith("| bench | 50 N |"))
     cells = [c.strip() for c in row.strip("|").split("|")][2:]
     assert len(cells) == len(fm.EXCESS)
-    assert cells[fm.EXCESS.index(10.0)] == "x1.42 du ✗ / x0.10 e"
-    assert lines[-1].rstrip(" |").endswith("x0.10 e / sat")
+    assert cells[fm.EXCESS.index(10.0)] == "x1.42 du ✗ / x0.10 e / x0.10 e"     # default / no floor / l1-bench
+    assert lines[-1].rstrip(" |").endswith("x0.10 e / x0.10 e / sat")
 
 
 def test_the_grid_anchor_is_the_robustness_friction_run():
@@ -101,10 +106,33 @@ def test_the_grid_anchor_is_the_robustness_friction_run():
     assert measure(DEFAULT, "0.4pi", "bench", plant=fm.friction_plant(100.0, 0.0)) != anchor
 
 
+def test_the_ablated_law_is_the_default_without_its_hunting_floor():
+    """NO_FLOOR runs the default with hunt_floor 0: on the nominal plant, where the floor never rises,
+    it is the default bit for bit; on the friction case, where the command hunts, it is not."""
+    (_, controller, overrides, _), = [law for law in fm.LAWS if law[0] == fm.NO_FLOOR]
+    assert controller == DEFAULT and overrides == {"controller.hunt_floor": 0.0}
+    for plant, same in (((), True), (FRICTION, False)):
+        runs = [measure(DEFAULT, "0.4pi", "bench", ov, plant=plant) for ov in ({}, overrides)]
+        assert (runs[0] == runs[1]) == same
+
+
 def test_the_t4_clause_reads_the_map_at_the_robustness_cases_coulomb_level(monkeypatch):
     runs = runs_from({(DEFAULT, 100.0, 10.0): (0.5, 1.4, 0.0), (FIXED, 100.0, 50.0): (0.5, 1.8, 0.0),
                       (DEFAULT, 50.0, 0.0): (2.0, 0.5, 0.0)})         # another level: not read
     monkeypatch.setattr(fm, "map_runs", lambda sensing: runs if sensing == "bench" else pytest.fail(sensing))
     clause = fm.t4_clause()
-    assert ("at F_c 100 N under bench sensing, the default up to a Stribeck excess of 5 N, `l1-bench` up to a "
-            "Stribeck excess of 30 N, where the case has 50 N)") in clause
+    assert ("at F_c 100 N under bench sensing, the default up to a Stribeck excess of 5 N, the default without its "
+            "hunting floor (hunt_floor 0) up to a Stribeck excess of 50 N, `l1-bench` up to a Stribeck excess of 30 N, "
+            "where the case has 50 N)") in clause
+
+
+def test_the_hunting_floor_brings_the_default_on_target_with_moderate_stiction():
+    """On the plant of F_c 100 N and a Stribeck excess of 20 N (bench, 0.2π) the default without its
+    hunting floor hunts off target on du_rms; with it the floor rises towards hunt_floor and the run
+    is on target, its chatter cut by more than half."""
+    plant = fm.friction_plant(100.0, 20.0)
+    with_floor = measure(DEFAULT, "0.2pi", "bench", plant=plant)
+    without = measure(DEFAULT, "0.2pi", "bench", {"controller.hunt_floor": 0.0}, plant=plant)
+    assert badness(without, "0.2pi") > 1.5 and without["du_rms_all"] > TARGET_DU_RMS
+    assert badness(with_floor, "0.2pi") <= 1.0
+    assert with_floor["du_rms_all"] < 0.5 * without["du_rms_all"]

@@ -97,7 +97,10 @@ def test_the_search_command_starts_from_the_shipped_gains(capsys):
     line = capsys.readouterr().out.strip().splitlines()[-1]
     shipped = {k: float(fmu_defaults()[k]) for k in GAINS}
     assert json.loads(line.split(": ", 1)[1]) == shipped
-    assert float(line.split()[2].rstrip(":")) == pytest.approx(evaluate(shipped), abs=1e-4)
+    # Nelder-Mead runs on the gains' logarithms: its start is exp(log(gain)), which may differ from the gain
+    # in the last bit, and the dry-friction run's stick-slip is chaotic enough for that to show
+    start = {k: float(np.exp(np.log(v))) for k, v in shipped.items()}
+    assert float(line.split()[2].rstrip(":")) == pytest.approx(evaluate(start), abs=1e-4)
 
 
 # --- the fixed law's search (--law fixed) ---

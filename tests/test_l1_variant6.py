@@ -34,7 +34,7 @@ from recordings import record_closed_loop
 
 H = 1e-3
 N_SAMPLES = 3000
-DIAGNOSTICS = ("s", "d", "Omega_hat", "a_used", "v_est", "a_est", "gain_hf", "gain_vel")
+DIAGNOSTICS = ("s", "d", "Omega_hat", "a_used", "v_est", "a_est", "gain_hf", "gain_vel", "chatter", "Omega_floor")
 #: the bench-tuned gains (l1-bench), explicit so that the test does not depend on the FMU defaults
 BENCH = {"variant": 6, "sensing": 1, "lambda": 12.0, "K_pc": 4.0, "obs_k": 1262.0, "obs_c": 8.8, "Omega_n": 40.0}
 
@@ -74,6 +74,8 @@ CASES = [
     {"u_max": 2.5},                                   # the anti-windup path (u clamped in ~250 samples)
     {"dither_A": 0.0},
     {"lockin_comb": 0},                               # the lock-in as first released
+    {"hunt_level": 0.004, "gain_warmup": 0.3},         # a hunting floor that rises on this loop's own chatter
+    {"hunt_level": 0.004, "gain_warmup": 0.3, "hunt_floor": 0.0},   # and none
 ]
 
 
@@ -89,6 +91,8 @@ def test_variant6_matches_reference(l1_fmu, recorded, fmu_params):
         assert np.allclose(diag[:, j], ref[name], rtol=1e-9, atol=1e-9), name
     if "u_max" in fmu:
         assert np.sum(np.abs(ref["u"]) == fmu["u_max"]) > 100
+    if fmu.get("hunt_level", 1.0) < 0.01:             # the floor rises where it is on, never where it is off
+        assert (np.max(ref["Omega_floor"]) > fmu.get("Omega_lo", 2.8) + 1.0) == (fmu.get("hunt_floor", 40.0) > 0.0)
     if fmu.get("dither_A", 0.05) > 0.0:
         assert np.ptp(ref["Omega_hat"][N_SAMPLES // 2:]) > 0.01   # the model gain moved after the warm-up
     else:

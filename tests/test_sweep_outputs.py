@@ -39,7 +39,7 @@ def test_summary_title_is_filled_and_the_plot_is_report_ready(fmu_dir, tmp_path)
     assert "{" not in label and "variant 6 (" in label and "k_vel swept" in label      # the default: variant 6
     fixed = sweep_label(CONTROLLERS["l1"], defaults, {"controller.K_pc": 12.0, "plant.M": 25.0}, [],
                         ((7.5, "plant.M", "34"),))
-    want = f"k_hf {defaults['k_hf']:g}), with controller.K_pc = 12, plant.M = 25, at 7.5 s plant.M = 34"
+    want = f"hunting floor {defaults['hunt_floor']:g}), with controller.K_pc = 12, plant.M = 25, at 7.5 s plant.M = 34"
     assert fixed.endswith(want), fixed
     assert "variant swept (swept;" in sweep_label(CONTROLLERS["l1"], defaults, {}, ["controller.variant"])
     assert "{" not in sweep_label(CONTROLLERS["pid"], {}, {}, [])          # a missing value is "?", no KeyError
@@ -122,8 +122,8 @@ def test_sweep_table_says_what_every_run_was_and_marks_unhealthy_runs(fmu_dir, t
     assert meta["set"] == {"plant.F_c": 20}
     assert meta["label"] in drawn["title"] and drawn["subtitle"].startswith(f"cosim {project_version()}: 6 s runs")
     assert "at 5.5:plant.M=34" in drawn["subtitle"]
-    k_hf = FMUDescription("controller", fmu_dir / "L1FuzzyController.fmu").defaults()["k_hf"]
-    assert meta["label"].endswith(f"k_hf {k_hf:g}), with plant.F_c = 20, at 5.5 s plant.M = 34"), meta["label"]
+    floor = FMUDescription("controller", fmu_dir / "L1FuzzyController.fmu").defaults()["hunt_floor"]
+    assert meta["label"].endswith(f"hunting floor {floor:g}), with plant.F_c = 20, at 5.5 s plant.M = 34"), meta["label"]
     guid = FMUDescription("plant", fmu_dir / "PneumaticActuator.fmu").md.guid
     assert meta["fmus"]["PneumaticActuator"]["guid"] == guid and meta["version"] == project_version()
     # a preset's own parameters are part of what the run was

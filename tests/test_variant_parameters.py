@@ -119,10 +119,36 @@ def test_ignored_parameters_change_nothing_and_used_ones_do(l1_fmu, recordings, 
     assert unused < set(SELECTED)
     wrong = []
     for name in SELECTED:
+        if variant == 6 and name in HUNTING:     # they act only while the command hunts: the test below
+            continue
         u, _ = replay_inputs(l1_fmu, recorded, {**base, name: _changed(name, {**defaults, **base})})
         if np.array_equal(u, ref) != (name in unused):
             wrong.append(f"{name} ({'declared ignored, but changes u' if name in unused else 'declared used, but changes nothing'})")
     assert not wrong, f"variant {variant}: " + "; ".join(wrong)
+
+
+#: variant 6's hunting floor: parameters that act only while the law's command hunts
+HUNTING = ("hunt_floor", "hunt_level", "hunt_lp", "hunt_tau", "hunt_rise", "hunt_fall")
+
+
+def test_variant6_hunting_parameters_act_while_the_command_hunts(l1_fmu, recorded6, defaults):
+    """With hunt_level at the median of this loop's own chatter after the warm-up, the floor rises
+    and falls in the run, and each hunting parameter changes u; without friction, at the defaults,
+    the floor never rises and none of them changes anything."""
+    assert set(HUNTING) <= set(SELECTED) - l1_unused_parameters(6, {"variant": 6})
+    warm = {"variant": 6, "gain_warmup": 0.3}
+    u_default, diag = replay_inputs(l1_fmu, recorded6, warm, ("chatter", "Omega_floor"))
+    assert np.all(diag[:, 1] == float(defaults["Omega_lo"]))            # no hunting on this loop
+    for name in HUNTING:
+        u, _ = replay_inputs(l1_fmu, recorded6, {**warm, name: _changed(name, {**defaults, **warm})})
+        assert np.array_equal(u, u_default), name
+    base = {**warm, "hunt_level": float(np.median(diag[300:, 0]))}
+    ref, diag = replay_inputs(l1_fmu, recorded6, base, ("Omega_floor",))
+    floor = diag[:, 0]
+    assert np.max(floor) > float(defaults["Omega_lo"]) + 1.0 and np.any(np.diff(floor) < 0)   # it rose and fell
+    for name in HUNTING:
+        u, _ = replay_inputs(l1_fmu, recorded6, {**base, name: _changed(name, {**defaults, **base})})
+        assert not np.array_equal(u, ref), name
 
 
 def test_bench_sensing_uses_omega_n_whatever_the_variant(l1_fmu, recorded, defaults):
@@ -164,6 +190,8 @@ def test_the_reference_uses_what_the_declaration_says(recordings, defaults, vari
     unused = l1_unused_parameters(variant, base)
     wrong = []
     for name in SELECTED:
+        if variant == 6 and name in HUNTING:     # they act only while the command hunts (the FMU's test above;
+            continue                             # tests/test_l1_variant6.py holds the reference to it there)
         u = L1FuzzyController(_reference_params({**base, name: _changed(name, {**defaults, **base})})).run(short)["u"]
         if np.array_equal(u, ref) != (name in unused):
             wrong.append(f"{name} ({'declared ignored, but changes u' if name in unused else 'declared used, but changes nothing'})")

@@ -100,7 +100,8 @@ class RunResult:
     (m), u (V), F_ext (N), p_P, p_N (Pa), v (m/s), a (m/s^2), y_ref_d (m/s), y_ref_dd (m/s^2),
     y_ref_ddd (m/s^3), then the controller's diagnostics (L1: s, s_hat, s_tilde (m/s^2), d, eta
     (m/s^3), Omega_hat (m/s^3/V), theta_norm, sigma_hat (m/s^3), a_used (m/s^2), K_eff (the
-    normalised filter gain), v_est (m/s), a_est (m/s^2), gain_hf (m/s^3/V), gain_vel (m/s/V); PID: I
+    normalised filter gain), v_est (m/s), a_est (m/s^2), gain_hf (m/s^3/V), gain_vel (m/s/V), chatter
+    (V: variant 6's hunting detector), Omega_floor (m/s^3/V: its floor of Omega_hat); PID: I
     (m s), v_est (m/s); docs/model.md
     sections 2-3), then the variables asked for with record= under their "role.name".
     metrics: over the samples of `window` (s): mean_abs_e, min_e, max_e, std_e (m), max_abs_u,

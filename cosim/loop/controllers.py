@@ -53,7 +53,7 @@ def _short(value) -> str:
 
 #: recorded when the FMU has them (sigma_hat, a_used: variants 1-5; K_eff: variant 5)
 L1_DIAGNOSTICS = ("s", "s_hat", "s_tilde", "d", "eta", "Omega_hat", "theta_norm", "sigma_hat", "a_used", "K_eff",
-                  "v_est", "a_est", "gain_hf", "gain_vel")
+                  "v_est", "a_est", "gain_hf", "gain_vel", "chatter", "Omega_floor")
 #: the paper's PI tuning (docs/model.md section 3); the PID's 250 / 40 / 15 are the FMU defaults
 PI_GAINS = {"Kp": 250.0, "Ki": 50.0, "Kd": 0.0}
 #: the FMU's defaults are the bench-sensing gains (docs/tracking-study.md, "What a bench measures":
@@ -147,7 +147,7 @@ def check_used(spec: "ControllerSpec", set_names, parameters: Mapping[str, objec
 
 CONTROLLERS = {
     "l1": ControllerSpec("l1", "L1 default: variant {variant} ({structure}; dither {dither_A} V, k_vel {k_vel}, "
-                         "k_hf {k_hf})", L1_MODEL, {}, L1_DIAGNOSTICS),
+                         "k_hf {k_hf}, hunting floor {hunt_floor})", L1_MODEL, {}, L1_DIAGNOSTICS),
     # with its estimate frozen at Omega_n and no dither, variant 6 is l1-bench (tests/test_l1_variant6.py)
     "l1-frozen": ControllerSpec("l1-frozen", "L1 default with its model gain frozen at Omega_n {Omega_n}, no dither "
                                 "(variant {variant}, = l1-bench)", L1_MODEL,

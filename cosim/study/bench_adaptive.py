@@ -47,6 +47,7 @@ FIGURE_GRID, FIGURE_JUMPS = "tracking-study-bench-gain-grid.png", "tracking-stud
 #: the ablation of the default's parts: (what, overrides of the default)
 ABLATION = (
     ("the default as shipped", {}),
+    ("hunting floor off (hunt_floor 0: variant 6 before it)", {"controller.hunt_floor": 0.0}),
     ("estimate frozen at Omega_n 40, no dither (`l1-frozen` = `l1-bench`)",
      {"controller.dither_A": 0.0, "controller.Omega_lo": 40.0, "controller.Omega_hi": 40.0}),
     ("estimate frozen at Omega_n 40, dither on (its cost alone)",
@@ -426,10 +427,13 @@ def _intro_lines(label: str, fixed_label: str) -> list[str]:
         "gain_hf, a regression of the measured velocity on u and the rate of p_P - p_N reads its velocity gain "
         "gain_vel (the valve's own: the pressure rate takes out what the rejection of the load force puts into "
         "u), and Omega_hat = "
-        "clamp(max(k_vel gain_vel, k_hf gain_hf), Omega_lo, Omega_hi): the gain the accuracy asks for, never "
-        "below the floor under which the loop chatters. Active parts: the observer, the linear law, the dither, "
-        "both estimates. Not in it: the fuzzy approximator, the predictor, sigma_hat, Omega_hat as an input "
-        "gain of the law (variant 5's), any friction compensation.", "",
+        "clamp(max(k_vel gain_vel, k_hf gain_hf, Omega_floor), Omega_lo, Omega_hi): the gain the accuracy asks "
+        "for, never below the floor under which the loop chatters, nor below the hunting floor Omega_floor, which "
+        "rises to `l1-bench`'s 40 while the law's command chatters at the frequencies of dry friction's "
+        "stick-slip (its change per sample, low-passed at 250 rad/s, above 40 mV rms over 0.3 s) and falls back "
+        "over 5 s once it is calm. Active parts: the observer, the linear law, the dither, both estimates, the "
+        "hunting floor. Not in it: the fuzzy approximator, the predictor, sigma_hat, Omega_hat as an input "
+        "gain of the law (variant 5's), any friction compensation (a force that cancels the friction).", "",
         f"**The yardstick** is the best fixed law from the same signals, `{FIXED}` ({fixed_label}; the sweep of "
         "section \"The best fixed law of each structure\" found none better).", "",
     ]
@@ -572,7 +576,9 @@ _T5_BULLET = (
     "variant 3 with its adaptive parts equals l1-bench; on dry friction, the table above: Gamma 100 and 1e4 "
     "change nothing), and no friction compensation is: none that this section measured does the work, the "
     "plant's own curve fed forward (the upper bound), a Coulomb level learned from bench signals and a dither "
-    "large enough to span the Stribeck branch included. The "
+    "large enough to span the Stribeck branch included. The hunting floor is credited with how much dry "
+    "friction the default takes (\"How much friction the laws take\": its row against the default without it), "
+    "not with T4, which it leaves missed; {hunting_runs} The "
     "pressure rate in the velocity regression (its row: vel_pressure 0 is variant 6 as first released) is not "
     "credited with accuracy on the nominal plant, where it does not give it; what it does is shown by the "
     "estimates through the jumps above and by tests/test_l1_variant6.py (the valve's gain under a load force). "
@@ -582,9 +588,25 @@ _T6_BULLET = ("- T6 (cost of a step within 1.2x of `l1-bench`'s): measured by `p
              "(docs/usage.md, Performance).")
 
 
+def hunting_floor_runs() -> str:
+    """Of the robustness runs outside dry friction, in how many the hunting floor changes nothing (the
+    default and its ablation row, hunt_floor 0, give the same metrics), under both bench sensings."""
+    off = {"controller.hunt_floor": 0.0}
+    same = total = 0
+    for s in BENCH_SENSINGS:
+        mine, ablated = scenario_runs(DEFAULT, s), scenario_runs(DEFAULT, s, off)
+        for key in mine:
+            if key[0] != FRICTION_CASE:
+                total += 1
+                same += mine[key] == ablated[key]
+    return (f"outside dry friction it changes {'nothing' if same == total else 'something'} in {same if same == total else total - same} "
+            f"of the {total} runs of both bench sensings (the default and its ablation row give the same metrics"
+            f"{'' if same == total else ' in the others'}).")
+
+
 def _target_lines(tg: Targets, res: dict, jumps: dict) -> list[str]:
     return ["### Targets", "", _t1_bullet(tg, res), _t2_bullet(tg), _t3_bullet(tg, jumps), _t4_bullet(tg),
-            _T5_BULLET, _T6_BULLET, ""]
+            _T5_BULLET.format(hunting_runs=hunting_floor_runs()), _T6_BULLET, ""]
 
 
 def section(img_dir: Path) -> tuple[str, dict]:

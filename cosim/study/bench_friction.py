@@ -61,16 +61,20 @@ FIXED_SEARCH_WHAT = ("`l1-bench`'s law searched for dry friction alone (its eigh
                      + ", ".join(f"{k} {v:g}" for k, v in FRICTION_FIXED.items()) + ")")
 #: the floors of the default's model gain that the dry-friction table holds (Omega_lo); 40 is l1-bench's gain
 FLOORS_HELD = (20.0, 30.0, 40.0)
-FLOOR_WHAT = "the default, its model gain held at {:g} or above (Omega_lo {:g})"
+FLOOR_WHAT = "the default without its hunting floor, its model gain held at {:g} or above (Omega_lo {:g})"
 #: the observer speeds of observer_speed_table (obs_w0, rad/s; 100 is l1-bench's)
 OBSERVER_SPEEDS = (100.0, 150.0, 200.0, 300.0, 400.0)
 #: the sliding speeds at which observer_speed_note gives the Stribeck branch's unstable pole (m/s)
 SLIDING_SPEEDS = (0.002, 0.015, 0.02)
 FIXED_WHAT = "`l1-bench` (its model gain fixed at 40)"
 #: dry friction, what each lever does (bench sensing): (what, controller, overrides)
+#: the default's hunting floor switched off (variant 6 before it; docs/model.md section 2.9)
+NO_HUNT = {"controller.hunt_floor": 0.0}
+NO_HUNT_WHAT = "the default without its hunting floor (hunt_floor 0)"
 FRICTION_LEVERS = (
     ("the default (variant 6)", DEFAULT, {}),
-    *((FLOOR_WHAT.format(lo, lo), DEFAULT, {"controller.Omega_lo": lo}) for lo in FLOORS_HELD),
+    (NO_HUNT_WHAT, DEFAULT, NO_HUNT),
+    *((FLOOR_WHAT.format(lo, lo), DEFAULT, {**NO_HUNT, "controller.Omega_lo": lo}) for lo in FLOORS_HELD),
     (FIXED_WHAT, FIXED, {}),
     ("`l1-bench` with the fuzzy approximator on: variant 3, Gamma 100", FIXED,
      {"controller.variant": 3, "controller.Gamma": 100.0}),
@@ -457,18 +461,21 @@ def latency_note(encoder_runs: dict, latency: dict, bench_searched: dict, step: 
 
 
 def model_gain_note(runs: dict) -> str:
-    """What dry friction does to the default's model gain (bench): Omega_hat over the metric window with
-    and without friction, how much of the time the floor k_hf gain_hf sets it rather than the
-    velocity term k_vel gain_vel, and what holding it higher does (the FLOORS_HELD rows of runs,
-    friction_table's)."""
+    """What dry friction does to the model gain of the default without its hunting floor (bench):
+    Omega_hat over the metric window with and without friction, how much of the time the floor
+    k_hf gain_hf sets it rather than the velocity term k_vel gain_vel, what holding it higher does
+    (the FLOORS_HELD rows of runs, friction_table's), and what the hunting floor does with it."""
     d = fmu_defaults()
     k_vel, k_hf = float(d["k_vel"]), float(d["k_hf"])
-    parts, free_means = [], []
+    parts, free_means, hunted = [], [], []
     for t in TRAJECTORIES:
         stats = []
         t0, t1 = Scenario(trajectory=t, sensing="bench").metric_window()
+        sig = trace(t, "bench", plant=FRICTION)
+        w = (sig["t"] >= t0) & (sig["t"] <= t1)
+        hunted.append(f"{float(np.mean(sig['Omega'][w])):.1f} at {t}")
         for plant in ((), FRICTION):
-            sig = trace(t, "bench", plant=plant)
+            sig = trace(t, "bench", plant=plant, overrides=tuple(NO_HUNT.items()))
             w = (sig["t"] >= t0) & (sig["t"] <= t1)
             floor_sets = np.mean(k_hf * sig["gain_hf"][w] > k_vel * sig["gain_vel"][w])
             stats.append((float(np.mean(sig["Omega"][w])), float(np.min(sig["Omega"][w])),
@@ -477,15 +484,18 @@ def model_gain_note(runs: dict) -> str:
         free_means.append(free)
         parts.append(f"at {t} {mean:.1f} (range {lo:.1f}-{hi:.1f}) against {free:.1f} without friction, the floor "
                      f"k_hf gain_hf setting it {100 * floor_sets:.0f} % of the time")
-    rows = [FRICTION_LEVERS[0][0]] + [FLOOR_WHAT.format(lo, lo) for lo in FLOORS_HELD]
+    rows = [NO_HUNT_WHAT] + [FLOOR_WHAT.format(lo, lo) for lo in FLOORS_HELD]
     held = "; ".join(f"at {t} du_rms " + " / ".join(f"{runs[(w, t)]['du_rms_all']:.3f}" for w in rows)
                      + " V, mean abs(e) " + " / ".join(f"{runs[(w, t)]['mean_abs_e']:.2e}" for w in rows) + " m, "
                      "comes to rest " + " / ".join(f"{runs[(w, t)]['stick_events']}" for w in rows) + " times"
                      for t in TRAJECTORIES)
-    return ("Dry friction hardly moves the default's model gain: over the metric window Omega_hat averages "
-            + "; ".join(parts) + ". What makes the default hunt is the low model gain it runs at for the accuracy, "
+    return ("Without its hunting floor, dry friction hardly moves the default's model gain: over the metric "
+            "window Omega_hat averages "
+            + "; ".join(parts) + ". What makes that law hunt is the low model gain it runs at for the accuracy, "
             f"{min(free_means):.1f}-{max(free_means):.1f} on this plant without friction, where `l1-bench` holds "
-            f"{float(controller_spec(FIXED).parameters['Omega_n']):g}. The default as shipped and held at "
+            f"{float(controller_spec(FIXED).parameters['Omega_n']):g}; the default's hunting floor raises it there "
+            f"while the command hunts (Omega_hat averages {' and '.join(hunted)} with it). That law and the "
+            "same held at "
             + " / ".join(f"{lo:g}" for lo in FLOORS_HELD) + " or above (rows of the table below): " + held
             + ". The Stribeck branch's negative damping (section \"The bench-sensing preset on the robustness "
             "scenarios\") makes each of these loops hunt; a higher gain makes it hunt less, and "

@@ -20,8 +20,13 @@ from l1_pneumatic_cosim.study.robustness import FRICTION
 #: F_c 100 N with an excess of 50 N
 COULOMB = (50.0, 100.0, 200.0)
 EXCESS = (0.0, 5.0, 10.0, 20.0, 30.0, 50.0)
-#: the laws mapped: (controller, its name in the table)
-LAWS = ((DEFAULT, "the default"), (FIXED, "`l1-bench`"))
+#: the default without its hunting floor (docs/model.md section 2.9): the ablation of the part that acts on friction
+NO_FLOOR = "l1, no hunting floor"
+#: the laws mapped: (key, controller, overrides, its name in the text)
+LAWS = ((DEFAULT, DEFAULT, {}, "the default"),
+        (NO_FLOOR, DEFAULT, {"controller.hunt_floor": 0.0}, "the default without its hunting floor (hunt_floor 0)"),
+        (FIXED, FIXED, {}, "`l1-bench`"))
+NAMES = {key: name for key, _, _, name in LAWS}
 
 
 def friction_plant(coulomb: float, excess: float) -> tuple:
@@ -31,8 +36,8 @@ def friction_plant(coulomb: float, excess: float) -> tuple:
 
 def map_runs(sensing: str) -> dict:
     """{(controller, F_c, excess, trajectory): measure()'s metrics} over the grid."""
-    return {(law, c, x, t): measure(law, t, sensing, plant=friction_plant(c, x))
-            for law, _ in LAWS for c in COULOMB for x in EXCESS for t in TRAJECTORIES}
+    return {(key, c, x, t): measure(controller, t, sensing, overrides, plant=friction_plant(c, x))
+            for key, controller, overrides, _ in LAWS for c in COULOMB for x in EXCESS for t in TRAJECTORIES}
 
 
 def worst(runs: dict, law: str, coulomb: float, excess: float) -> float:
@@ -65,12 +70,12 @@ def _score(runs: dict, law: str, coulomb: float, excess: float) -> str:
 
 def map_table(runs_by_sensing: dict) -> list[str]:
     """The table: a row per sensing and Coulomb level, a column per excess, each cell the worse
-    badness of the default and of `l1-bench` over the two references."""
+    badness over the two references of each law of LAWS."""
     lines = ["| sensing | F_c | " + " | ".join(f"F_s - F_c = {x:g} N" for x in EXCESS) + " |",
              "|---|---|" + "---|" * len(EXCESS)]
     for s, runs in runs_by_sensing.items():
         for c in COULOMB:
-            cells = [" / ".join(_score(runs, law, c, x) for law, _ in LAWS) for x in EXCESS]
+            cells = [" / ".join(_score(runs, key, c, x) for key, *_ in LAWS) for x in EXCESS]
             lines.append(f"| {s} | {c:g} N | " + " | ".join(cells) + " |")
     return lines
 
@@ -80,27 +85,28 @@ def _held_text(x: float | None) -> str:
 
 
 def _comparison(runs_by_sensing: dict) -> str:
-    """Which law takes the larger excess, from largest_excess at every sensing and Coulomb level."""
-    none_as = -1.0
-    reach = {law: [largest_excess(runs, law, c) for runs in runs_by_sensing.values() for c in COULOMB]
-             for law, _ in LAWS}
-    fixed, default = ([none_as if x is None else x for x in reach[k]] for k in (FIXED, DEFAULT))
-    names = dict(LAWS)
-    if all(f >= d for f, d in zip(fixed, default)) and any(f > d for f, d in zip(fixed, default)):
-        return (f"{names[FIXED]}, its model gain held at 40 where the default adapts its own to the plant (lower "
-                f"on these plants, for its accuracy), takes at least the default's excess everywhere and a larger "
-                f"one in {sum(f > d for f, d in zip(fixed, default))} of the {len(fixed)} rows: on a cylinder with "
-                "marked stiction it is the better choice of the two")
-    return f"neither law takes the larger excess in every row ({names[DEFAULT]} / {names[FIXED]}: {default} / {fixed})"
+    """In how many rows (sensing, Coulomb level) each law reaches the larger excess (largest_excess)."""
+    names = NAMES
+    reach = lambda x: -1.0 if x is None else x  # noqa: E731  (off target without an excess: below 0 N)
+    rows = [(reach(largest_excess(runs, DEFAULT, c)), reach(largest_excess(runs, FIXED, c)))
+            for runs in runs_by_sensing.values() for c in COULOMB]
+    fixed_more, default_more = sum(f > d for d, f in rows), sum(d > f for d, f in rows)
+    text = (f"{names[FIXED]} reaches the larger excess in {fixed_more} of the {len(rows)} rows, {names[DEFAULT]} in "
+            f"{default_more}, the two the same one in {len(rows) - fixed_more - default_more}")
+    if fixed_more and not default_more:
+        text += f": on a cylinder with marked stiction {names[FIXED]} is the better choice of the two"
+    elif default_more and not fixed_more:
+        text += f": {names[DEFAULT]} takes at least {names[FIXED]}'s excess everywhere"
+    return text
 
 
 def map_note(runs_by_sensing: dict) -> str:
     """What the table shows, in numbers: how far each law's on-target region reaches along each axis."""
-    names = dict(LAWS)
+    names = NAMES
     parts = []
     for s, runs in runs_by_sensing.items():
-        per_law = [f"{name}, " + ", ".join(f"{_held_text(largest_excess(runs, law, c))} at F_c {c:g} N"
-                                          for c in COULOMB) for law, name in LAWS]
+        per_law = [f"{name}, " + ", ".join(f"{_held_text(largest_excess(runs, key, c))} at F_c {c:g} N"
+                                          for c in COULOMB) for key, _, _, name in LAWS]
         parts.append(f"{SENSINGS[s].label}: " + "; ".join(per_law))
     coulomb_only = {s: [c for c in COULOMB if worst(runs, DEFAULT, c, 0.0) <= 1.0] for s, runs in runs_by_sensing.items()}
     case_level = dict(FRICTION)["F_c"]     # the robustness case's: is it its level or its excess that it misses by?
@@ -108,7 +114,7 @@ def map_note(runs_by_sensing: dict) -> str:
              if all(case_level in cs for cs in coulomb_only.values())
              else "the friction's level as well as its Stribeck excess")
     return ("Each cell: the worse of the two references' badness (the larger of mean abs(e) and du_rms over its "
-            f"target, e or du saying which), {names[DEFAULT]} / {names[FIXED]}; ✗ off target, sat: saturating "
+            "target, e or du saying which), " + " / ".join(names[k] for k, *_ in LAWS) + "; ✗ off target, sat: saturating "
             "after 1 s "
             "(`python -m l1_pneumatic_cosim.study.friction_map`; F_s - F_c = 50 N at F_c 100 N is the robustness "
             "case). The largest Stribeck excess on target in both references, every smaller one included: "
@@ -122,10 +128,10 @@ def t4_clause() -> str:
     """What the T4 line adds from the map: how much Stribeck excess each law takes under bench sensing
     at the robustness case's Coulomb level, against the case's own."""
     runs, case = map_runs("bench"), dict(FRICTION)
-    reach = {law: largest_excess(runs, law, case["F_c"]) for law, _ in LAWS}
+    reach = {key: largest_excess(runs, key, case["F_c"]) for key, *_ in LAWS}
     return (f"; with less stiction the bench laws are on target (\"How much friction the laws take\": at F_c "
             f"{case['F_c']:g} N under bench sensing, " + ", ".join(
-                f"{name} up to a Stribeck excess of {_held_text(reach[law])}" for law, name in LAWS)
+                f"{name} up to a Stribeck excess of {_held_text(reach[key])}" for key, _, _, name in LAWS)
             + f", where the case has {case['F_s'] - case['F_c']:g} N)")
 
 

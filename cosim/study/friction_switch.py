@@ -46,8 +46,11 @@ class SwitchedL1(L1FuzzyController):
     def do_step(self, h, *inputs) -> float:
         if not self.switched and self.t >= self.t_switch - 1e-9:
             self.switched = True
+            lo = self.estimator.p.Omega_lo
             self.params = dataclasses.replace(self.params, **self.new)
             self.estimator.p = self.params.gain_estimator_params()
+            if self.estimator.floor == lo:       # a hunting floor that has not risen sits at the new Omega_lo
+                self.estimator.floor = self.estimator.p.Omega_lo
             obs = self.observer
             obs.L = current_estimator_gain(obs.Ad, float(np.exp(-self.params.obs_w0 * self.params.Ts)))
         self.t += h

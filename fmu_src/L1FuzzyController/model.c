@@ -337,10 +337,30 @@ static void velocity_gain(FmuInstance *inst, double y, double u) {
     g->dp_prev = dp;
 }
 
-/* Variant 6: takes the fresh sample (y, y_ref, and u_k, the command applied over the sample) into
- * the two gain estimates and moves the model gain Omega_hat towards its target (docs/model.md
- * section 2.9): what the accuracy asks for, never below the chatter floor, within bounds. */
-static void estimate_gains(FmuInstance *inst, double u, double cos_t, double sin_t) {
+/* Variant 6's hunting floor: the chatter of the law's command (raw, before the dither: its change
+ * per sample, low-passed twice at hunt_lp, rms over hunt_tau) and, after the warm-up, the floor
+ * that rises to hunt_floor while the chatter exceeds hunt_level and falls back to Omega_lo once it
+ * does not. Dry friction's stick-slip puts that chatter at about 5 to 40 Hz; the quantiser's and
+ * the noise's lies above the low-passes. */
+static void hunting_floor(FmuInstance *inst, double raw, int warm) {
+    GainEstimator *g = &inst->data.model.est;
+    const double du = g->n_fresh == 0 ? 0.0 : raw - g->raw_prev;
+    double z = low_pass(&g->hunt_lp[0], g->c_hunt_lp, du);
+    z = low_pass(&g->hunt_lp[1], g->c_hunt_lp, z);
+    g->hunt_power = low_pass(&g->hunt_power, g->c_hunt, z * z);
+    g->raw_prev = raw;
+    if (!warm || !(V(hunt_floor) > V(Omega_lo))) return;
+    if (sqrt(g->hunt_power) > V(hunt_level))
+        g->floor = V(hunt_floor) - (V(hunt_floor) - g->floor) * g->c_rise;
+    else
+        g->floor = V(Omega_lo) + (g->floor - V(Omega_lo)) * g->c_fall;
+}
+
+/* Variant 6: takes the fresh sample (y, y_ref, and u_k, the command applied over the sample; raw,
+ * the law's next command before the dither) into the two gain estimates and the hunting floor,
+ * and moves the model gain Omega_hat towards its target (docs/model.md section 2.9): what the
+ * accuracy asks for, never below the chatter floor or the hunting floor, within bounds. */
+static void estimate_gains(FmuInstance *inst, double u, double raw, double cos_t, double sin_t) {
     ModelState *st = &inst->data.model;
     GainEstimator *g = &st->est;
     const double y = V(y);
@@ -351,11 +371,13 @@ static void estimate_gains(FmuInstance *inst, double u, double cos_t, double sin
     }
     lock_in_gain(inst, x, cos_t, sin_t);
     velocity_gain(inst, y, u);
+    const int warm = (double)(g->n_fresh + 1) * V(Ts) > V(gain_warmup);
+    hunting_floor(inst, raw, warm);
     g->y_prev = y;
     g->n_fresh++;
-    if ((double)g->n_fresh * V(Ts) > V(gain_warmup)) {
-        double target = clamp(fmax(V(k_vel) * g->gain_vel, V(k_hf) * g->gain_hf), V(Omega_lo), V(Omega_hi));
-        st->Omega_hat = low_pass(&st->Omega_hat, g->c_model, target);
+    if (warm) {
+        double need = fmax(fmax(V(k_vel) * g->gain_vel, V(k_hf) * g->gain_hf), g->floor);
+        st->Omega_hat = low_pass(&st->Omega_hat, g->c_model, clamp(need, V(Omega_lo), V(Omega_hi)));
     }
 }
 
@@ -375,7 +397,7 @@ static void update6(FmuInstance *inst, double v_meas, double a_meas, int fresh) 
     /* the dither, and the gain estimates from this sample */
     const double theta = TWO_PI * g->phase / V(dither_N);
     const double cos_t = cos(theta), sin_t = sin(theta);
-    if (fresh) estimate_gains(inst, u, cos_t, sin_t);
+    if (fresh) estimate_gains(inst, u, raw, cos_t, sin_t);
     g->phase = (g->phase + 1) % (int)V(dither_N);
     double w = V(dither_A) * sin(TWO_PI * g->phase / V(dither_N));
     st->u = clamp(raw + w, -V(u_max), V(u_max));
@@ -388,6 +410,8 @@ static void update6(FmuInstance *inst, double v_meas, double a_meas, int fresh) 
     V(a_used) = a_meas;
     V(gain_hf) = g->gain_hf;
     V(gain_vel) = g->gain_vel;
+    V(chatter) = sqrt(g->hunt_power);
+    V(Omega_floor) = g->floor;
 }
 
 /* The lock-in's ring ends FmuData (model.h); a step writes its first dither_N entries when
@@ -425,6 +449,9 @@ FmuStatus model_check_parameters(FmuInstance *inst) {
     FMU_REQUIRE_PARAMETERS(V(S_n) > 0.0 && V(M_n) > 0.0, "S_n = %g and M_n = %g must be positive", V(S_n), V(M_n));
     FMU_REQUIRE_PARAMETERS(V(lockin_tau) > 0.0 && V(vel_tau) > 0.0 && V(model_tau) > 0.0,
             "lockin_tau, vel_tau and model_tau must be positive (got %g, %g, %g)", V(lockin_tau), V(vel_tau), V(model_tau));
+    FMU_REQUIRE_PARAMETERS(V(hunt_lp) > 0.0 && V(hunt_tau) > 0.0 && V(hunt_rise) > 0.0 && V(hunt_fall) > 0.0,
+            "hunt_lp, hunt_tau, hunt_rise and hunt_fall must be positive (got %g, %g, %g, %g)", V(hunt_lp), V(hunt_tau),
+            V(hunt_rise), V(hunt_fall));
     /* the core's range check guards the set calls; this one guards the ring of the lock-in's average */
     FMU_REQUIRE_PARAMETERS(V(dither_N) >= 4.0 && V(dither_N) <= MAX_dither_N, "dither_N = %g must be in 4 .. %d",
             V(dither_N), MAX_dither_N);
@@ -455,6 +482,11 @@ FmuStatus model_initialize(FmuInstance *inst) {
     st->est.c_vhp = exp(-V(vel_hp) * V(Ts));
     st->est.c_vel = exp(-V(Ts) / V(vel_tau));
     st->est.c_model = exp(-V(Ts) / V(model_tau));
+    st->est.c_hunt_lp = exp(-V(hunt_lp) * V(Ts));
+    st->est.c_hunt = exp(-V(Ts) / V(hunt_tau));
+    st->est.c_rise = exp(-V(Ts) / V(hunt_rise));
+    st->est.c_fall = exp(-V(Ts) / V(hunt_fall));
+    st->est.floor = V(Omega_lo);
     if ((int)V(variant) == L1Variant_bench_adaptive) st->Omega_hat = V(Omega_n);
     if (observer_init(&st->obs, V(obs_w0), V(Ts), (int)V(obs_input) == 1 ? 2 : 3) != 0) {
         fmu_log(inst, FMU_ERROR, "logStatusError", "the observer cannot be set up for obs_w0 = %g, Ts = %g", V(obs_w0), V(Ts));
@@ -464,6 +496,8 @@ FmuStatus model_initialize(FmuInstance *inst) {
     V(s) = V(s_tilde) = V(d) = V(eta) = V(sigma_hat) = V(K_eff) = 0.0;
     V(a_used) = V(beta) = 0.0;
     V(gain_hf) = V(gain_vel) = 0.0;
+    V(chatter) = 0.0;
+    V(Omega_floor) = V(Omega_lo);
     return FMU_OK;
 }
 

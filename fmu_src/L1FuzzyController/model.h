@@ -24,6 +24,11 @@ typedef struct {
     double P_vp, P_up, P_pp;           /* ... and those of the pressure-rate regressor */
     double dp_prev;                    /* p_P - p_N (bar) of the last fresh sample */
     double gain_hf, gain_vel;          /* the two gain estimates (0 until defined) */
+    double c_hunt_lp, c_hunt, c_rise, c_fall; /* the hunting detector's e^(-w Ts), set at the start */
+    double raw_prev;                   /* the law's command (before the dither) of the last fresh sample */
+    double hunt_lp[2];                 /* [section]: the two low-passes of its change */
+    double hunt_power;                 /* their output's mean square over hunt_tau */
+    double floor;                      /* the model gain's floor, Omega_lo until the command hunts */
     double y_prev;                     /* y of the last fresh sample */
     long n_fresh;                      /* fresh samples since the start */
     int phase;                         /* the dither's phase, 0 .. dither_N - 1 */
