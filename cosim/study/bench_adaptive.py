@@ -416,6 +416,16 @@ def _targets(res: dict, oracle: dict, jumps: dict, defaults: dict) -> Targets:
     return Targets(T1, T2, T3, T4, max(e6 / e for _, e, e6 in oracle.values()))
 
 
+def _hunting_text() -> str:
+    """The hunting floor in words, with the FMU's defaults."""
+    d = fmu_defaults()
+    return (f"rises to {float(d['hunt_floor']):g} (`l1-bench`'s model gain is "
+            f"{float(controller_spec(FIXED).parameters['Omega_n']):g}) while the law's command chatters at the "
+            "frequencies of dry friction's stick-slip (its change per sample, low-passed at "
+            f"{float(d['hunt_lp']):g} rad/s, above {1e3 * float(d['hunt_level']):g} mV rms over "
+            f"{float(d['hunt_tau']):g} s) and falls back over {float(d['hunt_fall']):g} s once it is calm")
+
+
 def _intro_lines(label: str, fixed_label: str) -> list[str]:
     return [
         "## The bench-adaptive default (variant 6)", "",
@@ -429,9 +439,7 @@ def _intro_lines(label: str, fixed_label: str) -> list[str]:
         "u), and Omega_hat = "
         "clamp(max(k_vel gain_vel, k_hf gain_hf, Omega_floor), Omega_lo, Omega_hi): the gain the accuracy asks "
         "for, never below the floor under which the loop chatters, nor below the hunting floor Omega_floor, which "
-        "rises to `l1-bench`'s 40 while the law's command chatters at the frequencies of dry friction's "
-        "stick-slip (its change per sample, low-passed at 250 rad/s, above 40 mV rms over 0.3 s) and falls back "
-        "over 5 s once it is calm. Active parts: the observer, the linear law, the dither, both estimates, the "
+        + _hunting_text() + ". Active parts: the observer, the linear law, the dither, both estimates, the "
         "hunting floor. Not in it: the fuzzy approximator, the predictor, sigma_hat, Omega_hat as an input "
         "gain of the law (variant 5's), any friction compensation (a force that cancels the friction).", "",
         f"**The yardstick** is the best fixed law from the same signals, `{FIXED}` ({fixed_label}; the sweep of "

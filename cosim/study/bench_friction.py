@@ -1,7 +1,7 @@
 """The subsection "Dry friction" of the study's bench-adaptive section (study.bench_adaptive): what
 friction does to the default and its model gain, what each lever available does (a table of runs,
-bench sensing; a dither among them, study.friction_dither), how much friction the default and
-`l1-bench` take around that plant (study.friction_map), the default retuned for friction alone (study.friction_search) and switched to that retune
+bench sensing; a dither among them, study.friction_dither; the default without its hunting floor), how
+much friction the laws take around that plant (study.friction_map), the default retuned for friction alone (study.friction_search) and switched to that retune
 by an ideal friction detector (study.friction_switch), and the upper bound
 for friction compensation (study.friction_oracle) with its figure of one reversal, and the Coulomb level
 learned from bench signals with what compensating it does (study.friction_learned); beside the observer's
@@ -67,10 +67,10 @@ OBSERVER_SPEEDS = (100.0, 150.0, 200.0, 300.0, 400.0)
 #: the sliding speeds at which observer_speed_note gives the Stribeck branch's unstable pole (m/s)
 SLIDING_SPEEDS = (0.002, 0.015, 0.02)
 FIXED_WHAT = "`l1-bench` (its model gain fixed at 40)"
-#: dry friction, what each lever does (bench sensing): (what, controller, overrides)
 #: the default's hunting floor switched off (variant 6 before it; docs/model.md section 2.9)
 NO_HUNT = {"controller.hunt_floor": 0.0}
 NO_HUNT_WHAT = "the default without its hunting floor (hunt_floor 0)"
+#: dry friction, what each lever does (bench sensing): (what, controller, overrides)
 FRICTION_LEVERS = (
     ("the default (variant 6)", DEFAULT, {}),
     (NO_HUNT_WHAT, DEFAULT, NO_HUNT),
@@ -619,8 +619,9 @@ def friction_subsection(res: dict, img_dir) -> list[str]:
 
 
 def friction_map_part() -> list[str]:
-    """The paragraph on how much friction the default and `l1-bench` take (study.friction_map): its
-    lead, the table over the Coulomb level and the Stribeck excess, and the note that reads it."""
+    """The paragraph on how much friction the default, the default without its hunting floor and
+    `l1-bench` take (study.friction_map): its lead, the table over the Coulomb level and the
+    Stribeck excess, and the note that reads it."""
     runs = {s: friction_map.map_runs(s) for s in BENCH_SENSINGS}
     return ["**How much friction the laws take.** The robustness case is one plant. Around it, the Coulomb "
             "level F_c and the Stribeck excess F_s - F_c (v_s 10 mm/s as there, the perturbation on; "

@@ -4,8 +4,9 @@ The robustness study's friction case is one plant, F_c 100 N and F_s 150 N (v_s 
 every law tried misses. This module maps the plants around it: the Coulomb level F_c (the sliding
 friction) and the Stribeck excess F_s - F_c (how far the break-away force lies above it; its fall
 with speed over v_s is the negative damping that makes a loop hunt), on a grid. On each plant it
-runs the default and `l1-bench` on both references under both bench sensings, the perturbation
-on, and scores each run as the robustness runs are scored (study.bench_sensing.badness: the larger
+runs the default, the default without its hunting floor (the ablation of the part that acts on
+friction) and `l1-bench` on both references under both bench sensings, the perturbation on, and
+scores each run as the robustness runs are scored (study.bench_sensing.badness: the larger
 of mean |e| and du_rms over its target; a run that saturates after start-up is infinitely bad).
 """
 from __future__ import annotations
