@@ -2,6 +2,7 @@
 region reaches), and its anchor, the robustness study's friction case, run as that case is."""
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from l1_pneumatic_cosim.loop.paper_values import TARGET_DU_RMS, TARGET_MEAN_ABS_E
@@ -136,3 +137,24 @@ def test_the_hunting_floor_brings_the_default_on_target_with_moderate_stiction()
     assert badness(without, "0.2pi") > 1.5 and without["du_rms_all"] > TARGET_DU_RMS
     assert badness(with_floor, "0.2pi") <= 1.0
     assert with_floor["du_rms_all"] < 0.5 * without["du_rms_all"]
+
+
+def test_the_hunting_figure_shows_the_floor_rising_only_where_the_command_hunts(tmp_path):
+    """The figure is written; its summary reads the runs: the floor stays between Omega_lo and
+    hunt_floor, the model gain runs higher with the floor than without it, and the command hunts
+    more of the time at the larger excess. A run without friction never hunts, and its floor stays at
+    Omega_lo."""
+    from l1_pneumatic_cosim.study.default_runs import fmu_defaults
+    d = fmu_defaults()
+    summary = fm.hunting_figure(tmp_path / fm.FIGURE)
+    assert (tmp_path / fm.FIGURE).stat().st_size > 10_000
+    assert set(summary) == set(fm.FIGURE_EXCESS)
+    for s in summary.values():
+        assert float(d["Omega_lo"]) <= s["floor_mean"] <= float(d["hunt_floor"])
+        assert s["Omega_mean"] > 1.5 * s["Omega_mean_off"]
+    small, large = (summary[x]["hunting_share"] for x in sorted(fm.FIGURE_EXCESS))
+    assert 0.0 < small < large < 1.0
+    calm = fm.hunting_run(0.0, {"plant.F_c": 0.0, "plant.F_s": 0.0}, trajectory="0.4pi")
+    assert np.all(calm["floor"] == float(d["Omega_lo"]))
+    note = fm.hunting_note(summary)
+    assert f"{100 * small:.0f} % of the time after the warm-up at an excess of {min(fm.FIGURE_EXCESS):g} N" in note

@@ -585,7 +585,7 @@ def friction_subsection(res: dict, img_dir) -> list[str]:
         *fr_lines, "",
         friction_summary(fr_runs), "",
         dither_note(fr_runs, {t: fr_runs[(FIXED_WHAT, t)] for t in TRAJECTORIES}), "",
-        *friction_map_part(), "",
+        *friction_map_part(img_dir), "",
         *speed_lines, "",
         observer_speed_note(speed_runs), "",
         damping_intro(), "",
@@ -618,16 +618,19 @@ def friction_subsection(res: dict, img_dir) -> list[str]:
     ]
 
 
-def friction_map_part() -> list[str]:
+def friction_map_part(img_dir) -> list[str]:
     """The paragraph on how much friction the default, the default without its hunting floor and
     `l1-bench` take (study.friction_map): its lead, the table over the Coulomb level and the
-    Stribeck excess, and the note that reads it."""
+    Stribeck excess, the note that reads it, and the figure of the hunting floor at work (into img_dir)."""
     runs = {s: friction_map.map_runs(s) for s in BENCH_SENSINGS}
+    hunting = friction_map.hunting_figure(img_dir / friction_map.FIGURE)
     return ["**How much friction the laws take.** The robustness case is one plant. Around it, the Coulomb "
             "level F_c and the Stribeck excess F_s - F_c (v_s 10 mm/s as there, the perturbation on; "
             "study.friction_map):", "",
             *friction_map.map_table(runs), "",
-            friction_map.map_note(runs)]
+            friction_map.map_note(runs), "",
+            f"![the hunting floor under dry friction]({friction_map.FIGURE})", "",
+            friction_map.hunting_note(hunting)]
 
 
 def learned_part(oracle_runs: dict, img_dir) -> list[str]:

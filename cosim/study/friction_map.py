@@ -11,6 +11,8 @@ of mean |e| and du_rms over its target; a run that saturates after start-up is i
 """
 from __future__ import annotations
 
+import numpy as np
+
 from l1_pneumatic_cosim.loop.paper_values import TARGET_DU_RMS, TARGET_MEAN_ABS_E
 from l1_pneumatic_cosim.loop.sensing import SENSINGS
 from l1_pneumatic_cosim.study.bench_sensing import BENCH_SENSINGS, TRAJECTORIES, badness, measure
@@ -123,6 +125,76 @@ def map_note(runs_by_sensing: dict) -> str:
             + " and ".join((f"at F_c {', '.join(f'{c:g}' for c in cs)} N" if cs else "at none of the levels")
                            + f" ({s})" for s, cs in coulomb_only.items())
             + f". What takes the default off target is {level}; " + _comparison(runs_by_sensing) + ".")
+
+
+#: the figure of the hunting floor at work (docs/), its plants (the Stribeck excess at the robustness
+#: case's Coulomb level, N) and its reference
+FIGURE = "tracking-study-friction-hunting.png"
+FIGURE_EXCESS, FIGURE_TRAJECTORY = (20.0, 50.0), "0.2pi"
+HUNTING_RECORD = ("controller.chatter", "controller.Omega_floor", "controller.Omega_hat")
+
+
+def hunting_run(excess: float, overrides: dict, trajectory: str = FIGURE_TRAJECTORY) -> dict:
+    """One bench run of the default at the robustness case's Coulomb level and this excess, with the
+    hunting detector's signals: t, chatter, Omega_floor, Omega_hat, u."""
+    from l1_pneumatic_cosim.loop import Scenario, run_closed_loop
+    plant = {f"plant.{k}": v for k, v in friction_plant(dict(FRICTION)["F_c"], excess)}
+    r = run_closed_loop(DEFAULT, Scenario(trajectory=trajectory, sensing="bench"), overrides={**plant, **overrides},
+                        record=HUNTING_RECORD)
+    d = r.data
+    return {"t": d["time"], "chatter": d["controller.chatter"], "floor": d["controller.Omega_floor"],
+            "Omega": d["controller.Omega_hat"], "u": d["u"]}
+
+
+def hunting_figure(path) -> dict:
+    """The hunting floor at work (bench, FIGURE_TRAJECTORY), a column per FIGURE_EXCESS: the command's
+    chatter against hunt_level, and the model gain with its floor, beside the model gain without the
+    floor. Returns per excess: the share of the time after gain_warmup that the command hunts, and
+    the floor's mean and the model gain's mean with and without it over the metric window."""
+    from l1_pneumatic_cosim import figure
+    from l1_pneumatic_cosim.loop import Scenario
+    from l1_pneumatic_cosim.study.default_runs import fmu_defaults
+    d = fmu_defaults()
+    level, warmup = float(d["hunt_level"]), float(d["gain_warmup"])
+    t0, t1 = Scenario(trajectory=FIGURE_TRAJECTORY, sensing="bench").metric_window()
+    fig, axes = figure.subplots(2, len(FIGURE_EXCESS), figsize=(11, 5.6), sharex=True)
+    out = {}
+    for col, x in enumerate(FIGURE_EXCESS):
+        on, off = hunting_run(x, {}), hunting_run(x, dict(LAWS[1][2]))
+        warm, window = on["t"] > warmup, (on["t"] >= t0) & (on["t"] <= t1)
+        out[x] = {"hunting_share": float(np.mean(on["chatter"][warm] > level)),
+                  "floor_mean": float(np.mean(on["floor"][window])), "Omega_mean": float(np.mean(on["Omega"][window])),
+                  "Omega_mean_off": float(np.mean(off["Omega"][window]))}
+        top, bottom = axes[0, col], axes[1, col]
+        top.plot(off["t"], 1e3 * off["chatter"], "0.6", lw=0.7, label="without the floor")
+        top.plot(on["t"], 1e3 * on["chatter"], "C3", lw=0.8, label="with it (the default)")
+        top.axhline(1e3 * level, color="k", lw=0.8, ls="--", label=f"hunt_level {1e3 * level:g} mV")
+        top.set_ylabel("chatter of the law's command (mV)")
+        top.set_title(f"F_c {dict(FRICTION)['F_c']:g} N, F_s - F_c = {x:g} N", fontsize=8)
+        bottom.plot(off["t"], off["Omega"], "0.6", lw=0.7, label="Omega_hat without the floor")
+        bottom.plot(on["t"], on["Omega"], "C0", lw=0.8, label="Omega_hat with it")
+        bottom.plot(on["t"], on["floor"], "C1--", lw=0.8, label="Omega_floor")
+        bottom.set_ylabel("model gain (m/s^3/V)")
+        bottom.set_xlabel("t (s)")
+        for ax in (top, bottom):
+            ax.legend(fontsize=6)
+    fig.suptitle(f"bench sensing, {FIGURE_TRAJECTORY.replace('pi', ' pi')} rad/s: the hunting floor under dry friction",
+                 fontsize=9)
+    fig.tight_layout()
+    figure.save(fig, path, reproducible=True)   # committed to docs: the same bytes whatever the matplotlib version
+    return out
+
+
+def hunting_note(summary: dict) -> str:
+    """What the figure shows, in numbers."""
+    return ("Over the run (figure; " + FIGURE_TRAJECTORY + ", bench) the command hunts "
+            + "; ".join(f"{100 * s['hunting_share']:.0f} % of the time after the warm-up at an excess of {x:g} N, "
+                        f"where the floor averages {s['floor_mean']:.1f} over the metric window and the model gain "
+                        f"{s['Omega_mean']:.1f}, against {s['Omega_mean_off']:.1f} without the floor"
+                        for x, s in summary.items())
+            + ". The floor rises within a fraction of a second of each burst of stick-slip around the reversals "
+            "and decays over the calm sliding between them; where the command still hunts at the floor's top, "
+            "the floor is not enough to stop the stick-slip.")
 
 
 def t4_clause() -> str:
