@@ -115,6 +115,7 @@ class GainEstimator:
         self.gain_hf = self.gain_vel = 0.0
         self._hunt_lp = [_LowPass(c(p.hunt_lp)) for _ in range(2)]
         self._hunt_power = _LowPass(math.exp(-p.Ts / p.hunt_tau))
+        self._c_rise, self._c_fall = math.exp(-p.Ts / p.hunt_rise), math.exp(-p.Ts / p.hunt_fall)
         self._raw_prev = None
         self.chatter, self.floor = 0.0, p.Omega_lo
         self.Omega = p.Omega_n
@@ -142,9 +143,9 @@ class GainEstimator:
         if not warm or not p.hunt_floor > p.Omega_lo:
             return
         if self.chatter > p.hunt_level:
-            self.floor = p.hunt_floor - (p.hunt_floor - self.floor) * math.exp(-p.Ts / p.hunt_rise)
+            self.floor = p.hunt_floor - (p.hunt_floor - self.floor) * self._c_rise
         else:
-            self.floor = p.Omega_lo + (self.floor - p.Omega_lo) * math.exp(-p.Ts / p.hunt_fall)
+            self.floor = p.Omega_lo + (self.floor - p.Omega_lo) * self._c_fall
 
     def update(self, y: float, y_ref: float, u: float, phasor: complex, dp: float = 0.0,
                raw: float | None = None) -> float:

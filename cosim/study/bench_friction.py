@@ -23,7 +23,7 @@ from l1_pneumatic_cosim.loop.scenario import trajectory_text
 from l1_pneumatic_cosim.loop.sensing import SENSINGS
 from l1_pneumatic_cosim.study.bench_sensing import (BENCH_SENSINGS, TRAJECTORIES, _cell, badness, measure, off_target,
                                                     on_target, run_metrics, scenario_runs, stribeck_pole)
-from l1_pneumatic_cosim.study.default_runs import DEFAULT, FIXED, fmu_defaults, trace
+from l1_pneumatic_cosim.study.default_runs import DEFAULT, FIXED, NO_HUNTING_FLOOR, fmu_defaults, trace
 from l1_pneumatic_cosim.study.friction_damping import (DELAYED_POLES, DELAYED_TRAJECTORY, DELAYS, ENCODER_FINE,
                                                        FEEDTHROUGH_POLES, FEEDTHROUGH_W0, LATENCY_W0, POLES,
                                                        SEARCHED_ROW, bench_resolution, damping_intro, damping_note,
@@ -67,14 +67,12 @@ OBSERVER_SPEEDS = (100.0, 150.0, 200.0, 300.0, 400.0)
 #: the sliding speeds at which observer_speed_note gives the Stribeck branch's unstable pole (m/s)
 SLIDING_SPEEDS = (0.002, 0.015, 0.02)
 FIXED_WHAT = "`l1-bench` (its model gain fixed at 40)"
-#: the default's hunting floor switched off (variant 6 before it; docs/model.md section 2.9)
-NO_HUNT = {"controller.hunt_floor": 0.0}
 NO_HUNT_WHAT = "the default without its hunting floor (hunt_floor 0)"
 #: dry friction, what each lever does (bench sensing): (what, controller, overrides)
 FRICTION_LEVERS = (
     ("the default (variant 6)", DEFAULT, {}),
-    (NO_HUNT_WHAT, DEFAULT, NO_HUNT),
-    *((FLOOR_WHAT.format(lo, lo), DEFAULT, {**NO_HUNT, "controller.Omega_lo": lo}) for lo in FLOORS_HELD),
+    (NO_HUNT_WHAT, DEFAULT, NO_HUNTING_FLOOR),
+    *((FLOOR_WHAT.format(lo, lo), DEFAULT, {**NO_HUNTING_FLOOR, "controller.Omega_lo": lo}) for lo in FLOORS_HELD),
     (FIXED_WHAT, FIXED, {}),
     ("`l1-bench` with the fuzzy approximator on: variant 3, Gamma 100", FIXED,
      {"controller.variant": 3, "controller.Gamma": 100.0}),
@@ -475,7 +473,7 @@ def model_gain_note(runs: dict) -> str:
         w = (sig["t"] >= t0) & (sig["t"] <= t1)
         hunted.append(f"{float(np.mean(sig['Omega'][w])):.1f} at {t}")
         for plant in ((), FRICTION):
-            sig = trace(t, "bench", plant=plant, overrides=tuple(NO_HUNT.items()))
+            sig = trace(t, "bench", plant=plant, overrides=tuple(NO_HUNTING_FLOOR.items()))
             w = (sig["t"] >= t0) & (sig["t"] <= t1)
             floor_sets = np.mean(k_hf * sig["gain_hf"][w] > k_vel * sig["gain_vel"][w])
             stats.append((float(np.mean(sig["Omega"][w])), float(np.min(sig["Omega"][w])),

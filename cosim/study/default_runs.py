@@ -9,6 +9,9 @@ from l1_pneumatic_cosim.loop import Scenario, run_closed_loop
 
 #: the default controller and the best fixed law from the same signals, its yardstick
 DEFAULT, FIXED = "l1", "l1-bench"
+#: the default's hunting floor switched off: variant 6 before it (docs/model.md section 2.9), the ablation
+#: of the part that acts on dry friction
+NO_HUNTING_FLOOR = {"controller.hunt_floor": 0.0}
 #: the default's estimates that trace records besides the loop's signals
 RECORD = ("controller.gain_hf", "controller.gain_vel", "controller.Omega_hat")
 

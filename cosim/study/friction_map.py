@@ -16,18 +16,18 @@ import numpy as np
 from l1_pneumatic_cosim.loop.paper_values import TARGET_DU_RMS, TARGET_MEAN_ABS_E
 from l1_pneumatic_cosim.loop.sensing import SENSINGS
 from l1_pneumatic_cosim.study.bench_sensing import BENCH_SENSINGS, TRAJECTORIES, badness, measure
-from l1_pneumatic_cosim.study.default_runs import DEFAULT, FIXED
+from l1_pneumatic_cosim.study.default_runs import DEFAULT, FIXED, NO_HUNTING_FLOOR
 from l1_pneumatic_cosim.study.robustness import FRICTION
 
 #: the Coulomb levels (N) and Stribeck excesses F_s - F_c (N) of the grid; the robustness case is
 #: F_c 100 N with an excess of 50 N
 COULOMB = (50.0, 100.0, 200.0)
 EXCESS = (0.0, 5.0, 10.0, 20.0, 30.0, 50.0)
-#: the default without its hunting floor (docs/model.md section 2.9): the ablation of the part that acts on friction
+#: the key of the default without its hunting floor (default_runs.NO_HUNTING_FLOOR) in the runs
 NO_FLOOR = "l1, no hunting floor"
 #: the laws mapped: (key, controller, overrides, its name in the text)
 LAWS = ((DEFAULT, DEFAULT, {}, "the default"),
-        (NO_FLOOR, DEFAULT, {"controller.hunt_floor": 0.0}, "the default without its hunting floor (hunt_floor 0)"),
+        (NO_FLOOR, DEFAULT, NO_HUNTING_FLOOR, "the default without its hunting floor (hunt_floor 0)"),
         (FIXED, FIXED, {}, "`l1-bench`"))
 NAMES = {key: name for key, _, _, name in LAWS}
 
@@ -89,23 +89,21 @@ def _held_text(x: float | None) -> str:
 
 def _comparison(runs_by_sensing: dict) -> str:
     """In how many rows (sensing, Coulomb level) each law reaches the larger excess (largest_excess)."""
-    names = NAMES
     reach = lambda x: -1.0 if x is None else x  # noqa: E731  (off target without an excess: below 0 N)
     rows = [(reach(largest_excess(runs, DEFAULT, c)), reach(largest_excess(runs, FIXED, c)))
             for runs in runs_by_sensing.values() for c in COULOMB]
     fixed_more, default_more = sum(f > d for d, f in rows), sum(d > f for d, f in rows)
-    text = (f"{names[FIXED]} reaches the larger excess in {fixed_more} of the {len(rows)} rows, {names[DEFAULT]} in "
+    text = (f"{NAMES[FIXED]} reaches the larger excess in {fixed_more} of the {len(rows)} rows, {NAMES[DEFAULT]} in "
             f"{default_more}, the two the same one in {len(rows) - fixed_more - default_more}")
     if fixed_more and not default_more:
-        text += f": on a cylinder with marked stiction {names[FIXED]} is the better choice of the two"
+        text += f": on a cylinder with marked stiction {NAMES[FIXED]} is the better choice of the two"
     elif default_more and not fixed_more:
-        text += f": {names[DEFAULT]} takes at least {names[FIXED]}'s excess everywhere"
+        text += f": {NAMES[DEFAULT]} takes at least {NAMES[FIXED]}'s excess everywhere"
     return text
 
 
 def map_note(runs_by_sensing: dict) -> str:
     """What the table shows, in numbers: how far each law's on-target region reaches along each axis."""
-    names = NAMES
     parts = []
     for s, runs in runs_by_sensing.items():
         per_law = [f"{name}, " + ", ".join(f"{_held_text(largest_excess(runs, key, c))} at F_c {c:g} N"
@@ -117,7 +115,7 @@ def map_note(runs_by_sensing: dict) -> str:
              if all(case_level in cs for cs in coulomb_only.values())
              else "the friction's level as well as its Stribeck excess")
     return ("Each cell: the worse of the two references' badness (the larger of mean abs(e) and du_rms over its "
-            "target, e or du saying which), " + " / ".join(names[k] for k, *_ in LAWS) + "; ✗ off target, sat: saturating "
+            "target, e or du saying which), " + " / ".join(NAMES[k] for k, *_ in LAWS) + "; ✗ off target, sat: saturating "
             "after 1 s "
             "(`python -m l1_pneumatic_cosim.study.friction_map`; F_s - F_c = 50 N at F_c 100 N is the robustness "
             "case). The largest Stribeck excess on target in both references, every smaller one included: "
@@ -160,7 +158,7 @@ def hunting_figure(path) -> dict:
     fig, axes = figure.subplots(2, len(FIGURE_EXCESS), figsize=(11, 5.6), sharex=True)
     out = {}
     for col, x in enumerate(FIGURE_EXCESS):
-        on, off = hunting_run(x, {}), hunting_run(x, dict(LAWS[1][2]))
+        on, off = hunting_run(x, {}), hunting_run(x, NO_HUNTING_FLOOR)
         warm, window = on["t"] > warmup, (on["t"] >= t0) & (on["t"] <= t1)
         out[x] = {"hunting_share": float(np.mean(on["chatter"][warm] > level)),
                   "floor_mean": float(np.mean(on["floor"][window])), "Omega_mean": float(np.mean(on["Omega"][window])),
@@ -209,8 +207,8 @@ def t4_clause() -> str:
 
 
 def main(argv=None) -> int:
-    for line in [*map_table({s: map_runs(s) for s in BENCH_SENSINGS}), "",
-                 map_note({s: map_runs(s) for s in BENCH_SENSINGS})]:
+    runs = {s: map_runs(s) for s in BENCH_SENSINGS}
+    for line in [*map_table(runs), "", map_note(runs)]:
         print(line)
     return 0
 

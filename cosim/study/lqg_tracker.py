@@ -44,7 +44,7 @@ from l1_pneumatic_cosim.study.friction_damping import (FRICTION_PARAMS, ForceMod
                                                       position_noise)
 from l1_pneumatic_cosim.study.friction_oracle import friction_metrics
 from l1_pneumatic_cosim.study.loops import run_loop
-from l1_pneumatic_cosim.study.robustness import FRICTION_CASE, cases, plant_cases
+from l1_pneumatic_cosim.study.robustness import FRICTION_CASE, cases, friction_free_names, plant_cases
 
 #: the weight on y - y_c (µm^2 against du^2 in V^2) and the process noise per step (µm, mm/s, N) of
 #: the law tuned without friction (a hand choice: du_rms near the default's on the nominal plant)
@@ -278,14 +278,10 @@ def accuracy_gain(res: dict, runs: dict, names) -> tuple[float, float]:
     return min(ratios), max(ratios)
 
 
-def _smooth_names() -> list[str]:
-    return [c.name for c in cases() if c.name != FRICTION_CASE]
-
-
 def summary_clause(res: dict) -> str:
     """The study summary's sentence on the tracker; res as for subsection."""
     r = tracker_runs()
-    lo, hi = accuracy_gain(res, r["estimated"]["bench"], _smooth_names())
+    lo, hi = accuracy_gain(res, r["estimated"]["bench"], friction_free_names())
     return ("A law of another structure, an LQG tracker on y alone (section \"Another structure: an LQG tracker\"), "
             f"with one model is on target in {_counts(r['fixed'])} of 24; with its model set online from the "
             f"default's own gain estimator (a Python probe) in {_counts(r['estimated'])}, x{lo:.2f}-x{hi:.2f} more "
@@ -331,7 +327,7 @@ def _off_text(runs: dict) -> str:
     """The scenarios other than dry friction that runs miss, each grid plant with its gain, and where they lie."""
     names = [c.name for c in cases()]
     ratios = {c.name: gain_ratio(c) for c in cases()}
-    off = sorted({n for n in _smooth_names() for t in TRAJECTORIES if not on_target(runs[(n, t)], t)}, key=names.index)
+    off = sorted({n for n in friction_free_names() for t in TRAJECTORIES if not on_target(runs[(n, t)], t)}, key=names.index)
     on_grid = [n for n in names if ratios[n] is not None]
     extremes = {min(on_grid, key=ratios.get), max(on_grid, key=ratios.get)}
     where = ("the grid's lowest and highest input gain (of s', with C_max / M), the farthest from its model's"
@@ -352,11 +348,11 @@ def subsection(res: dict) -> list[str]:
     nominal, noisy = [fixed[("nominal", t)] for t in TRAJECTORIES], r["fixed"]["noisy-bench"]
     plant_bad = [badness(m, t) for (_, t), m in plant.items()]
     oracle_lo, oracle_hi = accuracy_gain(res, plant, [c.name for c in plant_cases()])
-    est_lo, est_hi = accuracy_gain(res, est["bench"], _smooth_names())
+    est_lo, est_hi = accuracy_gain(res, est["bench"], friction_free_names())
     worst = min((default_runs[(n, t)]["mean_abs_e"] / est["bench"][(n, t)]["mean_abs_e"], n, t)
-                for n in _smooth_names() for t in TRAJECTORIES)
-    est_du = [est["noisy-bench"][(n, t)]["du_rms_all"] for n in _smooth_names() for t in TRAJECTORIES]
-    default_du = [res["noisy-bench"]["mine"][(n, t)]["du_rms_all"] for n in _smooth_names() for t in TRAJECTORIES]
+                for n in friction_free_names() for t in TRAJECTORIES)
+    est_du = [est["noisy-bench"][(n, t)]["du_rms_all"] for n in friction_free_names() for t in TRAJECTORIES]
+    default_du = [res["noisy-bench"]["mine"][(n, t)]["du_rms_all"] for n in friction_free_names() for t in TRAJECTORIES]
     est_missed = {n for runs in est.values() for (n, t), m in runs.items() if not on_target(m, t)}
     n_vel, n_hf = nominal_readings()
     fr_laws = [_run(FRICTION_CASE, t, "bench", "estimated", _tuning_key(TUNING), False)[1] for t in TRAJECTORIES]

@@ -52,6 +52,11 @@ def cases() -> list[Case]:
     return out
 
 
+def friction_free_names() -> list[str]:
+    """The names of the cases of cases() without dry friction, in their order."""
+    return [c.name for c in cases() if c.name != FRICTION_CASE]
+
+
 def plant_cases() -> list[Case]:
     """The cases of cases() without friction or a jump: the nominal plant and the M x C_max grid."""
     return [case for case in cases() if case.grid is not None or case.name == "nominal"]
